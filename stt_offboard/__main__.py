@@ -1,0 +1,5 @@
+import sys
+
+from stt_offboard.cli import main
+
+sys.exit(main())

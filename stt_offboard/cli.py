@@ -1,0 +1,37 @@
+"""Command line: ``stt-offboard demo | fake-px4 | ...``.
+
+Sub-commands are registered by the modules that implement them, so this file stays a thin
+dispatcher.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="stt-offboard", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    from stt_offboard.sim import demo
+
+    demo.register(sub)
+    try:
+        from stt_offboard.fake_px4 import cli as fake_cli
+    except ImportError:  # pragma: no cover - while the fake is being built
+        pass
+    else:
+        fake_cli.register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    result: int = args.func(args)
+    return result
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

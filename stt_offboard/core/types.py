@@ -1,0 +1,215 @@
+"""Typed values shared by the tube, the funnel controller, the simulator and the runtime.
+
+Every array is a float64 numpy array. Coordinates are whatever frame the caller uses, with the
+same frame for vehicle, tube and obstacles; on a PX4 vehicle that is local NED (metres, z down)
+and names carrying ``_ned`` say so. The core never reads a clock: time is an argument
+(``t_s``, seconds of mission time, t = 0 at tube start).
+
+Paper: R. Das, S. Upadhyay, P. Jagtap, "Real-Time Spatiotemporal Tubes for Dynamic Unsafe Sets"
+(``shared/paper/real_time_stt.tex``); equation numbers below refer to it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+TubeMode = Literal["paper", "vehicle"]
+
+
+@dataclass(frozen=True, slots=True)
+class ReachAvoidTask:
+    """The T-RAS task of Definition 2.1 reduced to the balls of eqs. (4)-(5).
+
+    ``start_m`` is s (centre of Ŝ = B(s, d_S)), ``target_m`` is η (centre of T̂ = B(η, d_T)).
+    """
+
+    start_m: tuple[float, ...]
+    start_radius_m: float
+    target_m: tuple[float, ...]
+    target_radius_m: float
+    t_c_s: float
+
+    @property
+    def dim(self) -> int:
+        return len(self.start_m)
+
+
+@dataclass(frozen=True, slots=True)
+class TubeParams:
+    """Tuning of the online tube (paper §3), plus the vehicle-feasibility extensions.
+
+    ``mode="paper"`` follows eqs. (6)-(9) literally: no centre speed limit, activation at
+    ρ_max, no vehicle inflation. ``mode="vehicle"`` (the default for flight) adds a centre
+    speed limit, an activation distance separate from ρ_max and inflation of every obstacle
+    by the vehicle radius. The deviations are documented in ``docs/deviations.md``.
+    """
+
+    rho_max_m: float = 0.9
+    rho_min_m: float = 0.1
+    nu_per_m: float = 8.0  # smooth-minimum sharpness ν, eqs. (8)-(9)
+    k1: float = 1.0  # goal gain, eq. (6); needs k1·t_c > 1
+    k2: float = 1.0  # repulsive gain k_{2,j} (same for every obstacle)
+    k3: float = 1.0  # tangential gain k_{3,j}
+    mode: TubeMode = "vehicle"
+    # --- vehicle mode only (ignored in paper mode) ---
+    centre_speed_max_mps: float = 2.0
+    activation_distance_m: float = 1.5  # θ_j switches on when d̂_j ≤ this (paper: ρ_max)
+    vehicle_radius_m: float = 0.0  # every obstacle radius is inflated by this
+    # --- discrete-time integration ---
+    max_substeps: int = 64  # per tick; bounded work even next to an obstacle
+    substep_gap_fraction: float = 0.5  # one sub-step may close at most this share of a gap
+    stay_gain_per_s: float = 1.0  # after t_c: σ̇ = stay_gain (η − σ) + avoidance
+    # Far obstacles (d̂ > ρ_max + this) are left out of the smooth minimum: they cannot bind
+    # because ρ ≤ ρ_max always, and their e^{-ν d̂} weight is below ~1e-12.
+    radius_cutoff_extra_m: float = 3.5
+
+
+@dataclass(frozen=True, slots=True)
+class ObstacleSet:
+    """Moving ball obstacles U^(j)(t) = B(o_j, ρ_o,j) at time ``t_s`` (Remark after Def. 2.1).
+
+    Arrays are aligned: ``ids`` (m,), ``centres_m`` (m, n), ``velocities_mps`` (m, n),
+    ``radii_m`` (m,), ``radius_rates_mps`` (m,). Velocities let the tube extrapolate the
+    obstacle between its sub-steps; nothing else about the future is known.
+    """
+
+    t_s: float
+    ids: IntArray
+    centres_m: FloatArray
+    velocities_mps: FloatArray
+    radii_m: FloatArray
+    radius_rates_mps: FloatArray
+
+    @property
+    def count(self) -> int:
+        return int(self.ids.shape[0])
+
+    @staticmethod
+    def empty(dim: int, t_s: float = 0.0) -> ObstacleSet:
+        return ObstacleSet(
+            t_s=t_s,
+            ids=np.zeros(0, dtype=np.int64),
+            centres_m=np.zeros((0, dim)),
+            velocities_mps=np.zeros((0, dim)),
+            radii_m=np.zeros(0),
+            radius_rates_mps=np.zeros(0),
+        )
+
+    def extrapolated(self, t_s: float) -> ObstacleSet:
+        """Constant-velocity prediction to ``t_s`` (radius rate likewise, floored at 0)."""
+        dt = t_s - self.t_s
+        return ObstacleSet(
+            t_s=t_s,
+            ids=self.ids,
+            centres_m=self.centres_m + dt * self.velocities_mps,
+            velocities_mps=self.velocities_mps,
+            radii_m=np.maximum(self.radii_m + dt * self.radius_rates_mps, 0.0),
+            radius_rates_mps=self.radius_rates_mps,
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class TubeCertificate:
+    """Per-tick safety evidence, computed with exact (not smooth) distances.
+
+    The tube reports it; the supervisor acts on it. ``ok`` is the conjunction of the three
+    safety facts of Theorem 3.1 (ii)-(iii) and the centre margin of its proof.
+    """
+
+    tube_clear: bool  # Γ(t) ∩ U(t) = ∅: ρ ≤ min_j (‖σ − o_j‖ − ρ_o,j) (inflated radii)
+    radius_positive: bool  # ρ > 0
+    centre_margin_ok: bool  # min_j (‖σ − o_j‖ − ρ_o,j − ρ_min) > 0
+    clearance_m: float  # min_j (‖σ − o_j‖ − ρ_o,j) − ρ; +inf with no obstacles
+    centre_margin_m: float  # min_j (‖σ − o_j‖ − ρ_o,j − ρ_min); +inf with no obstacles
+    substeps: int  # sub-steps used in the last tick
+    substep_budget_exhausted: bool  # the last tick hit max_substeps (step size was floored)
+    speed_limited: bool  # vehicle mode clipped |σ̇| in the last tick
+
+    @property
+    def ok(self) -> bool:
+        return self.tube_clear and self.radius_positive and self.centre_margin_ok
+
+
+@dataclass(frozen=True, slots=True)
+class TubeSample:
+    """The tube Γ(t) = B(σ(t), ρ(t)) of eq. (10) at ``t_s``, with rates and its certificate."""
+
+    t_s: float
+    centre_m: FloatArray  # σ
+    centre_velocity_mps: FloatArray  # σ̇ as integrated over the last tick
+    radius_m: float  # ρ, closed form eq. (15)
+    radius_rate_mps: float  # ρ̇ over the last tick
+    phase: Literal["reach", "stay"]  # stay: t ≥ t_c, σ held at η
+    active_obstacles: int  # obstacles with θ_j ≠ 0
+    certificate: TubeCertificate
+
+
+@dataclass(frozen=True, slots=True)
+class MissionAssumptions:
+    """Static checks of the paper's assumptions on a task, made once before flight."""
+
+    k1_tc_gt_1: bool  # Remark after Lemma 3.2: k1·t_c > 1
+    rho_max_fits: bool  # ρ_max ≤ min(d_S, d_T)
+    start_clear: bool  # Γ(0) = B(s, ρ(0)) clear of U(0) and centre margin positive
+    speed_feasible: bool  # vehicle mode: ‖η − s‖ / t_c ≤ fraction · centre speed limit
+    messages: tuple[str, ...] = field(default_factory=tuple)
+
+    @property
+    def ok(self) -> bool:
+        return self.k1_tc_gt_1 and self.rho_max_fits and self.start_clear and self.speed_feasible
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleLimits:
+    """What the vehicle can do; the controller saturates its output to these.
+
+    Acceleration limits are for the gravity-excluded setpoint PX4 receives (NED: z down, so
+    "up" is negative z). In 2D only the horizontal limits apply.
+    """
+
+    accel_max_xy_mps2: float = 5.0
+    accel_max_up_mps2: float = 4.0
+    accel_max_down_mps2: float = 3.0
+    speed_max_xy_mps: float = 3.0  # bound on the velocity reference r_2
+    speed_max_z_mps: float = 1.5
+
+
+@dataclass(frozen=True, slots=True)
+class FunnelParams:
+    """Gains of the funnel controller (paper §4, eq. (18)).
+
+    ``order`` N = 1: the output is a velocity (r_2); N = 2: an acceleration (u = r_3).
+    The stage-2 box funnel γ(t) = (p − q) e^{−μ t} + q bounds the velocity error.
+    ``feedforward=True`` adds σ̇ to r_2 (a deviation: the paper's law is purely
+    error-driven; feedforward shrinks Φ_1 in the proof of Theorem 4.1 without changing it).
+    """
+
+    order: Literal[1, 2] = 2
+    kappa1: float = 2.0
+    kappa2: float = 2.0
+    gamma_p_mps: float = 4.0
+    gamma_q_mps: float = 2.0
+    gamma_mu_per_s: float = 0.5
+    feedforward: bool = True
+    # e is clamped to 1 − this before the log transforms; reaching it is reported.
+    boundary_eps: float = 1e-3
+
+
+@dataclass(frozen=True, slots=True)
+class FunnelOutput:
+    """Controller command and its diagnostics for one tick."""
+
+    command: FloatArray  # velocity (N = 1) or gravity-excluded acceleration (N = 2)
+    e1: float  # ‖x − σ‖ / ρ, unclamped: ≥ 1 means the vehicle is outside the tube
+    e2_max: float  # max_i |e_{2,i}|, unclamped (0 for N = 1)
+    outside_tube: bool  # e1 ≥ 1 − boundary_eps
+    velocity_funnel_violated: bool  # e2_max ≥ 1 − boundary_eps
+    reference_saturated: bool  # r_2 was clipped to the speed limits
+    command_saturated: bool  # the command was clipped to the vehicle limits

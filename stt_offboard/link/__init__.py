@@ -1,0 +1,1 @@
+"""MAVLink link layer: a sans-IO protocol core and thin asyncio transports."""

@@ -1,0 +1,1 @@
+"""Lock-step simulation: vehicle models, scripted obstacles, scenarios and a closed-loop runner."""
