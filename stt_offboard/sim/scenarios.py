@@ -1,0 +1,205 @@
+"""Scenarios: the paper's two case studies and ONE seeded random-scene generator.
+
+A :class:`Scenario` bundles everything a run needs apart from the method: the T-RAS task, the
+scripted obstacles, the project's tuned tube/funnel/vehicle parameters and the default
+simulation conditions. The baselines (tools/) use the same :func:`random_scenario`, so every
+method sees exactly the same scenes for a given seed. Distributions: ``docs/simulator.md``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from stt_offboard.core.types import (
+    FunnelParams,
+    ReachAvoidTask,
+    TubeParams,
+    VehicleLimits,
+)
+from stt_offboard.sim.obstacles import (
+    Bouncing,
+    Circular,
+    ConstantVelocity,
+    ObstacleField,
+    ObstacleSpec,
+    RandomWalk,
+)
+from stt_offboard.sim.types import SimConfig, VehicleKind
+
+ARENA_LO_M = 0.0
+ARENA_HI_M = 9.0
+
+# --- Project defaults (tuned; the reasoning is in docs/funnel.md) ---------------------------
+QUAD_LIMITS = VehicleLimits(
+    accel_max_xy_mps2=5.0, accel_max_up_mps2=4.0, accel_max_down_mps2=3.0,
+    speed_max_xy_mps=2.5, speed_max_z_mps=2.0,
+)
+ROBOT_LIMITS = VehicleLimits(speed_max_xy_mps=2.0, speed_max_z_mps=1.5)
+TUBE_DEFAULTS = TubeParams(
+    rho_max_m=0.9, rho_min_m=0.1, nu_per_m=8.0, k1=0.2, k2=1.0, k3=1.0, mode="vehicle",
+    centre_speed_max_mps=1.2, activation_distance_m=1.5,
+)
+FUNNEL_ORDER2 = FunnelParams(order=2, kappa1=1.0, kappa2=1.5, gamma_p_mps=4.0,
+                             gamma_q_mps=1.5, gamma_mu_per_s=0.5, feedforward=True)
+FUNNEL_ORDER1 = FunnelParams(order=1, kappa1=1.0, feedforward=True)
+# The case-study conditions: 50 ms lag, z bias, bounded disturbance and sensor noise.
+QUAD_CONDITIONS = SimConfig(
+    vehicle="second_order", disturbed=True, disturbance_max_mps2=0.5,
+    accel_bias_mps2=(0.0, 0.0, 0.3), position_noise_std_m=0.015, velocity_noise_std_mps=0.03,
+    actuator_lag_s=0.05,
+)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A task, its obstacles, the tuned parameters and the default simulation conditions."""
+
+    name: str
+    task: ReachAvoidTask
+    obstacles: ObstacleField
+    tube_params: TubeParams
+    funnel_params: FunnelParams
+    limits: VehicleLimits
+    sim_config: SimConfig
+    arena_lo_m: float = ARENA_LO_M
+    arena_hi_m: float = ARENA_HI_M
+
+    def with_vehicle(self, vehicle: VehicleKind) -> Scenario:
+        """The same scene for the other vehicle kind (funnel order, limits, conditions)."""
+        dim = self.task.dim
+        if vehicle == "second_order":
+            bias = (0.0,) * (dim - 1) + (0.3,) if dim == 3 else None
+            cfg = replace(QUAD_CONDITIONS, accel_bias_mps2=bias, seed=self.sim_config.seed)
+            return replace(self, funnel_params=FUNNEL_ORDER2, limits=QUAD_LIMITS, sim_config=cfg)
+        cfg = replace(QUAD_CONDITIONS, vehicle="first_order", accel_bias_mps2=None,
+                      disturbance_max_mps2=0.2, seed=self.sim_config.seed)
+        return replace(self, funnel_params=FUNNEL_ORDER1, limits=ROBOT_LIMITS, sim_config=cfg)
+
+    def with_tube(self, **changes: object) -> Scenario:
+        return replace(self, tube_params=replace(self.tube_params, **changes))  # type: ignore[arg-type]
+
+
+def _base(name: str, task: ReachAvoidTask, specs: list[ObstacleSpec], vehicle: VehicleKind,
+          seed: int = 0) -> Scenario:
+    sc = Scenario(
+        name=name, task=task, obstacles=ObstacleField(specs, task.dim),
+        tube_params=TUBE_DEFAULTS, funnel_params=FUNNEL_ORDER2, limits=QUAD_LIMITS,
+        sim_config=replace(QUAD_CONDITIONS, seed=seed),
+    )
+    return sc.with_vehicle(vehicle)
+
+
+def paper_case_2d(vehicle: VehicleKind = "first_order") -> Scenario:
+    """§5.1: S = B([1,1],1), T = B([8,8],1), t_c = 18 s, obstacles crossing the diagonal.
+
+    Five obstacles, each of a different law, timed so that they cross the straight start→target
+    line while the tube is there: one comes head-on along the diagonal, one crosses it at right
+    angles, one orbits a point on it, one pulsates next to it, one random-walks across it.
+    """
+    task = ReachAvoidTask(start_m=(1.0, 1.0), start_radius_m=1.0, target_m=(8.0, 8.0),
+                          target_radius_m=1.0, t_c_s=18.0)
+    box_lo, box_hi = (ARENA_LO_M,) * 2, (ARENA_HI_M,) * 2
+    specs = [
+        ObstacleSpec(ConstantVelocity((6.8, 6.4), (-0.35, -0.33)), radius_m=0.5),
+        ObstacleSpec(Bouncing((1.5, 6.5), (0.3, -0.3), box_lo, box_hi), radius_m=0.5),
+        ObstacleSpec(Circular((5.6, 5.4), 1.1, 0.35, phase_rad=math.pi), radius_m=0.4),
+        ObstacleSpec(ConstantVelocity((3.0, 2.4), (0.0, 0.08)), radius_m=0.35,
+                     radius_amplitude_m=0.15, radius_rate_rad_s=0.6),
+        ObstacleSpec(RandomWalk((6.5, 2.5), 0.45, box_lo, box_hi, accel_std_mps2=0.3, seed=7,
+                                horizon_s=40.0), radius_m=0.45),
+    ]
+    return _base("paper_2d", task, specs, vehicle)
+
+
+def paper_case_3d(vehicle: VehicleKind = "second_order") -> Scenario:
+    """§5.2: S = B([1,1,1],1), T = B([8,8,8],1), t_c = 16 s, four to five 3D movers.
+
+    Radii 0.5-1.2 m and speeds up to ~1 m/s as in the authors' scene; each obstacle's path
+    crosses the start→target diagonal. The frame is the task frame (NED when flown on PX4:
+    z grows downward, so this mission descends; the simulator has no ground).
+    """
+    task = ReachAvoidTask(start_m=(1.0, 1.0, 1.0), start_radius_m=1.0,
+                          target_m=(8.0, 8.0, 8.0), target_radius_m=1.0, t_c_s=16.0)
+    box_lo, box_hi = (ARENA_LO_M,) * 3, (ARENA_HI_M,) * 3
+    s3 = 1.0 / math.sqrt(3.0)
+    s2 = 1.0 / math.sqrt(2.0)
+    s6 = 1.0 / math.sqrt(6.0)
+    specs = [
+        # Head-on along the diagonal, slightly off it so the tube must choose a side.
+        ObstacleSpec(ConstantVelocity((7.0, 6.6, 6.8), (-0.85 * s3,) * 3), radius_m=0.6),
+        # Crosses the diagonal near (3.5, 3.5, 3.5) at right angles.
+        ObstacleSpec(Bouncing((1.5, 5.5, 3.5), (0.5, -0.5, 0.0), box_lo, box_hi), radius_m=0.8),
+        # Orbits a point of the diagonal in a plane normal to it.
+        ObstacleSpec(Circular((5.5, 5.5, 5.5), 1.2, 0.6, phase_rad=0.5,
+                              axis1=(s2, -s2, 0.0), axis2=(s6, s6, -2.0 * s6)), radius_m=0.6),
+        # A pulsating (breathing) obstacle just beside the diagonal.
+        ObstacleSpec(ConstantVelocity((4.6, 3.6, 4.8), (0.0, 0.1, 0.0)), radius_m=0.7,
+                     radius_amplitude_m=0.3, radius_rate_rad_s=0.5),
+        ObstacleSpec(RandomWalk((6.8, 4.8, 6.0), 1.0, box_lo, box_hi, accel_std_mps2=0.6,
+                                seed=11, horizon_s=40.0), radius_m=0.5),
+    ]
+    return _base("paper_3d", task, specs, vehicle)
+
+
+def random_scenario(
+    seed: int,
+    dim: int,
+    n_obstacles: int,
+    max_speed_mps: float = 1.0,
+    radius_range_m: tuple[float, float] = (0.1, 0.4),
+    t_c_s: float | None = None,
+    vehicle: VehicleKind = "second_order",
+    clear_margin_m: float = 0.1,
+    max_tries: int = 10_000,
+) -> Scenario:
+    """A seeded random scene (the one generator shared with the baselines).
+
+    Arena [0, 9]^n; start s = (1, …, 1), target η = (8, …, 8), d_S = d_T = 1 (as the case
+    studies), t_c 18 s (2D) / 16 s (3D) by default. Each obstacle: centre ~ U(arena), radius ~
+    U(radius_range), velocity = speed · direction with direction uniform on the sphere and speed
+    ~ U[0, max_speed]; it bounces in the arena. Rejection sampling (per obstacle) keeps B(s, ρ_max)
+    clear at t = 0 and B(η, ρ_max) clear at t_c (Assumption 3.1), each with ``clear_margin_m``.
+    """
+    if dim not in (2, 3):
+        raise ValueError(f"random_scenario dim must be 2 or 3, got {dim}")
+    if n_obstacles < 0:
+        raise ValueError(f"n_obstacles must be ≥ 0, got {n_obstacles}")
+    if not (max_speed_mps >= 0.0 and math.isfinite(max_speed_mps)):
+        raise ValueError(f"max_speed_mps must be finite and ≥ 0, got {max_speed_mps}")
+    lo_r, hi_r = radius_range_m
+    if not (0.0 < lo_r <= hi_r):
+        raise ValueError(f"radius_range_m must satisfy 0 < lo ≤ hi, got {radius_range_m}")
+    tc = (18.0 if dim == 2 else 16.0) if t_c_s is None else t_c_s
+    task = ReachAvoidTask(start_m=(1.0,) * dim, start_radius_m=1.0, target_m=(8.0,) * dim,
+                          target_radius_m=1.0, t_c_s=tc)
+    rho_max = TUBE_DEFAULTS.rho_max_m
+    rng = np.random.default_rng(seed)
+    s = np.asarray(task.start_m)
+    eta = np.asarray(task.target_m)
+    lo = np.full(dim, ARENA_LO_M)
+    hi = np.full(dim, ARENA_HI_M)
+    specs: list[ObstacleSpec] = []
+    tries = 0
+    while len(specs) < n_obstacles:
+        tries += 1
+        if tries > max_tries:
+            raise RuntimeError(f"random_scenario(seed={seed}): could not place "
+                               f"{n_obstacles} obstacles in {max_tries} tries")
+        p0 = rng.uniform(ARENA_LO_M, ARENA_HI_M, dim)
+        r = float(rng.uniform(lo_r, hi_r))
+        direction = rng.normal(size=dim)
+        direction /= max(float(np.linalg.norm(direction)), 1e-12)
+        v = direction * rng.uniform(0.0, max_speed_mps)
+        spec = ObstacleSpec(Bouncing(tuple(p0), tuple(v), tuple(lo), tuple(hi)), radius_m=r)
+        probe = ObstacleField([spec], dim)
+        o0 = probe.at(0.0).centres_m[0]
+        oc = probe.at(tc).centres_m[0]
+        if np.linalg.norm(o0 - s) - r <= rho_max + clear_margin_m:
+            continue
+        if np.linalg.norm(oc - eta) - r <= rho_max + clear_margin_m:
+            continue
+        specs.append(spec)
+    return _base(f"random_{dim}d_seed{seed}_n{n_obstacles}", task, specs, vehicle, seed=seed)
