@@ -1,0 +1,143 @@
+"""Artificial potential field baseline (Khatib 1986), vectorised over obstacles.
+
+Attractive potential: quadratic within ``conic_radius_m`` of the goal η, conic beyond it, so
+the pull is k_att (η − x) near the goal and has constant magnitude k_att · d* far from it.
+Repulsive potential (Khatib): U_rep,j = ½ k_rep (1/g_j − 1/g_0)² for gaps g_j < g_0, whose
+negative gradient is k_rep (1/g_j − 1/g_0) / g_j² · n_j (n_j the unit normal away from
+obstacle j). Obstacles are used at their current positions only (no prediction), as the
+classic method does.
+
+First-order vehicle: the force is the velocity command. Second-order vehicle: the force is a
+desired velocity and the acceleration is k_v (F − v), i.e. the force plus velocity damping
+k_v v; the terminal speed along a constant force is therefore |F|, capped at the cruise speed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from stt_offboard.core.types import FloatArray, ObstacleSet, ReachAvoidTask, VehicleLimits
+from tools.baselines.common import (
+    MethodStats,
+    as_vector,
+    check_kind,
+    clip_norm,
+    cruise_speed_mps,
+    finite_command,
+)
+
+
+@dataclass(frozen=True, slots=True)
+class ApfParams:
+    """APF tuning (fixed before the final benchmark run; see docs/benchmark.md)."""
+
+    k_att_per_s: float = 1.0  # attractive gain: desired speed per metre near the goal
+    conic_radius_m: float = 1.0  # quadratic inside, conic outside; far pull = cruise speed
+    k_rep: float = 0.6  # repulsive gain (m³/s)
+    influence_m: float = 1.2  # g_0: gap beyond which an obstacle exerts no force
+    gap_floor_m: float = 0.02  # the 1/g² singularity is evaluated no closer than this
+    k_v_per_s: float = 3.0  # velocity damping / tracking gain (second order)
+    inflation_m: float = 0.1  # obstacles are inflated by this safety margin
+
+
+def apf_force(
+    position_m: FloatArray,
+    target_m: FloatArray,
+    centres_m: FloatArray,
+    radii_m: FloatArray,
+    params: ApfParams,
+    speed_cap_mps: float,
+) -> FloatArray:
+    """Negative gradient of the total potential at ``position_m`` (a desired velocity, m/s).
+
+    Pure and vectorised: ``centres_m`` (m, n), ``radii_m`` (m,). The attractive part is scaled
+    so that its conic (far-field) magnitude is ``speed_cap_mps``; the sum is capped at it.
+    """
+    to_goal = target_m - position_m
+    dist_goal = float(np.linalg.norm(to_goal))
+    # k_att d* equals the cruise speed, so far from the goal the pull asks for cruise speed.
+    k_att = min(params.k_att_per_s, speed_cap_mps / params.conic_radius_m)
+    if dist_goal <= params.conic_radius_m:
+        force = k_att * to_goal
+    else:
+        force = (k_att * params.conic_radius_m / dist_goal) * to_goal
+    if centres_m.shape[0]:
+        rel = position_m[None, :] - centres_m
+        dist = np.linalg.norm(rel, axis=1)
+        gap = dist - radii_m - params.inflation_m
+        near = gap < params.influence_m
+        if np.any(near):
+            g = np.maximum(gap[near], params.gap_floor_m)
+            mag = params.k_rep * (1.0 / g - 1.0 / params.influence_m) / (g * g)
+            normals = rel[near] / np.maximum(dist[near], 1e-9)[:, None]
+            force = force + mag @ normals
+    return clip_norm(force, speed_cap_mps)
+
+
+def apf_step(
+    position_m: FloatArray,
+    velocity_mps: FloatArray,
+    target_m: FloatArray,
+    centres_m: FloatArray,
+    radii_m: FloatArray,
+    params: ApfParams,
+    speed_cap_mps: float,
+    second_order: bool = True,
+) -> FloatArray:
+    """One unsaturated APF command: velocity (first order) or acceleration (second order).
+
+    This is the function ``tools/bench_tick.py`` times against the STT tick.
+    """
+    force = apf_force(position_m, target_m, centres_m, radii_m, params, speed_cap_mps)
+    if second_order:
+        return params.k_v_per_s * (force - velocity_mps)
+    return force
+
+
+class ApfMethod:
+    """The APF as a ``Method`` for the shared runner."""
+
+    def __init__(
+        self,
+        kind: str = "second_order",
+        limits: VehicleLimits | None = None,
+        params: ApfParams | None = None,
+        vehicle_radius_m: float = 0.0,
+    ) -> None:
+        self.name = "apf"
+        self.kind = check_kind(kind)
+        self.limits = limits or VehicleLimits()
+        self.params = params or ApfParams()
+        self.vehicle_radius_m = vehicle_radius_m
+        self.stats = MethodStats()
+        self._target = np.zeros(3)
+        self._speed_cap = 1.0
+
+    def reset(self, task: ReachAvoidTask, position_m: FloatArray, velocity_mps: FloatArray) -> None:
+        self._target = as_vector("target_m", task.target_m, task.dim)
+        self._speed_cap = cruise_speed_mps(task, self.limits)
+        self.stats = MethodStats()
+
+    def step(
+        self,
+        t_s: float,
+        position_m: FloatArray,
+        velocity_mps: FloatArray,
+        obstacles: ObstacleSet,
+    ) -> FloatArray:
+        self.stats.ticks += 1
+        cmd = apf_step(
+            position_m,
+            velocity_mps,
+            self._target,
+            obstacles.centres_m,
+            obstacles.radii_m + self.vehicle_radius_m,
+            self.params,
+            self._speed_cap,
+            second_order=self.kind == "second_order",
+        )
+        out, fell_back = finite_command(cmd, velocity_mps, self.kind, self.limits)
+        self.stats.fallback_ticks += int(fell_back)
+        return out

@@ -1,0 +1,155 @@
+"""Pieces every baseline shares: the goal, the cruise speed, saturation and the braking fallback.
+
+Every baseline sees exactly what the STT sees (the task, the measured state and the current
+``ObstacleSet``: positions, velocities and radii now, nothing about the future) and must
+produce a finite command inside the same vehicle limits. Keeping these helpers in one place is
+what makes the comparison fair: the same cruise speed, the same saturation, the same fallback.
+
+Frames: whatever the task uses (PX4 local NED in flight: index 2 is "down", so "up" is
+negative z and the asymmetric vertical limits of ``VehicleLimits`` apply to it).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from stt_offboard.core.types import FloatArray, ObstacleSet, ReachAvoidTask, VehicleLimits
+from stt_offboard.sim.types import VehicleKind
+
+CONTROL_DT_S = 0.02  # the 50 Hz tick every method is stepped at
+# Below this speed a heading or a braking direction is not defined.
+SPEED_EPS_MPS = 1e-6
+# Nobody is asked to fly faster than this share of the straight-line average speed needed
+# to arrive on time; with 1.5 the baselines can lose a third of the time to detours.
+CRUISE_FACTOR = 1.5
+CRUISE_MIN_MPS = 0.5
+
+
+def as_vector(name: str, value: object, dim: int) -> FloatArray:
+    """``value`` as a finite float64 vector of length ``dim``, or a ValueError naming it."""
+    arr = np.asarray(value, dtype=np.float64).reshape(-1)
+    if arr.shape != (dim,):
+        raise ValueError(f"{name} must have {dim} components, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {arr.tolist()}")
+    return arr
+
+
+def check_kind(kind: str) -> VehicleKind:
+    if kind not in ("first_order", "second_order"):
+        raise ValueError(f"vehicle kind must be 'first_order' or 'second_order', got {kind!r}")
+    return kind  # type: ignore[return-value]
+
+
+def cruise_speed_mps(task: ReachAvoidTask, limits: VehicleLimits) -> float:
+    """The speed a baseline aims for: CRUISE_FACTOR x the straight-line speed to arrive at t_c.
+
+    The baselines have no notion of prescribed time; giving them the task's average speed
+    (with margin) is the fairest way to let them arrive on time without racing at the limit.
+    """
+    dist_m = float(np.linalg.norm(np.subtract(task.target_m, task.start_m)))
+    nominal = CRUISE_FACTOR * dist_m / max(task.t_c_s, 1e-3)
+    return float(np.clip(nominal, CRUISE_MIN_MPS, limits.speed_max_xy_mps))
+
+
+def clip_norm(v: FloatArray, max_norm: float) -> FloatArray:
+    n = float(np.linalg.norm(v))
+    if n > max_norm and n > 0.0:
+        return v * (max_norm / n)
+    return v
+
+
+def saturate_accel(accel_mps2: FloatArray, limits: VehicleLimits) -> FloatArray:
+    """Clip an acceleration to the vehicle: horizontal norm, then asymmetric vertical (NED)."""
+    out = np.array(accel_mps2, dtype=np.float64)
+    out[:2] = clip_norm(out[:2], limits.accel_max_xy_mps2)
+    if out.shape[0] == 3:
+        out[2] = np.clip(out[2], -limits.accel_max_up_mps2, limits.accel_max_down_mps2)
+    return out
+
+
+def saturate_velocity(velocity_mps: FloatArray, limits: VehicleLimits) -> FloatArray:
+    out = np.array(velocity_mps, dtype=np.float64)
+    out[:2] = clip_norm(out[:2], limits.speed_max_xy_mps)
+    if out.shape[0] == 3:
+        out[2] = np.clip(out[2], -limits.speed_max_z_mps, limits.speed_max_z_mps)
+    return out
+
+
+def saturate(command: FloatArray, kind: VehicleKind, limits: VehicleLimits) -> FloatArray:
+    if kind == "second_order":
+        return saturate_accel(command, limits)
+    return saturate_velocity(command, limits)
+
+
+def brake_command(velocity_mps: FloatArray, kind: VehicleKind, limits: VehicleLimits) -> FloatArray:
+    """Maximum braking: the fallback of every method that has no valid command.
+
+    Second order: decelerate along -v at the limit, but not past zero within one tick
+    (no sign chatter). First order: command zero velocity.
+    """
+    if kind == "first_order":
+        return np.zeros_like(velocity_mps)
+    stop = -np.asarray(velocity_mps, dtype=np.float64) / CONTROL_DT_S
+    return saturate_accel(stop, limits)
+
+
+def finite_command(
+    command: FloatArray, velocity_mps: FloatArray, kind: VehicleKind, limits: VehicleLimits
+) -> tuple[FloatArray, bool]:
+    """Saturated command, or the braking fallback if it is not finite. Returns (cmd, fell_back)."""
+    if np.all(np.isfinite(command)):
+        return saturate(command, kind, limits), False
+    return brake_command(velocity_mps, kind, limits), True
+
+
+@dataclass(slots=True)
+class MethodStats:
+    """Counters a baseline keeps over one run, read by the benchmark after ``simulate``.
+
+    ``infeasible_ticks``: the optimisation had no solution and the fallback was used;
+    ``first_infeasible_t_s`` lets the benchmark blame a later collision on it.
+    """
+
+    ticks: int = 0
+    infeasible_ticks: int = 0
+    fallback_ticks: int = 0
+    first_infeasible_t_s: float = float("nan")
+    last_infeasible_t_s: float = float("nan")
+
+    def mark_infeasible(self, t_s: float) -> None:
+        self.infeasible_ticks += 1
+        if self.infeasible_ticks == 1:
+            self.first_infeasible_t_s = t_s
+        self.last_infeasible_t_s = t_s
+
+
+def obstacle_geometry(
+    position_m: FloatArray, obstacles: ObstacleSet, inflation_m: float
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Gaps ‖x − o_j‖ − ρ_o,j − inflation, unit normals (x − o_j)/‖·‖ and distances ‖x − o_j‖.
+
+    Vectorised over obstacles; a vehicle exactly at an obstacle centre gets an arbitrary
+    (first-axis) normal rather than a NaN.
+    """
+    rel = position_m[None, :] - obstacles.centres_m
+    dist = np.linalg.norm(rel, axis=1)
+    safe = np.maximum(dist, 1e-9)
+    normals = rel / safe[:, None]
+    degenerate = dist < 1e-9
+    if np.any(degenerate):
+        normals[degenerate] = 0.0
+        normals[degenerate, 0] = 1.0
+    gaps = dist - obstacles.radii_m - inflation_m
+    return gaps, normals, dist
+
+
+def nearest_indices(gaps_m: FloatArray, k: int, range_m: float) -> np.ndarray:
+    """Indices of at most ``k`` obstacles with gap ≤ ``range_m``, nearest first."""
+    idx = np.flatnonzero(gaps_m <= range_m)
+    if idx.shape[0] > k:
+        part = np.argpartition(gaps_m[idx], k - 1)[:k]
+        idx = idx[part]
+    return idx[np.argsort(gaps_m[idx], kind="stable")]
