@@ -1,0 +1,282 @@
+"""Sans-IO MAVLink 2 codec: bytes in → messages out; message in → bytes out.
+
+A thin owner of one pymavlink ``MAVLink`` object (our generated dialect) used without its
+``file``: we never call ``send`` or ``recv``. One codec per link, because it owns the outgoing
+sequence number, the parser's buffer and the signing streams.
+
+Parsing is pymavlink's with ``robust_parsing`` on, plus three things pymavlink lacks:
+
+* **Never raises.** Anything pymavlink throws becomes ``BadData(INTERNAL)`` and resets the
+  buffer.
+* **Resynchronisation.** pymavlink drops a whole frame's worth of bytes when a frame fails its
+  CRC, so a false start-of-frame byte in noise swallows the good frames behind it. We consume
+  only the marker byte and rescan the rest, as a byte-wise parser must on a serial line.
+* **Datagram boundaries.** ``receive_datagram`` knows no more bytes of this datagram will come,
+  so a frame cut short is reported as ``BadData(TRUNCATED)`` (byte by byte until a good frame
+  is found) instead of waiting to be glued to the next datagram.
+
+Accounting invariant (tested by the fuzz test): for datagrams, every input byte ends up in
+exactly one of ``rx_message_bytes`` or ``rx_bad_bytes``.
+"""
+
+from __future__ import annotations
+
+import types
+from dataclasses import dataclass, field
+from typing import Any
+
+from stt_offboard.link.dialect import load_dialect
+from stt_offboard.link.events import BadData, BadDataKind
+from stt_offboard.link.signing import SigningConfig, signing_timestamp
+
+__all__ = ["CodecCounters", "MavlinkCodec", "Message"]
+
+# A decoded pymavlink message (``MAVLink_message`` subclass of the generated dialect, or
+# ``MAVLink_unknown`` for ids outside it). pymavlink is untyped, hence Any.
+Message = Any
+
+_MARKER_V1 = 0xFE
+_MARKER_V2 = 0xFD
+_IFLAG_SIGNED = 0x01
+
+
+@dataclass(slots=True)
+class CodecCounters:
+    """Running totals for link-quality monitoring and tests."""
+
+    rx_bytes: int = 0
+    rx_messages: int = 0  # every decoded frame, including unknown ids
+    rx_message_bytes: int = 0
+    rx_unknown: int = 0  # valid frames with an id our dialect does not know
+    rx_bad: int = 0  # BadData events of every kind
+    rx_bad_bytes: int = 0
+    rx_rejected_signature: int = 0  # BAD signature or replayed timestamp
+    rx_rejected_unsigned: int = 0  # unsigned while signing is required
+    rx_seq_lost: int = 0  # frames missing per the per-source sequence numbers
+    tx_messages: int = 0
+    tx_bytes: int = 0
+    bad_by_kind: dict[BadDataKind, int] = field(default_factory=dict)
+
+
+def _classify(reason: str) -> BadDataKind:
+    if reason == "Bad prefix":
+        return BadDataKind.BAD_PREFIX
+    if "CRC" in reason:
+        return BadDataKind.CRC
+    if "length" in reason or "unpack MAVLink header" in reason:
+        return BadDataKind.LENGTH
+    if "incompat_flags" in reason:
+        return BadDataKind.INCOMPAT_FLAGS
+    if "signature" in reason:
+        return BadDataKind.SIGNATURE
+    return BadDataKind.PAYLOAD
+
+
+# Kinds where the frame boundary itself is suspect: rescan from the byte after the marker.
+_RESYNC_KINDS = frozenset({BadDataKind.CRC, BadDataKind.LENGTH, BadDataKind.INCOMPAT_FLAGS})
+
+
+class MavlinkCodec:
+    """Parse and build MAVLink 2 frames for one link (sans-IO).
+
+    Args:
+        src_system: our MAVLink system id (1..255) stamped on every frame we encode.
+        src_component: our component id (0..255), e.g. 191 MAV_COMP_ID_ONBOARD_COMPUTER.
+        signing: sign outgoing frames / check incoming ones; ``None`` disables signing.
+
+    Attributes:
+        mav: the dialect's pymavlink ``MAVLink`` object, for building messages
+            (``codec.mav.heartbeat_encode(...)``); do not call its ``send``.
+        dialect: the generated dialect module (constants such as ``MAV_CMD_NAV_LAND``).
+        counters: ``CodecCounters``.
+    """
+
+    def __init__(
+        self, src_system: int, src_component: int, *, signing: SigningConfig | None = None
+    ) -> None:
+        if not 1 <= src_system <= 255:
+            raise ValueError(f"src_system must be 1..255, got {src_system}")
+        if not 0 <= src_component <= 255:
+            raise ValueError(f"src_component must be 0..255, got {src_component}")
+        self.dialect: types.ModuleType = load_dialect()
+        self.mav = self.dialect.MAVLink(None, src_system, src_component)
+        self.mav.robust_parsing = True
+        self.counters = CodecCounters()
+        self.signing = signing
+        self._last_seq: dict[tuple[int, int], int] = {}
+        if signing is not None:
+            s = self.mav.signing
+            s.secret_key = bytes(signing.key)
+            s.link_id = signing.link_id
+            s.sign_outgoing = signing.sign_outgoing
+            s.timestamp = signing_timestamp(signing.initial_unix_time_s)
+            # pymavlink asks this for every frame that failed or lacked a signature. We accept
+            # here and re-check in _accept: pymavlink cannot tell the callback whether the
+            # frame was unsigned (acceptable) or badly signed (never acceptable).
+            s.allow_unsigned_callback = lambda _mav, _msg_id: True
+
+    # ------------------------------------------------------------------ receive
+    def receive(self, data: bytes) -> list[Message | BadData]:
+        """Feed stream bytes (serial, TCP); returns complete messages and bad data, in order.
+
+        A partial frame at the end stays buffered for the next call. Never raises.
+        """
+        out: list[Message | BadData] = []
+        self.counters.rx_bytes += len(data)
+        self._parse(bytes(data), out)
+        return out
+
+    def receive_datagram(self, data: bytes) -> list[Message | BadData]:
+        """Feed one whole datagram (UDP): like ``receive`` but nothing is carried over.
+
+        Bytes left in an incomplete frame are rescanned one at a time (a good frame may hide
+        behind a false marker) and what remains is reported as ``BadData(TRUNCATED)``.
+        """
+        out = self.receive(data)
+        self._flush(out)
+        return out
+
+    def reset_parser(self) -> list[BadData]:
+        """Drop buffered bytes (e.g. after a serial reconnect), reporting them as truncated."""
+        out: list[Message | BadData] = []
+        self._flush(out)
+        return [e for e in out if isinstance(e, BadData)]
+
+    @property
+    def buffered_bytes(self) -> int:
+        return int(self.mav.buf_len())
+
+    def _parse(self, data: bytes, out: list[Message | BadData]) -> None:
+        mav = self.mav
+        try:
+            m = mav.parse_char(data)
+            while m is not None:
+                self._handle(m, out)
+                m = mav.parse_char(b"")
+        except Exception as exc:  # pymavlink is not robust against everything; we must be
+            rest = bytes(mav.buf[mav.buf_index :])
+            mav.buf = bytearray()
+            mav.buf_index = 0
+            mav.expected_length = self.dialect.HEADER_LEN_V1 + 2
+            self._bad(out, BadDataKind.INTERNAL, f"{type(exc).__name__}: {exc}", rest)
+
+    def _flush(self, out: list[Message | BadData]) -> None:
+        mav = self.mav
+        while mav.buf_len() > 0:
+            # The frame at buf_index cannot complete: its first byte is junk. Drop it, rescan.
+            start = mav.buf_index
+            junk = bytes(mav.buf[start : start + 1])
+            mav.buf_index += 1
+            mav.expected_length = self.dialect.HEADER_LEN_V1 + 2
+            if mav.buf_len() == 0:
+                mav.buf = bytearray()
+                mav.buf_index = 0
+            if out and isinstance(out[-1], BadData) and out[-1].kind is BadDataKind.TRUNCATED:
+                prev = out.pop()
+                self.counters.rx_bad -= 1  # merged into one event below
+                self.counters.bad_by_kind[BadDataKind.TRUNCATED] -= 1
+                self.counters.rx_bad_bytes -= len(prev.data)
+                junk = prev.data + junk
+            self._bad(out, BadDataKind.TRUNCATED, "datagram ended inside a frame", junk)
+            self._parse(b"", out)
+
+    def _handle(self, m: Message, out: list[Message | BadData]) -> None:
+        if m.get_type() == "BAD_DATA":
+            data = bytes(m.data)
+            kind = _classify(str(m.reason))
+            if kind is BadDataKind.SIGNATURE and data and not self._frame_signed(data):
+                kind = BadDataKind.UNSIGNED
+            if kind in _RESYNC_KINDS and len(data) > 1:
+                self._rewind(data)
+                data = data[:1]
+            self._bad(out, kind, str(m.reason), data)
+            return
+        frame = bytes(m.get_msgbuf())
+        if self.signing is not None and not self._accept(m, frame):
+            return self._handle_rejected(m, frame, out)
+        c = self.counters
+        c.rx_messages += 1
+        c.rx_message_bytes += len(frame)
+        if m.get_type().startswith("UNKNOWN_"):
+            c.rx_unknown += 1
+        self._track_seq(m)
+        out.append(m)
+
+    def _handle_rejected(self, m: Message, frame: bytes, out: list[Message | BadData]) -> None:
+        if self._frame_signed(frame):
+            self._bad(out, BadDataKind.SIGNATURE, "signature did not verify", frame)
+        else:
+            self._bad(out, BadDataKind.UNSIGNED, f"unsigned {m.get_type()} rejected", frame)
+
+    def _accept(self, m: Message, frame: bytes) -> bool:
+        """Signing policy on a frame pymavlink decoded (the callback let everything through)."""
+        assert self.signing is not None
+        if self._frame_signed(frame):
+            return bool(getattr(m, "_signed", False))  # carried a signature: it must verify
+        if not self.signing.require_signed:
+            return True
+        return int(m.get_msgId()) in self.signing.unsigned_allowed_msg_ids
+
+    @staticmethod
+    def _frame_signed(frame: bytes) -> bool:
+        return len(frame) > 2 and frame[0] == _MARKER_V2 and bool(frame[2] & _IFLAG_SIGNED)
+
+    def _rewind(self, frame: bytes) -> None:
+        """Put ``frame[1:]`` back in front of the parser's unread bytes."""
+        mav = self.mav
+        n = len(frame) - 1
+        if mav.buf_index >= n and bytes(mav.buf[mav.buf_index - n : mav.buf_index]) == frame[1:]:
+            mav.buf_index -= n
+        else:  # pymavlink already emptied its buffer
+            mav.buf = bytearray(frame[1:]) + mav.buf[mav.buf_index :]
+            mav.buf_index = 0
+        mav.expected_length = self.dialect.HEADER_LEN_V1 + 2
+
+    def _bad(
+        self, out: list[Message | BadData], kind: BadDataKind, reason: str, data: bytes
+    ) -> None:
+        c = self.counters
+        c.rx_bad += 1
+        c.rx_bad_bytes += len(data)
+        c.bad_by_kind[kind] = c.bad_by_kind.get(kind, 0) + 1
+        if kind is BadDataKind.SIGNATURE:
+            c.rx_rejected_signature += 1
+        elif kind is BadDataKind.UNSIGNED:
+            c.rx_rejected_unsigned += 1
+        out.append(BadData(kind, reason, data))
+
+    def _track_seq(self, m: Message) -> None:
+        key = (int(m.get_srcSystem()), int(m.get_srcComponent()))
+        seq = int(m.get_seq())
+        last = self._last_seq.get(key)
+        if last is not None:
+            self.counters.rx_seq_lost += (seq - last - 1) % 256
+        self._last_seq[key] = seq
+
+    # ------------------------------------------------------------------ send
+    def encode(self, msg: Message) -> bytes:
+        """Frame ``msg`` (from ``codec.mav.*_encode``) with our ids and the next sequence number.
+
+        Signs the frame when signing is configured with ``sign_outgoing``.
+        """
+        buf: bytes = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        self.counters.tx_messages += 1
+        self.counters.tx_bytes += len(buf)
+        return buf
+
+    def advance_signing_clock(self, unix_time_s: float) -> None:
+        """Raise the signing timestamp to ``unix_time_s`` (never lowers it: replay protection)."""
+        if self.signing is None:
+            return
+        ts = signing_timestamp(unix_time_s)
+        if ts > self.mav.signing.timestamp:
+            self.mav.signing.timestamp = ts
+
+    @property
+    def src_system(self) -> int:
+        return int(self.mav.srcSystem)
+
+    @property
+    def src_component(self) -> int:
+        return int(self.mav.srcComponent)

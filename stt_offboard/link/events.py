@@ -1,0 +1,364 @@
+"""Typed events the MAVLink session emits (frozen dataclasses, like h11's events).
+
+Every event carries ``t_s``: the caller's monotonic time (seconds) at which the bytes that
+caused it were handed to ``MavlinkSession.receive_data`` (or the ``tick`` that produced it).
+Vectors are plain tuples of floats in the frame their name says (PX4 local NED: x north,
+y east, z down; metres, m/s, radians).
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+from stt_offboard.link.px4_modes import Px4Mode
+
+__all__ = [
+    "Attitude",
+    "BadData",
+    "BadDataKind",
+    "CommandAckEvent",
+    "CommandOutcome",
+    "CommandResult",
+    "EkfReset",
+    "EstimatorFlags",
+    "EstimatorStatus",
+    "Event",
+    "ExtendedSysState",
+    "Heartbeat",
+    "LandedState",
+    "LinkLost",
+    "LinkRegained",
+    "LocalPosition",
+    "MavResult",
+    "ObstacleBall",
+    "ObstacleReport",
+    "Odometry",
+    "ParamResult",
+    "ParamValue",
+    "StatusText",
+    "SysStatus",
+    "Timesync",
+    "VehicleDiscovered",
+]
+
+Vec3 = tuple[float, float, float]
+
+
+class BadDataKind(enum.Enum):
+    """Why bytes were not a message. ``SIGNATURE``/``UNSIGNED`` are rejections, not noise."""
+
+    BAD_PREFIX = "bad_prefix"  # bytes before a start-of-frame marker
+    CRC = "crc"  # framing found, checksum wrong (or unknown CRC_EXTRA)
+    LENGTH = "length"  # frame length inconsistent
+    INCOMPAT_FLAGS = "incompat_flags"  # MAVLink 2 frame with incompat flags we cannot handle
+    TRUNCATED = "truncated"  # datagram ended inside a frame
+    SIGNATURE = "signature"  # signed frame whose signature or timestamp did not verify
+    UNSIGNED = "unsigned"  # unsigned frame while signing is required
+    PAYLOAD = "payload"  # frame checked out but its payload would not decode
+    INTERNAL = "internal"  # pymavlink raised something unexpected; the buffer was reset
+
+
+@dataclass(frozen=True, slots=True)
+class BadData:
+    """Bytes that were not accepted as a message; counted by the codec, never raised."""
+
+    kind: BadDataKind
+    reason: str
+    data: bytes
+    t_s: float = 0.0
+
+
+class MavResult(enum.IntEnum):
+    """MAV_RESULT (common.xml)."""
+
+    ACCEPTED = 0
+    TEMPORARILY_REJECTED = 1
+    DENIED = 2
+    UNSUPPORTED = 3
+    FAILED = 4
+    IN_PROGRESS = 5
+    CANCELLED = 6
+    COMMAND_LONG_ONLY = 7
+    COMMAND_INT_ONLY = 8
+    COMMAND_UNSUPPORTED_MAV_FRAME = 9
+
+
+class LandedState(enum.IntEnum):
+    """MAV_LANDED_STATE (EXTENDED_SYS_STATE.landed_state)."""
+
+    UNDEFINED = 0
+    ON_GROUND = 1
+    IN_AIR = 2
+    TAKEOFF = 3
+    LANDING = 4
+
+
+class EstimatorFlags(enum.IntFlag):
+    """ESTIMATOR_STATUS_FLAGS (ESTIMATOR_STATUS.flags)."""
+
+    ATTITUDE = 1
+    VELOCITY_HORIZ = 2
+    VELOCITY_VERT = 4
+    POS_HORIZ_REL = 8
+    POS_HORIZ_ABS = 16
+    POS_VERT_ABS = 32
+    POS_VERT_AGL = 64
+    CONST_POS_MODE = 128
+    PRED_POS_HORIZ_REL = 256
+    PRED_POS_HORIZ_ABS = 512
+    GPS_GLITCH = 1024
+    ACCEL_ERROR = 2048
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleDiscovered:
+    """First autopilot HEARTBEAT: the session now talks to (system_id, component_id)."""
+
+    t_s: float
+    system_id: int
+    component_id: int
+    autopilot: int  # MAV_AUTOPILOT (12 = PX4)
+    vehicle_type: int  # MAV_TYPE
+
+
+@dataclass(frozen=True, slots=True)
+class Heartbeat:
+    t_s: float
+    armed: bool
+    mode: Px4Mode  # decoded from custom_mode (meaningful when custom_mode_enabled)
+    custom_mode_enabled: bool
+    system_status: int  # MAV_STATE
+    base_mode: int
+    custom_mode: int
+    vehicle_type: int
+    autopilot: int
+
+
+@dataclass(frozen=True, slots=True)
+class LocalPosition:
+    """LOCAL_POSITION_NED. PX4 sends it only while xy position and velocity are valid."""
+
+    t_s: float
+    time_boot_ms: int
+    pos_ned_m: Vec3
+    vel_ned_mps: Vec3
+
+
+@dataclass(frozen=True, slots=True)
+class Odometry:
+    """ODOMETRY as PX4 sends it: pose in ``frame_id``, velocity in ``child_frame_id``."""
+
+    t_s: float
+    time_usec: int
+    frame_id: int  # MAV_FRAME of the pose (PX4: LOCAL_NED)
+    child_frame_id: int  # MAV_FRAME of the velocity (PX4: BODY_FRD or LOCAL_NED)
+    pos_m: Vec3
+    q_wxyz: tuple[float, float, float, float]
+    vel_mps: Vec3
+    rates_rps: Vec3
+    reset_counter: int
+    estimator_type: int
+    quality_pct: int
+
+
+@dataclass(frozen=True, slots=True)
+class EkfReset:
+    """ODOMETRY.reset_counter changed: the estimate jumped (uint8, so 255 → 0 is a reset too)."""
+
+    t_s: float
+    reset_counter: int
+    previous_counter: int
+    resets: int  # (new − old) mod 256: how many resets happened since the last ODOMETRY
+
+
+@dataclass(frozen=True, slots=True)
+class Attitude:
+    t_s: float
+    time_boot_ms: int
+    roll_rad: float
+    pitch_rad: float
+    yaw_rad: float
+    rates_rps: Vec3  # roll, pitch, yaw rate
+
+
+@dataclass(frozen=True, slots=True)
+class ExtendedSysState:
+    t_s: float
+    landed_state: LandedState | int  # int when the value is outside MAV_LANDED_STATE
+    vtol_state: int
+
+
+@dataclass(frozen=True, slots=True)
+class SysStatus:
+    """SYS_STATUS battery and sensor health; ``None`` where the autopilot reports 'unknown'."""
+
+    t_s: float
+    voltage_v: float | None
+    current_a: float | None
+    remaining_pct: int | None
+    sensors_present: int
+    sensors_enabled: int
+    sensors_health: int
+    load_pct: float
+
+
+@dataclass(frozen=True, slots=True)
+class EstimatorStatus:
+    t_s: float
+    flags: EstimatorFlags
+    vel_ratio: float
+    pos_horiz_ratio: float
+    pos_vert_ratio: float
+    pos_horiz_accuracy_m: float
+    pos_vert_accuracy_m: float
+
+
+@dataclass(frozen=True, slots=True)
+class StatusText:
+    """STATUSTEXT, one frame (long texts arrive as several chunks sharing ``text_id``)."""
+
+    t_s: float
+    severity: int  # MAV_SEVERITY: 0 emergency … 7 debug
+    text: str
+    text_id: int
+    chunk_seq: int
+
+
+@dataclass(frozen=True, slots=True)
+class Timesync:
+    """TIMESYNC. ``tc1 == 0`` is a request (the session answers it), else a reply."""
+
+    t_s: float
+    tc1_ns: int
+    ts1_ns: int
+
+
+@dataclass(frozen=True, slots=True)
+class CommandAckEvent:
+    """One COMMAND_ACK from the vehicle, as received (matching happens in ``commands``)."""
+
+    t_s: float
+    command: int
+    result: MavResult | int
+    progress: int
+    result_param2: int
+
+
+class CommandOutcome(enum.Enum):
+    ACCEPTED = "accepted"
+    REJECTED = "rejected"
+    TIMEOUT = "timeout"
+
+
+@dataclass(frozen=True, slots=True)
+class CommandResult:
+    """Final outcome of one command operation (after retries and confirmations).
+
+    ``result`` is the deciding MAV_RESULT (None on timeout, or when success was confirmed by
+    HEARTBEAT only); ``attempts`` counts COMMAND_LONG frames sent.
+    """
+
+    t_s: float
+    command: int
+    outcome: CommandOutcome
+    result: MavResult | int | None
+    attempts: int
+    detail: str = ""
+    op_id: int = 0
+
+    @property
+    def ok(self) -> bool:
+        return self.outcome is CommandOutcome.ACCEPTED
+
+
+@dataclass(frozen=True, slots=True)
+class ParamValue:
+    t_s: float
+    name: str
+    value: float
+    param_type: int  # MAV_PARAM_TYPE
+    index: int
+    count: int
+
+
+@dataclass(frozen=True, slots=True)
+class ParamResult:
+    """Final outcome of a parameter read or write (``value`` as echoed by the vehicle)."""
+
+    t_s: float
+    name: str
+    outcome: CommandOutcome
+    value: float | None
+    attempts: int
+    op_id: int = 0
+
+    @property
+    def ok(self) -> bool:
+        return self.outcome is CommandOutcome.ACCEPTED
+
+
+@dataclass(frozen=True, slots=True)
+class ObstacleBall:
+    """A ball obstacle in local NED, as the tube consumes it (``ObstacleSet``)."""
+
+    obstacle_id: int
+    centre_ned_m: Vec3
+    velocity_ned_mps: Vec3
+    radius_m: float
+    radius_rate_mps: float = 0.0
+    position_std_m: float = float("nan")
+
+
+@dataclass(frozen=True, slots=True)
+class ObstacleReport:
+    """Obstacles from one message, converted to balls in local NED.
+
+    ``source`` is the message name. ``removed_ids`` lists ids the sender retired
+    (STT_OBSTACLE with action REMOVE). OBSTACLE_DISTANCE yields one ball per valid sector and
+    replaces every ball of the previous scan (ids are sector indices).
+    """
+
+    t_s: float
+    source: str
+    sender_time_us: int
+    balls: tuple[ObstacleBall, ...]
+    removed_ids: tuple[int, ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
+class LinkLost:
+    """No HEARTBEAT from the vehicle for ``timeout_s``."""
+
+    t_s: float
+    last_heartbeat_t_s: float
+    timeout_s: float
+
+
+@dataclass(frozen=True, slots=True)
+class LinkRegained:
+    t_s: float
+    outage_s: float
+
+
+Event = (
+    VehicleDiscovered
+    | Heartbeat
+    | LocalPosition
+    | Odometry
+    | EkfReset
+    | Attitude
+    | ExtendedSysState
+    | SysStatus
+    | EstimatorStatus
+    | StatusText
+    | Timesync
+    | CommandAckEvent
+    | CommandResult
+    | ParamValue
+    | ParamResult
+    | ObstacleReport
+    | LinkLost
+    | LinkRegained
+    | BadData
+)

@@ -1,0 +1,481 @@
+"""Thin asyncio transports for MAVLink: bytes in, bytes out, no MAVLink knowledge.
+
+The only async code in ``stt_offboard.link``. Addresses (see docs/link.md):
+
+* ``udpin:HOST:PORT``  bind HOST:PORT and listen; replies go to the last sender
+  (PX4 SITL's onboard link sends to 14540: ``udpin:0.0.0.0:14540``).
+* ``udpout:HOST:PORT`` send to HOST:PORT from an ephemeral local port; datagrams from any
+  sender are received (as pymavlink's ``udpout``).
+* ``tcp:HOST:PORT``    TCP client (stream: frames may be split across reads).
+* ``serial:DEVICE:BAUD`` e.g. ``serial:/dev/ttyACM0:921600`` (pyserial, POSIX only: the fd is
+  non-blocking and served by ``loop.add_reader``/``add_writer``).
+
+Receive side: a bounded queue per transport; on overflow the *oldest* chunk is dropped and
+counted (``rx_dropped``), because for telemetry the newest data is the valuable data and a
+stalled consumer must not grow memory. ``recv()`` raises ``TransportClosed`` once the transport
+is closed and drained. ``send()`` never blocks and never raises for network trouble: failures
+are counted (``tx_errors``) — the protocol layer decides what a silent link means.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import collections
+import contextlib
+import ipaddress
+import os
+import re
+from dataclasses import dataclass, field
+from typing import Any, Literal, Protocol
+
+__all__ = [
+    "AddressError",
+    "LinkAddress",
+    "SerialTransport",
+    "TcpTransport",
+    "Transport",
+    "TransportClosed",
+    "TransportStats",
+    "UdpTransport",
+    "open_transport",
+    "parse_address",
+]
+
+Scheme = Literal["udpin", "udpout", "tcp", "serial"]
+_SCHEMES: tuple[Scheme, ...] = ("udpin", "udpout", "tcp", "serial")
+DEFAULT_RX_QUEUE = 1024  # chunks; ~3 s of PX4's onboard telemetry at ~350 msg/s
+_SERIAL_READ_MAX = 4096
+_STANDARD_BAUDS = frozenset(
+    {
+        9600,
+        19200,
+        38400,
+        57600,
+        115200,
+        230400,
+        460800,
+        500000,
+        921600,
+        1000000,
+        1500000,
+        2000000,
+        3000000,
+    }
+)
+
+
+class AddressError(ValueError):
+    """A link address could not be parsed (the message quotes it and says what is wrong)."""
+
+
+class TransportClosed(ConnectionError):
+    """The transport was closed (locally, or the peer closed the TCP/serial link)."""
+
+
+@dataclass(frozen=True, slots=True)
+class LinkAddress:
+    scheme: Scheme
+    host: str = ""
+    port: int = 0
+    device: str = ""
+    baud: int = 0
+
+    def __str__(self) -> str:
+        if self.scheme == "serial":
+            return f"serial:{self.device}:{self.baud}"
+        host = f"[{self.host}]" if ":" in self.host else self.host
+        return f"{self.scheme}:{host}:{self.port}"
+
+
+def _parse_port(text: str, address: str, *, allow_zero: bool) -> int:
+    low = 0 if allow_zero else 1
+    if not re.fullmatch(r"[0-9]{1,5}", text) or not low <= int(text) <= 65535:
+        raise AddressError(f"link address {address!r}: port must be {low}..65535, got {text!r}")
+    return int(text)
+
+
+def _parse_host_port(rest: str, address: str, *, allow_zero: bool) -> tuple[str, int]:
+    m = re.fullmatch(r"\[([^\]]+)\]:([^:]*)", rest) or re.fullmatch(r"([^:\[\]]*):([^:]*)", rest)
+    if m is None:
+        raise AddressError(f"link address {address!r}: expected HOST:PORT after the scheme")
+    host, port = m.group(1), m.group(2)
+    if not host:
+        raise AddressError(f"link address {address!r}: empty host")
+    try:
+        ipaddress.ip_address(host)
+    except ValueError:
+        if not re.fullmatch(r"[A-Za-z0-9]([A-Za-z0-9.-]*[A-Za-z0-9])?", host):
+            raise AddressError(f"link address {address!r}: invalid host {host!r}") from None
+    return host, _parse_port(port, address, allow_zero=allow_zero)
+
+
+def parse_address(address: str) -> LinkAddress:
+    """Parse ``udpin:H:P``, ``udpout:H:P``, ``tcp:H:P`` or ``serial:DEV:BAUD``.
+
+    ``scheme://`` (MAVSDK style) is accepted as a synonym for ``scheme:``. IPv6 hosts go in
+    brackets: ``udpin:[::1]:14540``.
+
+    Raises:
+        AddressError: naming the address and the part that is wrong.
+    """
+    if not isinstance(address, str) or not address.strip():
+        raise AddressError(f"link address {address!r}: empty")
+    text = address.strip()
+    scheme, sep, rest = text.partition(":")
+    if not sep:
+        raise AddressError(
+            f"link address {address!r}: missing scheme; use one of "
+            + ", ".join(f"{s}:" for s in _SCHEMES)
+        )
+    if rest.startswith("//"):
+        rest = rest[2:]
+    scheme = scheme.lower()
+    if scheme not in _SCHEMES:
+        raise AddressError(
+            f"link address {address!r}: unknown scheme {scheme!r}; use one of {', '.join(_SCHEMES)}"
+        )
+    if scheme == "serial":
+        device, sep, baud = rest.rpartition(":")
+        if not sep or not device:
+            raise AddressError(f"link address {address!r}: expected serial:DEVICE:BAUD")
+        if not re.fullmatch(r"[0-9]+", baud) or int(baud) <= 0:
+            raise AddressError(
+                f"link address {address!r}: baud must be a positive integer, got {baud!r}"
+            )
+        return LinkAddress("serial", device=device, baud=int(baud))
+    # udpin may bind port 0 (ephemeral; read it back from local_address): tests, fakes.
+    host, port = _parse_host_port(rest, address, allow_zero=scheme == "udpin")
+    return LinkAddress(scheme, host=host, port=port)
+
+
+@dataclass(slots=True)
+class TransportStats:
+    rx_chunks: int = 0
+    rx_bytes: int = 0
+    rx_dropped: int = 0  # chunks dropped because the consumer fell behind
+    tx_chunks: int = 0
+    tx_bytes: int = 0
+    tx_errors: int = 0  # OS errors on send (e.g. ICMP port unreachable)
+    tx_no_peer: int = 0  # udpin: nothing to reply to yet
+    last_error: str = ""
+    peers: dict[Any, int] = field(default_factory=dict)  # udp sender -> datagrams
+
+
+class Transport(Protocol):
+    """What the runtime uses: ``datagram`` tells it to call ``receive_datagram``."""
+
+    address: LinkAddress
+    datagram: bool
+    stats: TransportStats
+
+    def send(self, data: bytes) -> None: ...
+
+    async def recv(self) -> bytes: ...
+
+    def close(self) -> None: ...
+
+
+class _RxQueue:
+    """Bounded drop-oldest queue of byte chunks with an awaitable get."""
+
+    def __init__(self, maxlen: int, stats: TransportStats) -> None:
+        if maxlen < 1:
+            raise ValueError(f"rx queue size must be >= 1, got {maxlen}")
+        self._items: collections.deque[bytes] = collections.deque()
+        self._maxlen = maxlen
+        self._stats = stats
+        self._waiter: asyncio.Future[None] | None = None
+        self.closed = False
+
+    def put(self, data: bytes) -> None:
+        if self.closed:
+            return
+        if len(self._items) >= self._maxlen:
+            self._items.popleft()
+            self._stats.rx_dropped += 1
+        self._items.append(data)
+        self._stats.rx_chunks += 1
+        self._stats.rx_bytes += len(data)
+        self._wake()
+
+    def close(self) -> None:
+        self.closed = True
+        self._wake()
+
+    def _wake(self) -> None:
+        if self._waiter is not None and not self._waiter.done():
+            self._waiter.set_result(None)
+
+    async def get(self) -> bytes:
+        while not self._items:
+            if self.closed:
+                raise TransportClosed("transport closed")
+            self._waiter = asyncio.get_running_loop().create_future()
+            try:
+                await self._waiter
+            finally:
+                self._waiter = None
+        return self._items.popleft()
+
+    def get_nowait(self) -> bytes | None:
+        return self._items.popleft() if self._items else None
+
+
+class _UdpProtocol(asyncio.DatagramProtocol):
+    def __init__(self, owner: UdpTransport) -> None:
+        self._owner = owner
+
+    def datagram_received(self, data: bytes, addr: Any) -> None:
+        self._owner._on_datagram(data, addr)
+
+    def error_received(self, exc: Exception) -> None:  # ICMP errors on a UDP socket
+        self._owner.stats.tx_errors += 1
+        self._owner.stats.last_error = repr(exc)
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        self._owner._rx.close()
+
+
+class UdpTransport:
+    """``udpin`` (listen, reply to the last sender) or ``udpout`` (send to a fixed peer)."""
+
+    datagram = True
+
+    def __init__(self, address: LinkAddress, rx_queue: int = DEFAULT_RX_QUEUE) -> None:
+        if address.scheme not in ("udpin", "udpout"):
+            raise AddressError(f"UdpTransport needs udpin/udpout, got {address}")
+        self.address = address
+        self.stats = TransportStats()
+        self._rx = _RxQueue(rx_queue, self.stats)
+        self._transport: asyncio.DatagramTransport | None = None
+        self.peer: Any = (address.host, address.port) if address.scheme == "udpout" else None
+
+    async def open(self) -> UdpTransport:
+        loop = asyncio.get_running_loop()
+        a = self.address
+        local: tuple[str, int]
+        if a.scheme == "udpin":
+            local = (a.host, a.port)
+        else:
+            local = ("::", 0) if ":" in a.host else ("0.0.0.0", 0)
+        try:
+            transport, _ = await loop.create_datagram_endpoint(
+                lambda: _UdpProtocol(self), local_addr=local
+            )
+        except OSError as exc:
+            raise OSError(exc.errno, f"cannot open {a}: {exc.strerror or exc}") from exc
+        self._transport = transport
+        return self
+
+    @property
+    def local_address(self) -> tuple[str, int]:
+        if self._transport is None:
+            raise TransportClosed(f"{self.address} is not open")
+        sockname = self._transport.get_extra_info("sockname")
+        return (str(sockname[0]), int(sockname[1]))
+
+    def _on_datagram(self, data: bytes, addr: Any) -> None:
+        self.stats.peers[addr] = self.stats.peers.get(addr, 0) + 1
+        if self.address.scheme == "udpin":
+            self.peer = addr
+        self._rx.put(data)
+
+    def send(self, data: bytes) -> None:
+        if not data:
+            return
+        if self._transport is None or self._transport.is_closing():
+            self.stats.tx_errors += 1
+            self.stats.last_error = "send on a closed transport"
+            return
+        if self.peer is None:
+            self.stats.tx_no_peer += 1
+            return
+        try:
+            self._transport.sendto(data, self.peer)
+        except OSError as exc:
+            self.stats.tx_errors += 1
+            self.stats.last_error = repr(exc)
+            return
+        self.stats.tx_chunks += 1
+        self.stats.tx_bytes += len(data)
+
+    async def recv(self) -> bytes:
+        return await self._rx.get()
+
+    def recv_nowait(self) -> bytes | None:
+        return self._rx.get_nowait()
+
+    def close(self) -> None:
+        if self._transport is not None:
+            self._transport.close()
+        self._rx.close()
+
+
+class TcpTransport:
+    """TCP client; a stream, so frames may arrive split (use ``MavlinkCodec.receive``)."""
+
+    datagram = False
+
+    def __init__(self, address: LinkAddress, rx_queue: int = DEFAULT_RX_QUEUE) -> None:
+        if address.scheme != "tcp":
+            raise AddressError(f"TcpTransport needs tcp:, got {address}")
+        self.address = address
+        self.stats = TransportStats()
+        self._rx = _RxQueue(rx_queue, self.stats)
+        self._reader: asyncio.StreamReader | None = None
+        self._writer: asyncio.StreamWriter | None = None
+        self._pump: asyncio.Task[None] | None = None
+
+    async def open(self, timeout_s: float = 5.0) -> TcpTransport:
+        try:
+            async with asyncio.timeout(timeout_s):
+                self._reader, self._writer = await asyncio.open_connection(
+                    self.address.host, self.address.port
+                )
+        except (OSError, TimeoutError) as exc:
+            raise OSError(f"cannot connect {self.address}: {exc!r}") from exc
+        # One reader task per connection, owned here and cancelled by close().
+        self._pump = asyncio.get_running_loop().create_task(self._read_loop())
+        return self
+
+    async def _read_loop(self) -> None:
+        assert self._reader is not None
+        try:
+            while True:
+                chunk = await self._reader.read(65536)
+                if not chunk:
+                    break
+                self._rx.put(chunk)
+        except OSError as exc:
+            self.stats.last_error = repr(exc)
+        finally:
+            self._rx.close()
+
+    def send(self, data: bytes) -> None:
+        if not data:
+            return
+        if self._writer is None or self._writer.is_closing():
+            self.stats.tx_errors += 1
+            self.stats.last_error = "send on a closed transport"
+            return
+        self._writer.write(data)
+        self.stats.tx_chunks += 1
+        self.stats.tx_bytes += len(data)
+
+    async def recv(self) -> bytes:
+        return await self._rx.get()
+
+    def close(self) -> None:
+        if self._pump is not None:
+            self._pump.cancel()
+        if self._writer is not None:
+            self._writer.close()
+        self._rx.close()
+
+
+class SerialTransport:
+    """Serial port via pyserial; POSIX only (non-blocking fd on the event loop)."""
+
+    datagram = False
+
+    def __init__(self, address: LinkAddress, rx_queue: int = DEFAULT_RX_QUEUE) -> None:
+        if address.scheme != "serial":
+            raise AddressError(f"SerialTransport needs serial:, got {address}")
+        self.address = address
+        self.stats = TransportStats()
+        self._rx = _RxQueue(rx_queue, self.stats)
+        self._serial: Any = None
+        self._fd = -1
+        self._tx_pending = bytearray()
+        self._loop: asyncio.AbstractEventLoop | None = None
+
+    async def open(self) -> SerialTransport:
+        if os.name != "posix":
+            raise OSError(f"{self.address}: serial transport needs a POSIX event loop")
+        import serial  # pyserial; imported here so UDP users do not need it
+
+        try:
+            self._serial = serial.Serial(
+                self.address.device, self.address.baud, timeout=0, write_timeout=0
+            )
+        except (serial.SerialException, ValueError) as exc:
+            raise OSError(f"cannot open {self.address}: {exc}") from exc
+        if self.address.baud not in _STANDARD_BAUDS:
+            self.stats.last_error = f"non-standard baud {self.address.baud}"
+        self._fd = self._serial.fileno()
+        os.set_blocking(self._fd, False)
+        self._loop = asyncio.get_running_loop()
+        self._loop.add_reader(self._fd, self._on_readable)
+        return self
+
+    def _on_readable(self) -> None:
+        try:
+            data = os.read(self._fd, _SERIAL_READ_MAX)
+        except BlockingIOError:
+            return
+        except OSError as exc:  # device unplugged
+            self.stats.last_error = repr(exc)
+            self.close()
+            return
+        if not data:
+            self.close()
+            return
+        self._rx.put(data)
+
+    def send(self, data: bytes) -> None:
+        if not data:
+            return
+        if self._fd < 0:
+            self.stats.tx_errors += 1
+            self.stats.last_error = "send on a closed transport"
+            return
+        had_pending = bool(self._tx_pending)
+        self._tx_pending += data
+        self.stats.tx_chunks += 1
+        if not had_pending:
+            self._on_writable()
+
+    def _on_writable(self) -> None:
+        assert self._loop is not None
+        try:
+            n = os.write(self._fd, self._tx_pending)
+        except BlockingIOError:
+            n = 0
+        except OSError as exc:
+            self.stats.tx_errors += 1
+            self.stats.last_error = repr(exc)
+            self._tx_pending.clear()
+            self._loop.remove_writer(self._fd)
+            return
+        self.stats.tx_bytes += n
+        del self._tx_pending[:n]
+        if self._tx_pending:
+            self._loop.add_writer(self._fd, self._on_writable)
+        else:
+            self._loop.remove_writer(self._fd)
+
+    async def recv(self) -> bytes:
+        return await self._rx.get()
+
+    def close(self) -> None:
+        if self._fd >= 0 and self._loop is not None:
+            self._loop.remove_reader(self._fd)
+            self._loop.remove_writer(self._fd)
+        self._fd = -1
+        if self._serial is not None:
+            with contextlib.suppress(Exception):
+                self._serial.close()
+            self._serial = None
+        self._rx.close()
+
+
+async def open_transport(
+    address: str | LinkAddress, *, rx_queue: int = DEFAULT_RX_QUEUE
+) -> UdpTransport | TcpTransport | SerialTransport:
+    """Parse ``address`` (if a string) and open the matching transport."""
+    a = parse_address(address) if isinstance(address, str) else address
+    if a.scheme in ("udpin", "udpout"):
+        return await UdpTransport(a, rx_queue).open()
+    if a.scheme == "tcp":
+        return await TcpTransport(a, rx_queue).open()
+    return await SerialTransport(a, rx_queue).open()

@@ -1,0 +1,181 @@
+"""Transports: address parsing (errors name the address) and real UDP/TCP/pty on 127.0.0.1."""
+
+from __future__ import annotations
+
+import asyncio
+import os
+
+import pytest
+
+from stt_offboard.link.codec import MavlinkCodec
+from stt_offboard.link.transport import (
+    AddressError,
+    LinkAddress,
+    SerialTransport,
+    TcpTransport,
+    TransportClosed,
+    UdpTransport,
+    open_transport,
+    parse_address,
+)
+
+
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        ("udpin:0.0.0.0:14540", LinkAddress("udpin", "0.0.0.0", 14540)),
+        ("udpout:127.0.0.1:14580", LinkAddress("udpout", "127.0.0.1", 14580)),
+        ("udpin://0.0.0.0:14540", LinkAddress("udpin", "0.0.0.0", 14540)),
+        ("tcp:localhost:5760", LinkAddress("tcp", "localhost", 5760)),
+        ("udpin:[::1]:14540", LinkAddress("udpin", "::1", 14540)),
+        ("serial:/dev/ttyACM0:921600", LinkAddress("serial", device="/dev/ttyACM0", baud=921600)),
+        (
+            "SERIAL:/dev/serial/by-id/usb-PX4:57600",
+            LinkAddress("serial", device="/dev/serial/by-id/usb-PX4", baud=57600),
+        ),
+    ],
+)
+def test_parse_address(text: str, expected: LinkAddress) -> None:
+    assert parse_address(text) == expected
+    assert parse_address(str(expected)) == expected
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("", "empty"),
+        ("14540", "missing scheme"),
+        ("udp:127.0.0.1:14540", "unknown scheme 'udp'"),
+        ("udpin:127.0.0.1", "HOST:PORT"),
+        ("udpout:127.0.0.1:0", "port must be 1..65535, got '0'"),
+        ("udpin:127.0.0.1:-1", "port must be 0..65535"),
+        ("udpout:127.0.0.1:70000", "port must be 1..65535"),
+        ("udpout:127.0.0.1:abc", "got 'abc'"),
+        ("tcp::5760", "empty host"),
+        ("tcp:bad host:5760", "invalid host"),
+        ("serial:/dev/ttyACM0", "expected serial:DEVICE:BAUD"),
+        ("serial:/dev/ttyACM0:0", "baud must be a positive integer"),
+        ("serial:/dev/ttyACM0:fast", "got 'fast'"),
+        ("serial::921600", "serial:DEVICE:BAUD"),
+    ],
+)
+def test_parse_errors_name_the_address(text: str, match: str) -> None:
+    with pytest.raises(AddressError, match=match) as info:
+        parse_address(text)
+    assert repr(text) in str(info.value)
+
+
+def test_udpin_udpout_pair_exchange_datagrams() -> None:
+    async def main() -> None:
+        server = await UdpTransport(parse_address("udpin:127.0.0.1:0")).open()
+        port = server.local_address[1]
+        client = await open_transport(f"udpout:127.0.0.1:{port}")
+        assert isinstance(client, UdpTransport)
+        try:
+            server.send(b"nobody yet")  # udpin has no peer until someone speaks
+            assert server.stats.tx_no_peer == 1
+            vehicle, companion = MavlinkCodec(1, 1), MavlinkCodec(245, 191)
+            client.send(vehicle.encode(vehicle.mav.heartbeat_encode(2, 12, 0, 0, 3)))
+            async with asyncio.timeout(2):
+                data = await server.recv()
+            (hb,) = companion.receive_datagram(data)
+            assert hb.get_type() == "HEARTBEAT" and hb.get_srcSystem() == 1
+            assert server.peer == client.local_address or server.peer[1] == client.local_address[1]
+            server.send(companion.encode(companion.mav.command_ack_encode(400, 0)))
+            async with asyncio.timeout(2):
+                reply = await client.recv()
+            (ack,) = vehicle.receive_datagram(reply)
+            assert (ack.get_type(), ack.command) == ("COMMAND_ACK", 400)
+            assert server.stats.rx_chunks == 1 and client.stats.rx_chunks == 1
+        finally:
+            client.close()
+            server.close()
+        with pytest.raises(TransportClosed):
+            await server.recv()
+
+    asyncio.run(main())
+
+
+def test_rx_queue_drops_oldest_when_consumer_stalls() -> None:
+    async def main() -> None:
+        server = await UdpTransport(parse_address("udpin:127.0.0.1:0"), rx_queue=4).open()
+        client = await open_transport(f"udpout:127.0.0.1:{server.local_address[1]}")
+        try:
+            for i in range(10):
+                client.send(bytes([i]))
+            async with asyncio.timeout(2):
+                while server.stats.rx_chunks < 10:  # noqa: ASYNC110 - no event to wait on: kernel delivery
+                    await asyncio.sleep(0.005)
+            got = [await server.recv() for _ in range(4)]
+            assert got == [bytes([i]) for i in range(6, 10)]
+            assert server.stats.rx_dropped == 6
+        finally:
+            client.close()
+            server.close()
+
+    asyncio.run(main())
+
+
+def test_bind_failure_names_the_address() -> None:
+    async def main() -> None:
+        a = await UdpTransport(parse_address("udpin:127.0.0.1:0")).open()
+        try:
+            port = a.local_address[1]
+            with pytest.raises(OSError, match=f"udpin:127.0.0.1:{port}"):
+                await UdpTransport(parse_address(f"udpin:127.0.0.1:{port}")).open()
+        finally:
+            a.close()
+
+    asyncio.run(main())
+
+
+def test_tcp_client_stream() -> None:
+    async def main() -> None:
+        received = asyncio.Queue[bytes]()
+
+        async def handle(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+            writer.write(b"\xfd" + b"hello")
+            await writer.drain()
+            received.put_nowait(await reader.readexactly(3))
+            writer.close()
+
+        server = await asyncio.start_server(handle, "127.0.0.1", 0)
+        port = server.sockets[0].getsockname()[1]
+        async with server:
+            t = await open_transport(f"tcp:127.0.0.1:{port}")
+            assert isinstance(t, TcpTransport) and not t.datagram
+            t.send(b"abc")
+            async with asyncio.timeout(2):
+                assert await received.get() == b"abc"
+                data = b""
+                while len(data) < 6:
+                    data += await t.recv()
+                assert data == b"\xfdhello"
+                with pytest.raises(TransportClosed):
+                    await t.recv()  # peer closed
+            t.close()
+
+    asyncio.run(main())
+
+
+@pytest.mark.skipif(os.name != "posix", reason="pty needs POSIX")
+def test_serial_over_a_pty() -> None:
+    async def main() -> None:
+        master, slave = os.openpty()
+        try:
+            t = await open_transport(f"serial:{os.ttyname(slave)}:921600")
+            assert isinstance(t, SerialTransport)
+            os.write(master, b"\xfd\x01\x02")
+            async with asyncio.timeout(2):
+                assert await t.recv() == b"\xfd\x01\x02"
+            t.send(b"xyz")
+            loop = asyncio.get_running_loop()
+            async with asyncio.timeout(2):
+                out = await loop.run_in_executor(None, os.read, master, 16)
+            assert out == b"xyz"
+            t.close()
+        finally:
+            os.close(master)
+            os.close(slave)
+
+    asyncio.run(main())
