@@ -115,7 +115,8 @@ def test_unwritable_cache_falls_back_to_temp_dir(
 def test_two_processes_generating_at_once(tmp_path: Path) -> None:
     script = (
         "from stt_offboard.link import dialect as d\n"
-        "p = d._ensure_generated(d._xml_closure(d.DIALECT_XML, d._pymavlink_xml_dir()), 'stt.xml')\n"
+        "files = d._xml_closure(d.DIALECT_XML, d._pymavlink_xml_dir())\n"
+        "p = d._ensure_generated(files, 'stt.xml')\n"
         "import importlib.util; s = importlib.util.spec_from_file_location('x', p)\n"
         "m = importlib.util.module_from_spec(s); s.loader.exec_module(m); print(p)\n"
     )
