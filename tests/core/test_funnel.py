@@ -1,0 +1,199 @@
+"""Funnel controller (eq. (18)): hand-computed values, guards, saturation, discrete stability."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from stt_offboard.core.funnel import FunnelController
+from stt_offboard.core.types import (
+    FunnelParams,
+    TubeCertificate,
+    TubeSample,
+    VehicleLimits,
+)
+
+CERT = TubeCertificate(True, True, True, 1.0, 1.0, 1, False, False)
+BIG = VehicleLimits(accel_max_xy_mps2=1e6, accel_max_up_mps2=1e6, accel_max_down_mps2=1e6,
+                    speed_max_xy_mps=1e6, speed_max_z_mps=1e6)
+QUAD = VehicleLimits(accel_max_xy_mps2=5.0, accel_max_up_mps2=4.0, accel_max_down_mps2=3.0,
+                     speed_max_xy_mps=2.5, speed_max_z_mps=2.0)
+
+
+def tube(centre, radius=1.0, centre_velocity=None, t_s=0.0) -> TubeSample:
+    c = np.asarray(centre, float)
+    cv = np.zeros_like(c) if centre_velocity is None else np.asarray(centre_velocity, float)
+    return TubeSample(t_s=t_s, centre_m=c, centre_velocity_mps=cv, radius_m=radius,
+                      radius_rate_mps=0.0, phase="reach", active_obstacles=0, certificate=CERT)
+
+
+def test_stage1_matches_hand_computation() -> None:
+    f = FunnelController(FunnelParams(order=1, kappa1=2.0, feedforward=False), BIG, 2)
+    out = f.update(0.0, np.array([1.3, 2.4]), np.zeros(2), tube([1.0, 2.0], radius=1.0))
+    # ‖x − σ‖ = 0.5, e1 = 0.5, ε1 = ln 3, r2 = −2 ln3 (0.3, 0.4)
+    assert out.e1 == pytest.approx(0.5)
+    assert out.command == pytest.approx(-2.0 * math.log(3.0) * np.array([0.3, 0.4]))
+    assert not out.outside_tube and not out.reference_saturated and out.e2_max == 0.0
+
+
+def test_feedforward_adds_centre_velocity() -> None:
+    f = FunnelController(FunnelParams(order=1, kappa1=2.0, feedforward=True), BIG, 3)
+    out = f.update(0.0, np.zeros(3), np.zeros(3), tube([0, 0, 0], 0.5, [0.3, -0.2, 0.1]))
+    assert out.command == pytest.approx([0.3, -0.2, 0.1]) and out.e1 == 0.0
+
+
+def test_stage2_matches_hand_computation() -> None:
+    params = FunnelParams(order=2, kappa1=1.0, kappa2=2.0, gamma_p_mps=4.0, gamma_q_mps=2.0,
+                          gamma_mu_per_s=0.5, feedforward=False)
+    f = FunnelController(params, BIG, 2)
+    x, sigma, v = np.array([0.0, 0.6]), np.zeros(2), np.array([1.0, -2.0])
+    f.update(0.0, x, v, tube(sigma))  # sets the funnel's time origin at t = 0
+    out = f.update(2.0, x, v, tube(sigma))
+    e1 = 0.6
+    r2 = -1.0 * math.log(1.6 / 0.4) * x
+    g = 2.0 * math.exp(-1.0) + 2.0
+    e2 = (v - r2) / g
+    u = -2.0 * 4.0 / (g * (1.0 - e2 * e2)) * np.log((1.0 + e2) / (1.0 - e2))
+    assert out.e1 == pytest.approx(e1)
+    assert out.e2_max == pytest.approx(float(np.max(np.abs(e2))))
+    assert out.command == pytest.approx(u)
+    assert f.gamma(2.0) == pytest.approx(g)
+
+
+def test_outside_tube_is_reported_unclamped_and_pushes_back() -> None:
+    f = FunnelController(FunnelParams(order=1, kappa1=1.0, feedforward=False), QUAD, 2)
+    out = f.update(0.0, np.array([2.0, 0.0]), np.zeros(2), tube([0.0, 0.0], radius=1.0))
+    assert out.e1 == pytest.approx(2.0) and out.outside_tube
+    assert out.reference_saturated
+    assert out.command == pytest.approx([-2.5, 0.0])  # toward σ at the speed limit
+    on_boundary = f.update(0.0, np.array([1.0, 0.0]), np.zeros(2), tube([0.0, 0.0], 1.0))
+    assert on_boundary.outside_tube and np.all(np.isfinite(on_boundary.command))
+
+
+def test_degenerate_radius_commands_toward_centre_at_the_limit() -> None:
+    f = FunnelController(FunnelParams(order=1, feedforward=False), QUAD, 3)
+    for rho in (0.0, -1.0, math.nan):
+        out = f.update(0.0, np.array([0.0, 0.0, 1.0]), np.zeros(3), tube([0, 0, 0], rho))
+        assert out.outside_tube and out.e1 == math.inf
+        assert out.command == pytest.approx([0.0, 0.0, -2.0])
+    out = f.update(0.0, np.zeros(3), np.zeros(3), tube([0, 0, 0], 0.0))
+    assert out.command == pytest.approx([0.0, 0.0, 0.0])
+
+
+def test_velocity_funnel_violation_is_flagged() -> None:
+    f = FunnelController(FunnelParams(order=2, gamma_p_mps=2.0, gamma_q_mps=1.0,
+                                      gamma_mu_per_s=1.0, feedforward=False), QUAD, 2)
+    f.update(0.0, np.zeros(2), np.zeros(2), tube([0, 0]))
+    out = f.update(10.0, np.zeros(2), np.array([3.0, 0.0]), tube([0, 0]))
+    assert out.velocity_funnel_violated and out.e2_max == pytest.approx(3.0, rel=1e-3)
+    assert out.command_saturated and out.command == pytest.approx([-5.0, 0.0])
+
+
+def test_initial_velocity_error_larger_than_p_reseeds_p() -> None:
+    f = FunnelController(FunnelParams(order=2, gamma_p_mps=2.0, gamma_q_mps=1.0,
+                                      feedforward=False), QUAD, 2)
+    out = f.update(5.0, np.zeros(2), np.array([4.0, 0.0]), tube([0, 0]))
+    assert out.e2_max == pytest.approx(0.8) and not out.velocity_funnel_violated
+    assert f.gamma(5.0) == pytest.approx(5.0)
+    f.reset()
+    assert f.gamma(100.0) == pytest.approx(2.0)
+
+
+def test_acceleration_saturation_is_ned_up_down() -> None:
+    f = FunnelController(FunnelParams(order=2, kappa2=50.0, feedforward=False), QUAD, 3)
+    f.update(0.0, np.zeros(3), np.zeros(3), tube([0, 0, 0]))
+    up = f.update(0.0, np.zeros(3), np.array([0.0, 0.0, 3.0]), tube([0, 0, 0]))  # falling
+    assert up.command[2] == pytest.approx(-4.0) and up.command_saturated  # up is −z
+    down = f.update(0.0, np.zeros(3), np.array([0.0, 0.0, -3.0]), tube([0, 0, 0]))
+    assert down.command[2] == pytest.approx(3.0)
+    xy = f.update(0.0, np.zeros(3), np.array([3.0, 3.0, 0.0]), tube([0, 0, 0]))
+    assert np.hypot(*xy.command[:2]) == pytest.approx(5.0)
+
+
+def test_bad_input_is_named() -> None:
+    f = FunnelController(FunnelParams(), QUAD, 3)
+    with pytest.raises(ValueError, match="position_m"):
+        f.update(0.0, np.array([np.nan, 0, 0]), np.zeros(3), tube([0, 0, 0]))
+    with pytest.raises(ValueError, match="3 components"):
+        f.update(0.0, np.zeros(2), np.zeros(3), tube([0, 0, 0]))
+    with pytest.raises(ValueError, match="gamma_p_mps > gamma_q_mps"):
+        FunnelController(FunnelParams(gamma_p_mps=1.0, gamma_q_mps=2.0), QUAD, 3)
+    with pytest.raises(ValueError, match="dim"):
+        FunnelController(FunnelParams(), QUAD, 4)
+
+
+finite = st.floats(min_value=-1e300, max_value=1e300, allow_nan=False, allow_infinity=False)
+vec3 = st.lists(finite, min_size=3, max_size=3)
+
+
+@settings(max_examples=400, deadline=None)
+@given(x=vec3, v=vec3, c=vec3, cv=vec3,
+       rho=st.one_of(st.floats(min_value=-1.0, max_value=1e6), st.sampled_from([0.0, 1e-300])),
+       t=st.floats(min_value=-1e6, max_value=1e9), order=st.sampled_from([1, 2]),
+       on_boundary=st.booleans())
+def test_output_is_finite_and_within_limits_for_any_finite_input(
+        x, v, c, cv, rho, t, order, on_boundary) -> None:
+    f = FunnelController(FunnelParams(order=order), QUAD, 3)
+    xa, ca = np.array(x), np.array(c)
+    if on_boundary and math.isfinite(rho) and 0.0 < rho < 1e6:
+        d = xa - ca
+        with np.errstate(over="ignore"):
+            n = np.linalg.norm(d)
+        if math.isfinite(n) and n > 0:
+            xa = ca + d / n * rho
+    out = f.update(t, xa, np.array(v), tube(ca, rho, cv))
+    assert np.all(np.isfinite(out.command))
+    assert not math.isnan(out.e1) and not math.isnan(out.e2_max)
+    if order == 2:
+        assert np.hypot(*out.command[:2]) <= 5.0 + 1e-9
+        assert -4.0 - 1e-12 <= out.command[2] <= 3.0 + 1e-12
+    else:
+        assert np.hypot(*out.command[:2]) <= 2.5 + 1e-9 and abs(out.command[2]) <= 2.0
+
+
+def _closed_loop(params: FunnelParams, kappa_scale: float = 1.0, bias_z: float = 0.3,
+                 lag_s: float = 0.05, seconds: float = 12.0):
+    """Double integrator + first-order lag, 50 Hz ZOH, 2 ms physics; static tube at 0."""
+    from dataclasses import replace
+
+    f = FunnelController(replace(params, kappa2=params.kappa2 * kappa_scale), QUAD, 3)
+    x = np.array([0.5, -0.3, 0.4])
+    v = np.zeros(3)
+    a = np.zeros(3)
+    e1s, us = [], []
+    for k in range(int(seconds / 0.02)):
+        out = f.update(k * 0.02, x, v, tube([0.0, 0.0, 0.0], radius=0.9))
+        e1s.append(out.e1)
+        us.append(out.command)
+        for _ in range(10):
+            a = a + (1.0 - math.exp(-0.002 / lag_s)) * (out.command - a)
+            v = v + 0.002 * (a + np.array([0.0, 0.0, bias_z]))
+            x = x + 0.002 * v
+    return np.array(e1s), np.array(us)
+
+
+def test_default_gains_are_stable_at_50hz_with_lag_and_bias() -> None:
+    from stt_offboard.sim.scenarios import FUNNEL_ORDER2
+
+    e1, u = _closed_loop(FUNNEL_ORDER2)
+    assert e1.max() < 1.0
+    tail = slice(len(e1) // 2, None)
+    assert e1[tail].max() < 0.35  # steady error inside the funnel despite the 0.3 m/s² bias
+    # settled: the command is quiet (no limit cycle) and cancels the bias on z
+    assert np.ptp(u[tail], axis=0).max() < 0.1
+    assert u[tail, 2].mean() == pytest.approx(-0.3, abs=0.05)
+
+
+def test_gain_margin_of_the_default_velocity_loop() -> None:
+    """κ₂ × 10 still settles; κ₂ × 50 (k_v·dt ≈ 3.6) limit-cycles at 50 Hz with 50 ms lag."""
+    from stt_offboard.sim.scenarios import FUNNEL_ORDER2
+
+    tail = slice(300, None)
+    _, u = _closed_loop(FUNNEL_ORDER2, kappa_scale=10.0)
+    assert np.ptp(u[tail], axis=0).max() < 0.1
+    _, u = _closed_loop(FUNNEL_ORDER2, kappa_scale=50.0)
+    assert np.ptp(u[tail], axis=0).max() > 1.0
