@@ -11,7 +11,7 @@ negative z and the asymmetric vertical limits of ``VehicleLimits`` apply to it).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -109,21 +109,18 @@ def finite_command(
 class MethodStats:
     """Counters a baseline keeps over one run, read by the benchmark after ``simulate``.
 
-    ``infeasible_ticks``: the optimisation had no solution and the fallback was used;
-    ``first_infeasible_t_s`` lets the benchmark blame a later collision on it.
+    ``infeasible_ticks``: the optimisation (or sampling) had no valid solution and the
+    fallback was used; their times let the benchmark blame a later collision on it.
     """
 
     ticks: int = 0
     infeasible_ticks: int = 0
-    fallback_ticks: int = 0
-    first_infeasible_t_s: float = float("nan")
-    last_infeasible_t_s: float = float("nan")
+    fallback_ticks: int = 0  # non-finite command replaced by braking
+    infeasible_times_s: list[float] = field(default_factory=list)
 
     def mark_infeasible(self, t_s: float) -> None:
         self.infeasible_ticks += 1
-        if self.infeasible_ticks == 1:
-            self.first_infeasible_t_s = t_s
-        self.last_infeasible_t_s = t_s
+        self.infeasible_times_s.append(t_s)
 
 
 def obstacle_geometry(

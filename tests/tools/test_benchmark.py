@@ -1,0 +1,113 @@
+"""tools/benchmark.py: metric definitions and a tiny end-to-end run with well-formed JSON."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from stt_offboard.sim.types import SimResult
+from tools.benchmark import (
+    METHODS,
+    env_obstacle_count,
+    mean_curvature_per_m,
+    path_length_m,
+)
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _result(pos: np.ndarray, vel: np.ndarray, dt: float) -> SimResult:
+    k = pos.shape[0]
+    return SimResult(
+        method="x",
+        t_s=np.arange(k) * dt,
+        position_m=pos,
+        velocity_mps=vel,
+        command=np.zeros_like(pos),
+        step_compute_s=np.zeros(k),
+        min_clearance_m=math.inf,
+        collided=False,
+        reached_on_time=True,
+        reached=True,
+        failure="",
+    )
+
+
+def test_circle_has_curvature_one_over_radius_and_its_length() -> None:
+    dt, r, w = 0.02, 2.0, 0.5
+    t = np.arange(0, 4.0, dt)
+    pos = np.stack([r * np.cos(w * t), r * np.sin(w * t), 0.3 * t], axis=1)
+    vel = np.stack([-r * w * np.sin(w * t), r * w * np.cos(w * t), 0.3 + 0 * t], axis=1)
+    res = _result(pos, vel, dt)
+    # helix: κ = r w² / (r² w² + c²)^{1}; with c = 0.3: 0.5 / (1 + 0.09)
+    assert mean_curvature_per_m(res, len(t) - 1, dt) == pytest.approx(0.5 / 1.09, rel=1e-3)
+    assert path_length_m(res, len(t) - 1) == pytest.approx(np.hypot(r * w, 0.3) * t[-1], rel=1e-3)
+
+
+def test_curvature_ignores_hovering_samples() -> None:
+    dt = 0.02
+    vel = np.zeros((50, 2))
+    vel[:, 0] = 1e-3 * np.sin(np.arange(50))  # jitter at hover: κ would explode
+    res = _result(np.cumsum(vel * dt, axis=0), vel, dt)
+    assert math.isnan(mean_curvature_per_m(res, 49, dt))
+
+
+def test_env_counts_deterministic() -> None:
+    assert [env_obstacle_count(s) for s in range(10)] == [env_obstacle_count(s) for s in range(10)]
+
+
+@pytest.mark.slow
+def test_tiny_benchmark_json(tmp_path: Path) -> None:
+    pytest.importorskip("osqp")
+    cmd = [
+        sys.executable,
+        str(ROOT / "tools" / "benchmark.py"),
+        "--envs",
+        "2",
+        "--methods",
+        "stt",
+        "apf",
+        "cbf",
+        "--trials",
+        "1",
+        "--counts",
+        "1",
+        "10",
+        "--workers",
+        "2",
+        "--json",
+        "--out",
+        str(tmp_path),
+    ]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=240, check=True)
+    doc = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert set(doc) >= {"table2", "table3"}
+    assert set(doc["table2"]) == {"apf", "cbf"} and set(doc["table2"]) <= set(METHODS)
+    keys = {
+        "success_nominal",
+        "success_disturbed",
+        "step_ms_mean",
+        "step_ms_sd",
+        "path_m_mean",
+        "curvature_mean",
+        "min_clearance_m",
+        "on_time",
+        "failures",
+    }
+    for row in doc["table2"].values():
+        assert keys <= set(row)
+        assert row["runs"] == 4
+        assert 0.0 <= row["success_nominal"] <= 1.0
+        assert set(row["failures"]) == {"collision", "timeout", "infeasible", "error"}
+        assert row["step_ms_mean"] > 0.0
+    t3 = doc["table3"]
+    assert {(r["dim"], r["n_obstacles"]) for r in t3} == {(2, 1), (2, 10), (3, 1), (3, 10)}
+    assert all(r["method"] == "apf" and r["trials"] == 1 for r in t3)
+    for name in ("results.md", "results.json", "trajectories.png", "scaling.png"):
+        assert (tmp_path / name).stat().st_size > 0
