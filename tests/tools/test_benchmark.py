@@ -62,52 +62,34 @@ def test_env_counts_deterministic() -> None:
     assert [env_obstacle_count(s) for s in range(10)] == [env_obstacle_count(s) for s in range(10)]
 
 
+# The STT runs in this test once stt_offboard.sim.stt_method is importable.
+TABLE2_METHODS = ("apf", "cbf")
+TABLE3_METHOD = "apf"
+
+
 @pytest.mark.slow
 def test_tiny_benchmark_json(tmp_path: Path) -> None:
     pytest.importorskip("osqp")
-    cmd = [
-        sys.executable,
-        str(ROOT / "tools" / "benchmark.py"),
-        "--envs",
-        "2",
-        "--methods",
-        "stt",
-        "apf",
-        "cbf",
-        "--trials",
-        "1",
-        "--counts",
-        "1",
-        "10",
-        "--workers",
-        "2",
-        "--json",
-        "--out",
-        str(tmp_path),
-    ]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=240, check=True)
+    script = str(ROOT / "tools" / "benchmark.py")
+    cmd = [sys.executable, script, "--envs", "2", "--methods", *TABLE2_METHODS]
+    cmd += ["--scalability-methods", TABLE3_METHOD, "--trials", "1", "--counts", "1", "10"]
+    cmd += ["--workers", "2", "--json", "--out", str(tmp_path)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=240)
+    assert proc.returncode == 0, proc.stderr[-2000:]
     doc = json.loads(proc.stdout.strip().splitlines()[-1])
     assert set(doc) >= {"table2", "table3"}
-    assert set(doc["table2"]) == {"apf", "cbf"} and set(doc["table2"]) <= set(METHODS)
-    keys = {
-        "success_nominal",
-        "success_disturbed",
-        "step_ms_mean",
-        "step_ms_sd",
-        "path_m_mean",
-        "curvature_mean",
-        "min_clearance_m",
-        "on_time",
-        "failures",
-    }
+    assert set(doc["table2"]) == set(TABLE2_METHODS)
+    assert set(doc["table2"]) <= set(METHODS)
+    keys = {"success_nominal", "success_disturbed", "step_ms_mean", "step_ms_sd", "path_m_mean",
+            "curvature_mean", "min_clearance_m", "on_time", "failures"}
     for row in doc["table2"].values():
         assert keys <= set(row)
-        assert row["runs"] == 4
+        assert row["runs"] == 4  # 2 environments x (nominal, disturbed)
         assert 0.0 <= row["success_nominal"] <= 1.0
         assert set(row["failures"]) == {"collision", "timeout", "infeasible", "error"}
         assert row["step_ms_mean"] > 0.0
     t3 = doc["table3"]
     assert {(r["dim"], r["n_obstacles"]) for r in t3} == {(2, 1), (2, 10), (3, 1), (3, 10)}
-    assert all(r["method"] == "apf" and r["trials"] == 1 for r in t3)
+    assert all(r["method"] == TABLE3_METHOD and r["trials"] == 1 for r in t3)
     for name in ("results.md", "results.json", "trajectories.png", "scaling.png"):
         assert (tmp_path / name).stat().st_size > 0
