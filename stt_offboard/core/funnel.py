@@ -22,7 +22,8 @@ ideal loop; a 50 Hz loop with actuator lag and saturation is neither):
 * **Degenerate tube.** ρ ≤ 0 or non-finite is treated as "outside": the reference points at σ
   with the full speed limit. x = σ needs no guard (r₂ = 0 there, no division by ‖x − σ‖).
 * **Saturation.** r₂ is clipped to the speed limits (horizontal norm, |v_z|) and u to the
-  acceleration limits (horizontal norm; up/down separately); both are reported. Huge inputs are
+  acceleration limits (per horizontal axis, then horizontal norm; up/down separately); both
+  are reported. Huge inputs are
   handled with scaled norms and capped intermediates, so the output is finite for any finite
   input.
 * **Feedforward** (``FunnelParams.feedforward``): r₂ += σ̇. Not in the paper's law; it removes
@@ -136,9 +137,13 @@ class FunnelController:
         return out, clipped
 
     def _saturate_accel(self, a: FloatArray) -> tuple[FloatArray, bool]:
-        out = a.copy()
         lim = self.limits
-        clipped = False
+        # Per-axis clip first, then the horizontal norm: when one axis' velocity error sits at
+        # its funnel boundary its raw command is ~10⁴ m/s², and scaling the raw vector would
+        # zero the other horizontal axis even if its error is large too.
+        out = a.copy()
+        out[:2] = np.clip(out[:2], -lim.accel_max_xy_mps2, lim.accel_max_xy_mps2)
+        clipped = bool(np.any(out[:2] != a[:2]))
         nxy = _norm(out[:2])
         if nxy > lim.accel_max_xy_mps2:
             out[:2] *= lim.accel_max_xy_mps2 / nxy

@@ -14,8 +14,8 @@ Clearance ‖x − o_j‖ − ρ_o,j − vehicle radius is evaluated with the tr
 penetration is seen at the next tick at the latest.
 
 The runner never hides a failure: a method exception ends the run with ``failure="error"``
-(:class:`InfeasibleMission` from ``reset`` gives ``"infeasible"``); a non-finite or mis-shaped
-command is an error too.
+(:class:`InfeasibleMission` from ``reset`` or ``step`` gives ``"infeasible"``); a non-finite
+or mis-shaped command is an error too.
 """
 
 from __future__ import annotations
@@ -44,7 +44,7 @@ Failure = Literal["", "collision", "timeout", "infeasible", "error"]
 
 
 class InfeasibleMission(RuntimeError):
-    """Raised by a method's ``reset`` when it refuses the task (e.g. assumptions fail)."""
+    """Raised by a method's ``reset`` or ``step`` when it refuses the task (assumptions fail)."""
 
 
 def build_vehicle(scenario: Scenario, config: SimConfig) -> FirstOrderRobot | PointMassQuad:
@@ -126,6 +126,9 @@ def simulate(scenario: Scenario, method: Method, config: SimConfig | None = None
                 u = np.asarray(u, dtype=np.float64)
                 if u.shape != (dim,) or not np.all(np.isfinite(u)):
                     raise ValueError(f"method {method.name} returned a bad command {u!r}")
+            except InfeasibleMission:  # a method may only learn it at t = 0 (obstacles)
+                failure, k_end = "infeasible", k + 1
+                break
             except Exception:
                 failure, k_end = "error", k + 1
                 break

@@ -103,12 +103,18 @@ def paper_case_2d(vehicle: VehicleKind = "first_order") -> Scenario:
                           target_radius_m=1.0, t_c_s=18.0)
     box_lo, box_hi = (ARENA_LO_M,) * 2, (ARENA_HI_M,) * 2
     specs = [
-        ObstacleSpec(ConstantVelocity((6.8, 6.4), (-0.35, -0.33)), radius_m=0.5),
-        ObstacleSpec(Bouncing((1.5, 6.5), (0.3, -0.3), box_lo, box_hi), radius_m=0.5),
-        ObstacleSpec(Circular((5.6, 5.4), 1.1, 0.35, phase_rad=math.pi), radius_m=0.4),
-        ObstacleSpec(ConstantVelocity((3.0, 2.4), (0.0, 0.08)), radius_m=0.35,
-                     radius_amplitude_m=0.15, radius_rate_rad_s=0.6),
-        ObstacleSpec(RandomWalk((6.5, 2.5), 0.45, box_lo, box_hi, accel_std_mps2=0.3, seed=7,
+        # Head-on along the diagonal, slightly off it: meets the nominal centre at t ≈ 5 s.
+        ObstacleSpec(ConstantVelocity((6.23, 5.93), (-0.30, -0.28)), radius_m=0.5),
+        # Crosses the diagonal at right angles at (3.4, 3.4), t ≈ 3 s.
+        ObstacleSpec(Bouncing((2.31, 4.41), (0.35, -0.35), box_lo, box_hi), radius_m=0.5),
+        # Orbits a point 1 m off the diagonal; its orbit crosses the diagonal at t ≈ 8 s.
+        ObstacleSpec(Circular((6.83, 5.43), 1.0, 0.4, phase_rad=3 * math.pi / 4 - 3.2),
+                     radius_m=0.4),
+        # Sits on the diagonal at (5.8, 5.6) and breathes between 0.2 and 0.6 m.
+        ObstacleSpec(ConstantVelocity((5.84, 5.59), (0.0, 0.0)), radius_m=0.4,
+                     radius_amplitude_m=0.2, radius_rate_rad_s=0.6,
+                     radius_phase_rad=math.pi / 2 - 4.2),
+        ObstacleSpec(RandomWalk((5.0, 2.5), 0.45, box_lo, box_hi, accel_std_mps2=0.3, seed=7,
                                 horizon_s=40.0), radius_m=0.45),
     ]
     return _base("paper_2d", task, specs, vehicle)
@@ -124,20 +130,21 @@ def paper_case_3d(vehicle: VehicleKind = "second_order") -> Scenario:
     task = ReachAvoidTask(start_m=(1.0, 1.0, 1.0), start_radius_m=1.0,
                           target_m=(8.0, 8.0, 8.0), target_radius_m=1.0, t_c_s=16.0)
     box_lo, box_hi = (ARENA_LO_M,) * 3, (ARENA_HI_M,) * 3
-    s3 = 1.0 / math.sqrt(3.0)
     s2 = 1.0 / math.sqrt(2.0)
     s6 = 1.0 / math.sqrt(6.0)
     specs = [
-        # Head-on along the diagonal, slightly off it so the tube must choose a side.
-        ObstacleSpec(ConstantVelocity((7.0, 6.6, 6.8), (-0.85 * s3,) * 3), radius_m=0.6),
-        # Crosses the diagonal near (3.5, 3.5, 3.5) at right angles.
-        ObstacleSpec(Bouncing((1.5, 5.5, 3.5), (0.5, -0.5, 0.0), box_lo, box_hi), radius_m=0.8),
-        # Orbits a point of the diagonal in a plane normal to it.
-        ObstacleSpec(Circular((5.5, 5.5, 5.5), 1.2, 0.6, phase_rad=0.5,
-                              axis1=(s2, -s2, 0.0), axis2=(s6, s6, -2.0 * s6)), radius_m=0.6),
-        # A pulsating (breathing) obstacle just beside the diagonal.
-        ObstacleSpec(ConstantVelocity((4.6, 3.6, 4.8), (0.0, 0.1, 0.0)), radius_m=0.7,
-                     radius_amplitude_m=0.3, radius_rate_rad_s=0.5),
+        # Head-on along the diagonal, slightly off it: meets the nominal centre at t ≈ 5 s.
+        ObstacleSpec(ConstantVelocity((7.04, 6.84, 6.69), (-0.45, -0.45, -0.40)), radius_m=0.6),
+        # Crosses the diagonal at right angles at (3.4, 3.4, 3.4), t ≈ 3 s.
+        ObstacleSpec(Bouncing((1.88, 4.88, 3.38), (0.5, -0.5, 0.0), box_lo, box_hi),
+                     radius_m=0.8),
+        # Orbits (0.45 m/s) in a plane normal to the diagonal; crosses it at t ≈ 9 s.
+        ObstacleSpec(Circular((6.66 + 0.9 * s2, 6.66 - 0.9 * s2, 6.66), 0.9, 0.5,
+                              phase_rad=math.pi - 4.5, axis1=(s2, -s2, 0.0),
+                              axis2=(s6, s6, -2.0 * s6)), radius_m=0.6),
+        # Breathes (0.25-0.75 m) on the diagonal 2.5 m from the start.
+        ObstacleSpec(ConstantVelocity((2.6, 2.4, 2.5), (0.0, 0.0, 0.0)), radius_m=0.5,
+                     radius_amplitude_m=0.25, radius_rate_rad_s=0.8),
         ObstacleSpec(RandomWalk((6.8, 4.8, 6.0), 1.0, box_lo, box_hi, accel_std_mps2=0.6,
                                 seed=11, horizon_s=40.0), radius_m=0.5),
     ]
