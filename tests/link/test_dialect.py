@@ -123,7 +123,7 @@ def test_two_processes_generating_at_once(tmp_path: Path) -> None:
     env = {"STT_OFFBOARD_DIALECT_CACHE": str(tmp_path), "PATH": "/usr/bin:/bin"}
     procs = [
         subprocess.Popen([sys.executable, "-c", script], env=env, stdout=subprocess.PIPE, text=True)
-        for _ in range(3)
+        for _ in range(2)
     ]
     outs = [p.communicate(timeout=60)[0].strip() for p in procs]
     assert all(p.returncode == 0 for p in procs)

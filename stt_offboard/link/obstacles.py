@@ -1,0 +1,178 @@
+"""Obstacle messages → ball obstacles in PX4 local NED (pure functions over decoded fields).
+
+The tube (paper §2, moving balls U^(j)(t) = B(o_j, ρ_o,j)) needs centres, velocities and radii
+in the vehicle's local NED frame. Three sources:
+
+* STT_OBSTACLE (our dialect, 59200): already a ball; only MAV_FRAME_LOCAL_NED is accepted
+  (anything else would need a transform we cannot check).
+* OBSTACLE_DISTANCE_3D (11037): a position only; becomes a static ball of a configured radius.
+  Frames: LOCAL_NED (absolute), LOCAL_OFFSET_NED (NED offset from the vehicle), BODY_FRD
+  (rotated by the vehicle's yaw and offset from it; roll and pitch are ignored — a hovering
+  multicopter is near level and the sensor's own mounting is unknown to us).
+* OBSTACLE_DISTANCE (330): 72 range bins. Bin i points at angle_offset + i·increment degrees,
+  clockwise seen from above, from north (MAV_FRAME_GLOBAL / LOCAL_NED, the default) or from the
+  vehicle's nose (MAV_FRAME_BODY_FRD: add yaw). A bin is an obstacle when
+  min_distance ≤ d ≤ max_distance (max + 1 means free, UINT16_MAX unknown). Each becomes a
+  ball at the vehicle's altitude, radius max(configured, d·sin(increment/2)) so neighbouring
+  balls cover the arc the bin spans.
+
+Ids are namespaced so the sources cannot collide: STT id, 100000 + id (3D), 200000 + bin.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from stt_offboard.link.events import ObstacleBall
+
+__all__ = [
+    "MAV_FRAME_BODY_FRD",
+    "MAV_FRAME_GLOBAL",
+    "MAV_FRAME_LOCAL_NED",
+    "MAV_FRAME_LOCAL_OFFSET_NED",
+    "OBSTACLE_DISTANCE_3D_ID_BASE",
+    "OBSTACLE_DISTANCE_ID_BASE",
+    "ObstacleConfig",
+    "ObstacleRejected",
+    "VehiclePose",
+    "from_obstacle_distance",
+    "from_obstacle_distance_3d",
+    "from_stt_obstacle",
+]
+
+MAV_FRAME_GLOBAL = 0
+MAV_FRAME_LOCAL_NED = 1
+MAV_FRAME_LOCAL_OFFSET_NED = 7
+MAV_FRAME_BODY_FRD = 12
+OBSTACLE_DISTANCE_3D_ID_BASE = 100_000
+OBSTACLE_DISTANCE_ID_BASE = 200_000
+UINT16_MAX = 0xFFFF
+OBSTACLE_DISTANCE_BINS = 72
+
+
+class ObstacleRejected(ValueError):
+    """The message cannot be turned into balls (reason in the message; the session counts it)."""
+
+
+@dataclass(frozen=True, slots=True)
+class ObstacleConfig:
+    distance_3d_radius_m: float = 0.5  # OBSTACLE_DISTANCE_3D carries no size
+    distance_bin_radius_m: float = 0.2  # floor for OBSTACLE_DISTANCE balls
+
+    def __post_init__(self) -> None:
+        for name in ("distance_3d_radius_m", "distance_bin_radius_m"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"ObstacleConfig.{name} must be finite and >= 0, got {v!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class VehiclePose:
+    """Where the vehicle is when a body- or vehicle-relative message arrives."""
+
+    pos_ned_m: tuple[float, float, float]
+    yaw_rad: float
+
+
+def _finite(*vals: float) -> bool:
+    return all(math.isfinite(v) for v in vals)
+
+
+def from_stt_obstacle(
+    obstacle_id: int,
+    frame: int,
+    action: int,
+    pos: tuple[float, float, float],
+    vel: tuple[float, float, float],
+    radius_m: float,
+    radius_rate_mps: float,
+    position_std_m: float,
+) -> ObstacleBall:
+    if frame != MAV_FRAME_LOCAL_NED:
+        raise ObstacleRejected(f"STT_OBSTACLE {obstacle_id}: frame {frame} is not LOCAL_NED (1)")
+    if action != 2:  # REMOVE carries no state to check
+        if not _finite(*pos, *vel, radius_m, radius_rate_mps):
+            raise ObstacleRejected(f"STT_OBSTACLE {obstacle_id}: non-finite state")
+        if radius_m < 0:
+            raise ObstacleRejected(f"STT_OBSTACLE {obstacle_id}: negative radius {radius_m}")
+    return ObstacleBall(obstacle_id, pos, vel, radius_m, radius_rate_mps, position_std_m)
+
+
+def _to_ned(
+    frame: int, vec: tuple[float, float, float], pose: VehiclePose | None, what: str
+) -> tuple[float, float, float]:
+    if frame == MAV_FRAME_LOCAL_NED:
+        return vec
+    if frame not in (MAV_FRAME_LOCAL_OFFSET_NED, MAV_FRAME_BODY_FRD):
+        raise ObstacleRejected(f"{what}: unsupported frame {frame}")
+    if pose is None:
+        raise ObstacleRejected(f"{what}: frame {frame} is vehicle-relative and no pose is known")
+    x, y, z = vec
+    if frame == MAV_FRAME_BODY_FRD:
+        c, s = math.cos(pose.yaw_rad), math.sin(pose.yaw_rad)
+        x, y = c * x - s * y, s * x + c * y
+    p = pose.pos_ned_m
+    return (p[0] + x, p[1] + y, p[2] + z)
+
+
+def from_obstacle_distance_3d(
+    obstacle_id: int,
+    frame: int,
+    pos: tuple[float, float, float],
+    pose: VehiclePose | None,
+    config: ObstacleConfig,
+) -> ObstacleBall:
+    what = f"OBSTACLE_DISTANCE_3D {obstacle_id}"
+    if not _finite(*pos):
+        raise ObstacleRejected(f"{what}: non-finite position")
+    centre = _to_ned(frame, pos, pose, what)
+    return ObstacleBall(
+        OBSTACLE_DISTANCE_3D_ID_BASE + obstacle_id,
+        centre,
+        (0.0, 0.0, 0.0),
+        config.distance_3d_radius_m,
+    )
+
+
+def from_obstacle_distance(
+    distances_cm: list[int] | tuple[int, ...],
+    increment_deg: int,
+    increment_f_deg: float,
+    angle_offset_deg: float,
+    min_distance_cm: int,
+    max_distance_cm: int,
+    frame: int,
+    pose: VehiclePose | None,
+    config: ObstacleConfig,
+) -> tuple[ObstacleBall, ...]:
+    """One ball per valid bin (see the module docstring)."""
+    inc = increment_f_deg if increment_f_deg != 0 else float(increment_deg)
+    if not _finite(inc, angle_offset_deg) or inc == 0:
+        raise ObstacleRejected(f"OBSTACLE_DISTANCE: bad increment {inc!r}")
+    if pose is None:
+        raise ObstacleRejected("OBSTACLE_DISTANCE: ranges are vehicle-relative, no pose known")
+    if frame in (MAV_FRAME_GLOBAL, MAV_FRAME_LOCAL_NED):
+        heading0 = 0.0
+    elif frame == MAV_FRAME_BODY_FRD:
+        heading0 = pose.yaw_rad
+    else:
+        raise ObstacleRejected(f"OBSTACLE_DISTANCE: unsupported frame {frame}")
+    half = math.radians(abs(inc)) / 2.0
+    px, py, pz = pose.pos_ned_m
+    balls: list[ObstacleBall] = []
+    for i, d_cm in enumerate(distances_cm[:OBSTACLE_DISTANCE_BINS]):
+        if d_cm == UINT16_MAX or not min_distance_cm <= d_cm <= max_distance_cm:
+            continue
+        d_m = d_cm / 100.0
+        theta = heading0 + math.radians(angle_offset_deg + i * inc)
+        radius = max(config.distance_bin_radius_m, d_m * math.sin(min(half, math.pi / 2)))
+        balls.append(
+            ObstacleBall(
+                OBSTACLE_DISTANCE_ID_BASE + i,
+                (px + d_m * math.cos(theta), py + d_m * math.sin(theta), pz),
+                (0.0, 0.0, 0.0),
+                radius,
+            )
+        )
+    return tuple(balls)
