@@ -97,6 +97,9 @@ _INT_PARAM_FORMATS = {
     MAV_PARAM_TYPE_INT32: "<i",
 }
 PARAM_ID_MAX_LEN = 16
+# Deadlines are sums of float seconds; without slack a tick landing exactly on one (0.4 + 0.2
+# vs 0.6) can miss it by 1e-16 and fire a whole tick late.
+_TIME_EPS_S = 1e-9
 
 
 @dataclass(frozen=True, slots=True)
@@ -258,7 +261,7 @@ class CommandManager:
         cfg = self.config
         done: list[CommandResult] = []
         for op in list(self._active.values()):
-            if now_s < op.deadline_s:
+            if now_s + _TIME_EPS_S < op.deadline_s:
                 continue
             if op.phase is _Phase.WAIT_ACK and op.attempts < cfg.tries:
                 self._send(op, now_s)
@@ -539,7 +542,7 @@ class ParamManager:
     def poll(self, now_s: float) -> tuple[list[ParamSend], list[ParamResult]]:
         done: list[ParamResult] = []
         for op in list(self._active.values()):
-            if now_s < op.deadline_s:
+            if now_s + _TIME_EPS_S < op.deadline_s:
                 continue
             if op.attempts < self.config.param_tries:
                 self._send(op, now_s)

@@ -57,11 +57,21 @@ class Pair:
         self.session = MavlinkSession(config)
         self.vehicle = FakeVehicle()
         self.now_s = 0.0
+        self.inbox: list[Event] = []  # events drained by feed() and not yet take()n
 
     def feed(self, *frames: bytes) -> list[Event]:
+        """Deliver frames at ``now_s``; returns the events they caused (also kept for take())."""
         for f in frames:
             self.session.receive_data(f, self.now_s, datagram=True)
-        return list(self.session.events())
+        evs = list(self.session.events())
+        self.inbox += evs
+        return evs
+
+    def take(self) -> list[Event]:
+        """Every event since the last take()."""
+        out = self.inbox + list(self.session.events())
+        self.inbox = []
+        return out
 
     def tick(self, dt_s: float = 0.0) -> list:
         self.now_s += dt_s
@@ -70,6 +80,7 @@ class Pair:
     def discovered(self) -> Pair:
         self.feed(self.vehicle.heartbeat())
         assert self.session.vehicle_known
+        self.take()
         return self
 
     def sent(self, kind: str, msgs: Iterable) -> list:
