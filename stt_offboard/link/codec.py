@@ -104,6 +104,7 @@ class MavlinkCodec:
         self.counters = CodecCounters()
         self.signing = signing
         self._last_seq: dict[tuple[int, int], int] = {}
+        self._verified_ts: dict[tuple[int, int, int], int] = {}
         if signing is not None:
             s = self.mav.signing
             s.secret_key = bytes(signing.key)
@@ -204,15 +205,37 @@ class MavlinkCodec:
 
     def _handle_rejected(self, m: Message, frame: bytes, out: list[Message | BadData]) -> None:
         if self._frame_signed(frame):
+            self._undo_replay_window(frame)
             self._bad(out, BadDataKind.SIGNATURE, "signature did not verify", frame)
         else:
             self._bad(out, BadDataKind.UNSIGNED, f"unsigned {m.get_type()} rejected", frame)
+
+    def _undo_replay_window(self, frame: bytes) -> None:
+        """Restore the stream's replay timestamp after a frame that failed verification.
+
+        pymavlink's ``check_signature`` stores a frame's timestamp *before* it checks the
+        signature, so one forged frame with a huge timestamp would make every genuine frame of
+        that stream look replayed. We keep the last verified timestamp per stream and put it back.
+        """
+        key = (frame[-13], frame[5], frame[6])  # link_id, sysid, compid (MAVLink 2 header)
+        good = self._verified_ts.get(key)
+        if good is None:
+            self.mav.signing.stream_timestamps.pop(key, None)
+        else:
+            self.mav.signing.stream_timestamps[key] = good
+
+    def _remember_verified(self, frame: bytes) -> None:
+        key = (frame[-13], frame[5], frame[6])
+        self._verified_ts[key] = int.from_bytes(frame[-12:-6], "little")
 
     def _accept(self, m: Message, frame: bytes) -> bool:
         """Signing policy on a frame pymavlink decoded (the callback let everything through)."""
         assert self.signing is not None
         if self._frame_signed(frame):
-            return bool(getattr(m, "_signed", False))  # carried a signature: it must verify
+            ok = bool(getattr(m, "_signed", False))  # carried a signature: it must verify
+            if ok:
+                self._remember_verified(frame)
+            return ok
         if not self.signing.require_signed:
             return True
         return int(m.get_msgId()) in self.signing.unsigned_allowed_msg_ids

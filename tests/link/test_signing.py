@@ -73,6 +73,24 @@ def test_replayed_frame_rejected() -> None:
     assert isinstance(bad, BadData) and bad.kind is BadDataKind.SIGNATURE
 
 
+def test_forged_frame_cannot_poison_replay_protection() -> None:
+    """pymavlink stores a frame's timestamp before verifying it; the codec undoes that."""
+    good = MavlinkCodec(1, 1, signing=SigningConfig(KEY, initial_unix_time_s=T0))
+    forger = MavlinkCodec(1, 1, signing=SigningConfig(OTHER_KEY, initial_unix_time_s=T0 + 3600))
+    rx = MavlinkCodec(
+        1, 191, signing=SigningConfig(KEY, require_signed=True, initial_unix_time_s=T0)
+    )
+    assert len(_msgs(rx.receive(_hb(good)))) == 1
+    (bad,) = rx.receive(_hb(forger))  # same stream (link 0, 1/1), timestamp an hour ahead
+    assert isinstance(bad, BadData) and bad.kind is BadDataKind.SIGNATURE
+    assert len(_msgs(rx.receive(_hb(good)))) == 1  # the genuine stream still gets through
+    fresh = MavlinkCodec(
+        1, 191, signing=SigningConfig(KEY, require_signed=True, initial_unix_time_s=T0)
+    )
+    fresh.receive(_hb(forger))  # forged first frame of a new stream
+    assert len(_msgs(fresh.receive(_hb(good)))) == 1
+
+
 def test_deterministic_timestamps_from_the_caller() -> None:
     a = MavlinkCodec(1, 1, signing=SigningConfig(KEY, initial_unix_time_s=T0))
     b = MavlinkCodec(1, 1, signing=SigningConfig(KEY, initial_unix_time_s=T0))
@@ -109,3 +127,18 @@ def test_config_validation() -> None:
     with pytest.raises(SigningError, match="finite"):
         SigningConfig(KEY, initial_unix_time_s=float("nan"))
     assert "key=" not in repr(SigningConfig(KEY))  # secrets stay out of logs
+
+
+def test_session_with_signing_talks_to_signed_vehicle() -> None:
+    from stt_offboard.link.protocol import MavlinkSession, SessionConfig
+
+    cfg = SigningConfig(KEY, require_signed=True, initial_unix_time_s=T0)
+    session = MavlinkSession(SessionConfig(signing=cfg))
+    vehicle = MavlinkCodec(1, 1, signing=SigningConfig(KEY, initial_unix_time_s=T0))
+    unsigned = MavlinkCodec(1, 1)
+    session.receive_data(_hb(unsigned), 0.0, datagram=True)
+    assert not session.vehicle_known  # an unsigned heartbeat cannot even discover us a vehicle
+    session.receive_data(_hb(vehicle), 0.0, datagram=True)
+    assert session.vehicle_known
+    out = vehicle.receive_datagram(session.tick(0.0))
+    assert out and all(not isinstance(m, BadData) and m._signed for m in out)

@@ -1,0 +1,70 @@
+"""TelemetryTracker and ObstacleTable: latest values, staleness from passed-in time, expiry,
+OBSTACLE_DISTANCE scans replacing each other, extrapolation into the ObstacleSet."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from conftest import Pair
+
+from stt_offboard.link.events import LocalPosition, ObstacleBall, ObstacleReport
+from stt_offboard.link.state import ObstacleTable, TelemetryTracker, is_stale
+
+
+def test_staleness_boundary() -> None:
+    assert is_stale(None, 10.0, 1.0)
+    assert not is_stale(9.0, 10.0, 1.0)  # exactly max age: fresh
+    assert is_stale(9.0, 10.000001, 1.0)
+
+
+def test_non_finite_position_does_not_overwrite(pair: Pair) -> None:
+    t = TelemetryTracker()
+    t.apply(LocalPosition(1.0, 10, (1.0, 2.0, 3.0), (0.0, 0.0, 0.0)))
+    t.apply(LocalPosition(2.0, 20, (math.nan, 2.0, 3.0), (0.0, 0.0, 0.0)))
+    assert t.state.pos_ned_m == (1.0, 2.0, 3.0) and t.state.position_t_s == 1.0
+    assert t.state.position_fresh(1.5, 0.5) and not t.state.position_fresh(1.51, 0.5)
+
+
+def test_session_state_heartbeat_freshness(pair: Pair) -> None:
+    s = pair.session.state
+    assert s.heartbeat_fresh(0.5, 1.0) and not s.heartbeat_fresh(1.5, 1.0)
+    assert not s.attitude_fresh(0.0, 1.0)  # never received
+
+
+def _ball(oid: int, x: float, vx: float = 0.0, r: float = 0.5, rr: float = 0.0) -> ObstacleBall:
+    return ObstacleBall(oid, (x, 0.0, -1.0), (vx, 0.0, 0.0), r, rr)
+
+
+def test_obstacle_table_snapshot_extrapolates_and_expires() -> None:
+    table = ObstacleTable()
+    table.apply(ObstacleReport(1.0, "STT_OBSTACLE", 0, (_ball(2, 0.0, vx=1.0, rr=-0.1),)))
+    table.apply(ObstacleReport(1.5, "STT_OBSTACLE", 0, (_ball(1, 5.0),)))
+    snap = table.snapshot(2.0, max_age_s=1.0)  # ball 2 is exactly 1.0 s old: still fresh
+    assert snap.t_s == 2.0 and list(snap.ids) == [1, 2]
+    np.testing.assert_allclose(snap.centres_m, [[5.0, 0.0, -1.0], [1.0, 0.0, -1.0]])
+    np.testing.assert_allclose(snap.radii_m, [0.5, 0.4])
+    snap = table.snapshot(2.2, max_age_s=1.0)  # ball 2 (t = 1.0) is now 1.2 s old
+    assert list(snap.ids) == [1]
+    table.apply(ObstacleReport(2.3, "STT_OBSTACLE", 0, (), removed_ids=(1,)))
+    assert table.snapshot(2.3, 1.0).count == 0
+    assert table.snapshot(2.3, 1.0).centres_m.shape == (0, 3)
+
+
+def test_obstacle_distance_scan_replaces_previous_scan() -> None:
+    table = ObstacleTable()
+    table.apply(ObstacleReport(0.0, "STT_OBSTACLE", 0, (_ball(7, 1.0),)))
+    table.apply(
+        ObstacleReport(0.0, "OBSTACLE_DISTANCE", 0, (_ball(200_000, 2.0), _ball(200_005, 3.0)))
+    )
+    table.apply(ObstacleReport(0.1, "OBSTACLE_DISTANCE", 0, (_ball(200_001, 2.5),)))
+    assert list(table.snapshot(0.1, 1.0).ids) == [7, 200_001]
+
+
+def test_two_dimensional_snapshot() -> None:
+    table = ObstacleTable(dim=2)
+    table.apply(ObstacleReport(0.0, "STT_OBSTACLE", 0, (_ball(1, 3.0),)))
+    snap = table.snapshot(0.0, 1.0)
+    assert snap.centres_m.shape == (1, 2)
+    assert snap.centres_m[0].tolist() == pytest.approx([3.0, 0.0])
