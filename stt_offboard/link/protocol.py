@@ -245,7 +245,7 @@ class MavlinkSession:
                 )
             )
             period = self.config.heartbeat_period_s
-            nxt = (self._next_hb_t_s or now_s) + period
+            nxt = (now_s if self._next_hb_t_s is None else self._next_hb_t_s) + period
             self._next_hb_t_s = nxt if nxt > now_s else now_s + period  # no burst after a stall
         if (
             self._link_up
