@@ -105,6 +105,8 @@ class MavlinkCodec:
         self.signing = signing
         self._last_seq: dict[tuple[int, int], int] = {}
         self._verified_ts: dict[tuple[int, int, int], int] = {}
+        # Checks framing only (no signing state): see _hidden_frame_offset.
+        self._scratch = self.dialect.MAVLink(None, src_system, src_component)
         if signing is not None:
             s = self.mav.signing
             s.secret_key = bytes(signing.key)
@@ -193,6 +195,14 @@ class MavlinkCodec:
             self._bad(out, kind, str(m.reason), data)
             return
         frame = bytes(m.get_msgbuf())
+        if m.get_type().startswith("UNKNOWN_"):
+            k = self._hidden_frame_offset(frame)
+            if k is not None:
+                self._rewind(frame, k)
+                self._bad(
+                    out, BadDataKind.UNVERIFIED, "unknown-id frame hides a valid frame", frame[:k]
+                )
+                return
         if self.signing is not None and not self._accept(m, frame):
             return self._handle_rejected(m, frame, out)
         c = self.counters
@@ -244,14 +254,44 @@ class MavlinkCodec:
     def _frame_signed(frame: bytes) -> bool:
         return len(frame) > 2 and frame[0] == _MARKER_V2 and bool(frame[2] & _IFLAG_SIGNED)
 
-    def _rewind(self, frame: bytes) -> None:
-        """Put ``frame[1:]`` back in front of the parser's unread bytes."""
+    def _hidden_frame_offset(self, frame: bytes) -> int | None:
+        """Offset of a CRC-valid frame of a *known* id starting inside ``frame``, if any.
+
+        pymavlink returns frames of ids outside the dialect before checking the CRC (it cannot:
+        CRC_EXTRA is per id), so any false start byte in noise followed by a random id looks
+        like a valid unknown message and swallows up to 280 bytes. We keep such a frame only
+        if no verifiable frame starts inside it (the one starting there may extend into the
+        unread bytes). Runs only for unknown ids, which PX4 rarely sends.
+        """
+        data = frame + bytes(self.mav.buf[self.mav.buf_index :])
+        for k in range(1, len(frame)):
+            marker = data[k]
+            if marker != _MARKER_V2 and marker != _MARKER_V1:
+                continue
+            if len(data) < k + 3:
+                return None
+            if marker == _MARKER_V2:
+                total = data[k + 1] + 12 + (13 if data[k + 2] & _IFLAG_SIGNED else 0)
+            else:
+                total = data[k + 1] + 8
+            if len(data) < k + total:
+                continue
+            try:
+                m = self._scratch.decode(bytearray(data[k : k + total]))
+            except Exception:  # not a frame: keep looking
+                continue
+            if not m.get_type().startswith("UNKNOWN_"):
+                return k
+        return None
+
+    def _rewind(self, frame: bytes, k: int = 1) -> None:
+        """Put ``frame[k:]`` back in front of the parser's unread bytes."""
         mav = self.mav
-        n = len(frame) - 1
-        if mav.buf_index >= n and bytes(mav.buf[mav.buf_index - n : mav.buf_index]) == frame[1:]:
+        n = len(frame) - k
+        if mav.buf_index >= n and bytes(mav.buf[mav.buf_index - n : mav.buf_index]) == frame[k:]:
             mav.buf_index -= n
         else:  # pymavlink already emptied its buffer
-            mav.buf = bytearray(frame[1:]) + mav.buf[mav.buf_index :]
+            mav.buf = bytearray(frame[k:]) + mav.buf[mav.buf_index :]
             mav.buf_index = 0
         mav.expected_length = self.dialect.HEADER_LEN_V1 + 2
 

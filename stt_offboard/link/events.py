@@ -56,6 +56,7 @@ class BadDataKind(enum.Enum):
     SIGNATURE = "signature"  # signed frame whose signature or timestamp did not verify
     UNSIGNED = "unsigned"  # unsigned frame while signing is required
     PAYLOAD = "payload"  # frame checked out but its payload would not decode
+    UNVERIFIED = "unverified"  # unknown-id "frame" with a valid frame inside it: noise
     INTERNAL = "internal"  # pymavlink raised something unexpected; the buffer was reset
 
 

@@ -138,3 +138,17 @@ def test_rejects_invalid_ids() -> None:
         MavlinkCodec(0, 1)
     with pytest.raises(ValueError, match="src_component"):
         MavlinkCodec(1, 256)
+
+
+def test_false_unknown_id_frame_does_not_swallow_valid_frames(vehicle: MavlinkCodec) -> None:
+    """pymavlink accepts unknown ids without a CRC check; noise must not hide real frames."""
+    f = _frames(vehicle)
+    # 0xFD, length 40, no flags, seq, sys, comp, msgid 0xABCDEF (unknown) + 40 payload + 2 crc,
+    # but only 5 bytes of it precede the real frames: the real frames sit inside its span.
+    noise = bytes([0xFD, 40, 0, 0, 1, 1, 0xEF, 0xCD, 0xAB])
+    for feed in ("receive", "receive_datagram"):
+        c = MavlinkCodec(2, 2)
+        out = getattr(c, feed)(noise + b"".join(f))
+        assert _types(out) == EXPECTED, feed
+        assert c.counters.rx_unknown == 0
+        assert c.counters.bad_by_kind.get(BadDataKind.UNVERIFIED) == 1
