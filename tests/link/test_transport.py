@@ -179,3 +179,48 @@ def test_serial_over_a_pty() -> None:
             os.close(slave)
 
     asyncio.run(main())
+
+
+def test_session_over_real_udp_discovers_and_commands() -> None:
+    """MavlinkSession on udpin, a vehicle codec on udpout, 127.0.0.1: discovery, a command
+    round trip with PX4's double ACK, and the heartbeat confirmation."""
+    from conftest import FakeVehicle
+
+    from stt_offboard.link.events import CommandResult
+    from stt_offboard.link.protocol import MavlinkSession
+    from stt_offboard.link.px4_modes import AUTO_LOITER, OFFBOARD
+
+    async def main() -> None:
+        loop = asyncio.get_running_loop()
+        link = await UdpTransport(parse_address("udpin:127.0.0.1:0")).open()
+        px4 = await open_transport(f"udpout:127.0.0.1:{link.local_address[1]}")
+        session, vehicle = MavlinkSession(), FakeVehicle()
+
+        async def pump() -> list:
+            data = await link.recv()
+            session.receive_data(data, loop.time(), datagram=link.datagram)
+            return list(session.events())
+
+        try:
+            async with asyncio.timeout(5):
+                px4.send(vehicle.heartbeat(AUTO_LOITER))
+                await pump()
+                assert session.vehicle_known
+                session.set_mode(OFFBOARD, loop.time())
+                link.send(session.data_to_send())
+                (cmd,) = [
+                    m for m in vehicle.read(await px4.recv()) if m.get_type() == "COMMAND_LONG"
+                ]
+                assert (cmd.command, cmd.param2) == (176, 6.0)
+                px4.send(vehicle.ack(176, 0))
+                px4.send(vehicle.ack(176, 0))
+                px4.send(vehicle.heartbeat(OFFBOARD))
+                results: list = []
+                while not results:
+                    results = [e for e in await pump() if isinstance(e, CommandResult)]
+                assert results[0].ok and session.state.mode == OFFBOARD
+        finally:
+            px4.close()
+            link.close()
+
+    asyncio.run(main())
