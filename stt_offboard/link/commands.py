@@ -18,6 +18,12 @@ HEARTBEAT shows the requested mode, as REJECTED when any non-ACCEPTED ACK arrive
 TIMEOUT when neither happens by ``confirm_timeout_s`` after the first ACK. Arm/disarm are
 confirmed the same way by the HEARTBEAT armed bit.
 
+Stale ACKs: an op that ends without its final ACK (HEARTBEAT-confirmed, or timed out) may
+still have ACKs in flight — PX4's second DO_SET_MODE ACK, or ACKs for a retransmission. As
+matching is by id only, the next op with the same id is held back for ``stale_ack_window_s``
+(ACKs for that id in the window are dropped), so a late TEMPORARILY_REJECTED for an earlier
+request can never fail, say, a following switch to AUTO.LAND.
+
 Parameters: PARAM_REQUEST_READ by name is answered by PARAM_VALUE with that name; PARAM_SET is
 confirmed by the echoed PARAM_VALUE (a different echoed value means the vehicle refused or
 clamped it: REJECTED with the echoed value). PX4 encodes integer parameters bytewise (the int32
@@ -110,11 +116,21 @@ class CommandConfig:
     tries: int = 3  # COMMAND_LONG frames sent at most (confirmation 0 .. tries-1)
     in_progress_timeout_s: float = 1.5  # after the latest IN_PROGRESS
     confirm_timeout_s: float = 3.0  # ACK → HEARTBEAT confirmation deadline (PX4 HB is 1 Hz)
+    # After an op ends without its final ACK (confirmed by HEARTBEAT, or timed out), late ACKs
+    # for that command id may still arrive; the next op with the same id waits this long so
+    # they cannot be matched to it.
+    stale_ack_window_s: float = 0.3
     param_timeout_s: float = 0.5
     param_tries: int = 3
 
     def __post_init__(self) -> None:
-        for name in ("timeout_s", "in_progress_timeout_s", "confirm_timeout_s", "param_timeout_s"):
+        for name in (
+            "timeout_s",
+            "in_progress_timeout_s",
+            "confirm_timeout_s",
+            "param_timeout_s",
+            "stale_ack_window_s",
+        ):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"CommandConfig.{name} must be finite and > 0, got {v!r}")
@@ -203,6 +219,7 @@ class CommandManager:
         self.config = config or CommandConfig()
         self._active: dict[int, _Op] = {}  # command id -> op on the wire
         self._queued: dict[int, collections.deque[_Op]] = {}
+        self._quiet_until_s: dict[int, float] = {}  # command id -> stale-ACK window end
         self._next_id = 1
         self._sends: list[CommandSend] = []
 
@@ -211,7 +228,7 @@ class CommandManager:
         """Queue ``request``; its first frame is returned by the next ``poll``/``take_sends``."""
         op = _Op(self._next_id, request)
         self._next_id += 1
-        if request.command in self._active:
+        if request.command in self._active or self._quiet(request.command, now_s):
             self._queued.setdefault(request.command, collections.deque()).append(op)
         else:
             self._start(op, now_s)
@@ -253,13 +270,18 @@ class CommandManager:
                     if isinstance(c, ConfirmMode)
                     else ("HEARTBEAT shows " + ("armed" if c.armed else "disarmed"))
                 )
-                done += self._finish(op, now_s, CommandOutcome.ACCEPTED, op.last_result, why)
+                done += self._finish(
+                    op, now_s, CommandOutcome.ACCEPTED, op.last_result, why, quiet=True
+                )
         return done
 
     def poll(self, now_s: float) -> tuple[list[CommandSend], list[CommandResult]]:
         """Retries and timeouts due at ``now_s``; returns (frames to send, finished ops)."""
         cfg = self.config
         done: list[CommandResult] = []
+        for command in [c for c in self._queued if c not in self._active]:
+            if not self._quiet(command, now_s):
+                self._start_next(command, now_s)
         for op in list(self._active.values()):
             if now_s + _TIME_EPS_S < op.deadline_s:
                 continue
@@ -272,10 +294,16 @@ class CommandManager:
                     CommandOutcome.TIMEOUT,
                     None,
                     f"no COMMAND_ACK after {op.attempts} tries",
+                    quiet=True,
                 )
             elif op.phase is _Phase.IN_PROGRESS:
                 done += self._finish(
-                    op, now_s, CommandOutcome.TIMEOUT, op.last_result, "IN_PROGRESS, no final ACK"
+                    op,
+                    now_s,
+                    CommandOutcome.TIMEOUT,
+                    op.last_result,
+                    "IN_PROGRESS, no final ACK",
+                    quiet=True,
                 )
             else:
                 done += self._finish(
@@ -284,6 +312,7 @@ class CommandManager:
                     CommandOutcome.TIMEOUT,
                     op.last_result,
                     "ACK ACCEPTED but HEARTBEAT never confirmed",
+                    quiet=True,
                 )
         return self.take_sends(), done
 
@@ -344,15 +373,32 @@ class CommandManager:
         outcome: CommandOutcome,
         result: MavResult | int | None,
         detail: str,
+        *,
+        quiet: bool = False,
     ) -> list[CommandResult]:
-        del self._active[op.request.command]
+        command = op.request.command
+        del self._active[command]
         done = [self._result(op, now_s, outcome, result, detail)]
-        q = self._queued.get(op.request.command)
-        if q:
-            self._start(q.popleft(), now_s)
-            if not q:
-                del self._queued[op.request.command]
+        if quiet:
+            self._quiet_until_s[command] = now_s + self.config.stale_ack_window_s
+        elif command in self._queued:
+            self._start_next(command, now_s)
         return done
+
+    def _quiet(self, command: int, now_s: float) -> bool:
+        until = self._quiet_until_s.get(command)
+        if until is None:
+            return False
+        if now_s + _TIME_EPS_S >= until:
+            del self._quiet_until_s[command]
+            return False
+        return True
+
+    def _start_next(self, command: int, now_s: float) -> None:
+        q = self._queued[command]
+        self._start(q.popleft(), now_s)
+        if not q:
+            del self._queued[command]
 
 
 # ---------------------------------------------------------------- request builders

@@ -494,7 +494,9 @@ class MavlinkSession:
         self._emit(Timesync(now_s, tc1, ts1))
         if tc1 == 0 and self.config.answer_timesync:
             # Answer now (not at the next tick): PX4 discards round trips over 10 ms.
-            self._outbox += self.codec.encode(self.mav.timesync_encode(int(now_s * 1e9), ts1))
+            # tc1 must be non-zero or PX4 would take the answer for a request.
+            tc1_ns = max(1, int(now_s * 1e9))
+            self._outbox += self.codec.encode(self.mav.timesync_encode(tc1_ns, ts1))
             self.stats.timesync_answered += 1
 
     def _on_command_ack(self, m: Message, now_s: float) -> None:

@@ -286,3 +286,22 @@ def test_param_validation() -> None:
         cmd.encode_param_value(2**31, cmd.MAV_PARAM_TYPE_INT32)
     with pytest.raises(ValueError, match="finite"):
         cmd.encode_param_value(float("inf"), cmd.MAV_PARAM_TYPE_REAL32)
+
+
+def test_stale_second_ack_cannot_fail_the_next_set_mode(pair: Pair) -> None:
+    window_s = SessionConfig().commands.stale_ack_window_s
+    _set_offboard(pair)
+    pair.feed(pair.vehicle.ack(176, ACCEPTED), pair.vehicle.heartbeat(OFFBOARD))
+    (r,) = _results(pair)
+    assert r.ok  # confirmed before Commander's ACK arrived
+    pair.session.set_mode(AUTO_LAND, pair.now_s)
+    assert _command_longs(pair) == []  # held back: a late ACK for 176 may still come
+    pair.now_s = 0.05
+    pair.feed(pair.vehicle.ack(176, TEMP_REJ))  # the first request's late second ACK
+    assert _command_longs(pair, pair.session.tick(pair.now_s)) == [] and _results(pair) == []
+    pair.now_s = window_s
+    (c,) = _command_longs(pair, pair.session.tick(pair.now_s))
+    assert (c.param2, c.param3) == (4.0, 6.0)  # AUTO.LAND now on the wire
+    pair.feed(pair.vehicle.ack(176, ACCEPTED), pair.vehicle.heartbeat(AUTO_LAND))
+    (r2,) = _results(pair)
+    assert r2.ok and "AUTO.LAND" in r2.detail
