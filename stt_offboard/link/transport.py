@@ -25,6 +25,7 @@ import contextlib
 import ipaddress
 import os
 import re
+import socket
 from dataclasses import dataclass, field
 from typing import Any, Literal, Protocol
 
@@ -257,7 +258,14 @@ class UdpTransport:
         if a.scheme == "udpin":
             local = (a.host, a.port)
         else:
-            local = ("::", 0) if ":" in a.host else ("0.0.0.0", 0)
+            # Resolve once: sendto() with a host name would block on DNS at every datagram.
+            try:
+                infos = await loop.getaddrinfo(a.host, a.port, type=socket.SOCK_DGRAM)
+            except OSError as exc:
+                raise OSError(f"cannot resolve {a}: {exc}") from exc
+            family, _, _, _, sockaddr = infos[0]
+            self.peer = sockaddr[:2]
+            local = ("::", 0) if family == socket.AF_INET6 else ("0.0.0.0", 0)
         try:
             transport, _ = await loop.create_datagram_endpoint(
                 lambda: _UdpProtocol(self), local_addr=local

@@ -19,7 +19,7 @@ def test_staleness_boundary() -> None:
     assert is_stale(9.0, 10.000001, 1.0)
 
 
-def test_non_finite_position_does_not_overwrite(pair: Pair) -> None:
+def test_non_finite_position_does_not_overwrite() -> None:
     t = TelemetryTracker()
     t.apply(LocalPosition(1.0, 10, (1.0, 2.0, 3.0), (0.0, 0.0, 0.0)))
     t.apply(LocalPosition(2.0, 20, (math.nan, 2.0, 3.0), (0.0, 0.0, 0.0)))

@@ -224,3 +224,21 @@ def test_session_over_real_udp_discovers_and_commands() -> None:
             link.close()
 
     asyncio.run(main())
+
+
+def test_udpout_resolves_host_name_once() -> None:
+    async def main() -> None:
+        server = await UdpTransport(parse_address("udpin:127.0.0.1:0")).open()
+        client = await open_transport(f"udpout:localhost:{server.local_address[1]}")
+        try:
+            assert isinstance(client, UdpTransport)
+            assert client.peer[0] in ("127.0.0.1", "::1")  # an address, not the name
+            if client.peer[0] == "127.0.0.1":
+                client.send(b"hi")
+                async with asyncio.timeout(2):
+                    assert await server.recv() == b"hi"
+        finally:
+            client.close()
+            server.close()
+
+    asyncio.run(main())
