@@ -152,3 +152,19 @@ def test_false_unknown_id_frame_does_not_swallow_valid_frames(vehicle: MavlinkCo
         assert _types(out) == EXPECTED, feed
         assert c.counters.rx_unknown == 0
         assert c.counters.bad_by_kind.get(BadDataKind.UNVERIFIED) == 1
+
+
+def test_any_fragmentation_of_a_stream_gives_the_same_messages(vehicle: MavlinkCodec) -> None:
+    """Serial links fragment arbitrarily: 200 seeded random splittings, identical output."""
+    import random
+
+    data = b"\x00junk" + b"".join(_frames(vehicle)) * 3
+    rng = random.Random(7)
+    for _ in range(200):
+        c = MavlinkCodec(2, 2)
+        cuts = sorted(rng.sample(range(1, len(data)), rng.randint(1, 30)))
+        out: list = []
+        for a, b in zip([0, *cuts], [*cuts, len(data)], strict=True):
+            out += c.receive(data[a:b])
+        assert _types(out) == EXPECTED * 3
+        assert c.counters.rx_bad_bytes == 5 and c.buffered_bytes == 0

@@ -312,3 +312,19 @@ def test_bad_data_event_carries_time(pair: Pair) -> None:
 def test_offboard_heartbeat_mode(pair: Pair) -> None:
     (hb,) = pair.feed(pair.vehicle.heartbeat(OFFBOARD, armed=True))
     assert hb.mode == OFFBOARD and hb.armed
+
+
+def test_command_ack_event_decodes(pair: Pair) -> None:
+    v = pair.vehicle
+    pair.now_s = 1.25
+    (ack,) = pair.feed(v.enc(v.mav.command_ack_encode(176, 5, 42, 7, 1, 191)))
+    assert isinstance(ack, ev.CommandAckEvent)
+    assert (ack.t_s, ack.command, ack.result, ack.progress, ack.result_param2) == (
+        1.25,
+        176,
+        ev.MavResult.IN_PROGRESS,
+        42,
+        7,
+    )
+    (odd,) = pair.feed(v.enc(v.mav.command_ack_encode(400, 200)))
+    assert odd.result == 200  # outside MAV_RESULT: kept as int, not dropped
