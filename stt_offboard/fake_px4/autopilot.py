@@ -1,0 +1,965 @@
+"""FakePx4: a pure state machine that behaves, as far as a MAVLink companion can tell, like PX4.
+
+No sockets, no clock: :meth:`FakePx4.receive` takes a decoded MAVLink message and the time,
+:meth:`FakePx4.step` advances the vehicle to a time and returns the messages PX4 would have sent
+meanwhile. The asyncio shell (``server.py``) only moves bytes.
+
+Which PX4 rule each part reproduces, and from which PX4 source file, is tabled in
+``docs/fake_px4.md``. The short version:
+
+* Commander (src/modules/commander/Commander.cpp, ModeUtil/, failsafe/failsafe.cpp,
+  HealthAndArmingChecks/checks/offboardCheck.cpp): modes, arming, two ACKs for DO_SET_MODE,
+  the offboard-loss mode fallback that keeps the *intended* mode OFFBOARD, auto-disarm.
+* MAVLink receiver (src/modules/mavlink/mavlink_receiver.cpp): setpoint parsing and proof of
+  life (see ``offboard.py``), command targeting, TIMESYNC, parameters, message intervals.
+* Streams (src/modules/mavlink/streams/*.hpp): telemetry content and validity gating.
+* Vehicle: the project's :class:`PointMassQuad` (one model in the project) behind PX4-like
+  position/velocity loops (``control.py``); acceleration offboard setpoints go in open loop,
+  with a hover-thrust bias so that afz = 0 slowly loses altitude (PX4 issue #26693).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from stt_offboard.core.types import FloatArray
+from stt_offboard.fake_px4.control import (
+    LoopGains,
+    PositionVelocityLoop,
+    dcm_to_quaternion,
+    tilt_attitude,
+)
+from stt_offboard.fake_px4.faults import Fault, FaultSchedule, Scenario
+from stt_offboard.fake_px4.obstacles import ScriptedObstacle
+from stt_offboard.fake_px4.offboard import TrajectorySetpoint, parse_set_position_target_local_ned
+from stt_offboard.fake_px4.params import ParamError, ParamStore
+from stt_offboard.fake_px4.streams import (
+    ALTITUDE,
+    ATTITUDE,
+    ESTIMATOR_STATUS,
+    EXTENDED_SYS_STATE,
+    GLOBAL_POSITION_INT,
+    GPS_RAW_INT,
+    HEARTBEAT,
+    HOME_POSITION,
+    LOCAL_POSITION_NED,
+    ODOMETRY,
+    SYS_STATUS,
+    StreamScheduler,
+)
+from stt_offboard.link import px4_modes as pm
+from stt_offboard.link.px4_modes import Px4Mode
+from stt_offboard.sim.vehicle import DisturbanceParams, PointMassQuad, QuadModelParams
+
+# --- MAVLink constants used here (values from common.xml) ---
+MAV_TYPE_QUADROTOR = 2
+MAV_AUTOPILOT_PX4 = 12
+MAV_STATE_STANDBY, MAV_STATE_ACTIVE, MAV_STATE_CRITICAL = 3, 4, 5
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
+MAV_MODE_FLAG_AUTO_ENABLED = 4
+MAV_MODE_FLAG_GUIDED_ENABLED = 8
+MAV_MODE_FLAG_STABILIZE_ENABLED = 16
+MAV_MODE_FLAG_MANUAL_INPUT_ENABLED = 64
+MAV_MODE_FLAG_SAFETY_ARMED = 128
+
+MAV_RESULT_ACCEPTED = 0
+MAV_RESULT_TEMPORARILY_REJECTED = 1
+MAV_RESULT_DENIED = 2
+MAV_RESULT_UNSUPPORTED = 3
+MAV_RESULT_FAILED = 4
+
+MAV_LANDED_STATE_UNDEFINED = 0
+MAV_LANDED_STATE_ON_GROUND = 1
+MAV_LANDED_STATE_IN_AIR = 2
+MAV_LANDED_STATE_TAKEOFF = 3
+MAV_LANDED_STATE_LANDING = 4
+
+MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
+MAV_CMD_NAV_LAND = 21
+MAV_CMD_NAV_TAKEOFF = 22
+MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+MAV_CMD_GET_HOME_POSITION = 410
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+MAV_CMD_REQUEST_MESSAGE = 512
+MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
+FORCE_MAGIC = 21196
+
+MAV_SEVERITY_CRITICAL, MAV_SEVERITY_WARNING, MAV_SEVERITY_INFO = 2, 4, 6
+MAV_FRAME_LOCAL_NED = 1
+MAV_FRAME_BODY_FRD = 12
+MAV_ESTIMATOR_TYPE_NAIVE = 1
+STT_OBSTACLE_ACTION_ADD, STT_OBSTACLE_ACTION_UPDATE = 0, 1
+MSG_ID_AUTOPILOT_VERSION = 148
+
+# SYS_STATUS sensor bits (MAV_SYS_STATUS_SENSOR) as PX4 SITL reports them
+S_GYRO, S_ACCEL, S_MAG, S_BARO, S_GPS = 1, 2, 4, 8, 32
+S_MOTORS, S_AHRS, S_BATTERY, S_PREARM = 0x8000, 0x200000, 0x2000000, 0x10000000
+SENSORS_PRESENT = (S_GYRO | S_ACCEL | S_MAG | S_BARO | S_GPS | S_MOTORS | S_AHRS | S_BATTERY
+                   | S_PREARM)
+
+# ESTIMATOR_STATUS flags (ESTIMATOR_STATUS_FLAGS)
+EKF_ATTITUDE = 1
+EKF_GOOD = 1 | 2 | 4 | 8 | 16 | 32 | 256 | 512
+
+# AUTOPILOT_VERSION.capabilities as PX4 announces them (mavlink_main.cpp get_capabilities),
+# without FTP and terrain, which the fake does not serve.
+CAPABILITIES = 1 | 2 | 4 | 8 | 16 | 64 | 128 | 256 | 8192 | 16384 | 32768
+PX4_VERSION_1_16_0 = (1 << 24) | (16 << 16) | (0 << 8) | 255  # FIRMWARE_VERSION_TYPE_OFFICIAL
+
+GRAVITY_MPS2 = 9.80665
+EARTH_RADIUS_M = 6_371_000.0
+
+# Modes a companion can ask for with DO_SET_MODE (others answer TEMPORARILY_REJECTED)
+_SETTABLE = {
+    pm.OFFBOARD, pm.POSCTL, pm.ALTCTL, pm.MANUAL, pm.STABILIZED, pm.AUTO_TAKEOFF,
+    pm.AUTO_LOITER, pm.AUTO_RTL, pm.AUTO_LAND, pm.AUTO_MISSION,
+}
+_NEEDS_POSITION = {pm.AUTO_LOITER, pm.AUTO_TAKEOFF, pm.AUTO_RTL, pm.POSCTL, pm.AUTO_MISSION}
+_PREVENTS_ARMING = {pm.AUTO_RTL, pm.AUTO_LAND, Px4Mode(pm.MainMode.TERMINATION)}
+TERMINATION = Px4Mode(pm.MainMode.TERMINATION)
+
+
+def _f(x: object, default: float = math.nan) -> float:
+    try:
+        v = float(x)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return default
+    return v
+
+
+def _u8(x: object) -> int:
+    """Commander's cast of a float param to uint8 (NaN/∞/out of range → 0)."""
+    v = _f(x)
+    if not math.isfinite(v) or v < 0.0 or v > 255.0:
+        return 0
+    return int(v)
+
+
+@dataclass(frozen=True, slots=True)
+class FakePx4Config:
+    """Everything tunable about the fake; defaults are PX4 v1.16 SITL unless noted."""
+
+    sysid: int = 1
+    compid: int = 1
+    ekf_converge_s: float = 2.0  # real SITL: ~10-15 s; short so tests stay fast
+    hover_bias_mps2: float = 0.25  # + is down: afz = 0 sinks (PX4 #26693)
+    disturbance_max_mps2: float = 0.0
+    seed: int = 0
+    vehicle: QuadModelParams | None = None  # default: QuadModelParams with ground at z = 0
+    home_lat_deg: float = 47.397742  # PX4 SITL default home (Zurich)
+    home_lon_deg: float = 8.545594
+    home_alt_m: float = 488.0
+    commander_period_s: float = 0.02  # Commander runs its checks at 50 Hz
+    failsafe_delay_s: float = 0.06  # offboard loss seen → mode change (measured 1.05-1.16 s)
+    land_detect_s: float = 1.0  # ground contact → landed (PX4's 3-stage detector)
+    posctl_no_rc_descent_mps: float = 0.5  # observed in SITL with COM_OBL_RC_ACT = 0
+    battery_full_v: float = 16.2
+    param_burst: int = 40  # PARAM_VALUEs per step while answering PARAM_REQUEST_LIST
+    stream_rates_hz: dict[int, float] = field(default_factory=dict)
+    obstacle_rate_hz: float = 20.0
+    params: dict[str, float] = field(default_factory=dict)
+    physics_max_dt_s: float = 0.02
+
+
+@dataclass(slots=True)
+class _Pending:
+    at_s: float
+    msg: Any
+
+
+class FakePx4:
+    """The fake autopilot. Construct, then alternate :meth:`receive` and :meth:`step`."""
+
+    def __init__(
+        self,
+        config: FakePx4Config | None = None,
+        scenario: Scenario | None = None,
+        boot_s: float = 0.0,
+        mav: Any = None,
+    ) -> None:
+        self.cfg = cfg = config or FakePx4Config()
+        scenario = scenario or Scenario()
+        if mav is None:
+            from stt_offboard.link.dialect import load_dialect
+
+            mav = load_dialect().MAVLink(None, cfg.sysid, cfg.compid)
+        self._mav = mav
+        self._has_stt_obstacle = hasattr(mav, "stt_obstacle_encode")
+        self.params = ParamStore({**dict(scenario.params), **cfg.params})
+        self.faults = FaultSchedule(scenario.faults)
+        self.obstacles: tuple[ScriptedObstacle, ...] = scenario.obstacles
+        self._obstacle_period_s = 1.0 / (scenario.obstacle_rate_hz or cfg.obstacle_rate_hz)
+        seed = cfg.seed if scenario.seed is None else scenario.seed
+        self.seed = seed
+        vp = cfg.vehicle or QuadModelParams(ground_z_m=0.0)
+        vp = dataclasses.replace(
+            vp,
+            bias_mps2=(0.0, 0.0, cfg.hover_bias_mps2) if vp.bias_mps2 is None else vp.bias_mps2,
+            disturbance=(
+                DisturbanceParams(max_norm=cfg.disturbance_max_mps2, seed=seed)
+                if cfg.disturbance_max_mps2 > 0.0 else vp.disturbance
+            ),
+        )
+        self.vehicle = PointMassQuad(vp)
+        self.vehicle.reset((0.0, 0.0, 0.0 if vp.ground_z_m is None else vp.ground_z_m))
+        self._loop = PositionVelocityLoop(self._gains())
+        self.boot_s = boot_s
+        self._now_s = boot_s
+        self._streams = StreamScheduler(cfg.stream_rates_hz, boot_s)
+        self._next_commander_s = boot_s
+        self._next_obstacle_s = boot_s
+        self._obstacles_announced: set[int] = set()
+        # commander state
+        self.armed = False
+        self.user_mode: Px4Mode = pm.AUTO_LOITER
+        self.nav_mode: Px4Mode = pm.AUTO_LOITER
+        self.landed_state = MAV_LANDED_STATE_ON_GROUND
+        self.rc_present = False
+        self._arm_s = 0.0
+        self._took_off = False
+        self._landed_s: float | None = boot_s
+        self._ground_since_s: float | None = None
+        self._offboard_unavailable_since_s: float | None = None
+        self._hold_ned_m = np.zeros(3)
+        self._takeoff_z_m = 0.0
+        self._rtl_phase = "climb"
+        self._rtl_z_m = 0.0
+        self._low_battery_warned = False
+        # offboard
+        self._last_setpoint_s: float | None = None
+        self._last_setpoint_kind = (False, False, False)  # position, velocity, acceleration
+        self.setpoint: TrajectorySetpoint | None = None
+        # estimator
+        self._yaw_rad = 0.0
+        self._est_offset_ned_m = np.zeros(3)
+        self.reset_counter = 0
+        self._last_cmd_ned_mps2 = np.zeros(3)
+        # outbound
+        self._out: list[_Pending] = []
+        self._param_queue: list[str] = []
+        self.counters: Counter[str] = Counter()
+        self.statustexts: list[str] = []
+
+    # ------------------------------------------------------------------ helpers / state
+    def _gains(self, **override: float) -> LoopGains:
+        p = self.params
+        g = LoopGains(
+            xy_p=p.get("MPC_XY_P"), z_p=p.get("MPC_Z_P"), xy_vel_p=p.get("MPC_XY_VEL_P_ACC"),
+            z_vel_p=p.get("MPC_Z_VEL_P_ACC"), xy_vel_i=p.get("MPC_XY_VEL_I_ACC"),
+            z_vel_i=p.get("MPC_Z_VEL_I_ACC"), xy_vel_max_mps=p.get("MPC_XY_VEL_MAX"),
+            z_vel_max_up_mps=p.get("MPC_Z_VEL_MAX_UP"), z_vel_max_dn_mps=p.get("MPC_Z_VEL_MAX_DN"),
+        )
+        return dataclasses.replace(g, **override) if override else g
+
+    def t_boot_s(self, now_s: float | None = None) -> float:
+        return (self._now_s if now_s is None else now_s) - self.boot_s
+
+    def _fault(self, kind: str) -> bool:
+        return self.faults.is_active(kind, self.t_boot_s())
+
+    @property
+    def ekf_ready(self) -> bool:
+        return self.t_boot_s() >= self.cfg.ekf_converge_s
+
+    @property
+    def position_valid(self) -> bool:
+        return self.ekf_ready and not self._fault("estimator_invalid")
+
+    @property
+    def position_ned_m(self) -> FloatArray:
+        """The true position (ground truth)."""
+        return self.vehicle.position_m
+
+    @property
+    def velocity_ned_mps(self) -> FloatArray:
+        return self.vehicle.velocity_mps
+
+    @property
+    def estimated_position_ned_m(self) -> FloatArray:
+        """What the EKF reports: truth plus any injected position jump."""
+        return self.vehicle.position_m + self._est_offset_ned_m
+
+    @property
+    def mode(self) -> Px4Mode:
+        return self.nav_mode
+
+    def offboard_available(self, now_s: float | None = None) -> bool:
+        """offboardCheck.cpp: recent setpoint (COM_OF_LOSS_T) and the estimate it needs."""
+        now = self._now_s if now_s is None else now_s
+        if self._last_setpoint_s is None:
+            return False
+        if not now < self._last_setpoint_s + self.params.get("COM_OF_LOSS_T"):
+            return False
+        pos, vel, _acc = self._last_setpoint_kind
+        # position needs local position, velocity needs local velocity; acceleration needs
+        # only attitude (always valid here)
+        return not ((pos or vel) and not self.position_valid)
+
+    def _battery(self) -> tuple[float, int]:
+        for f in self.faults.active("battery_low", self.t_boot_s()):
+            return float(f.args["voltage_v"]), int(f.args["remaining_percent"])
+        return self.cfg.battery_full_v, 95
+
+    def _battery_low(self) -> bool:
+        return self._fault("battery_low")
+
+    def _arming_failure(self) -> str:
+        """Empty when PX4's pre-arm checks (and the current mode's requirements) pass."""
+        if not self.ekf_ready:
+            return "Arming denied: EKF not ready (preflight checks)"
+        if self._fault("estimator_invalid"):
+            return "Arming denied: local position invalid"
+        if self._fault("arming_denied"):
+            return "Arming denied: Resolve system health failures first"
+        if self._battery_low():
+            return "Arming denied: low battery"
+        mode = self.nav_mode
+        if mode in _PREVENTS_ARMING:
+            return f"Arming denied: not possible in {mode.name}"
+        if mode == pm.OFFBOARD and not self.offboard_available():
+            return "Arming denied: no offboard signal"
+        if mode in (pm.POSCTL, pm.ALTCTL, pm.MANUAL, pm.STABILIZED) and not self.rc_present:
+            return "Arming denied: manual control lost"
+        return ""
+
+    def _text(self, text: str, severity: int = MAV_SEVERITY_INFO) -> None:
+        self.statustexts.append(text)
+        self._emit(self._mav.statustext_encode(severity, text.encode()[:50]))
+
+    def _emit(self, msg: Any, delay_s: float = 0.0) -> None:
+        self._out.append(_Pending(self._now_s + delay_s, msg))
+
+    def _ack(self, cmd: int, result: int, src_sys: int, src_comp: int,
+             delay_s: float = 0.0) -> None:
+        self.counters[f"ack_{cmd}_{result}"] += 1
+        self._emit(self._mav.command_ack_encode(cmd, result, 0, 0, src_sys, src_comp), delay_s)
+
+    # ------------------------------------------------------------------ inbound
+    def receive(self, msg: Any, now_s: float) -> None:
+        """Handle one decoded inbound message (pymavlink object or MAVLink_bad_data)."""
+        self._now_s = max(self._now_s, now_s)
+        self.counters["rx_total"] += 1
+        get_type = getattr(msg, "get_type", None)
+        mtype = get_type() if get_type is not None else "BAD_DATA"  # link.events.BadData
+        if mtype == "BAD_DATA":
+            self.counters["rx_bad_data"] += 1
+            return
+        self.counters[f"rx_{mtype}"] += 1
+        src_sys, src_comp = msg.get_srcSystem(), msg.get_srcComponent()
+        if src_sys == self.cfg.sysid and src_comp == self.cfg.compid:
+            self.counters["rx_ignored_own_id"] += 1
+            return
+        handler = getattr(self, f"_on_{mtype.lower()}", None)
+        if handler is None:
+            self.counters["rx_unhandled"] += 1
+            return
+        handler(msg, src_sys, src_comp)
+
+    def _on_set_position_target_local_ned(self, msg: Any, _s: int, _c: int) -> None:
+        _, _, dcm = tilt_attitude(self._last_cmd_ned_mps2, self._yaw_rad)
+        sp, reason = parse_set_position_target_local_ned(
+            msg, self.cfg.sysid, self.cfg.compid, dcm, self._yaw_rad
+        )
+        if sp is None:
+            self.counters[f"setpoint_rejected_{reason}"] += 1
+            return
+        self.counters["setpoint_accepted"] += 1
+        self._last_setpoint_s = self._now_s
+        self._last_setpoint_kind = (sp.has_position, sp.has_velocity, sp.has_accel)
+        if self.nav_mode == pm.OFFBOARD:
+            self.setpoint = sp  # trajectory_setpoint is published only in OFFBOARD
+
+    def _on_timesync(self, msg: Any, _s: int, _c: int) -> None:
+        # mavlink_timesync.cpp: answer a request (tc1 == 0) with our time in ns
+        if int(msg.tc1) == 0:
+            now_ns = round(self.t_boot_s() * 1e9)
+            self._emit(self._mav.timesync_encode(now_ns, int(msg.ts1)))
+
+    def _on_param_request_read(self, msg: Any, _s: int, _c: int) -> None:
+        if int(msg.target_system) not in (0, self.cfg.sysid):
+            return
+        idx = int(msg.param_index)
+        if idx >= 0:
+            if idx < len(self.params):
+                self._emit_param(self.params.names[idx])
+            return
+        name = _param_name(msg.param_id)
+        if name in self.params:
+            self._emit_param(name)
+        else:
+            self.counters["param_unknown"] += 1
+
+    def _on_param_request_list(self, msg: Any, _s: int, _c: int) -> None:
+        if int(msg.target_system) not in (0, self.cfg.sysid):
+            return
+        self._param_queue = list(self.params.names)
+
+    def _on_param_set(self, msg: Any, _s: int, _c: int) -> None:
+        if int(msg.target_system) not in (0, self.cfg.sysid):
+            return
+        name = _param_name(msg.param_id)
+        if name not in self.params:
+            self.counters["param_unknown"] += 1
+            return
+        try:
+            self.params.set(name, self.params.from_wire(name, _f(msg.param_value),
+                                                        int(msg.param_type)))
+        except ParamError as exc:
+            self._text(str(exc), MAV_SEVERITY_WARNING)
+        self._loop.gains = self._gains()
+        self._emit_param(name)  # PX4 echoes the (possibly unchanged) value
+
+    def _emit_param(self, name: str) -> None:
+        value, ptype = self.params.wire(name)
+        self._emit(self._mav.param_value_encode(
+            name.encode(), value, ptype, len(self.params), self.params.index_of(name)
+        ))
+
+    def _on_command_int(self, msg: Any, src_sys: int, src_comp: int) -> None:
+        params = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x) * 1e-7,
+                  float(msg.y) * 1e-7, msg.z)
+        self._command(int(msg.command), [_f(p) for p in params], int(msg.target_system),
+                      int(msg.target_component), src_sys, src_comp)
+
+    def _on_command_long(self, msg: Any, src_sys: int, src_comp: int) -> None:
+        params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6,
+                  msg.param7)
+        self._command(int(msg.command), [_f(p) for p in params], int(msg.target_system),
+                      int(msg.target_component), src_sys, src_comp)
+
+    # ------------------------------------------------------------------ commands
+    def _command(self, cmd: int, p: list[float], tsys: int, tcomp: int, ssys: int,
+                 scomp: int) -> None:
+        if tsys not in (0, self.cfg.sysid) or tcomp not in (0, self.cfg.compid):
+            self.counters["cmd_not_for_us"] += 1
+            return
+        self.counters[f"cmd_{cmd}"] += 1
+        if cmd == MAV_CMD_DO_SET_MODE:
+            self._cmd_set_mode(p, ssys, scomp)
+        elif cmd == MAV_CMD_COMPONENT_ARM_DISARM:
+            self._ack(cmd, self._cmd_arm(p), ssys, scomp)
+        elif cmd == MAV_CMD_NAV_TAKEOFF:
+            self._ack(cmd, self._cmd_takeoff(p), ssys, scomp)
+        elif cmd == MAV_CMD_NAV_LAND:
+            self._request_mode(pm.AUTO_LAND)
+            self._ack(cmd, MAV_RESULT_ACCEPTED, ssys, scomp)
+        elif cmd == MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            ok = self._request_mode(pm.AUTO_RTL)
+            self._ack(cmd, MAV_RESULT_ACCEPTED if ok else MAV_RESULT_TEMPORARILY_REJECTED,
+                      ssys, scomp)
+        elif cmd == MAV_CMD_SET_MESSAGE_INTERVAL:
+            msg_id = p[0]
+            ok = math.isfinite(msg_id) and self._streams.set_message_interval(
+                int(msg_id), p[1], self._now_s)
+            self._ack(cmd, MAV_RESULT_ACCEPTED if ok else MAV_RESULT_FAILED, ssys, scomp)
+        elif cmd == MAV_CMD_REQUEST_MESSAGE:
+            m = self._build(int(p[0])) if math.isfinite(p[0]) else None
+            self._ack(cmd, MAV_RESULT_ACCEPTED if m is not None else MAV_RESULT_FAILED, ssys,
+                      scomp)
+            if m is not None:
+                self._emit(m)
+        elif cmd == MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            self._ack(cmd, MAV_RESULT_ACCEPTED, ssys, scomp)
+            self._emit(self._autopilot_version())
+        elif cmd == MAV_CMD_GET_HOME_POSITION:
+            m = self._build(HOME_POSITION)
+            self._ack(cmd, MAV_RESULT_ACCEPTED if m is not None else MAV_RESULT_FAILED, ssys,
+                      scomp)
+            if m is not None:
+                self._emit(m)
+        else:
+            self._ack(cmd, MAV_RESULT_UNSUPPORTED, ssys, scomp)
+
+    def _cmd_set_mode(self, p: list[float], ssys: int, scomp: int) -> None:
+        # The MAVLink receiver ACKs first (always ACCEPTED), Commander answers a few ms later
+        # (observed on v1.16 SITL; see the facts file).
+        self._ack(MAV_CMD_DO_SET_MODE, MAV_RESULT_ACCEPTED, ssys, scomp)
+        base = _u8(p[0])
+        main, sub = _u8(p[1]), _u8(p[2])
+        mode = Px4Mode(main, sub if main == pm.MainMode.AUTO else 0)
+        if not base & MAV_MODE_FLAG_CUSTOM_MODE_ENABLED or mode not in _SETTABLE:
+            result = MAV_RESULT_TEMPORARILY_REJECTED
+        else:
+            result = MAV_RESULT_ACCEPTED if self._request_mode(mode) else (
+                MAV_RESULT_TEMPORARILY_REJECTED)
+        self._ack(MAV_CMD_DO_SET_MODE, result, ssys, scomp, delay_s=0.004)
+
+    def _mode_can_run(self, mode: Px4Mode) -> bool:
+        """Mode requirements (ModeUtil/mode_requirements.cpp) checked when armed."""
+        if mode == pm.AUTO_LAND:
+            return True  # Land (Descend without position) is always available
+        if mode == pm.OFFBOARD:
+            return self.offboard_available() and not self._fault("offboard_denied")
+        if mode in (pm.POSCTL, pm.ALTCTL, pm.MANUAL, pm.STABILIZED) and not self.rc_present:
+            return False
+        return not (mode in _NEEDS_POSITION and not self.position_valid)
+
+    def _request_mode(self, mode: Px4Mode) -> bool:
+        """UserModeIntention::change: free while disarmed, requirements checked when armed."""
+        if mode == pm.OFFBOARD and self._fault("offboard_denied"):
+            self._text("Switching to Offboard is currently not possible", MAV_SEVERITY_CRITICAL)
+            return False
+        if self.armed and not self._mode_can_run(mode):
+            self._text(f"Switching to {mode.name} is currently not possible",
+                       MAV_SEVERITY_CRITICAL)
+            return False
+        self.user_mode = mode
+        if mode == pm.AUTO_TAKEOFF:
+            self._hold_ned_m = self.estimated_position_ned_m
+            self._takeoff_z_m = self._hold_ned_m[2] - self.params.get("MIS_TAKEOFF_ALT")
+        self._update_nav_mode()
+        return True
+
+    def _cmd_arm(self, p: list[float]) -> int:
+        action = p[0]
+        forced = p[1] == FORCE_MAGIC
+        if action == 1.0:
+            if self.armed:
+                return MAV_RESULT_ACCEPTED
+            reason = self._arming_failure()  # a forced arm over MAVLink still runs preflight
+            if reason:
+                self._text(reason, MAV_SEVERITY_CRITICAL)
+                return MAV_RESULT_TEMPORARILY_REJECTED
+            self._arm()
+            return MAV_RESULT_ACCEPTED
+        if action == 0.0:
+            if not self.armed:
+                return MAV_RESULT_ACCEPTED
+            if self.landed_state != MAV_LANDED_STATE_ON_GROUND and not forced:
+                self._text("Disarming denied: not landed", MAV_SEVERITY_CRITICAL)
+                return MAV_RESULT_TEMPORARILY_REJECTED
+            self._disarm("Disarmed by external command")
+            return MAV_RESULT_ACCEPTED
+        self._text(f"Unsupported ARM_DISARM param: {action:.3f}", MAV_SEVERITY_WARNING)
+        return MAV_RESULT_DENIED
+
+    def _cmd_takeoff(self, p: list[float]) -> int:
+        if not self.position_valid:
+            self._text("Takeoff denied: no valid position", MAV_SEVERITY_CRITICAL)
+            return MAV_RESULT_TEMPORARILY_REJECTED
+        # navigator/takeoff.cpp: param7 is AMSL; never below current + MIS_TAKEOFF_ALT
+        height = float(-self.estimated_position_ned_m[2])
+        min_rel = height + self.params.get("MIS_TAKEOFF_ALT")
+        alt_amsl = p[6]
+        if math.isfinite(alt_amsl) and alt_amsl - self.cfg.home_alt_m >= min_rel:
+            target_rel = alt_amsl - self.cfg.home_alt_m
+        else:
+            target_rel = min_rel
+            self._text(f"Using minimum takeoff altitude: {target_rel:.2f} m")
+        self._hold_ned_m = self.estimated_position_ned_m
+        self.user_mode = pm.AUTO_TAKEOFF
+        self._update_nav_mode()
+        self._takeoff_z_m = -target_rel
+        return MAV_RESULT_ACCEPTED
+
+    def _arm(self) -> None:
+        self.armed = True
+        self._arm_s = self._now_s
+        self._took_off = False
+        self._loop.reset()
+        self._hold_ned_m = self.estimated_position_ned_m
+        self._text("Armed by external command")
+        self._update_nav_mode()
+
+    def _disarm(self, why: str) -> None:
+        self.armed = False
+        self.setpoint = None
+        self._text(why)
+        self._update_nav_mode()
+
+    # ------------------------------------------------------------------ commander
+    def _offboard_loss_fallback(self) -> Px4Mode:
+        """failsafe.cpp fromOffboardLossActParam: COM_OBL_RC_ACT → fallback mode."""
+        act = self.params.get_int("COM_OBL_RC_ACT")
+        return {
+            0: pm.POSCTL, 1: pm.ALTCTL, 2: pm.STABILIZED, 3: pm.AUTO_RTL, 4: pm.AUTO_LAND,
+            5: pm.AUTO_LOITER, 6: TERMINATION, 7: TERMINATION,
+        }.get(act, pm.POSCTL)
+
+    def _resolve_nav_mode(self) -> Px4Mode:
+        """The mode the vehicle is really in: the intended one unless a fallback applies."""
+        want = self.user_mode
+        if not self.armed:
+            return want  # failsafes act only while armed
+        if want == pm.OFFBOARD:
+            if self.offboard_available():
+                self._offboard_unavailable_since_s = None
+            else:
+                if self._offboard_unavailable_since_s is None:
+                    self._offboard_unavailable_since_s = self._now_s
+                if self._now_s - self._offboard_unavailable_since_s >= self.cfg.failsafe_delay_s:
+                    want = self._offboard_loss_fallback()
+                elif self.nav_mode == pm.OFFBOARD:
+                    want = pm.OFFBOARD
+                else:
+                    want = self.nav_mode
+        if want in _NEEDS_POSITION and not self.position_valid:
+            want = pm.AUTO_LAND  # PX4 shows Descend as AUTO.LAND
+        if want == pm.OFFBOARD and self._last_setpoint_kind[0:2] != (False, False) and (
+                not self.position_valid):
+            want = pm.AUTO_LAND
+        if self._battery_low():
+            act = self.params.get_int("COM_LOW_BAT_ACT")
+            if act in (2, 3):
+                want = pm.AUTO_LAND
+            elif act == 1 and want != pm.AUTO_LAND:
+                want = pm.AUTO_RTL
+        return want
+
+    def _update_nav_mode(self) -> None:
+        new = self._resolve_nav_mode()
+        if new == self.nav_mode:
+            return
+        old, self.nav_mode = self.nav_mode, new
+        self.counters[f"mode_{new.name}"] += 1
+        pos = self.estimated_position_ned_m
+        if new in (pm.AUTO_LOITER, pm.POSCTL, pm.ALTCTL, pm.STABILIZED, pm.AUTO_LAND):
+            self._hold_ned_m = pos
+        if new == pm.AUTO_RTL:
+            self._rtl_phase = "climb"
+            self._rtl_z_m = min(pos[2], -self.params.get("RTL_RETURN_ALT"))
+        if new == pm.OFFBOARD:
+            self.setpoint = None  # wait for the next setpoint, as trajectory_setpoint would
+        if new == TERMINATION and self.armed:
+            self._disarm("Flight termination")
+        if self.armed and old != new:
+            self._text(f"Mode {new.name}" + (" (failsafe)" if new != self.user_mode else ""))
+
+    def _commander_tick(self) -> None:
+        t = self.t_boot_s()
+        for f in self.faults.due_one_shots(t):
+            self._apply_one_shot(f)
+        if self._battery_low() and not self._low_battery_warned:
+            self._low_battery_warned = True
+            self._text("Low battery level! Return advised", MAV_SEVERITY_WARNING)
+        self._update_nav_mode()
+
+    def _apply_one_shot(self, f: Fault) -> None:
+        self.counters[f"fault_{f.kind}"] += 1
+        if f.kind == "position_jump":
+            self._est_offset_ned_m = self._est_offset_ned_m + np.asarray(f.args["offset_m"])
+            self.reset_counter = (self.reset_counter + 1) % 256
+            self._hold_ned_m = self._hold_ned_m + np.asarray(f.args["offset_m"])
+        elif f.kind == "pilot_mode_change":
+            # RC override out of OFFBOARD: a pilot flips the mode switch to Position
+            self.rc_present = True
+            self.user_mode = pm.POSCTL
+            self._text("Pilot took over: Position mode", MAV_SEVERITY_WARNING)
+            self._update_nav_mode()
+
+    # ------------------------------------------------------------------ vehicle control
+    def _control(self, dt_s: float) -> FloatArray:
+        """Acceleration command for the vehicle from the current nav mode."""
+        veh = self.vehicle
+        pos, vel = self.estimated_position_ned_m, veh.velocity_mps
+        nan3 = np.full(3, math.nan)
+        if not self.armed:
+            return np.zeros(3) if veh.on_ground else np.array([0.0, 0.0, GRAVITY_MPS2])
+        mode = self.nav_mode
+        on_ground = self.landed_state == MAV_LANDED_STATE_ON_GROUND
+        idle = np.array([0.0, 0.0, 1.0])  # spinning at idle, pressed onto the ground
+        if mode == pm.OFFBOARD:
+            sp = self.setpoint
+            if sp is None:
+                return idle if on_ground else self._loop.update(
+                    pos, vel, self._hold_ned_m, nan3, nan3, dt_s)
+            if sp.has_accel and not (sp.has_position or sp.has_velocity):
+                return np.where(np.isfinite(sp.accel_ned_mps2), sp.accel_ned_mps2, 0.0)
+            return self._loop.update(pos, vel, sp.position_ned_m, sp.velocity_ned_mps,
+                                     sp.accel_ned_mps2, dt_s)
+        if mode == pm.AUTO_TAKEOFF:
+            if on_ground and self._takeoff_z_m >= pos[2] - 0.1:
+                return idle
+            self._loop.gains = self._gains(z_vel_max_up_mps=self.params.get("MPC_TKO_SPEED"))
+            hold = np.array([self._hold_ned_m[0], self._hold_ned_m[1], self._takeoff_z_m])
+            cmd = self._loop.update(pos, vel, hold, nan3, nan3, dt_s)
+            self._loop.gains = self._gains()
+            if abs(pos[2] - self._takeoff_z_m) < 0.15 and abs(vel[2]) < 0.3:
+                self.user_mode = pm.AUTO_LOITER  # navigator: takeoff done → Hold
+                self._hold_ned_m = hold
+                self._update_nav_mode()
+                self._hold_ned_m = hold
+            return cmd
+        if on_ground:
+            return idle
+        if mode == pm.AUTO_LAND:
+            land_speed = self.params.get("MPC_LAND_SPEED")
+            xy = self._hold_ned_m if self.position_valid else nan3
+            return self._loop.update(pos, vel, np.array([xy[0], xy[1], math.nan]),
+                                     np.array([math.nan, math.nan, land_speed]), nan3, dt_s)
+        if mode in (pm.POSCTL, pm.ALTCTL, pm.STABILIZED, pm.MANUAL) and not self.rc_present:
+            # no sticks, no RC: PX4 v1.16 SITL was seen descending, landing and disarming
+            xy = self._hold_ned_m
+            return self._loop.update(
+                pos, vel, np.array([xy[0], xy[1], math.nan]),
+                np.array([math.nan, math.nan, self.cfg.posctl_no_rc_descent_mps]), nan3, dt_s)
+        if mode == pm.AUTO_RTL:
+            return self._rtl(pos, vel, dt_s)
+        return self._loop.update(pos, vel, self._hold_ned_m, nan3, nan3, dt_s)
+
+    def _rtl(self, pos: FloatArray, vel: FloatArray, dt_s: float) -> FloatArray:
+        nan3 = np.full(3, math.nan)
+        home = np.zeros(3)
+        if self._rtl_phase == "climb":
+            sp = np.array([self._hold_ned_m[0], self._hold_ned_m[1], self._rtl_z_m])
+            if abs(pos[2] - self._rtl_z_m) < 0.3:
+                self._rtl_phase = "return"
+        elif self._rtl_phase == "return":
+            sp = np.array([home[0], home[1], self._rtl_z_m])
+            if math.hypot(pos[0] - home[0], pos[1] - home[1]) < 0.3:
+                self._rtl_phase = "land"
+                self._hold_ned_m = np.array([home[0], home[1], pos[2]])
+        if self._rtl_phase == "land":
+            return self._loop.update(
+                pos, vel, np.array([home[0], home[1], math.nan]),
+                np.array([math.nan, math.nan, self.params.get("MPC_LAND_SPEED")]), nan3, dt_s)
+        self._loop.gains = self._gains(xy_vel_max_mps=self.params.get("MPC_XY_CRUISE"))
+        cmd = self._loop.update(pos, vel, sp, nan3, nan3, dt_s)
+        self._loop.gains = self._gains()
+        return cmd
+
+    def _land_detector(self) -> None:
+        """land_detector/MulticopterLandDetector.cpp reduced: contact + low thrust for a while."""
+        veh = self.vehicle
+        now = self._now_s
+        if not self.armed:
+            self.landed_state = (MAV_LANDED_STATE_ON_GROUND if veh.on_ground
+                                 else MAV_LANDED_STATE_IN_AIR)
+            self._ground_since_s = None
+            return
+        if self.landed_state == MAV_LANDED_STATE_ON_GROUND:
+            if not veh.on_ground and -veh.position_m[2] > 0.05:
+                self.landed_state = (MAV_LANDED_STATE_TAKEOFF if self.nav_mode == pm.AUTO_TAKEOFF
+                                     else MAV_LANDED_STATE_IN_AIR)
+                self._took_off = True
+                self._landed_s = None
+                self._ground_since_s = None
+            else:
+                if self._landed_s is None:
+                    self._landed_s = now
+                if self._took_off:
+                    limit = self.params.get("COM_DISARM_LAND")
+                    if limit > 0.0 and now - self._landed_s >= limit:
+                        self._disarm("Disarmed by landing")
+                else:
+                    limit = self.params.get("COM_DISARM_PRFLT")
+                    if limit > 0.0 and now - self._arm_s >= limit:
+                        self._disarm("Disarmed by auto preflight disarming")
+            return
+        # airborne states
+        if self.landed_state == MAV_LANDED_STATE_TAKEOFF and self.nav_mode != pm.AUTO_TAKEOFF:
+            self.landed_state = MAV_LANDED_STATE_IN_AIR
+        descending = self.nav_mode == pm.AUTO_LAND or (
+            self.nav_mode == pm.AUTO_RTL and self._rtl_phase == "land")
+        if self.landed_state == MAV_LANDED_STATE_IN_AIR and descending:
+            self.landed_state = MAV_LANDED_STATE_LANDING
+        elif self.landed_state == MAV_LANDED_STATE_LANDING and not descending:
+            self.landed_state = MAV_LANDED_STATE_IN_AIR
+        if veh.on_ground and self._last_cmd_ned_mps2[2] > -1.0:
+            if self._ground_since_s is None:
+                self._ground_since_s = now
+            if now - self._ground_since_s >= self.cfg.land_detect_s:
+                self.landed_state = MAV_LANDED_STATE_ON_GROUND
+                self._landed_s = now
+                self._text("Landing detected")
+        else:
+            self._ground_since_s = None
+
+    # ------------------------------------------------------------------ stepping
+    def step(self, now_s: float) -> list[Any]:
+        """Advance to ``now_s``; returns outbound messages due by then, in order."""
+        if now_s > self._now_s:
+            t = self._now_s
+            while t < now_s - 1e-12:
+                dt = min(self.cfg.physics_max_dt_s, now_s - t)
+                self._now_s = t
+                if self._now_s >= self._next_commander_s:
+                    self._commander_tick()
+                    self._next_commander_s = self._now_s + self.cfg.commander_period_s
+                cmd = self._control(dt)
+                if not np.all(np.isfinite(cmd)):  # never feed NaN to the model
+                    self.counters["nonfinite_command"] += 1
+                    cmd = np.zeros(3)
+                self._last_cmd_ned_mps2 = cmd
+                self.vehicle.step(cmd, dt)
+                t += dt
+                self._now_s = t
+                self._land_detector()
+                self._yaw_update(dt)
+        self._now_s = max(self._now_s, now_s)
+        if self._now_s >= self._next_commander_s:
+            self._commander_tick()
+            self._next_commander_s = self._now_s + self.cfg.commander_period_s
+        self._telemetry()
+        due = [p for p in self._out if p.at_s <= self._now_s + 1e-9]
+        self._out = [p for p in self._out if p.at_s > self._now_s + 1e-9]
+        return [p.msg for p in due]
+
+    def _yaw_update(self, dt_s: float) -> None:
+        sp = self.setpoint if self.nav_mode == pm.OFFBOARD else None
+        if sp is None:
+            return
+        if math.isfinite(sp.yaw_rad):
+            err = math.remainder(sp.yaw_rad - self._yaw_rad, 2.0 * math.pi)
+            self._yaw_rad += max(-dt_s * 1.0, min(dt_s * 1.0, err))  # MPC_YAWRAUTO_MAX-ish
+        elif math.isfinite(sp.yaw_rate_radps):
+            self._yaw_rad += dt_s * max(-1.0, min(1.0, sp.yaw_rate_radps))
+        self._yaw_rad = math.remainder(self._yaw_rad, 2.0 * math.pi)
+
+    def _telemetry(self) -> None:
+        now = self._now_s
+        for _ in range(min(self.cfg.param_burst, len(self._param_queue))):
+            self._emit_param(self._param_queue.pop(0))
+        for msg_id in self._streams.due(now):
+            m = self._build(msg_id, streaming=True)
+            if m is not None:
+                self._emit(m)
+        if self.obstacles and self._has_stt_obstacle and now >= self._next_obstacle_s:
+            self._next_obstacle_s = now + self._obstacle_period_s
+            self._emit_obstacles()
+
+    def _emit_obstacles(self) -> None:
+        t = self.t_boot_s()
+        for o in self.obstacles:
+            p, v, r = o.state(t)
+            action = (STT_OBSTACLE_ACTION_UPDATE if o.obstacle_id in self._obstacles_announced
+                      else STT_OBSTACLE_ACTION_ADD)
+            self._obstacles_announced.add(o.obstacle_id)
+            rate = o.radius_rate_mps if r > 0.0 else 0.0
+            self._emit(self._mav.stt_obstacle_encode(
+                int(t * 1e6), float(p[0]), float(p[1]), float(p[2]), float(v[0]), float(v[1]),
+                float(v[2]), float(r), float(rate), math.nan, o.obstacle_id,
+                MAV_FRAME_LOCAL_NED, action))
+
+    # ------------------------------------------------------------------ message builders
+    def _pose_stream_ok(self) -> bool:
+        return self.position_valid and not self._fault("pose_stream_stop")
+
+    def _build(self, msg_id: int, streaming: bool = False) -> Any:
+        """The message PX4 would send for ``msg_id`` now, or None (unknown / not valid)."""
+        mav = self._mav
+        t_boot = self.t_boot_s()
+        ms = int(t_boot * 1000) & 0xFFFFFFFF
+        us = int(t_boot * 1e6)
+        pos = self.estimated_position_ned_m
+        vel = self.vehicle.velocity_mps
+        if msg_id == HEARTBEAT:
+            return self._heartbeat()
+        if msg_id == MSG_ID_AUTOPILOT_VERSION:
+            return self._autopilot_version()
+        if msg_id == SYS_STATUS:
+            return self._sys_status()
+        if msg_id == ATTITUDE:
+            roll, pitch, _ = tilt_attitude(self._last_cmd_ned_mps2, self._yaw_rad)
+            return mav.attitude_encode(ms, roll, pitch, self._yaw_rad, 0.0, 0.0, 0.0)
+        if msg_id == LOCAL_POSITION_NED:
+            if not self._pose_stream_ok():
+                return None  # streams/LOCAL_POSITION_NED.hpp: only while xy and v_xy valid
+            return mav.local_position_ned_encode(ms, *map(float, pos), *map(float, vel))
+        if msg_id == ODOMETRY:
+            if not self._pose_stream_ok():
+                return None
+            _, _, dcm = tilt_attitude(self._last_cmd_ned_mps2, self._yaw_rad)
+            q = dcm_to_quaternion(dcm)
+            vel_body = dcm.T @ vel  # streams/ODOMETRY.hpp: velocity in body FRD
+            cov = [math.nan] + [0.0] * 20
+            return mav.odometry_encode(
+                us, MAV_FRAME_LOCAL_NED, MAV_FRAME_BODY_FRD, *map(float, pos), q,
+                *map(float, vel_body), 0.0, 0.0, 0.0, cov, cov, self.reset_counter,
+                MAV_ESTIMATOR_TYPE_NAIVE, 100)
+        if msg_id == GLOBAL_POSITION_INT:
+            if not self.position_valid:
+                return None
+            lat, lon = self._ned_to_latlon(pos)
+            return mav.global_position_int_encode(
+                ms, lat, lon, int((self.cfg.home_alt_m - pos[2]) * 1000), int(-pos[2] * 1000),
+                *(int(max(-32767, min(32767, round(v * 100)))) for v in vel),
+                int(math.degrees(self._yaw_rad) % 360.0 * 100))
+        if msg_id == GPS_RAW_INT:
+            lat, lon = self._ned_to_latlon(self.vehicle.position_m)
+            return mav.gps_raw_int_encode(
+                us, 3, lat, lon, int((self.cfg.home_alt_m - self.vehicle.position_m[2]) * 1000),
+                80, 120, int(math.hypot(vel[0], vel[1]) * 100), 65535, 12)
+        if msg_id == ALTITUDE:
+            if not self.position_valid:
+                return None
+            h = float(-pos[2])
+            return mav.altitude_encode(us, self.cfg.home_alt_m + h, self.cfg.home_alt_m + h, h,
+                                       h, math.nan, h)
+        if msg_id == ESTIMATOR_STATUS:
+            flags = EKF_GOOD if self.position_valid else EKF_ATTITUDE
+            return mav.estimator_status_encode(us, flags, 0.1, 0.1, 0.1, 0.05, 0.0, 0.0, 0.5, 0.8)
+        if msg_id == EXTENDED_SYS_STATE:
+            return mav.extended_sys_state_encode(0, self.landed_state)
+        if msg_id == HOME_POSITION:
+            if not self.position_valid:
+                return None
+            lat, lon = self._ned_to_latlon(np.zeros(3))
+            return mav.home_position_encode(lat, lon, int(self.cfg.home_alt_m * 1000), 0.0, 0.0,
+                                            0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, us)
+        return None
+
+    def _ned_to_latlon(self, pos: FloatArray) -> tuple[int, int]:
+        lat0 = math.radians(self.cfg.home_lat_deg)
+        lat = self.cfg.home_lat_deg + math.degrees(pos[0] / EARTH_RADIUS_M)
+        lon = self.cfg.home_lon_deg + math.degrees(pos[1] / (EARTH_RADIUS_M * math.cos(lat0)))
+        return round(lat * 1e7), round(lon * 1e7)
+
+    def _heartbeat(self) -> Any:
+        mode = self.nav_mode
+        base = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | MAV_MODE_FLAG_STABILIZE_ENABLED
+        if mode.main in (pm.MainMode.AUTO, pm.MainMode.OFFBOARD):
+            base |= MAV_MODE_FLAG_AUTO_ENABLED | MAV_MODE_FLAG_GUIDED_ENABLED
+        elif mode.main in (pm.MainMode.POSCTL, pm.MainMode.ALTCTL, pm.MainMode.MANUAL,
+                           pm.MainMode.STABILIZED):
+            base |= MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+        if self.armed:
+            base |= MAV_MODE_FLAG_SAFETY_ARMED
+        if self.armed and self.nav_mode != self.user_mode:
+            state = MAV_STATE_CRITICAL
+        else:
+            state = MAV_STATE_ACTIVE if self.armed else MAV_STATE_STANDBY
+        return self._mav.heartbeat_encode(MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_PX4, base,
+                                          mode.custom_mode, state, 3)
+
+    def _sys_status(self) -> Any:
+        health = SENSORS_PRESENT & ~(S_GPS | S_PREARM)
+        if self.position_valid:
+            health |= S_GPS
+        if self.armed or not self._arming_failure_for_health():
+            health |= S_PREARM
+        voltage, remaining = self._battery()
+        if self._battery_low():
+            health &= ~S_BATTERY
+        return self._mav.sys_status_encode(
+            SENSORS_PRESENT, SENSORS_PRESENT, health, 250, int(voltage * 1000), 500, remaining,
+            0, 0, 0, 0, 0, 0)
+
+    def _arming_failure_for_health(self) -> str:
+        """Pre-arm health as MAVSDK's is_armable reads it: the checks that do not depend on
+        the offboard stream (PX4 reports the mode requirement separately)."""
+        if self.nav_mode == pm.OFFBOARD:
+            saved, self.nav_mode = self.nav_mode, pm.AUTO_LOITER
+            try:
+                return self._arming_failure()
+            finally:
+                self.nav_mode = saved
+        return self._arming_failure()
+
+    def _autopilot_version(self) -> Any:
+        return self._mav.autopilot_version_encode(
+            CAPABILITIES, PX4_VERSION_1_16_0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0x26AC,
+            0x0011, 0x4E58_5046_414B_4500 & 0xFFFF_FFFF_FFFF_FFFF)
+
+
+def _param_name(raw: object) -> str:
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", "replace")
+    return str(raw).split("\x00", 1)[0]

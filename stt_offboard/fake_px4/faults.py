@@ -1,0 +1,285 @@
+"""Scripted faults and obstacles for the fake PX4: the scenario file and its schedule (pure).
+
+A scenario is YAML::
+
+    seed: 3                       # optional, seeds loss/latency and the disturbance
+    params: {COM_OBL_RC_ACT: 5}   # optional PX4 parameter overrides
+    obstacle_rate_hz: 20          # optional STT_OBSTACLE rate
+    obstacles:
+      - {id: 1, kind: constant_velocity, radius_m: 0.3, start_m: [4, 0, -2],
+         velocity_mps: [-0.5, 0, 0]}
+      - {id: 2, kind: bounce, radius_m: 0.4, start_m: [2, 1, -2], velocity_mps: [0, 0.6, 0],
+         box_min_m: [0, -2, -4], box_max_m: [6, 2, -1]}
+      - {id: 3, kind: circle, radius_m: 0.3, centre_m: [3, 0, -2], orbit_radius_m: 1.5,
+         period_s: 8}
+    faults:
+      - {at_s: 10, duration_s: 2, kind: packet_loss, percent: 30, direction: both}
+      - {at_s: 15, kind: position_jump, offset_m: [1.0, 0, 0]}
+
+``at_s`` is seconds since the fake booted. Faults with a duration are active in
+[at_s, at_s + duration_s); without one they stay active (windowed kinds) or happen once at at_s
+(one-shot kinds). Every validation error names the file, the key path and the value.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from stt_offboard.fake_px4.obstacles import ScriptedObstacle
+
+# kind -> {arg: (type, default)}; default None means required.
+_WINDOWED: dict[str, dict[str, tuple[type, object]]] = {
+    "packet_loss": {"percent": (float, None), "direction": (str, "both")},
+    "latency": {"ms": (float, None), "direction": (str, "both")},
+    "link_cut": {},
+    "pose_stream_stop": {},
+    "estimator_invalid": {},
+    "battery_low": {"remaining_percent": (float, 12.0), "voltage_v": (float, 14.0)},
+    "arming_denied": {},
+    "offboard_denied": {},
+}
+_ONE_SHOT: dict[str, dict[str, tuple[type, object]]] = {
+    "position_jump": {"offset_m": (list, None)},
+    "pilot_mode_change": {},
+}
+FAULT_KINDS: tuple[str, ...] = tuple(sorted({**_WINDOWED, **_ONE_SHOT}))
+DIRECTIONS = ("in", "out", "both")
+
+
+class ScenarioError(ValueError):
+    """A scenario file is malformed: the message names the file, key and value."""
+
+
+@dataclass(frozen=True, slots=True)
+class Fault:
+    kind: str
+    at_s: float
+    duration_s: float | None = None
+    args: Mapping[str, Any] = field(default_factory=dict)
+
+    @property
+    def one_shot(self) -> bool:
+        return self.kind in _ONE_SHOT
+
+    def active(self, t_s: float) -> bool:
+        """Windowed fault in effect at ``t_s`` (one-shot faults are never 'active')."""
+        if self.one_shot or t_s < self.at_s:
+            return False
+        return self.duration_s is None or t_s < self.at_s + self.duration_s
+
+
+@dataclass(frozen=True, slots=True)
+class LinkEffects:
+    """What the datagram path must do right now (applied by the server)."""
+
+    loss_in: float = 0.0  # probability 0..1 of dropping an inbound datagram
+    loss_out: float = 0.0
+    latency_in_s: float = 0.0
+    latency_out_s: float = 0.0
+    cut: bool = False
+
+
+class FaultSchedule:
+    """Which faults are active when; fires one-shot faults exactly once each."""
+
+    def __init__(self, faults: Sequence[Fault] = ()) -> None:
+        self.faults = tuple(sorted(faults, key=lambda f: f.at_s))
+        self._fired: set[int] = set()
+
+    def active(self, kind: str, t_s: float) -> list[Fault]:
+        return [f for f in self.faults if f.kind == kind and f.active(t_s)]
+
+    def is_active(self, kind: str, t_s: float) -> bool:
+        return bool(self.active(kind, t_s))
+
+    def due_one_shots(self, t_s: float) -> list[Fault]:
+        """One-shot faults whose time has come and that have not fired yet (marks them fired)."""
+        out = []
+        for i, f in enumerate(self.faults):
+            if f.one_shot and i not in self._fired and t_s >= f.at_s:
+                self._fired.add(i)
+                out.append(f)
+        return out
+
+    def link_effects(self, t_s: float) -> LinkEffects:
+        loss_in = loss_out = lat_in = lat_out = 0.0
+        for f in self.active("packet_loss", t_s):
+            p = float(f.args["percent"]) / 100.0
+            d = f.args.get("direction", "both")
+            if d in ("in", "both"):
+                loss_in = 1.0 - (1.0 - loss_in) * (1.0 - p)
+            if d in ("out", "both"):
+                loss_out = 1.0 - (1.0 - loss_out) * (1.0 - p)
+        for f in self.active("latency", t_s):
+            s = float(f.args["ms"]) / 1000.0
+            d = f.args.get("direction", "both")
+            if d in ("in", "both"):
+                lat_in += s
+            if d in ("out", "both"):
+                lat_out += s
+        cut = self.is_active("link_cut", t_s)
+        return LinkEffects(loss_in, loss_out, lat_in, lat_out, cut)
+
+
+@dataclass(frozen=True, slots=True)
+class Scenario:
+    faults: tuple[Fault, ...] = ()
+    obstacles: tuple[ScriptedObstacle, ...] = ()
+    params: Mapping[str, float] = field(default_factory=dict)
+    seed: int | None = None
+    obstacle_rate_hz: float | None = None
+
+
+def _num(src: str, key: str, value: object, *, positive: bool = False,
+         nonneg: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ScenarioError(f"{src}: {key}: expected a number, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ScenarioError(f"{src}: {key}: must be finite, got {value!r}")
+    if positive and v <= 0.0:
+        raise ScenarioError(f"{src}: {key}: must be > 0, got {value!r}")
+    if nonneg and v < 0.0:
+        raise ScenarioError(f"{src}: {key}: must be ≥ 0, got {value!r}")
+    return v
+
+
+def _vec3(src: str, key: str, value: object) -> tuple[float, float, float]:
+    if not isinstance(value, list | tuple) or len(value) != 3:
+        raise ScenarioError(f"{src}: {key}: expected [x, y, z] in metres (NED), got {value!r}")
+    x, y, z = (_num(src, f"{key}[{i}]", v) for i, v in enumerate(value))
+    return (x, y, z)
+
+
+def parse_fault(src: str, key: str, raw: object) -> Fault:
+    if not isinstance(raw, Mapping):
+        raise ScenarioError(f"{src}: {key}: expected a mapping, got {raw!r}")
+    kind = raw.get("kind")
+    if kind not in FAULT_KINDS:
+        raise ScenarioError(
+            f"{src}: {key}.kind: unknown fault kind {kind!r} "
+            f"(expected one of {', '.join(FAULT_KINDS)})"
+        )
+    if "at_s" not in raw:
+        raise ScenarioError(f"{src}: {key}.at_s: missing (seconds since boot)")
+    at_s = _num(src, f"{key}.at_s", raw["at_s"], nonneg=True)
+    duration = raw.get("duration_s")
+    dur = None if duration is None else _num(src, f"{key}.duration_s", duration, positive=True)
+    spec = {**_WINDOWED, **_ONE_SHOT}[kind]
+    allowed = {"kind", "at_s", "duration_s", *spec}
+    for k in raw:
+        if k not in allowed:
+            raise ScenarioError(
+                f"{src}: {key}.{k}: unknown key for fault {kind!r} "
+                f"(allowed: {', '.join(sorted(allowed))})"
+            )
+    args: dict[str, Any] = {}
+    for name, (typ, default) in spec.items():
+        value = raw.get(name, default)
+        if value is None:
+            raise ScenarioError(f"{src}: {key}.{name}: required for fault {kind!r}")
+        if typ is float:
+            args[name] = _num(src, f"{key}.{name}", value)
+        elif typ is list:
+            args[name] = _vec3(src, f"{key}.{name}", value)
+        else:
+            args[name] = value
+    if kind == "packet_loss" and not 0.0 <= args["percent"] <= 100.0:
+        raise ScenarioError(f"{src}: {key}.percent: must be in [0, 100], got {args['percent']!r}")
+    if kind == "latency" and args["ms"] < 0.0:
+        raise ScenarioError(f"{src}: {key}.ms: must be ≥ 0, got {args['ms']!r}")
+    if "direction" in args and args["direction"] not in DIRECTIONS:
+        raise ScenarioError(
+            f"{src}: {key}.direction: expected one of {DIRECTIONS}, got {args['direction']!r}"
+        )
+    return Fault(kind=kind, at_s=at_s, duration_s=dur, args=args)
+
+
+def parse_obstacle(src: str, key: str, raw: object) -> ScriptedObstacle:
+    if not isinstance(raw, Mapping):
+        raise ScenarioError(f"{src}: {key}: expected a mapping, got {raw!r}")
+    kind = raw.get("kind")
+    kinds = ("constant_velocity", "bounce", "circle")
+    if kind not in kinds:
+        raise ScenarioError(f"{src}: {key}.kind: expected one of {kinds}, got {kind!r}")
+    oid = raw.get("id")
+    if isinstance(oid, bool) or not isinstance(oid, int) or not 0 <= oid <= 65535:
+        raise ScenarioError(f"{src}: {key}.id: expected an integer 0..65535, got {oid!r}")
+    radius = _num(src, f"{key}.radius_m", raw.get("radius_m"), positive=True)
+    rate = _num(src, f"{key}.radius_rate_mps", raw.get("radius_rate_mps", 0.0))
+    try:
+        if kind == "circle":
+            centre = _vec3(src, f"{key}.centre_m", raw.get("centre_m"))
+            return ScriptedObstacle.circle(
+                oid, radius, centre,
+                _num(src, f"{key}.orbit_radius_m", raw.get("orbit_radius_m"), positive=True),
+                _num(src, f"{key}.period_s", raw.get("period_s"), positive=True),
+                radius_rate_mps=rate,
+            )
+        start = _vec3(src, f"{key}.start_m", raw.get("start_m"))
+        vel = _vec3(src, f"{key}.velocity_mps", raw.get("velocity_mps"))
+        if kind == "constant_velocity":
+            return ScriptedObstacle.constant_velocity(oid, radius, start, vel, radius_rate_mps=rate)
+        return ScriptedObstacle.bounce(
+            oid, radius, start, vel,
+            _vec3(src, f"{key}.box_min_m", raw.get("box_min_m")),
+            _vec3(src, f"{key}.box_max_m", raw.get("box_max_m")),
+            radius_rate_mps=rate,
+        )
+    except ValueError as exc:
+        if isinstance(exc, ScenarioError):
+            raise
+        raise ScenarioError(f"{src}: {key}: {exc}") from exc
+
+
+def parse_scenario(data: object, src: str = "<scenario>") -> Scenario:
+    """Validate a scenario already loaded from YAML; ``src`` names it in errors."""
+    if data is None:
+        return Scenario()
+    if not isinstance(data, Mapping):
+        raise ScenarioError(f"{src}: top level: expected a mapping, got {data!r}")
+    allowed = {"seed", "params", "faults", "obstacles", "obstacle_rate_hz"}
+    for k in data:
+        if k not in allowed:
+            raise ScenarioError(f"{src}: {k}: unknown key (allowed: {', '.join(sorted(allowed))})")
+    faults_raw = data.get("faults") or []
+    obst_raw = data.get("obstacles") or []
+    if not isinstance(faults_raw, list):
+        raise ScenarioError(f"{src}: faults: expected a list, got {faults_raw!r}")
+    if not isinstance(obst_raw, list):
+        raise ScenarioError(f"{src}: obstacles: expected a list, got {obst_raw!r}")
+    faults = tuple(parse_fault(src, f"faults[{i}]", f) for i, f in enumerate(faults_raw))
+    obstacles = tuple(parse_obstacle(src, f"obstacles[{i}]", o) for i, o in enumerate(obst_raw))
+    ids = [o.obstacle_id for o in obstacles]
+    if len(set(ids)) != len(ids):
+        raise ScenarioError(f"{src}: obstacles: duplicate id in {ids}")
+    params_raw = data.get("params") or {}
+    if not isinstance(params_raw, Mapping):
+        raise ScenarioError(f"{src}: params: expected a mapping NAME: value, got {params_raw!r}")
+    params = {str(k): _num(src, f"params.{k}", v) for k, v in params_raw.items()}
+    seed = data.get("seed")
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
+        raise ScenarioError(f"{src}: seed: expected an integer, got {seed!r}")
+    rate = data.get("obstacle_rate_hz")
+    rate_f = None if rate is None else _num(src, "obstacle_rate_hz", rate, positive=True)
+    return Scenario(faults, obstacles, params, seed, rate_f)
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario YAML file."""
+    import yaml
+
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except OSError as exc:
+        raise ScenarioError(f"{p}: cannot read scenario: {exc}") from exc
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ScenarioError(f"{p}: not valid YAML: {exc}") from exc
+    return parse_scenario(data, str(p))
