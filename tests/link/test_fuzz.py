@@ -100,3 +100,70 @@ def test_fuzz_session_never_raises_and_accounts_for_every_byte() -> None:
         assert session.codec.buffered_bytes == 0
     assert c.rx_messages > N_DATAGRAMS // 10  # the valid share really decoded
     assert c.rx_bad > N_DATAGRAMS // 2
+
+
+_INT_RANGES = {
+    "uint8_t": (0, 2**8 - 1),
+    "int8_t": (-(2**7), 2**7 - 1),
+    "uint16_t": (0, 2**16 - 1),
+    "int16_t": (-(2**15), 2**15 - 1),
+    "uint32_t": (0, 2**32 - 1),
+    "int32_t": (-(2**31), 2**31 - 1),
+    "uint64_t": (0, 2**64 - 1),
+    "int64_t": (-(2**63), 2**63 - 1),
+}
+_FLOATS = (float("nan"), float("inf"), -float("inf"), 0.0, -0.0, 3e38, -3e38, 1e-40)
+
+
+def _random_value(rng: random.Random, ftype: str, length: int) -> object:
+    if ftype == "char":
+        return rng.randbytes(rng.randint(0, length))
+
+    def one() -> object:
+        if ftype in ("float", "double"):
+            return rng.choice(_FLOATS) if rng.random() < 0.3 else rng.uniform(-1e3, 1e3)
+        lo, hi = _INT_RANGES[ftype]
+        return rng.choice((lo, hi, 0, rng.randint(lo, hi)))
+
+    return [one() for _ in range(length)] if length else one()
+
+
+def test_valid_frames_with_hostile_field_values_never_raise() -> None:
+    """CRC-valid frames with NaN, inf, extreme and random values in every handled message."""
+    rng = random.Random(99)
+    p = Pair().discovered()
+    d = p.session.codec.dialect
+    names = [
+        "heartbeat",
+        "local_position_ned",
+        "odometry",
+        "attitude",
+        "extended_sys_state",
+        "sys_status",
+        "estimator_status",
+        "statustext",
+        "timesync",
+        "command_ack",
+        "param_value",
+        "stt_obstacle",
+        "obstacle_distance_3d",
+        "obstacle_distance",
+    ]
+    classes = [getattr(d, f"MAVLink_{n}_message") for n in names]
+    sources = [p.vehicle, FakeVehicle(1, 195)]
+    decoded = 0
+    for i in range(5000):
+        cls = rng.choice(classes)
+        lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))
+        values = [
+            _random_value(rng, t, lengths[f])
+            for f, t in zip(cls.fieldnames, cls.fieldtypes, strict=True)
+        ]
+        src = rng.choice(sources)
+        frame = src.enc(cls(*values))
+        p.session.receive_data(frame, 1.0 + i * 0.01, datagram=True)
+        decoded += sum(1 for _ in p.session.events())
+        p.session.tick(1.0 + i * 0.01)
+    c = p.session.codec.counters
+    assert c.rx_bad == 0 and c.rx_messages == 5000 + 1
+    assert decoded > 1000  # most frames really reached a handler and produced events
