@@ -48,6 +48,11 @@ MAV_FRAME_BODY_FRD = 12
 OBSTACLE_DISTANCE_3D_ID_BASE = 100_000
 OBSTACLE_DISTANCE_ID_BASE = 200_000
 UINT16_MAX = 0xFFFF
+# Plausibility bounds: finite but absurd values (a float32 field can hold 3e38) would overflow
+# the tube's squared distances. No local NED frame spans 100 km.
+MAX_ABS_POSITION_M = 1e5
+MAX_SPEED_MPS = 500.0
+MAX_RADIUS_M = 1e4
 OBSTACLE_DISTANCE_BINS = 72
 
 
@@ -92,11 +97,20 @@ def from_stt_obstacle(
     if frame != MAV_FRAME_LOCAL_NED:
         raise ObstacleRejected(f"STT_OBSTACLE {obstacle_id}: frame {frame} is not LOCAL_NED (1)")
     if action != 2:  # REMOVE carries no state to check
+        what = f"STT_OBSTACLE {obstacle_id}"
         if not _finite(*pos, *vel, radius_m, radius_rate_mps):
-            raise ObstacleRejected(f"STT_OBSTACLE {obstacle_id}: non-finite state")
-        if radius_m < 0:
-            raise ObstacleRejected(f"STT_OBSTACLE {obstacle_id}: negative radius {radius_m}")
+            raise ObstacleRejected(f"{what}: non-finite state")
+        if not 0 <= radius_m <= MAX_RADIUS_M:
+            raise ObstacleRejected(f"{what}: radius {radius_m} m outside [0, {MAX_RADIUS_M}]")
+        _check_bounds(what, pos)
+        if max(abs(v) for v in (*vel, radius_rate_mps)) > MAX_SPEED_MPS:
+            raise ObstacleRejected(f"{what}: speed above {MAX_SPEED_MPS} m/s")
     return ObstacleBall(obstacle_id, pos, vel, radius_m, radius_rate_mps, position_std_m)
+
+
+def _check_bounds(what: str, pos: tuple[float, float, float]) -> None:
+    if max(abs(v) for v in pos) > MAX_ABS_POSITION_M:
+        raise ObstacleRejected(f"{what}: position {pos} beyond {MAX_ABS_POSITION_M} m")
 
 
 def _to_ned(
@@ -126,7 +140,9 @@ def from_obstacle_distance_3d(
     what = f"OBSTACLE_DISTANCE_3D {obstacle_id}"
     if not _finite(*pos):
         raise ObstacleRejected(f"{what}: non-finite position")
+    _check_bounds(what, pos)
     centre = _to_ned(frame, pos, pose, what)
+    _check_bounds(what, centre)
     return ObstacleBall(
         OBSTACLE_DISTANCE_3D_ID_BASE + obstacle_id,
         centre,
@@ -159,6 +175,7 @@ def from_obstacle_distance(
     else:
         raise ObstacleRejected(f"OBSTACLE_DISTANCE: unsupported frame {frame}")
     half = math.radians(abs(inc)) / 2.0
+    _check_bounds("OBSTACLE_DISTANCE vehicle pose", pose.pos_ned_m)
     px, py, pz = pose.pos_ned_m
     balls: list[ObstacleBall] = []
     for i, d_cm in enumerate(distances_cm[:OBSTACLE_DISTANCE_BINS]):

@@ -38,6 +38,19 @@ __all__ = ["ObstacleTable", "TelemetryState", "TelemetryTracker", "is_stale"]
 _NO_FLAGS = EstimatorFlags(0)
 
 
+# Plausibility bounds on vehicle telemetry: a finite float32 can still be 3e38, which is no
+# position. Updates outside them are ignored (``TelemetryTracker.rejected``), leaving the last
+# good value to go stale.
+MAX_ABS_POSITION_M = 1e5
+MAX_SPEED_MPS = 500.0
+
+
+def _plausible(pos: tuple[float, ...], vel: tuple[float, ...]) -> bool:
+    return all(math.isfinite(v) and abs(v) <= MAX_ABS_POSITION_M for v in pos) and all(
+        math.isfinite(v) and abs(v) <= MAX_SPEED_MPS for v in vel
+    )
+
+
 def is_stale(stamp_s: float | None, now_s: float, max_age_s: float) -> bool:
     """True when never received, or older than ``max_age_s`` (an age of exactly max is fresh)."""
     return stamp_s is None or now_s - stamp_s > max_age_s
@@ -83,6 +96,7 @@ class TelemetryTracker:
 
     def __init__(self) -> None:
         self.state = TelemetryState()
+        self.rejected = 0  # implausible position/attitude updates ignored
 
     def apply(self, ev: Event) -> None:
         s = self.state
@@ -96,7 +110,9 @@ class TelemetryTracker:
                 system_status=ev.system_status,
             )
         elif isinstance(ev, LocalPosition):
-            if all(math.isfinite(v) for v in (*ev.pos_ned_m, *ev.vel_ned_mps)):
+            if not _plausible(ev.pos_ned_m, ev.vel_ned_mps):
+                self.rejected += 1
+            else:
                 s = replace(
                     s,
                     pos_ned_m=ev.pos_ned_m,
@@ -105,7 +121,10 @@ class TelemetryTracker:
                     position_time_boot_ms=ev.time_boot_ms,
                 )
         elif isinstance(ev, Attitude):
-            if all(math.isfinite(v) for v in (ev.roll_rad, ev.pitch_rad, ev.yaw_rad)):
+            angles = (ev.roll_rad, ev.pitch_rad, ev.yaw_rad)
+            if not all(math.isfinite(v) and abs(v) <= 2 * math.pi for v in angles):
+                self.rejected += 1
+            else:
                 s = replace(
                     s,
                     roll_rad=ev.roll_rad,

@@ -3,10 +3,13 @@ datagram is accounted for: each byte lands in a decoded message or in a counted 
 
 from __future__ import annotations
 
+import math
 import random
 
 import pytest
 from conftest import FakeVehicle, Pair
+
+from stt_offboard.link.events import ObstacleReport
 
 N_DATAGRAMS = 100_000
 
@@ -162,8 +165,18 @@ def test_valid_frames_with_hostile_field_values_never_raise() -> None:
         src = rng.choice(sources)
         frame = src.enc(cls(*values))
         p.session.receive_data(frame, 1.0 + i * 0.01, datagram=True)
-        decoded += sum(1 for _ in p.session.events())
+        for e in p.session.events():
+            decoded += 1
+            if isinstance(e, ObstacleReport):  # what reaches the tube must be finite
+                for b in e.balls:
+                    vals = (*b.centre_ned_m, *b.velocity_ned_mps, b.radius_m, b.radius_rate_mps)
+                    assert all(math.isfinite(v) and abs(v) < 2e5 for v in vals), b
+                    assert b.radius_m >= 0, b
         p.session.tick(1.0 + i * 0.01)
     c = p.session.codec.counters
     assert c.rx_bad == 0 and c.rx_messages == 5000 + 1
+    st = p.session.state
+    for vec in (st.pos_ned_m, st.vel_ned_mps):
+        assert vec is None or all(math.isfinite(v) for v in vec)
+    assert st.yaw_rad is None or math.isfinite(st.yaw_rad)
     assert decoded > 1000  # most frames really reached a handler and produced events

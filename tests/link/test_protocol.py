@@ -229,6 +229,14 @@ def test_stt_obstacle_add_and_remove(pair: Pair) -> None:
         == []
     )
     assert pair.session.stats.obstacles_rejected == 2
+    # Finite but absurd (float32 can hold 3e38): rejected before it reaches the tube.
+    assert (
+        pair.feed(
+            perception.enc(m.stt_obstacle_encode(81, 3e38, 0, 0, 0, 0, 0, 0.4, 0, 0, 9, 1, 0))
+        )
+        == []
+    )
+    assert "beyond" in pair.session.stats.last_obstacle_reject
 
 
 def test_obstacle_sources_allowlist() -> None:

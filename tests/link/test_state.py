@@ -23,6 +23,9 @@ def test_non_finite_position_does_not_overwrite() -> None:
     t = TelemetryTracker()
     t.apply(LocalPosition(1.0, 10, (1.0, 2.0, 3.0), (0.0, 0.0, 0.0)))
     t.apply(LocalPosition(2.0, 20, (math.nan, 2.0, 3.0), (0.0, 0.0, 0.0)))
+    t.apply(LocalPosition(2.5, 25, (3e38, 2.0, 3.0), (0.0, 0.0, 0.0)))  # finite, not plausible
+    t.apply(LocalPosition(2.6, 26, (1.0, 2.0, 3.0), (0.0, 600.0, 0.0)))
+    assert t.rejected == 3
     assert t.state.pos_ned_m == (1.0, 2.0, 3.0) and t.state.position_t_s == 1.0
     assert t.state.position_fresh(1.5, 0.5) and not t.state.position_fresh(1.51, 0.5)
 
