@@ -47,7 +47,8 @@ def test_mavsdk_arms_flies_acceleration_offboard_and_lands():
                 async with asyncio.timeout(5.0):
                     await action.arm()
                 await _first(telemetry.subscribe_armed(), bool, 5.0)
-                start = await _first(telemetry.subscribe_position_velocity_ned(), lambda _: True, 5.0)
+                pvs = telemetry.subscribe_position_velocity_ned
+                start = await _first(pvs(), lambda _: True, 5.0)
                 await offboard.set_acceleration_ned(AccelerationNed(0.0, 0.0, -1.5))
                 async with asyncio.timeout(5.0):
                     await offboard.start()
