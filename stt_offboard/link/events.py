@@ -161,6 +161,7 @@ class Odometry:
     reset_counter: int
     estimator_type: int
     quality_pct: int
+    vel_ned_mps: Vec3 | None = None  # velocity rotated to local NED when the frames allow it
 
 
 @dataclass(frozen=True, slots=True)

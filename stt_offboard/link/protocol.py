@@ -154,6 +154,23 @@ def _f(v: Any) -> float:
     return float(v)
 
 
+def _rotate_body_to_ned(
+    q_wxyz: tuple[float, float, float, float], v: tuple[float, float, float]
+) -> tuple[float, float, float] | None:
+    """v_ned = R(q) v_body for PX4's body-FRD → NED attitude quaternion; None if q is unusable."""
+    w, x, y, z = q_wxyz
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    if not (math.isfinite(n) and n > 1e-6):
+        return None
+    w, x, y, z = w / n, x / n, y / n, z / n
+    a, b, c = v
+    return (
+        (1 - 2 * (y * y + z * z)) * a + 2 * (x * y - w * z) * b + 2 * (x * z + w * y) * c,
+        2 * (x * y + w * z) * a + (1 - 2 * (x * x + z * z)) * b + 2 * (y * z - w * x) * c,
+        2 * (x * z - w * y) * a + 2 * (y * z + w * x) * b + (1 - 2 * (x * x + y * y)) * c,
+    )
+
+
 def _text(v: Any) -> str:
     if isinstance(v, bytes | bytearray):
         return bytes(v).split(b"\0", 1)[0].decode("utf-8", "replace")
@@ -419,6 +436,13 @@ class MavlinkSession:
     def _on_odometry(self, m: Message, now_s: float) -> None:
         q = tuple(_f(v) for v in m.q)
         counter = int(m.reset_counter) & 0xFF
+        vel = (_f(m.vx), _f(m.vy), _f(m.vz))
+        child = int(m.child_frame_id)
+        vel_ned: tuple[float, float, float] | None = None
+        if child == MAV_FRAME_LOCAL_NED:
+            vel_ned = vel
+        elif child == MAV_FRAME_BODY_FRD and int(m.frame_id) == MAV_FRAME_LOCAL_NED:
+            vel_ned = _rotate_body_to_ned((q[0], q[1], q[2], q[3]), vel)
         ev = Odometry(
             t_s=now_s,
             time_usec=int(m.time_usec),
@@ -426,11 +450,12 @@ class MavlinkSession:
             child_frame_id=int(m.child_frame_id),
             pos_m=(_f(m.x), _f(m.y), _f(m.z)),
             q_wxyz=(q[0], q[1], q[2], q[3]),
-            vel_mps=(_f(m.vx), _f(m.vy), _f(m.vz)),
+            vel_mps=vel,
             rates_rps=(_f(m.rollspeed), _f(m.pitchspeed), _f(m.yawspeed)),
             reset_counter=counter,
             estimator_type=int(m.estimator_type),
             quality_pct=int(m.quality),
+            vel_ned_mps=vel_ned,
         )
         prev = self._odom_reset_counter
         self._odom_reset_counter = counter

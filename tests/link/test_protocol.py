@@ -336,3 +336,34 @@ def test_command_ack_event_decodes(pair: Pair) -> None:
     )
     (odd,) = pair.feed(v.enc(v.mav.command_ack_encode(400, 200)))
     assert odd.result == 200  # outside MAV_RESULT: kept as int, not dropped
+
+
+def test_odometry_body_velocity_rotated_to_ned(pair: Pair) -> None:
+    v = pair.vehicle
+    c = math.cos(math.pi / 4)
+    yaw90 = [c, 0.0, 0.0, c]  # facing east
+    (o,) = pair.feed(
+        v.enc(
+            v.mav.odometry_encode(
+                1, 1, 12, 0, 0, 0, yaw90, 1.0, 0.0, 0.5, 0, 0, 0, NAN21, NAN21, 0, 1, 100
+            )
+        )
+    )
+    assert o.vel_mps == (1.0, 0.0, 0.5)
+    assert o.vel_ned_mps == pytest.approx((0.0, 1.0, 0.5), abs=1e-6)  # forward = east
+    (o,) = pair.feed(
+        v.enc(
+            v.mav.odometry_encode(
+                2, 1, 1, 0, 0, 0, yaw90, 1.0, 2.0, 0.5, 0, 0, 0, NAN21, NAN21, 0, 1, 100
+            )
+        )
+    )
+    assert o.vel_ned_mps == (1.0, 2.0, 0.5)  # already LOCAL_NED
+    (o,) = pair.feed(
+        v.enc(
+            v.mav.odometry_encode(
+                3, 1, 12, 0, 0, 0, [0, 0, 0, 0], 1.0, 0, 0, 0, 0, 0, NAN21, NAN21, 0, 1, 100
+            )
+        )
+    )
+    assert o.vel_ned_mps is None  # no usable attitude
