@@ -131,6 +131,9 @@ class TubeCertificate:
     substeps: int  # sub-steps used in the last tick
     substep_budget_exhausted: bool  # the last tick hit max_substeps (step size was floored)
     speed_limited: bool  # vehicle mode clipped |σ̇| in the last tick
+    # The last tick had to take a last-resort step (pure repulsion or hold) because the
+    # integrated step would have entered an obstacle's ρ_min margin (added by the tube helper).
+    fallback_step: bool = False
 
     @property
     def ok(self) -> bool:

@@ -1,0 +1,83 @@
+"""Static checks of the paper's assumptions on a mission, made once before flight.
+
+Theorem 3.1 holds only under them; checking them up front turns "the tube did something odd
+at t = 12 s" into "the mission was infeasible as specified", with the numbers in the message.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from stt_offboard.core.tube import SpatiotemporalTube, validate_params, validate_task
+from stt_offboard.core.types import MissionAssumptions, ObstacleSet, ReachAvoidTask, TubeParams
+
+__all__ = ["check_mission_assumptions"]
+
+
+def check_mission_assumptions(
+    task: ReachAvoidTask,
+    params: TubeParams,
+    obstacles0: ObstacleSet,
+    speed_margin: float = 0.7,
+) -> MissionAssumptions:
+    """Check k1·t_c > 1, ρ_max ≤ min(d_S, d_T), a clear start and (vehicle mode) that the
+    straight-line average speed ‖η − s‖/t_c fits ``speed_margin`` of the centre speed limit.
+
+    ``obstacles0`` are the obstacles known at t = 0 (extrapolated to t = 0 if reported at
+    another time). Raises ValueError for unusable inputs; returns the verdicts otherwise.
+    """
+    validate_task(task)
+    validate_params(params)
+    if not (math.isfinite(speed_margin) and 0.0 < speed_margin <= 1.0):
+        raise ValueError(f"speed_margin must be in (0, 1], got {speed_margin!r}")
+    messages: list[str] = []
+
+    k1_tc = params.k1 * task.t_c_s
+    k1_ok = k1_tc > 1.0
+    if not k1_ok:
+        messages.append(
+            f"k1*t_c = {params.k1!r}*{task.t_c_s!r} = {k1_tc:.6g} must be > 1 "
+            "(Remark after Lemma 3.2: else σ̇ does not vanish at t_c)"
+        )
+
+    rho_limit = min(task.start_radius_m, task.target_radius_m)
+    rho_ok = params.rho_max_m <= rho_limit
+    if not rho_ok:
+        messages.append(
+            f"rho_max_m = {params.rho_max_m!r} exceeds min(d_S, d_T) = {rho_limit!r}: "
+            "Γ(0) ⊄ Ŝ or Γ(t_c) ⊄ T̂"
+        )
+
+    cert = SpatiotemporalTube(task, params).sample(obstacles0).certificate
+    start_ok = cert.ok
+    if not start_ok:
+        messages.append(
+            f"start not clear: centre margin {cert.centre_margin_m:.6g} m (must be > 0), "
+            f"tube clearance {cert.clearance_m:.6g} m (must be >= 0), radius positive: "
+            f"{cert.radius_positive}"
+        )
+
+    speed_ok = True
+    if params.mode == "vehicle":
+        distance_m = float(
+            np.linalg.norm(np.asarray(task.target_m) - np.asarray(task.start_m))
+        )
+        avg_mps = distance_m / task.t_c_s
+        limit_mps = speed_margin * params.centre_speed_max_mps
+        speed_ok = avg_mps <= limit_mps
+        if not speed_ok:
+            messages.append(
+                f"average speed ‖η − s‖/t_c = {distance_m:.6g}/{task.t_c_s!r} = "
+                f"{avg_mps:.6g} m/s exceeds {speed_margin!r} * centre_speed_max_mps "
+                f"= {limit_mps:.6g} m/s"
+            )
+
+    return MissionAssumptions(
+        k1_tc_gt_1=k1_ok,
+        rho_max_fits=rho_ok,
+        start_clear=start_ok,
+        speed_feasible=speed_ok,
+        messages=tuple(messages),
+    )
