@@ -36,7 +36,7 @@ from stt_offboard.fake_px4.control import (
     tilt_attitude,
 )
 from stt_offboard.fake_px4.faults import Fault, FaultSchedule, Scenario
-from stt_offboard.fake_px4.obstacles import ScriptedObstacle
+from stt_offboard.fake_px4.obstacles import ObstacleScript
 from stt_offboard.fake_px4.offboard import TrajectorySetpoint, parse_set_position_target_local_ned
 from stt_offboard.fake_px4.params import ParamError, ParamStore
 from stt_offboard.fake_px4.streams import (
@@ -194,7 +194,7 @@ class FakePx4:
         self._has_stt_obstacle = hasattr(mav, "stt_obstacle_encode")
         self.params = ParamStore({**dict(scenario.params), **cfg.params})
         self.faults = FaultSchedule(scenario.faults)
-        self.obstacles: tuple[ScriptedObstacle, ...] = scenario.obstacles
+        self.obstacles = ObstacleScript(scenario.obstacles)
         self._obstacle_period_s = 1.0 / (scenario.obstacle_rate_hz or cfg.obstacle_rate_hz)
         seed = cfg.seed if scenario.seed is None else scenario.seed
         self.seed = seed
@@ -821,21 +821,22 @@ class FakePx4:
             m = self._build(msg_id, streaming=True)
             if m is not None:
                 self._emit(m)
-        if self.obstacles and self._has_stt_obstacle and now >= self._next_obstacle_s:
+        if len(self.obstacles) and self._has_stt_obstacle and now >= self._next_obstacle_s:
             self._next_obstacle_s = now + self._obstacle_period_s
             self._emit_obstacles()
 
     def _emit_obstacles(self) -> None:
         t = self.t_boot_s()
-        for o in self.obstacles:
-            p, v, r = o.state(t)
-            action = (STT_OBSTACLE_ACTION_UPDATE if o.obstacle_id in self._obstacles_announced
+        s = self.obstacles.at(t)
+        for j in range(s.count):
+            oid = int(s.ids[j])
+            action = (STT_OBSTACLE_ACTION_UPDATE if oid in self._obstacles_announced
                       else STT_OBSTACLE_ACTION_ADD)
-            self._obstacles_announced.add(o.obstacle_id)
-            rate = o.radius_rate_mps if r > 0.0 else 0.0
+            self._obstacles_announced.add(oid)
+            p, v = s.centres_m[j], s.velocities_mps[j]
             self._emit(self._mav.stt_obstacle_encode(
                 int(t * 1e6), float(p[0]), float(p[1]), float(p[2]), float(v[0]), float(v[1]),
-                float(v[2]), float(r), float(rate), math.nan, o.obstacle_id,
+                float(v[2]), float(s.radii_m[j]), float(s.radius_rates_mps[j]), 0.0, oid,
                 MAV_FRAME_LOCAL_NED, action))
 
     # ------------------------------------------------------------------ message builders

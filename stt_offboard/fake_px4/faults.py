@@ -11,14 +11,17 @@ A scenario is YAML::
       - {id: 2, kind: bounce, radius_m: 0.4, start_m: [2, 1, -2], velocity_mps: [0, 0.6, 0],
          box_min_m: [0, -2, -4], box_max_m: [6, 2, -1]}
       - {id: 3, kind: circle, radius_m: 0.3, centre_m: [3, 0, -2], orbit_radius_m: 1.5,
-         period_s: 8}
+         period_s: 8, radius_amplitude_m: 0.1, radius_rate_rad_s: 1.0}
+      - {id: 4, kind: random_walk, radius_m: 0.3, start_m: [3, 0, -2], speed_max_mps: 0.8,
+         box_min_m: [0, -3, -4], box_max_m: [6, 3, -1], seed: 7}
     faults:
       - {at_s: 10, duration_s: 2, kind: packet_loss, percent: 30, direction: both}
       - {at_s: 15, kind: position_jump, offset_m: [1.0, 0, 0]}
 
 ``at_s`` is seconds since the fake booted. Faults with a duration are active in
 [at_s, at_s + duration_s); without one they stay active (windowed kinds) or happen once at at_s
-(one-shot kinds). Every validation error names the file, the key path and the value.
+(one-shot kinds). Obstacle motion and radius laws are the simulator's
+(stt_offboard/sim/obstacles.py). Every validation error names the file, the key path and the value.
 """
 
 from __future__ import annotations
@@ -29,7 +32,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from stt_offboard.fake_px4.obstacles import ScriptedObstacle
+from stt_offboard.fake_px4.obstacles import ScenarioObstacle
+from stt_offboard.sim.obstacles import (
+    Bouncing,
+    Circular,
+    ConstantVelocity,
+    Motion,
+    ObstacleField,
+    ObstacleSpec,
+    RandomWalk,
+)
 
 # kind -> {arg: (type, default)}; default None means required.
 _WINDOWED: dict[str, dict[str, tuple[type, object]]] = {
@@ -45,6 +57,13 @@ _WINDOWED: dict[str, dict[str, tuple[type, object]]] = {
 _ONE_SHOT: dict[str, dict[str, tuple[type, object]]] = {
     "position_jump": {"offset_m": (list, None)},
     "pilot_mode_change": {},
+}
+OBSTACLE_KINDS: dict[str, tuple[str, ...]] = {
+    "constant_velocity": ("start_m", "velocity_mps"),
+    "bounce": ("start_m", "velocity_mps", "box_min_m", "box_max_m"),
+    "circle": ("centre_m", "orbit_radius_m", "period_s", "phase_rad"),
+    "random_walk": ("start_m", "speed_max_mps", "box_min_m", "box_max_m", "accel_std_mps2",
+                    "seed", "horizon_s"),
 }
 FAULT_KINDS: tuple[str, ...] = tuple(sorted({**_WINDOWED, **_ONE_SHOT}))
 DIRECTIONS = ("in", "out", "both")
@@ -128,7 +147,7 @@ class FaultSchedule:
 @dataclass(frozen=True, slots=True)
 class Scenario:
     faults: tuple[Fault, ...] = ()
-    obstacles: tuple[ScriptedObstacle, ...] = ()
+    obstacles: tuple[ScenarioObstacle, ...] = ()
     params: Mapping[str, float] = field(default_factory=dict)
     seed: int | None = None
     obstacle_rate_hz: float | None = None
@@ -199,41 +218,59 @@ def parse_fault(src: str, key: str, raw: object) -> Fault:
     return Fault(kind=kind, at_s=at_s, duration_s=dur, args=args)
 
 
-def parse_obstacle(src: str, key: str, raw: object) -> ScriptedObstacle:
+def parse_obstacle(src: str, key: str, raw: object) -> ScenarioObstacle:
+    """One ``obstacles:`` entry → the simulator's :class:`ObstacleSpec` plus its wire id."""
     if not isinstance(raw, Mapping):
         raise ScenarioError(f"{src}: {key}: expected a mapping, got {raw!r}")
     kind = raw.get("kind")
-    kinds = ("constant_velocity", "bounce", "circle")
-    if kind not in kinds:
-        raise ScenarioError(f"{src}: {key}.kind: expected one of {kinds}, got {kind!r}")
+    if kind not in OBSTACLE_KINDS:
+        raise ScenarioError(f"{src}: {key}.kind: expected one of {OBSTACLE_KINDS}, got {kind!r}")
+    allowed = {"id", "kind", "radius_m", "radius_amplitude_m", "radius_rate_rad_s",
+               "radius_phase_rad", *OBSTACLE_KINDS[kind]}
+    for k in raw:
+        if k not in allowed:
+            raise ScenarioError(
+                f"{src}: {key}.{k}: unknown key for obstacle kind {kind!r} "
+                f"(allowed: {', '.join(sorted(allowed))})")
     oid = raw.get("id")
     if isinstance(oid, bool) or not isinstance(oid, int) or not 0 <= oid <= 65535:
         raise ScenarioError(f"{src}: {key}.id: expected an integer 0..65535, got {oid!r}")
-    radius = _num(src, f"{key}.radius_m", raw.get("radius_m"), positive=True)
-    rate = _num(src, f"{key}.radius_rate_mps", raw.get("radius_rate_mps", 0.0))
+
+    def num(name: str, default: object = None, **kw: bool) -> float:
+        value = raw.get(name, default)
+        if value is None:
+            raise ScenarioError(f"{src}: {key}.{name}: required for obstacle kind {kind!r}")
+        return _num(src, f"{key}.{name}", value, **kw)
+
+    def vec(name: str) -> tuple[float, float, float]:
+        return _vec3(src, f"{key}.{name}", raw.get(name))
+
+    motion: Motion
+    if kind == "constant_velocity":
+        motion = ConstantVelocity(vec("start_m"), vec("velocity_mps"))
+    elif kind == "bounce":
+        motion = Bouncing(vec("start_m"), vec("velocity_mps"), vec("box_min_m"), vec("box_max_m"))
+    elif kind == "circle":
+        period = num("period_s", positive=True)
+        motion = Circular(vec("centre_m"), num("orbit_radius_m", positive=True),
+                          2.0 * math.pi / period, num("phase_rad", 0.0))
+    else:
+        seed = raw.get("seed", 0)
+        if isinstance(seed, bool) or not isinstance(seed, int):
+            raise ScenarioError(f"{src}: {key}.seed: expected an integer, got {seed!r}")
+        motion = RandomWalk(vec("start_m"), num("speed_max_mps", nonneg=True), vec("box_min_m"),
+                            vec("box_max_m"), num("accel_std_mps2", 1.0, nonneg=True), seed,
+                            num("horizon_s", 600.0, positive=True))
     try:
-        if kind == "circle":
-            centre = _vec3(src, f"{key}.centre_m", raw.get("centre_m"))
-            return ScriptedObstacle.circle(
-                oid, radius, centre,
-                _num(src, f"{key}.orbit_radius_m", raw.get("orbit_radius_m"), positive=True),
-                _num(src, f"{key}.period_s", raw.get("period_s"), positive=True),
-                radius_rate_mps=rate,
-            )
-        start = _vec3(src, f"{key}.start_m", raw.get("start_m"))
-        vel = _vec3(src, f"{key}.velocity_mps", raw.get("velocity_mps"))
-        if kind == "constant_velocity":
-            return ScriptedObstacle.constant_velocity(oid, radius, start, vel, radius_rate_mps=rate)
-        return ScriptedObstacle.bounce(
-            oid, radius, start, vel,
-            _vec3(src, f"{key}.box_min_m", raw.get("box_min_m")),
-            _vec3(src, f"{key}.box_max_m", raw.get("box_max_m")),
-            radius_rate_mps=rate,
-        )
+        spec = ObstacleSpec(
+            motion, num("radius_m", positive=True), num("radius_amplitude_m", 0.0),
+            num("radius_rate_rad_s", 0.0), num("radius_phase_rad", 0.0))
+        ObstacleField([spec], dim=3)  # the simulator's own checks (box, start inside, ...)
     except ValueError as exc:
         if isinstance(exc, ScenarioError):
             raise
         raise ScenarioError(f"{src}: {key}: {exc}") from exc
+    return ScenarioObstacle(oid, spec)
 
 
 def parse_scenario(data: object, src: str = "<scenario>") -> Scenario:

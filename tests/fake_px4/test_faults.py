@@ -116,7 +116,8 @@ def test_obstacles_published_as_stt_obstacle(make_harness):
         {"id": 2, "kind": "bounce", "radius_m": 0.4, "start_m": [0.5, 0, -2],
          "velocity_mps": [1.0, 0, 0], "box_min_m": [0, -1, -3], "box_max_m": [1, 1, -1]},
         {"id": 3, "kind": "circle", "radius_m": 0.2, "centre_m": [0, 0, -2],
-         "orbit_radius_m": 1.0, "period_s": 4.0}]}, "obs.yaml")
+         "orbit_radius_m": 1.0, "period_s": 4.0, "radius_amplitude_m": 0.1,
+         "radius_rate_rad_s": 2.0}]}, "obs.yaml")
     h = make_harness(FakePx4Config(), sc)
     h.run(2.0)
     obs = h.of_type("STT_OBSTACLE")
@@ -130,6 +131,8 @@ def test_obstacles_published_as_stt_obstacle(make_harness):
             assert 0.0 <= m.x <= 1.0  # bounces inside its box
         if m.obstacle_id == 3:
             assert np.hypot(m.x, m.y) == pytest.approx(1.0, abs=1e-4)
+            assert m.radius == pytest.approx(0.2 + 0.1 * np.sin(2.0 * m.time_usec * 1e-6),
+                                             abs=1e-5)
 
 
 @pytest.mark.parametrize(("raw", "needle"), [
@@ -140,7 +143,11 @@ def test_obstacles_published_as_stt_obstacle(make_harness):
     ({"faults": [{"kind": "link_cut", "at_s": 1, "bogus": 2}]}, "faults[0].bogus: unknown key"),
     ({"faults": [{"kind": "position_jump", "at_s": 1, "offset_m": [1, 2]}]},
      "faults[0].offset_m: expected [x, y, z]"),
-    ({"obstacles": [{"id": 1, "kind": "circle", "radius_m": -1}]}, "obstacles[0].radius_m"),
+    ({"obstacles": [{"id": 1, "kind": "circle", "radius_m": -1, "centre_m": [0, 0, 0],
+                     "orbit_radius_m": 1, "period_s": 2}]}, "obstacles[0].radius_m: must be > 0"),
+    ({"obstacles": [{"id": 1, "kind": "bounce", "radius_m": 1, "start_m": [5, 0, 0],
+                     "velocity_mps": [1, 0, 0], "box_min_m": [0, 0, 0], "box_max_m": [1, 1, 1]}]},
+     "obstacles[0]: bouncing obstacle 0: start"),
     ({"params": {"COM_OF_LOSS_T": "x"}}, "params.COM_OF_LOSS_T: expected a number, got 'x'"),
     ({"fault": []}, "fault: unknown key"),
 ])
