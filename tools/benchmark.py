@@ -220,6 +220,7 @@ def run_job(job: Job) -> dict[str, Any]:
         "step_s_max": float(comp.max(initial=0.0)),
         "step_s_p99": float(np.percentile(comp, 99)) if comp.size else math.nan,
         "infeasible_ticks": int(getattr(stats, "infeasible_ticks", 0)) if stats else 0,
+        "step_s": comp.astype(np.float32),  # dropped before output (medians only)
         "wall_s": 0.0,
     }
     if job.keep_trajectory:
@@ -246,6 +247,14 @@ def _step_stats_ms(rows: Sequence[dict[str, Any]]) -> tuple[float, float]:
     mean = s / n
     var = max(sq / n - mean * mean, 0.0)
     return 1e3 * mean, 1e3 * math.sqrt(var)
+
+
+def _step_quantile_ms(rows: Sequence[dict[str, Any]], q: float) -> float:
+    """Quantile of the per-tick compute time over all ticks of ``rows`` (robust to load)."""
+    arrays = [r["step_s"] for r in rows if "step_s" in r and len(r["step_s"])]
+    if not arrays:
+        return math.nan
+    return 1e3 * float(np.percentile(np.concatenate(arrays), q))
 
 
 def _mean_sd(values: Sequence[float]) -> tuple[float, float]:
@@ -279,6 +288,8 @@ def aggregate_table2(rows: Sequence[dict[str, Any]], methods: Sequence[str]) -> 
             "on_time_disturbed": sum(r["on_time"] for r in dis) / max(len(dis), 1),
             "step_ms_mean": step_mean,
             "step_ms_sd": step_sd,
+            "step_ms_median": _step_quantile_ms(mine, 50.0),
+            "step_ms_p99": _step_quantile_ms(mine, 99.0),
             "step_ms_max": 1e3 * max(r["step_s_max"] for r in mine),
             "path_m_mean": path_mean,
             "path_m_sd": path_sd,
@@ -321,6 +332,7 @@ def aggregate_table3(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
                 "min_clearance_m_mean": float(np.mean(clear)),
                 "step_ms_mean": step_mean,
                 "step_ms_sd": step_sd,
+                "step_ms_median": _step_quantile_ms(mine, 50.0),
                 "step_ms_p99_max": 1e3 * max(r["step_s_p99"] for r in mine),
                 "run_compute_s_mean": float(np.mean([r["step_s_sum"] for r in mine])),
                 "failures": {
@@ -364,15 +376,17 @@ def _num(x: float, fmt: str = ".3f") -> str:
 
 def markdown_table2(table2: dict[str, Any]) -> str:
     lines = [
-        "| Method | step ms mean | step ms SD | path m mean | path m SD | curvature mean (1/m) "
-        "| curvature SD | success nominal % | success disturbed % | on time % "
+        "| Method | step ms mean | step ms SD | step ms median | path m mean | path m SD "
+        "| curvature mean (1/m) | curvature SD | success nominal % | success disturbed % "
+        "| on time % "
         "| min clearance m | collision | timeout | infeasible | error |",
-        "|---|" + "---|" * 14,
+        "|---|" + "---|" * 15,
     ]
     for m, r in table2.items():
         f = r["failures"]
         lines.append(
             f"| {m} | {_num(r['step_ms_mean'])} | {_num(r['step_ms_sd'])} "
+            f"| {_num(r['step_ms_median'])} "
             f"| {_num(r['path_m_mean'], '.2f')} | {_num(r['path_m_sd'], '.2f')} "
             f"| {_num(r['curvature_mean'])} | {_num(r['curvature_sd'])} "
             f"| {_pct(r['success_nominal'])} | {_pct(r['success_disturbed'])} "
@@ -385,16 +399,18 @@ def markdown_table2(table2: dict[str, Any]) -> str:
 def markdown_table3(table3: Sequence[dict[str, Any]]) -> str:
     lines = [
         "| method | dim | n_o | trials | success % | on time % | min clearance m "
-        "| mean min clearance m | step ms mean | step ms SD | step p99 ms (worst run) "
+        "| mean min clearance m | step ms mean | step ms SD | step ms median "
+        "| step p99 ms (worst run) "
         "| compute per run s |",
-        "|---|" + "---|" * 11,
+        "|---|" + "---|" * 12,
     ]
     for r in table3:
         lines.append(
             f"| {r['method']} | {r['dim']} | {r['n_obstacles']} | {r['trials']} "
             f"| {_pct(r['success'])} | {_pct(r['on_time'])} | {_num(r['min_clearance_m'])} "
             f"| {_num(r['min_clearance_m_mean'])} | {_num(r['step_ms_mean'])} "
-            f"| {_num(r['step_ms_sd'])} | {_num(r['step_ms_p99_max'])} "
+            f"| {_num(r['step_ms_sd'])} | {_num(r['step_ms_median'])} "
+            f"| {_num(r['step_ms_p99_max'])} "
             f"| {_num(r['run_compute_s_mean'])} |"
         )
     return "\n".join(lines)
@@ -494,7 +510,7 @@ def build_jobs(args: argparse.Namespace) -> list[Job]:
         n_o = env_obstacle_count(seed)
         for m in args.methods:
             for dist in (False, True):
-                jobs.append(Job("table2", m, seed, TABLE2_DIM, n_o, dist, "second_order"))
+                jobs.append(Job("table2", m, seed, args.dim, n_o, dist, "second_order"))
     if args.figure:
         for m in args.methods:
             jobs.append(
@@ -542,6 +558,13 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     p.add_argument("--counts", type=int, nargs="+", default=list(SCALABILITY_COUNTS))
     p.add_argument("--seed", type=int, default=0, help="first Table-2 environment seed")
     p.add_argument(
+        "--dim",
+        type=int,
+        default=TABLE2_DIM,
+        choices=[2, 3],
+        help="Table-2 dimension (second-order quad in both; 2D = fixed altitude)",
+    )
+    p.add_argument(
         "--figure",
         action=argparse.BooleanOptionalAction,
         default=True,
@@ -587,7 +610,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "envs": args.envs,
         "workers": args.workers,
         "methods": list(args.methods),
-        "table2_dim": TABLE2_DIM,
+        "table2_dim": args.dim,
         "table2_vehicle": "second_order",
         "n_obstacles_range": list(N_OBSTACLES_RANGE),
         "trials": args.trials if args.scalability else 0,
@@ -609,7 +632,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"{'' if args.scalability else ' --no-scalability'} --trials {args.trials}`"
         f" — {len(rows)} runs, wall {wall:.0f} s",
         "",
-        f"## Table 2 ({TABLE2_DIM}D second-order quad, n_o ∈ [5, 50], {args.envs} environments,"
+        f"## Table 2 ({args.dim}D second-order quad, n_o ∈ [5, 50], {args.envs} environments,"
         " nominal + disturbed)",
         "",
         markdown_table2(table2),
@@ -628,6 +651,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     meta["figures"] = write_figures(
         args.out, fig_rows, table3, [r for r in rows if r["table"] == "table2"]
     )
+    for r in rows:
+        r.pop("step_s", None)
     result = _json_clean({"table2": table2, "table3": table3, "meta": meta})
     (args.out / "results.json").write_text(json.dumps(result, indent=1))
     if args.json:

@@ -45,8 +45,8 @@ class CbfParams:
 
     k_p_per_s: float = 1.0  # nominal position gain
     k_v_per_s: float = 2.5  # nominal velocity gain (second order)
-    alpha1_per_s: float = 2.0  # class-K gains of the high-order CBF
-    alpha2_per_s: float = 2.0
+    alpha1_per_s: float = 3.0  # class-K gains of the high-order CBF (swept 1-6 on tuning seeds)
+    alpha2_per_s: float = 3.0
     alpha_first_order_per_s: float = 2.0
     margin_m: float = 0.1  # safety margin added to every obstacle radius
     max_obstacles: int = 12  # constraints for at most this many nearest obstacles

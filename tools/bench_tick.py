@@ -1,0 +1,221 @@
+#!/usr/bin/env python3
+"""Per-tick cost of the STT (tube.step + funnel.update) against a simple APF step.
+
+    python3 tools/bench_tick.py [--json] [--ticks N] [--counts 1 10 50 100 1000] [--dims 2 3]
+                                [--profile DIM:N_O]
+
+Scenes: the case-study mission (2D: first-order robot, (1,1) → (8,8), t_c = 18 s; 3D:
+second-order quad, (1,1,1) → (8,8,8), t_c = 16 s) with n_o random moving obstacles from the
+shared generator (``random_scenario``, speeds up to 1 m/s). The STT flies the vehicle in
+closed loop (``PointMassQuad`` / ``FirstOrderRobot``, nominal conditions), so ticks with and
+without active obstacles are both sampled; missions with consecutive seeds are flown until
+``--ticks`` ticks are timed, after a warm-up of ``WARMUP_TICKS`` untimed ticks.
+Only ``tube.step(t, obstacles)`` + ``funnel.update(t, x, v, Γ)`` are timed, with
+``time.perf_counter_ns`` around each tick; the obstacle sets are computed before timing.
+The APF step (``tools.baselines.apf.apf_step``) is timed on exactly the same recorded
+inputs (state and obstacle set of each tick).
+
+``--json``: one line, a JSON list of {"method", "dim", "n_obstacles", "mean_us", "p99_us",
+...}. ``--profile 3:50``: cProfile of the STT tick for that case (top functions by own time).
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import gc
+import io
+import json
+import pstats
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+import numpy as np  # noqa: E402
+
+from stt_offboard.core.funnel import FunnelController  # noqa: E402
+from stt_offboard.core.tube import SpatiotemporalTube  # noqa: E402
+from stt_offboard.core.types import FloatArray, ObstacleSet  # noqa: E402
+from stt_offboard.sim.runner import build_vehicle  # noqa: E402
+from stt_offboard.sim.scenarios import Scenario, random_scenario  # noqa: E402
+from tools.baselines.apf import ApfParams, apf_step  # noqa: E402
+from tools.baselines.common import cruise_speed_mps  # noqa: E402
+
+COUNTS = (1, 10, 50, 100, 1000)
+WARMUP_TICKS = 200
+SEED0 = 7000
+
+
+def _scene(dim: int, n_obstacles: int, seed: int) -> Scenario:
+    vehicle = "first_order" if dim == 2 else "second_order"
+    return random_scenario(seed=seed, dim=dim, n_obstacles=n_obstacles, vehicle=vehicle)
+
+
+Inputs = list[tuple[float, FloatArray, FloatArray, ObstacleSet]]
+
+
+def _fly(
+    sc: Scenario, timed: bool, profiler: cProfile.Profile | None = None
+) -> tuple[list[tuple[int, int]], Inputs, list[bool]]:
+    """One closed-loop STT mission.
+
+    Returns per-tick (tube ns, funnel ns), the recorded inputs and "obstacle active" flags.
+    With ``profiler``, only the timed region (tube + funnel) is profiled.
+    """
+    cfg = replace(
+        sc.sim_config,
+        disturbed=False,
+        accel_bias_mps2=None,
+        position_noise_std_m=0.0,
+        velocity_noise_std_mps=0.0,
+    )
+    dt = cfg.control_dt_s
+    n = round((sc.task.t_c_s + 2.0) / dt)
+    obs_sets = [sc.obstacles.at(k * dt) for k in range(n)]
+    vehicle = build_vehicle(sc, cfg)
+    vehicle.reset(np.asarray(sc.task.start_m, float), np.zeros(sc.task.dim))
+    tube = SpatiotemporalTube(sc.task, sc.tube_params)
+    funnel = FunnelController(sc.funnel_params, sc.limits, sc.task.dim)
+    clock = time.perf_counter_ns
+    ns: list[tuple[int, int]] = []
+    inputs: Inputs = []
+    active: list[bool] = []
+    for k in range(n):
+        t = k * dt
+        x, v, obs = vehicle.position_m, vehicle.velocity_mps, obs_sets[k]
+        if profiler is not None:
+            profiler.enable()
+        t0 = clock()
+        sample = tube.step(t, obs)
+        t1 = clock()
+        out = funnel.update(t, x, v, sample)
+        t2 = clock()
+        if profiler is not None:
+            profiler.disable()
+        if timed:
+            ns.append((t1 - t0, t2 - t1))
+            inputs.append((t, x, v, obs))
+            active.append(sample.active_obstacles > 0)
+        vehicle.step(out.command, dt)
+    return ns, inputs, active
+
+
+def _apf_ns(sc: Scenario, inputs: Inputs) -> list[int]:
+    params = ApfParams()
+    cap = cruise_speed_mps(sc.task, sc.limits)
+    target = np.asarray(sc.task.target_m, float)
+    second = sc.sim_config.vehicle == "second_order"
+    clock = time.perf_counter_ns
+    out: list[int] = []
+    for _t, x, v, obs in inputs:
+        t0 = clock()
+        apf_step(x, v, target, obs.centres_m, obs.radii_m, params, cap, second_order=second)
+        out.append(clock() - t0)
+    return out
+
+
+def _row(
+    method: str, dim: int, n_o: int, ns: Sequence[int], extra: dict[str, Any]
+) -> dict[str, Any]:
+    us = np.asarray(ns, dtype=np.float64) / 1e3
+    return {
+        "method": method,
+        "dim": dim,
+        "n_obstacles": n_o,
+        "ticks": int(us.size),
+        "mean_us": float(us.mean()),
+        "p99_us": float(np.percentile(us, 99)),
+        "median_us": float(np.median(us)),
+        "max_us": float(us.max()),
+        **extra,
+    }
+
+
+def bench_case(dim: int, n_o: int, ticks: int) -> list[dict[str, Any]]:
+    """STT and APF rows for one (dim, n_o)."""
+    _fly(_scene(dim, n_o, SEED0 - 1), timed=False)  # warm-up (imports, caches, branch paths)
+    gc.collect()
+    stt_ns: list[tuple[int, int]] = []
+    apf_ns: list[int] = []
+    active: list[bool] = []
+    seed = SEED0
+    while len(stt_ns) < ticks:
+        sc = _scene(dim, n_o, seed)
+        ns, inputs, act = _fly(sc, timed=True)
+        keep = min(len(ns), ticks - len(stt_ns))
+        stt_ns += ns[:keep]
+        active += act[:keep]
+        apf_ns += _apf_ns(sc, inputs[:keep])
+        seed += 1
+    parts = np.asarray(stt_ns, dtype=np.float64) / 1e3
+    extra = {"missions": seed - SEED0, "active_tick_fraction": float(np.mean(active))}
+    stt_extra = {
+        **extra,
+        "tube_mean_us": float(parts[:, 0].mean()),
+        "funnel_mean_us": float(parts[:, 1].mean()),
+        "tube_median_us": float(np.median(parts[:, 0])),
+        "funnel_median_us": float(np.median(parts[:, 1])),
+    }
+    total = [a + b for a, b in stt_ns]
+    return [_row("stt", dim, n_o, total, stt_extra), _row("apf", dim, n_o, apf_ns, extra)]
+
+
+def profile_case(dim: int, n_o: int, ticks: int) -> str:
+    """cProfile of the timed region only (tube.step + funnel.update), top 30 by own time."""
+    _fly(_scene(dim, n_o, SEED0 - 1), timed=False)
+    prof = cProfile.Profile()
+    done = 0
+    seed = SEED0
+    while done < ticks:
+        ns, _, _ = _fly(_scene(dim, n_o, seed), timed=True, profiler=prof)
+        done += len(ns)
+        seed += 1
+    buf = io.StringIO()
+    pstats.Stats(prof, stream=buf).sort_stats("tottime").print_stats(30)
+    return buf.getvalue()
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description="per-tick cost of tube.step + funnel.update vs APF")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--ticks", type=int, default=2000, help="timed ticks per case")
+    p.add_argument("--counts", type=int, nargs="+", default=list(COUNTS))
+    p.add_argument("--dims", type=int, nargs="+", default=[2, 3], choices=[2, 3])
+    p.add_argument("--profile", metavar="DIM:N_O", help="cProfile one case instead")
+    args = p.parse_args(argv)
+    if args.ticks < 1:
+        p.error(f"--ticks must be ≥ 1, got {args.ticks}")
+    if args.profile:
+        dim_s, n_s = args.profile.split(":")
+        print(profile_case(int(dim_s), int(n_s), args.ticks))
+        return 0
+    rows: list[dict[str, Any]] = []
+    for dim in args.dims:
+        for n_o in args.counts:
+            rows += bench_case(dim, n_o, args.ticks)
+    if args.json:
+        print(json.dumps(rows))
+        return 0
+    print(
+        f"{'method':6} {'dim':>3} {'n_o':>5} {'ticks':>6} {'mean µs':>9} {'p99 µs':>9} "
+        f"{'median µs':>10} {'max µs':>9}"
+    )
+    for r in rows:
+        print(
+            f"{r['method']:6} {r['dim']:>3} {r['n_obstacles']:>5} {r['ticks']:>6} "
+            f"{r['mean_us']:>9.1f} {r['p99_us']:>9.1f} {r['median_us']:>10.1f} {r['max_us']:>9.1f}"
+            f" {r.get('tube_mean_us', float('nan')):>8.1f}"
+            f" {r.get('funnel_mean_us', float('nan')):>9.1f} {r['active_tick_fraction']:>6.2f}"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
