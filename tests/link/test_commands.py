@@ -7,7 +7,7 @@ from __future__ import annotations
 import math
 
 import pytest
-from conftest import Pair
+from link_fakes import Pair
 
 from stt_offboard.link import commands as cmd
 from stt_offboard.link.events import CommandOutcome, CommandResult, MavResult, ParamResult

@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 
 import pytest
-from conftest import FakeVehicle, Pair
+from link_fakes import FakeVehicle, Pair
 
 from stt_offboard.link import events as ev
 from stt_offboard.link.obstacles import OBSTACLE_DISTANCE_3D_ID_BASE, OBSTACLE_DISTANCE_ID_BASE

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import Pair
+from link_fakes import Pair
 
 from stt_offboard.link.events import LocalPosition, ObstacleBall, ObstacleReport
 from stt_offboard.link.state import ObstacleTable, TelemetryTracker, is_stale

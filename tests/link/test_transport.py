@@ -184,7 +184,7 @@ def test_serial_over_a_pty() -> None:
 def test_session_over_real_udp_discovers_and_commands() -> None:
     """MavlinkSession on udpin, a vehicle codec on udpout, 127.0.0.1: discovery, a command
     round trip with PX4's double ACK, and the heartbeat confirmation."""
-    from conftest import FakeVehicle
+    from link_fakes import FakeVehicle
 
     from stt_offboard.link.events import CommandResult
     from stt_offboard.link.protocol import MavlinkSession

@@ -7,7 +7,7 @@ import math
 import random
 
 import pytest
-from conftest import FakeVehicle, Pair
+from link_fakes import FakeVehicle, Pair
 
 from stt_offboard.link.events import ObstacleReport
 
