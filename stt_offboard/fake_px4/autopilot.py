@@ -116,11 +116,10 @@ PX4_VERSION_1_16_0 = (1 << 24) | (16 << 16) | (0 << 8) | 255  # FIRMWARE_VERSION
 GRAVITY_MPS2 = 9.80665
 EARTH_RADIUS_M = 6_371_000.0
 
-# Modes a companion can ask for with DO_SET_MODE (others answer TEMPORARILY_REJECTED)
-_SETTABLE = {
-    pm.OFFBOARD, pm.POSCTL, pm.ALTCTL, pm.MANUAL, pm.STABILIZED, pm.AUTO_TAKEOFF,
-    pm.AUTO_LOITER, pm.AUTO_RTL, pm.AUTO_LAND, pm.AUTO_MISSION,
-}
+ACRO = Px4Mode(pm.MainMode.ACRO)
+_MANUAL_MODES = {pm.POSCTL, pm.ALTCTL, pm.MANUAL, pm.STABILIZED, ACRO}
+_AUTO_SUBS = {pm.AutoSubMode.TAKEOFF, pm.AutoSubMode.LOITER, pm.AutoSubMode.MISSION,
+              pm.AutoSubMode.RTL, pm.AutoSubMode.LAND}
 _NEEDS_POSITION = {pm.AUTO_LOITER, pm.AUTO_TAKEOFF, pm.AUTO_RTL, pm.POSCTL, pm.AUTO_MISSION}
 _PREVENTS_ARMING = {pm.AUTO_RTL, pm.AUTO_LAND, Px4Mode(pm.MainMode.TERMINATION)}
 TERMINATION = Px4Mode(pm.MainMode.TERMINATION)
@@ -325,8 +324,10 @@ class FakePx4:
             return f"Arming denied: not possible in {mode.name}"
         if mode == pm.OFFBOARD and not self.offboard_available():
             return "Arming denied: no offboard signal"
-        if mode in (pm.POSCTL, pm.ALTCTL, pm.MANUAL, pm.STABILIZED) and not self.rc_present:
+        if mode in _MANUAL_MODES and not self.rc_present:
             return "Arming denied: manual control lost"
+        if mode == pm.AUTO_MISSION:
+            return "Arming denied: no valid mission"
         return ""
 
     def _text(self, text: str, severity: int = MAV_SEVERITY_INFO) -> None:
@@ -481,11 +482,11 @@ class FakePx4:
         # The MAVLink receiver ACKs first (always ACCEPTED), Commander answers a few ms later
         # (observed on v1.16 SITL; see the facts file).
         self._ack(MAV_CMD_DO_SET_MODE, MAV_RESULT_ACCEPTED, ssys, scomp)
-        base = _u8(p[0])
-        main, sub = _u8(p[1]), _u8(p[2])
-        mode = Px4Mode(main, sub if main == pm.MainMode.AUTO else 0)
-        if not base & MAV_MODE_FLAG_CUSTOM_MODE_ENABLED or mode not in _SETTABLE:
-            result = MAV_RESULT_TEMPORARILY_REJECTED
+        mode, known = _desired_mode(_u8(p[0]), _u8(p[1]), _u8(p[2]))
+        if not known:
+            result = MAV_RESULT_TEMPORARILY_REJECTED  # "Unsupported auto mode"
+        elif mode is None:
+            result = MAV_RESULT_ACCEPTED  # Commander: no desired nav state → nothing changes
         else:
             result = MAV_RESULT_ACCEPTED if self._request_mode(mode) else (
                 MAV_RESULT_TEMPORARILY_REJECTED)
@@ -497,12 +498,16 @@ class FakePx4:
             return True  # Land (Descend without position) is always available
         if mode == pm.OFFBOARD:
             return self.offboard_available() and not self._fault("offboard_denied")
-        if mode in (pm.POSCTL, pm.ALTCTL, pm.MANUAL, pm.STABILIZED) and not self.rc_present:
+        if mode in _MANUAL_MODES and not self.rc_present:
             return False
+        if mode == pm.AUTO_MISSION:
+            return False  # the fake has no mission: auto_mission_missing
         return not (mode in _NEEDS_POSITION and not self.position_valid)
 
     def _request_mode(self, mode: Px4Mode) -> bool:
         """UserModeIntention::change: free while disarmed, requirements checked when armed."""
+        if self.nav_mode == TERMINATION:
+            return False  # never out of termination
         if mode == pm.OFFBOARD and self._fault("offboard_denied"):
             self._text("Switching to Offboard is currently not possible", MAV_SEVERITY_CRITICAL)
             return False
@@ -518,8 +523,9 @@ class FakePx4:
         return True
 
     def _cmd_arm(self, p: list[float]) -> int:
-        action = p[0]
-        forced = p[1] == FORCE_MAGIC
+        # Commander.cpp: lroundf(param1) must be 0 or 1; forced when lroundf(param2) == 21196
+        action = float(round(p[0])) if math.isfinite(p[0]) else math.nan
+        forced = math.isfinite(p[1]) and round(p[1]) == FORCE_MAGIC
         if action == 1.0:
             if self.armed:
                 return MAV_RESULT_ACCEPTED
@@ -537,8 +543,8 @@ class FakePx4:
                 return MAV_RESULT_TEMPORARILY_REJECTED
             self._disarm("Disarmed by external command")
             return MAV_RESULT_ACCEPTED
-        self._text(f"Unsupported ARM_DISARM param: {action:.3f}", MAV_SEVERITY_WARNING)
-        return MAV_RESULT_DENIED
+        self._text(f"Unsupported ARM_DISARM param: {p[0]:.3f}", MAV_SEVERITY_CRITICAL)
+        return MAV_RESULT_UNSUPPORTED
 
     def _cmd_takeoff(self, p: list[float]) -> int:
         if not self.position_valid:
@@ -694,7 +700,7 @@ class FakePx4:
             xy = self._hold_ned_m if self.position_valid else nan3
             return self._loop.update(pos, vel, np.array([xy[0], xy[1], math.nan]),
                                      np.array([math.nan, math.nan, land_speed]), nan3, dt_s)
-        if mode in (pm.POSCTL, pm.ALTCTL, pm.STABILIZED, pm.MANUAL) and not self.rc_present:
+        if mode in _MANUAL_MODES and not self.rc_present:
             # no sticks, no RC: PX4 v1.16 SITL was seen descending, landing and disarming
             xy = self._hold_ned_m
             return self._loop.update(
@@ -958,6 +964,30 @@ class FakePx4:
         return self._mav.autopilot_version_encode(
             CAPABILITIES, PX4_VERSION_1_16_0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0x26AC,
             0x0011, 0x4E58_5046_414B_4500 & 0xFFFF_FFFF_FFFF_FFFF)
+
+
+def _desired_mode(base: int, main: int, sub: int) -> tuple[Px4Mode | None, bool]:
+    """Commander.cpp DO_SET_MODE: (mode or None for 'no change', known)."""
+    if base & MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+        if main == pm.MainMode.AUTO:
+            if sub == 0:
+                return pm.AUTO_MISSION, True
+            if sub not in _AUTO_SUBS:
+                return None, False  # follow-target, precland, external modes: not in the fake
+            return Px4Mode(main, sub), True
+        if main in (pm.MainMode.MANUAL, pm.MainMode.ALTCTL, pm.MainMode.POSCTL,
+                    pm.MainMode.ACRO, pm.MainMode.STABILIZED, pm.MainMode.OFFBOARD):
+            return Px4Mode(main), True
+        return None, True
+    if base & MAV_MODE_FLAG_AUTO_ENABLED:
+        return pm.AUTO_MISSION, True
+    if base & MAV_MODE_FLAG_MANUAL_INPUT_ENABLED:
+        if base & MAV_MODE_FLAG_GUIDED_ENABLED:
+            return pm.POSCTL, True
+        if base & MAV_MODE_FLAG_STABILIZE_ENABLED:
+            return pm.STABILIZED, True
+        return pm.MANUAL, True
+    return None, True
 
 
 def _param_name(raw: object) -> str:

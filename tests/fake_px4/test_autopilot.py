@@ -335,3 +335,18 @@ def test_timesync_reply(h):
     h.run(0.01)
     ts = h.last("TIMESYNC")
     assert ts.ts1 == 123456789 and ts.tc1 == pytest.approx(1.0e9, rel=0.02)
+
+
+def test_set_mode_and_arm_edge_cases_follow_commander(h):
+    h.boot_until_ready()
+    assert [a.result for a in h.command(176, 1, 4, 9)] == [ACCEPTED, TEMP_REJECTED]  # PRECLAND
+    assert [a.result for a in h.command(176, 1, 9, 0)] == [ACCEPTED, ACCEPTED]  # unknown main
+    assert h.fake.user_mode == pm.AUTO_LOITER  # ... and nothing changed
+    assert [a.result for a in h.command(176, 64 | 8, 0, 0)] == [ACCEPTED, ACCEPTED]  # base mode
+    assert h.fake.user_mode == pm.POSCTL  # MANUAL_INPUT | GUIDED → Position
+    assert h.arm() == TEMP_REJECTED  # Position needs manual control (no RC here)
+    assert h.set_mode(pm.AUTO_LOITER) == [ACCEPTED, ACCEPTED]
+    assert [a.result for a in h.command(400, 3)] == [UNSUPPORTED]
+    assert [a.result for a in h.command(400, 0.9)] == [ACCEPTED]  # lroundf(0.9) = 1: arm
+    assert h.fake.armed
+    assert h.set_mode(pm.AUTO_MISSION) == [ACCEPTED, TEMP_REJECTED]  # no mission
