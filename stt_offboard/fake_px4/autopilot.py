@@ -93,8 +93,7 @@ FORCE_MAGIC = 21196
 
 MAV_SEVERITY_CRITICAL, MAV_SEVERITY_WARNING, MAV_SEVERITY_INFO = 2, 4, 6
 MAV_FRAME_LOCAL_NED = 1
-MAV_FRAME_BODY_FRD = 12
-MAV_ESTIMATOR_TYPE_NAIVE = 1
+MAV_ESTIMATOR_TYPE_AUTOPILOT = 8
 STT_OBSTACLE_ACTION_ADD, STT_OBSTACLE_ACTION_UPDATE = 0, 1
 MSG_ID_AUTOPILOT_VERSION = 148
 
@@ -873,14 +872,21 @@ class FakePx4:
         if msg_id == ODOMETRY:
             if not self._pose_stream_ok():
                 return None
+            # streams/ODOMETRY.hpp: EKF2's odometry has pose and velocity frame NED; only the
+            # diagonal variances are filled, the rest of each covariance is NaN
             _, _, dcm = tilt_attitude(self._last_cmd_ned_mps2, self._yaw_rad)
             q = dcm_to_quaternion(dcm)
-            vel_body = dcm.T @ vel  # streams/ODOMETRY.hpp: velocity in body FRD
-            cov = [math.nan] + [0.0] * 20
+            pose_cov = [math.nan] * 21
+            vel_cov = [math.nan] * 21
+            for i in (0, 6, 11):
+                pose_cov[i] = 0.01
+                vel_cov[i] = 0.01
+            for i in (15, 18, 20):
+                pose_cov[i] = 1e-4
             return mav.odometry_encode(
-                us, MAV_FRAME_LOCAL_NED, MAV_FRAME_BODY_FRD, *map(float, pos), q,
-                *map(float, vel_body), 0.0, 0.0, 0.0, cov, cov, self.reset_counter,
-                MAV_ESTIMATOR_TYPE_NAIVE, 100)
+                us, MAV_FRAME_LOCAL_NED, MAV_FRAME_LOCAL_NED, *map(float, pos), q,
+                *map(float, vel), 0.0, 0.0, 0.0, pose_cov, vel_cov, self.reset_counter,
+                MAV_ESTIMATOR_TYPE_AUTOPILOT, 0)
         if msg_id == GLOBAL_POSITION_INT:
             if not self.position_valid:
                 return None

@@ -350,3 +350,15 @@ def test_set_mode_and_arm_edge_cases_follow_commander(h):
     assert [a.result for a in h.command(400, 0.9)] == [ACCEPTED]  # lroundf(0.9) = 1: arm
     assert h.fake.armed
     assert h.set_mode(pm.AUTO_MISSION) == [ACCEPTED, TEMP_REJECTED]  # no mission
+
+
+def test_odometry_as_px4_streams_it(h):
+    airborne_in_offboard(h)
+    h.stream(50.0, 3135, 1, (0, 0, 0), (0, 0, 0), (1.0, 0.0, -0.25))
+    h.run(1.0)
+    odo, lpn = h.last("ODOMETRY"), h.last("LOCAL_POSITION_NED")
+    assert (odo.frame_id, odo.child_frame_id, odo.estimator_type) == (1, 1, 8)
+    assert odo.vx == pytest.approx(lpn.vx, abs=0.2) and odo.vx > 0.5  # NED, not body
+    assert math.isnan(odo.pose_covariance[1]) and odo.pose_covariance[0] > 0
+    assert sum(c * c for c in odo.q) == pytest.approx(1.0, abs=1e-5)
+    assert h.last("ATTITUDE").pitch < -0.05  # nose down to accelerate north
