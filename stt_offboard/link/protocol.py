@@ -171,6 +171,11 @@ def _rotate_body_to_ned(
     )
 
 
+def _check_time(now_s: float) -> None:
+    if not math.isfinite(now_s):
+        raise LocalProtocolError(f"session time now_s must be finite, got {now_s!r}")
+
+
 def _text(v: Any) -> str:
     if isinstance(v, bytes | bytearray):
         return bytes(v).split(b"\0", 1)[0].decode("utf-8", "replace")
@@ -228,6 +233,7 @@ class MavlinkSession:
 
     def receive_data(self, data: bytes, now_s: float, *, datagram: bool = False) -> None:
         """Feed bytes received at ``now_s``. ``datagram=True`` for UDP (no carry-over)."""
+        _check_time(now_s)
         items = self.codec.receive_datagram(data) if datagram else self.codec.receive(data)
         for item in items:
             if isinstance(item, BadData):
@@ -255,6 +261,7 @@ class MavlinkSession:
 
         Returns everything to send (including what ``data_to_send`` would have returned).
         """
+        _check_time(now_s)
         if self._next_hb_t_s is None or now_s >= self._next_hb_t_s:
             self._outbox += self.codec.encode(
                 self.mav.heartbeat_encode(

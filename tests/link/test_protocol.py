@@ -148,6 +148,10 @@ def test_command_before_discovery_is_our_error() -> None:
     s = MavlinkSession()
     with pytest.raises(LocalProtocolError, match="no vehicle discovered"):
         s.arm(0.0)
+    with pytest.raises(LocalProtocolError, match="now_s must be finite"):
+        s.tick(float("nan"))
+    with pytest.raises(LocalProtocolError, match="now_s must be finite"):
+        s.receive_data(b"", float("inf"))
 
 
 def test_our_heartbeat_at_1hz_as_onboard_controller() -> None:
