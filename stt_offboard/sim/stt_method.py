@@ -1,0 +1,133 @@
+"""The real-time STT (tube of §3 + funnel controller of §4) as a simulator :class:`Method`.
+
+Per tick: ``tube.step(t, obstacles)`` (at t = 0 this samples Γ(0) without advancing), then
+``funnel.update(t, x, v, Γ(t))``. Funnel order 1 drives the first-order robot (velocity
+command), order 2 the quad (gravity-excluded acceleration). On the first tick the mission
+assumptions are checked against the obstacles reported at t = 0; a failing check raises
+:class:`~stt_offboard.sim.runner.InfeasibleMission` (the runner reports ``"infeasible"``)
+unless ``check_assumptions=False``.
+
+Traces (for plots and tests), one row per tick: ``t_s``, ``centre_m`` (k, n),
+``centre_velocity_mps`` (k, n), ``radius_m``, ``e1``, ``e2_max``, ``certificate_ok``,
+``clearance_m`` (tube clearance from the certificate), ``substeps``, ``outside_tube``,
+``velocity_funnel_violated``, ``command_saturated``, ``speed_limited``, ``fallback_step``,
+``active_obstacles``, ``reference_mps`` (k, n) (the velocity reference r₂).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from stt_offboard.core.assumptions import check_mission_assumptions
+from stt_offboard.core.funnel import FunnelController
+from stt_offboard.core.tube import SpatiotemporalTube
+from stt_offboard.core.types import (
+    FloatArray,
+    FunnelOutput,
+    FunnelParams,
+    MissionAssumptions,
+    ObstacleSet,
+    ReachAvoidTask,
+    TubeParams,
+    TubeSample,
+    VehicleLimits,
+)
+from stt_offboard.sim.runner import InfeasibleMission
+
+_SCALARS = ("t_s", "radius_m", "e1", "e2_max", "certificate_ok", "clearance_m", "substeps",
+            "outside_tube", "velocity_funnel_violated", "command_saturated", "speed_limited",
+            "fallback_step", "active_obstacles")
+_VECTORS = ("centre_m", "centre_velocity_mps", "reference_mps")
+
+
+class SttMethod:
+    """Real-time STT + funnel controller behind the simulator's Method protocol."""
+
+    def __init__(
+        self,
+        tube_params: TubeParams,
+        funnel_params: FunnelParams,
+        limits: VehicleLimits,
+        *,
+        check_assumptions: bool = True,
+        name: str = "stt",
+    ) -> None:
+        self.name = name
+        self.tube_params = tube_params
+        self.funnel_params = funnel_params
+        self.limits = limits
+        self.check_assumptions = check_assumptions
+        self.assumptions: MissionAssumptions | None = None
+        self.last_sample: TubeSample | None = None
+        self.last_output: FunnelOutput | None = None
+        self._task: ReachAvoidTask | None = None
+        self._tube: SpatiotemporalTube | None = None
+        self._funnel: FunnelController | None = None
+        self._first = True
+        self._rows: dict[str, list[float]] = {}
+        self._vec_rows: dict[str, list[FloatArray]] = {}
+
+    def reset(self, task: ReachAvoidTask, position_m: FloatArray, velocity_mps: FloatArray) -> None:
+        self._task = task
+        self._tube = SpatiotemporalTube(task, self.tube_params)
+        self._funnel = FunnelController(self.funnel_params, self.limits, task.dim)
+        self._first = True
+        self.assumptions = None
+        self._rows = {k: [] for k in _SCALARS}
+        self._vec_rows = {k: [] for k in _VECTORS}
+
+    def step(
+        self,
+        t_s: float,
+        position_m: FloatArray,
+        velocity_mps: FloatArray,
+        obstacles: ObstacleSet,
+    ) -> FloatArray:
+        if self._tube is None or self._funnel is None or self._task is None:
+            raise RuntimeError("SttMethod.step called before reset")
+        if self._first:
+            self._first = False
+            self.assumptions = check_mission_assumptions(self._task, self.tube_params, obstacles)
+            if self.check_assumptions and not self.assumptions.ok:
+                raise InfeasibleMission("; ".join(self.assumptions.messages) or "assumptions")
+        sample = self._tube.step(t_s, obstacles)
+        out = self._funnel.update(t_s, position_m, velocity_mps, sample)
+        self.last_sample, self.last_output = sample, out
+        cert = sample.certificate
+        r = self._rows
+        r["t_s"].append(t_s)
+        r["radius_m"].append(sample.radius_m)
+        r["e1"].append(out.e1)
+        r["e2_max"].append(out.e2_max)
+        r["certificate_ok"].append(float(cert.ok))
+        r["clearance_m"].append(cert.clearance_m)
+        r["substeps"].append(float(cert.substeps))
+        r["outside_tube"].append(float(out.outside_tube))
+        r["velocity_funnel_violated"].append(float(out.velocity_funnel_violated))
+        r["command_saturated"].append(float(out.command_saturated))
+        r["speed_limited"].append(float(cert.speed_limited))
+        r["fallback_step"].append(float(cert.fallback_step))
+        r["active_obstacles"].append(float(sample.active_obstacles))
+        vr = self._vec_rows
+        vr["centre_m"].append(sample.centre_m)
+        vr["centre_velocity_mps"].append(sample.centre_velocity_mps)
+        vr["reference_mps"].append(self._funnel.last_reference_mps)
+        return out.command
+
+    def traces(self) -> dict[str, FloatArray]:
+        """Per-tick traces of the last run as arrays (see the module docstring)."""
+        out: dict[str, FloatArray] = {k: np.asarray(v, dtype=np.float64)
+                                      for k, v in self._rows.items()}
+        dim = 0 if self._task is None else self._task.dim
+        for k, rows in self._vec_rows.items():
+            out[k] = np.asarray(rows, dtype=np.float64).reshape(-1, dim)
+        return out
+
+
+def stt_for(scenario: object) -> SttMethod:
+    """The STT method with a scenario's tuned parameters (``scenario``: a sim Scenario)."""
+    from stt_offboard.sim.scenarios import Scenario
+
+    if not isinstance(scenario, Scenario):
+        raise TypeError(f"stt_for needs a Scenario, got {type(scenario).__name__}")
+    return SttMethod(scenario.tube_params, scenario.funnel_params, scenario.limits)

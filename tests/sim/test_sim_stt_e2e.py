@@ -1,0 +1,109 @@
+"""End-to-end: the real-time STT (tube + funnel) through the shared runner.
+
+The case studies run under the project's flight conditions: 50 ms actuator lag, a constant
+0.3 m/s² vertical bias (PX4's open-loop hover-thrust estimate), a bounded 0.5 m/s²
+disturbance and measurement noise. Numbers behind the assertions: docs/funnel.md.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from stt_offboard.sim.obstacles import ConstantVelocity, ObstacleField, ObstacleSpec
+from stt_offboard.sim.runner import simulate
+from stt_offboard.sim.scenarios import paper_case_2d, paper_case_3d, random_scenario
+from stt_offboard.sim.stt_method import SttMethod, stt_for
+from stt_offboard.sim.types import SimResult
+
+
+def _assert_mission_met(result: SimResult, limits_xy: float) -> None:
+    tr = result.traces
+    assert result.failure == "", result.failure
+    assert result.reached_on_time and result.reached and not result.collided
+    assert result.min_clearance_m > 0.0
+    assert tr["e1"].shape == result.t_s.shape
+    assert np.all(tr["e1"] < 1.0), f"funnel violated: max e1 {tr['e1'].max():.3f}"
+    assert np.all(tr["certificate_ok"] == 1.0)
+    assert np.all(np.linalg.norm(result.command[:, :2], axis=1) <= limits_xy + 1e-9)
+
+
+def test_paper_case_2d_mobile_robot() -> None:
+    sc = paper_case_2d("first_order")
+    assert sc.sim_config.disturbed and sc.funnel_params.order == 1
+    r = simulate(sc, stt_for(sc))
+    _assert_mission_met(r, sc.limits.speed_max_xy_mps)
+
+
+def test_paper_case_2d_with_the_quad() -> None:
+    sc = paper_case_2d("second_order")
+    r = simulate(sc, stt_for(sc))
+    _assert_mission_met(r, sc.limits.accel_max_xy_mps2)
+
+
+def test_paper_case_3d_quad_under_bias_lag_disturbance_and_noise() -> None:
+    sc = paper_case_3d()
+    cfg = sc.sim_config
+    assert cfg.actuator_lag_s == 0.05 and cfg.accel_bias_mps2 == (0.0, 0.0, 0.3)
+    assert cfg.disturbed and cfg.disturbance_max_mps2 == 0.5 and cfg.position_noise_std_m > 0
+    r = simulate(sc, stt_for(sc))
+    _assert_mission_met(r, sc.limits.accel_max_xy_mps2)
+    z = r.command[:, 2]
+    assert z.min() >= -sc.limits.accel_max_up_mps2 and z.max() <= sc.limits.accel_max_down_mps2
+    # the tube did have to avoid: obstacles were active and the centre left the diagonal
+    c = r.traces["centre_m"]
+    s, eta = np.asarray(sc.task.start_m), np.asarray(sc.task.target_m)
+    axis = (eta - s) / np.linalg.norm(eta - s)
+    off = np.linalg.norm((c - s) - np.outer((c - s) @ axis, axis), axis=1)
+    assert r.traces["active_obstacles"].max() >= 1 and off.max() > 0.5
+    # the funnel absorbs the unknown bias: late in the hold the mean z command cancels it
+    late = r.t_s > sc.task.t_c_s
+    assert z[late].mean() == pytest.approx(-0.3, abs=0.15)
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_case_studies_hold_for_other_noise_seeds(seed: int) -> None:
+    for sc in (paper_case_2d("first_order"), paper_case_3d()):
+        r = simulate(sc, stt_for(sc), replace(sc.sim_config, seed=seed))
+        assert r.failure == "" and np.all(r.traces["e1"] < 1.0)
+
+
+def test_traces_are_consistent_with_the_run() -> None:
+    sc = paper_case_3d()
+    cfg = replace(sc.sim_config, position_noise_std_m=0.0, velocity_noise_std_mps=0.0)
+    r = simulate(sc, stt_for(sc), cfg)
+    tr = r.traces
+    e1 = np.linalg.norm(r.position_m - tr["centre_m"], axis=1) / tr["radius_m"]
+    np.testing.assert_allclose(tr["e1"], e1, rtol=1e-9)
+    np.testing.assert_array_equal(tr["t_s"], r.t_s)
+    assert tr["centre_m"][0] == pytest.approx(sc.task.start_m)
+    assert np.linalg.norm(tr["centre_m"][-1] - sc.task.target_m) < 0.05
+
+
+def test_blocked_start_is_infeasible_not_flown() -> None:
+    sc = paper_case_3d()
+    blocked = replace(sc, obstacles=ObstacleField(
+        [ObstacleSpec(ConstantVelocity((1.0, 1.0, 1.55), (0.0, 0.0, 0.0)), radius_m=0.5)], 3))
+    r = simulate(blocked, stt_for(blocked))
+    assert r.failure == "infeasible" and not r.reached_on_time
+    r = simulate(blocked, SttMethod(sc.tube_params, sc.funnel_params, sc.limits,
+                                    check_assumptions=False))
+    assert r.failure != "infeasible"
+
+
+@pytest.mark.slow
+def test_random_batch_3d_quad_never_collides() -> None:
+    """20 seeded scenes, 5-50 obstacles at up to 1 m/s, disturbed quad: zero collisions."""
+    failures: dict[str, int] = {}
+    violations = 0
+    for seed in range(20):
+        n = 5 + (seed * 45) // 19
+        sc = random_scenario(seed, 3, n, max_speed_mps=1.0)
+        r = simulate(sc, stt_for(sc))
+        assert not r.collided, f"seed {seed} (n={n}) collided: {r.min_clearance_m:.3f} m"
+        failures[r.failure] = failures.get(r.failure, 0) + 1
+        violations += int(np.any(r.traces["e1"] >= 1.0))
+    print(f"3D batch: outcomes {failures}, runs with e1 ≥ 1: {violations}")
+    assert failures.get("", 0) >= 18  # measured 20/20 (docs/funnel.md); guard regressions
