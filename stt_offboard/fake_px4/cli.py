@@ -10,6 +10,7 @@ import argparse
 import asyncio
 import contextlib
 import logging
+import signal
 from typing import Any
 
 from stt_offboard.fake_px4.autopilot import FakePx4Config
@@ -64,13 +65,19 @@ def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
 
     async def main() -> None:
+        stop = asyncio.Event()
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            with contextlib.suppress(NotImplementedError, RuntimeError):
+                loop.add_signal_handler(sig, stop.set)
         await server.start()
         print(f"fake PX4 on {server.local_address}, sending to {args.peer}; Ctrl-C to stop",
               flush=True)
         try:
-            await asyncio.Event().wait()
+            await stop.wait()
         finally:
             await server.close()
+            print(f"fake PX4 stopped: {server.stats}", flush=True)
 
     with contextlib.suppress(KeyboardInterrupt):
         asyncio.run(main())

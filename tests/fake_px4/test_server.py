@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import itertools
 
 import pytest
 
@@ -54,7 +55,7 @@ def test_link_cut_and_latency_on_the_datagram_path():
                             tr.send(codec.encode(codec.mav.timesync_encode(0, n)))
             finally:
                 tr.close()
-            gaps = [b - a for a, b in zip(arrivals, arrivals[1:], strict=False)]
+            gaps = [b - a for a, b in itertools.pairwise(arrivals)]
             in_cut = [t for t in arrivals if 1.05 < t < 1.95]
             return max(gaps), float(len(in_cut)), rtts[0] if rtts else -1.0
 
