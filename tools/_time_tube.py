@@ -1,8 +1,14 @@
 """Quick timing of SpatiotemporalTube.step (a benchmark for the tube's author, not a test).
 
 Usage: python tools/_time_tube.py
-Reports mean µs per step for 2D/3D × obstacle counts, in a quiet scene (obstacles far from the
-centre: 1 sub-step, nothing active) and a busy one (obstacles crowding the centre's path).
+Scenes (vehicle mode, VEHICLE_PARAMS, 50 Hz, 400 ticks from t = 0):
+  quiet  obstacles 20-40 m away: 1 sub-step, nothing active, radius = ρ_max shortcut;
+  near   obstacles 2.5-4 m off the path: inside the radius cutoff (smooth-min evaluated)
+         but outside the activation distance: still the 1-sub-step fast path;
+  busy   obstacles strewn over the path (radius 0.3 m, 0.05 m for m > 100): avoidance
+         active on most ticks, general path, sub-steps when close.
+"best" is the best 20-tick block (the uncontended speed on a shared machine), "mean" the
+mean over all ticks.
 """
 
 from __future__ import annotations
@@ -15,56 +21,61 @@ from stt_offboard.core.tube import VEHICLE_PARAMS, SpatiotemporalTube
 from stt_offboard.core.types import ObstacleSet, ReachAvoidTask
 
 
-def scene(dim: int, m: int, busy: bool, rng: np.random.Generator) -> ObstacleSet:
-    if busy:
+def scene(dim: int, m: int, kind: str, rng: np.random.Generator) -> ObstacleSet:
+    vel = rng.uniform(-0.5, 0.5, size=(m, dim))
+    radii = np.full(m, 0.3)
+    if kind == "quiet":
+        centres = rng.uniform(20.0, 40.0, size=(m, dim))
+    elif kind == "near":
+        # Along the diagonal path, offset 2.5-4 m sideways, drifting slowly.
+        along = rng.uniform(1.0, 8.0, size=(m, 1)) * np.ones((1, dim))
+        side = rng.normal(size=(m, dim))
+        side -= (side @ np.ones(dim))[:, None] / dim  # ⟂ the diagonal
+        side /= np.linalg.norm(side, axis=1)[:, None]
+        centres = along + side * rng.uniform(2.5 + 0.3, 4.0, size=(m, 1))
+        vel *= 0.02
+    else:
         centres = rng.uniform(2.0, 7.0, size=(m, dim))
         radii = np.full(m, 0.05 if m > 100 else 0.3)
-    else:
-        centres = rng.uniform(20.0, 40.0, size=(m, dim))
-        radii = np.full(m, 0.3)
-    vel = rng.uniform(-0.5, 0.5, size=(m, dim))
-    return ObstacleSet(0.0, np.arange(m, dtype=np.int64), centres, vel, radii, np.zeros(m))
+    obs = ObstacleSet(0.0, np.arange(m, dtype=np.int64), centres, vel, radii, np.zeros(m))
+    d = np.sqrt(((obs.centres_m - 1.0) ** 2).sum(axis=1)) - obs.radii_m
+    keep = d > 1.2  # clear start
+    return ObstacleSet(0.0, obs.ids[keep], obs.centres_m[keep], obs.velocities_mps[keep],
+                       obs.radii_m[keep], obs.radius_rates_mps[keep])
 
 
-def run(dim: int, m: int, busy: bool, ticks: int = 400) -> tuple[float, float, float]:
+def run(dim: int, m: int, kind: str, ticks: int = 400) -> dict[str, float]:
     rng = np.random.default_rng(1)
     task = ReachAvoidTask((1.0,) * dim, 1.0, (8.0,) * dim, 1.0, 16.0)
-    obs = scene(dim, m, busy, rng)
-    if busy:  # keep the start clear
-        d = np.sqrt(((obs.centres_m - 1.0) ** 2).sum(axis=1)) - obs.radii_m
-        keep = d > 1.0
-        obs = ObstacleSet(
-            0.0,
-            obs.ids[keep],
-            obs.centres_m[keep],
-            obs.velocities_mps[keep],
-            obs.radii_m[keep],
-            obs.radius_rates_mps[keep],
-        )
+    obs = scene(dim, m, kind, rng)
     tube = SpatiotemporalTube(task, VEHICLE_PARAMS)
     tube.sample(obs)
     frames = [obs.extrapolated(0.02 * k) for k in range(1, ticks + 1)]
-    # The machine is shared: report the best 20-tick block (the uncontended speed) as "mean".
     subs = 0
+    max_subs = 0
+    active = 0
     blocks = []
     for b in range(0, ticks, 20):
         t0 = time.perf_counter()
         for k in range(b + 1, b + 21):
             s = tube.step(0.02 * k, frames[k - 1])
             subs += s.certificate.substeps
+            max_subs = max(max_subs, s.certificate.substeps)
+            active += s.active_obstacles > 0
         blocks.append((time.perf_counter() - t0) / 20)
-    return min(blocks) * 1e6, subs / ticks, obs.count
+    return {"best": min(blocks) * 1e6, "mean": sum(blocks) / len(blocks) * 1e6,
+            "subs": subs / ticks, "max_subs": max_subs, "active": active / ticks,
+            "m": obs.count}
 
 
 def main() -> None:
-    for busy in (False, True):
+    for kind in ("quiet", "near", "busy"):
         for dim in (2, 3):
             for m in (1, 10, 50, 100, 1000):
-                best = min(run(dim, m, busy) for _ in range(2))
-                print(
-                    f"{'busy ' if busy else 'quiet'} {dim}D m={best[2]:5d}  "
-                    f"mean {best[0]:7.1f} us  substeps/tick {best[1]:.2f}"
-                )
+                r = min((run(dim, m, kind) for _ in range(2)), key=lambda r: r["best"])
+                print(f"{kind:5s} {dim}D m={r['m']:5d}  best {r['best']:7.1f} us  "
+                      f"mean {r['mean']:7.1f} us  substeps/tick {r['subs']:.2f} "
+                      f"(max {r['max_subs']})  active ticks {r['active']:.0%}")
 
 
 if __name__ == "__main__":

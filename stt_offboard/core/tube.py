@@ -476,10 +476,15 @@ class SpatiotemporalTube:
             sigma, self._eta, diff, dist, dhat, idx, ob.ids, self._params, self._d_act,
             self._mem_ids, self._mem_v,
         )
+        # Remember v_j per id for the hysteresis, as a sorted id array for searchsorted.
         ids_a = ob.ids[idx]
-        order = np.argsort(ids_a, kind="stable")
-        self._mem_ids = ids_a[order]
-        self._mem_v = terms.v[order]
+        if ids_a.shape[0] > 1 and not bool((ids_a[1:] > ids_a[:-1]).all()):
+            order = np.argsort(ids_a, kind="stable")
+            self._mem_ids = ids_a[order]
+            self._mem_v = terms.v[order]
+        else:
+            self._mem_ids = ids_a
+            self._mem_v = terms.v
         return terms
 
     # ---------------------------------------------------------------- public
@@ -511,10 +516,12 @@ class SpatiotemporalTube:
         t0 = self._t
         dt = t_s - t0
         if not dt > 0.0:
+            if not math.isfinite(t_s):
+                raise ValueError(f"t_s must be finite, got {t_s!r}")
             if dt == 0.0:
                 return self.sample(obstacles)
             raise ValueError(f"t_s must not go back in time: t_s={t_s!r} < tube time {t0!r}")
-        if not math.isfinite(t_s):
+        if math.isinf(t_s):
             raise ValueError(f"t_s must be finite, got {t_s!r}")
         p = self._params
         ob = _Obs(obstacles, self._dim, self._inflate)
@@ -588,6 +595,7 @@ class SpatiotemporalTube:
                 else:
                     gaps = geo[2] - rho_min
                     h = frac * float((gaps / np.maximum(vb + so, 1e-300)).min())
+            h_rule = h
             if last:
                 if h < seg:
                     exhausted = True
@@ -601,7 +609,17 @@ class SpatiotemporalTube:
             # propose, verify exactly, halve if needed
             halvings = 0
             while True:
-                cand, clipped, _, _ = self._propose(sigma, goal, a, tau, h, reach)
+                # Budget floor bound: the step is longer than the gap rule allows, so cap the
+                # centre's displacement to what the rule would have allowed. Without the cap a
+                # stiff eq. (6) (paper gains, gap → 0 makes m_j ~ 1/gap³) throws the centre
+                # hundreds of metres in one Euler step. The integration then lags the ODE,
+                # which substep_budget_exhausted reports.
+                max_disp = None
+                if h > h_rule and gmin > 0.0:
+                    cap = frac * gmin - h * ob.so_max
+                    if cap > 0.0:
+                        max_disp = cap
+                cand, clipped, _, _ = self._propose(sigma, goal, a, tau, h, reach, max_disp)
                 cgeo = self._pass(cand, tau + h if h < seg else seg_end, ob)
                 if ob.m == 0 or self._acceptable(geo, cgeo, sigma, cand, h, ob):
                     break
@@ -679,6 +697,7 @@ class SpatiotemporalTube:
     def _propose(
         self, sigma: FloatArray, goal: FloatArray, a: FloatArray | None, tau: float, h: float,
         reach: bool,
+        max_disp_m: float | None = None,
     ) -> tuple[FloatArray, bool, FloatArray, float]:
         """σ after one sub-step: goal term exact, avoidance explicit Euler, speed clip.
 
@@ -697,6 +716,9 @@ class SpatiotemporalTube:
         if a is not None:
             disp = disp + h * a
         dn = math.sqrt(float(disp @ disp))
+        if max_disp_m is not None and dn > max_disp_m:
+            disp = disp * (max_disp_m / dn)
+            dn = max_disp_m
         if self._vehicle:
             limit = self._vmax * h
             if dn > limit:
