@@ -107,3 +107,22 @@ def test_random_batch_3d_quad_never_collides() -> None:
         violations += int(np.any(r.traces["e1"] >= 1.0))
     print(f"3D batch: outcomes {failures}, runs with e1 ≥ 1: {violations}")
     assert failures.get("", 0) >= 18  # measured 20/20 (docs/funnel.md); guard regressions
+
+
+@pytest.mark.parametrize("case", ["2d", "3d"])
+def test_paper_mode_with_table_1_gains_outruns_the_vehicle(case: str) -> None:
+    """Documented behaviour (docs/funnel.md): eq. (6) integrated literally with the paper's
+    gains moves σ into T within the first tick; no real vehicle can stay in that tube."""
+    from stt_offboard.core.tube import PAPER_PARAMS_2D, PAPER_PARAMS_3D
+
+    sc = paper_case_2d("second_order") if case == "2d" else paper_case_3d()
+    tube = PAPER_PARAMS_2D if case == "2d" else PAPER_PARAMS_3D
+    r = simulate(sc, SttMethod(tube, sc.funnel_params, sc.limits))
+    tr = r.traces
+    speed = np.linalg.norm(tr["centre_velocity_mps"], axis=1)
+    assert speed[1] > 100.0  # hundreds of m/s on the first tick
+    assert np.linalg.norm(tr["centre_m"][1] - sc.task.target_m) < sc.task.target_radius_m
+    assert tr["e1"].max() > 1.0 and tr["outside_tube"].sum() > 50
+    # The tube itself stays certified: it is the vehicle that cannot follow it. The same scenes
+    # in vehicle mode keep e1 < 1 (the case-study tests above).
+    assert np.all(tr["certificate_ok"] == 1.0)
