@@ -429,7 +429,7 @@ class SpatiotemporalTube:
         if dt_o != 0.0:
             diff -= dt_o * ob.v
         dist = np.sqrt((diff * diff) @ ob.ones)
-        if ob.rates:
+        if dt_o != 0.0 and ob.rates:
             r = np.maximum(ob.r0 + dt_o * ob.rr, 0.0)
             if self._inflate:
                 r += self._inflate
@@ -802,8 +802,8 @@ class SpatiotemporalTube:
 class _Obs:
     """One tick's obstacle arrays, unpacked once (attribute access is the hot path)."""
 
-    __slots__ = ("_crude", "_so", "c", "empty1", "empty2", "ids", "m", "no_ids", "ones",
-                 "r0", "r_static", "rates", "rr", "so_max", "src", "t_s", "v")
+    __slots__ = ("_crude", "_rates", "_so", "c", "empty1", "empty2", "ids", "m", "no_ids",
+                 "ones", "r0", "r_static", "rr", "so_max", "src", "t_s", "v")
 
     def __init__(self, obstacles: ObstacleSet, dim: int, inflate: float) -> None:
         _check_obstacles(obstacles, dim)
@@ -815,13 +815,7 @@ class _Obs:
         self.rr = obstacles.radius_rates_mps
         self.ids = obstacles.ids
         self.m = int(self.ids.shape[0])
-        rr = self.rr
-        if rr is _RATES_CACHE[0]:  # same array as last tick (ObstacleSet.extrapolated reuses it)
-            self.rates = _RATES_CACHE[1]
-        else:
-            self.rates = bool(self.m and rr.any())
-            _RATES_CACHE[0] = rr
-            _RATES_CACHE[1] = self.rates
+        self._rates: bool | None = None  # any radius rate ≠ 0; evaluated on first need
         self.r_static: Any = self.r0 + inflate if inflate else self.r0
         self.empty1, self.empty2, self.ones = _empties(dim)
         self.no_ids = _NO_IDS
@@ -829,15 +823,20 @@ class _Obs:
         self.so_max = 0.0
         self._crude = -1.0
 
+    @property
+    def rates(self) -> bool:
+        r = self._rates
+        if r is None:
+            r = self._rates = bool(self.m and self.rr.any())
+        return r
+
     def crude_speed_bound(self) -> float:
         """A cheap bound ≥ max_j (‖ȯ_j‖ + |ρ̇_o,j|): the Frobenius norms (one reduction)."""
         if self._so is not None:
             return self.so_max
         if self._crude < 0.0:
             v = self.v.ravel()
-            crude = math.sqrt(float(v @ v))
-            if self.rates:
-                crude += math.sqrt(float(self.rr @ self.rr))
+            crude = math.sqrt(float(v @ v)) + math.sqrt(float(self.rr @ self.rr))
             self._crude = crude
         return self._crude
 
@@ -854,10 +853,6 @@ class _Obs:
 
 
 _NO_IDS = np.zeros(0, dtype=np.int64)
-# (array, any nonzero) of the last radius-rate array seen. Identity only: a caller mutating
-# the array in place between ticks would defeat it, which ObstacleSet's contract (frozen,
-# values not shared for writing) rules out.
-_RATES_CACHE: list[Any] = [None, False]
 _MIN_REDUCE = np.minimum.reduce
 _EMPTY: dict[int, tuple[FloatArray, FloatArray, FloatArray]] = {}
 
