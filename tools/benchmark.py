@@ -6,12 +6,16 @@
                                [--trials T] [--counts 1 10 50 100 500] [--seed S]
 
 Table 2: N environments from the shared generator (``stt_offboard.sim.scenarios.
-random_scenario``), 3D, second-order quad (``PointMassQuad``, the scenario's limits), n_o drawn
-per environment uniformly in [5, 50] (``env_obstacle_count``), obstacle speeds up to 1 m/s.
+random_scenario``), second-order quad (``PointMassQuad``, the scenario's limits) in 2D by
+default (horizontal flight at fixed altitude; ``--dim 3`` for 3D), n_o drawn per environment
+uniformly in [5, 50] (``env_obstacle_count``), obstacle speeds up to 1 m/s. Why 2D: the
+paper's Table-2 path lengths (10.4-11.5 m) fit the 2D task (1,1) → (8,8) (9.9 m straight), not
+the 3D one (12.1 m), and 5-50 obstacles of radius 0.1-0.4 m leave the 9 m 3D cube so empty
+that every baseline succeeds (docs/benchmark.md has both).
 Every method flies every environment twice: *nominal* (no disturbance, no bias, no sensor
 noise) and *disturbed* (the scenario's case-study conditions: bounded OU disturbance 0.5 m/s²,
-0.3 m/s² vertical bias, position/velocity noise). Actuator lag (50 ms) is part of the vehicle
-and present in both.
+a 0.3 m/s² vertical bias in 3D, position/velocity noise). Actuator lag (50 ms) is part of the
+vehicle and present in both.
 Table 3: STT only, n_o ∈ counts in 2D (first-order robot) and 3D (second-order quad), T
 trials each, disturbed conditions.
 Every run goes through ``stt_offboard.sim.runner.simulate``: same vehicle, 50 Hz hold,
@@ -47,7 +51,7 @@ from stt_offboard.sim.types import Method, SimConfig, SimResult  # noqa: E402
 METHODS = ("stt", "apf", "dwa", "cbf", "nmpc")
 N_OBSTACLES_RANGE = (5, 50)  # Table 2: n_o ~ U{5..50} per environment (paper §6)
 SCALABILITY_COUNTS = (1, 10, 50, 100, 500)
-TABLE2_DIM = 3
+TABLE2_DIM = 2  # see the module docstring
 FIGURE_SEED = 4242  # the static scene of the trajectory figure (like the paper's Fig. 5)
 FIGURE_OBSTACLES = 15
 CURVATURE_MIN_SPEED_MPS = 0.25  # κ is not evaluated below this speed (heading undefined)
@@ -431,8 +435,10 @@ def write_figures(
     written: list[str] = []
     if fig_rows:
         ref = fig_rows[0]
-        fig, axes = plt.subplots(1, 2, figsize=(12, 5.6))
-        for ax, (i, j, lab) in zip(axes, [(0, 1, "x-y"), (0, 2, "x-z")], strict=True):
+        planes = [(0, 1, "x-y")] if len(ref["start_m"]) == 2 else [(0, 1, "x-y"), (0, 2, "x-z")]
+        fig, axes_arr = plt.subplots(1, len(planes), figsize=(6.5 * len(planes), 6), squeeze=False)
+        axes = list(axes_arr[0])
+        for ax, (i, j, lab) in zip(axes, planes, strict=True):
             for c, r in zip(
                 ref["obstacles"]["centres_m"], ref["obstacles"]["radii_m"], strict=True
             ):
@@ -518,7 +524,7 @@ def build_jobs(args: argparse.Namespace) -> list[Job]:
                     "figure",
                     m,
                     FIGURE_SEED,
-                    TABLE2_DIM,
+                    args.dim,
                     FIGURE_OBSTACLES,
                     False,
                     "second_order",
@@ -538,6 +544,28 @@ def build_jobs(args: argparse.Namespace) -> list[Job]:
     # slow first: NMPC, then many-obstacle runs
     jobs.sort(key=lambda j: -_COST.get(j.method, 1.0) * (1 + j.n_obstacles / 50))
     return jobs
+
+
+def _git_describe() -> str:
+    """Commit and dirty flag of the tree the numbers came from."""
+    import subprocess
+
+    try:
+        head = subprocess.run(
+            ["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "-C", str(ROOT), "status", "--porcelain"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+        ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return f"{head}{'-dirty' if dirty else ''}"
 
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
@@ -607,6 +635,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         [r for r in rows if r["table"] == "figure"], key=lambda r: METHODS.index(r["method"])
     )
     meta = {
+        "git": _git_describe(),
         "envs": args.envs,
         "workers": args.workers,
         "methods": list(args.methods),

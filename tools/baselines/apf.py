@@ -35,8 +35,8 @@ class ApfParams:
 
     k_att_per_s: float = 1.0  # attractive gain: desired speed per metre near the goal
     conic_radius_m: float = 1.0  # quadratic inside, conic outside; far pull = cruise speed
-    k_rep: float = 0.6  # repulsive gain (m³/s)
-    influence_m: float = 1.2  # g_0: gap beyond which an obstacle exerts no force
+    k_rep: float = 0.1  # repulsive gain (m³/s); swept 0.1-1.2 on tuning seeds
+    influence_m: float = 0.5  # g_0: gap beyond which no force; swept 0.5-1.2
     gap_floor_m: float = 0.02  # the 1/g² singularity is evaluated no closer than this
     k_v_per_s: float = 3.0  # velocity damping / tracking gain (second order)
     inflation_m: float = 0.1  # obstacles are inflated by this safety margin
