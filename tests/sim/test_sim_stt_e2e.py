@@ -106,7 +106,7 @@ def test_random_batch_3d_quad_never_collides() -> None:
         failures[r.failure] = failures.get(r.failure, 0) + 1
         violations += int(np.any(r.traces["e1"] >= 1.0))
     print(f"3D batch: outcomes {failures}, runs with e1 ≥ 1: {violations}")
-    assert failures.get("", 0) >= 18  # measured 20/20 (docs/funnel.md); guard regressions
+    assert failures.get("", 0) >= 19  # measured 20/20 here and 60/60 on seeds 0-59 (docs/funnel.md)
 
 
 @pytest.mark.parametrize("case", ["2d", "3d"])
@@ -126,3 +126,17 @@ def test_paper_mode_with_table_1_gains_outruns_the_vehicle(case: str) -> None:
     # The tube itself stays certified: it is the vehicle that cannot follow it. The same scenes
     # in vehicle mode keep e1 < 1 (the case-study tests above).
     assert np.all(tr["certificate_ok"] == 1.0)
+
+
+@pytest.mark.slow
+def test_random_batch_2d_mobile_robot_never_collides() -> None:
+    """The paper's 2D setting: first-order robot, 20 seeded scenes with 5-50 obstacles."""
+    outcomes: dict[str, int] = {}
+    for seed in range(20):
+        n = 5 + (seed * 45) // 19
+        sc = random_scenario(seed, 2, n, max_speed_mps=1.0, vehicle="first_order")
+        r = simulate(sc, stt_for(sc))
+        assert not r.collided, f"seed {seed} (n={n}) collided: {r.min_clearance_m:.3f} m"
+        outcomes[r.failure] = outcomes.get(r.failure, 0) + 1
+    print(f"2D robot batch: outcomes {outcomes}")
+    assert outcomes.get("", 0) >= 18  # measured 20/20 here, 56/60 on seeds 0-59 (docs/funnel.md)
