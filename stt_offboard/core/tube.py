@@ -91,6 +91,9 @@ _DEGENERATE_SIN = 1e-6  # below this the projection has no usable direction at a
 _MAX_HALVINGS = 6  # a rejected sub-step is retried at most this many times at half length
 _PAPER_FALLBACK_SPEED_MPS = 1.0  # last-resort repulsion speed floor in paper mode
 _T_EPS_S = 1e-12
+# Skip the fast-path attempt next tick when this one ended within d_act + this of an obstacle
+# (pure performance heuristic: the general path is correct everywhere).
+_FAST_PATH_SKIP_M = 0.3
 
 
 @dataclass(frozen=True, slots=True)
@@ -276,7 +279,7 @@ def _avoidance(
     gap = np.maximum(dh - params.rho_min_m, _GAP_FLOOR_M)
     theta = 1.0 / np.maximum(dh, _GAP_FLOOR_M) - 1.0 / d_act
     mhat = d / np.maximum(dist[idx], _DIST_FLOOR_M)[:, None]
-    m = d / (gap * gap * gap)[:, None]
+    m = d / (gap**3)[:, None]
     goal = eta - sigma
     gn = math.sqrt(float(goal @ goal))
     ghat = goal / gn if gn > _GOAL_FLOOR_M else np.zeros_like(goal)
@@ -375,7 +378,7 @@ class SpatiotemporalTube:
     """
 
     __slots__ = (
-        "_d_act", "_dim", "_eta", "_inflate", "_last_radius", "_mem_ids", "_mem_v",
+        "_d_act", "_dim", "_eta", "_inflate", "_last_radius", "_mem_ids", "_mem_v", "_near",
         "_p", "_params", "_radius_rate", "_sigma", "_t", "_t_c", "_task", "_vehicle",
         "_velocity", "_vmax",
     )
@@ -400,6 +403,7 @@ class SpatiotemporalTube:
         self._last_radius: float | None = None
         self._velocity = np.zeros(self._dim)
         self._radius_rate = 0.0
+        self._near = False
 
     @property
     def t_s(self) -> float:
@@ -536,7 +540,7 @@ class SpatiotemporalTube:
         # bound shows nothing active at t0 and a gap the rule of the general path would have
         # stepped over in one go, the goal-only step *is* the general path's step, and the
         # end pass is both its exact re-check and the certificate's input.
-        if not (reach and t_s > t_c):
+        if not self._near and not (reach and t_s > t_c):
             goal = self._eta - sigma0
             cand, clipped, disp, disp_norm = self._propose(sigma0, goal, None, t0, dt, reach)
             if not math.isfinite(disp_norm):
@@ -660,6 +664,8 @@ class SpatiotemporalTube:
                 raise ValueError(f"tube centre became non-finite at t_s={t_s!r}: {sigma!r}")
         rho, cert = self._certify(geo[2], geo[3], n_sub, exhausted, limited, fallback)
         active = int((geo[2] <= self._d_act).sum()) if geo[3] <= self._d_act else 0
+        # Near an obstacle the fast path would fail next tick: skip its wasted pass.
+        self._near = geo[3] <= self._d_act + _FAST_PATH_SKIP_M
         t_c = self._t_c
         self._velocity = disp * (1.0 / dt)
         self._radius_rate = 0.0 if self._last_radius is None else (rho - self._last_radius) / dt
