@@ -164,6 +164,10 @@ class FakePx4Config:
     obstacle_rate_hz: float = 20.0
     params: dict[str, float] = field(default_factory=dict)
     physics_max_dt_s: float = 0.02
+    # EKF estimation error (Gauss-Markov, seeded); 0 = the estimate is the truth
+    est_pos_error_std_m: float = 0.0
+    est_vel_error_std_mps: float = 0.0
+    est_error_tau_s: float = 2.0
 
 
 @dataclass(slots=True)
@@ -237,6 +241,9 @@ class FakePx4:
         # estimator
         self._yaw_rad = 0.0
         self._est_offset_ned_m = np.zeros(3)
+        self._est_pos_err_m = np.zeros(3)
+        self._est_vel_err_mps = np.zeros(3)
+        self._est_rng = np.random.default_rng(seed + 7919)
         self.reset_counter = 0
         self._last_cmd_ned_mps2 = np.zeros(3)
         # outbound
@@ -281,8 +288,25 @@ class FakePx4:
 
     @property
     def estimated_position_ned_m(self) -> FloatArray:
-        """What the EKF reports: truth plus any injected position jump."""
-        return self.vehicle.position_m + self._est_offset_ned_m
+        """What the EKF reports: truth + injected position jumps + estimation error."""
+        return self.vehicle.position_m + self._est_offset_ned_m + self._est_pos_err_m
+
+    @property
+    def estimated_velocity_ned_mps(self) -> FloatArray:
+        return self.vehicle.velocity_mps + self._est_vel_err_mps
+
+    def _estimator_error_update(self, dt_s: float) -> None:
+        """First-order Gauss-Markov estimation error (correlated, like an EKF's, unlike white
+        sensor noise); SIH SITL showed ~0.3 m/s velocity and ~0.5 m altitude error."""
+        cfg = self.cfg
+        if cfg.est_pos_error_std_m <= 0.0 and cfg.est_vel_error_std_mps <= 0.0:
+            return
+        a = math.exp(-dt_s / cfg.est_error_tau_s)
+        b = math.sqrt(1.0 - a * a)
+        self._est_pos_err_m = a * self._est_pos_err_m + b * cfg.est_pos_error_std_m * (
+            self._est_rng.standard_normal(3))
+        self._est_vel_err_mps = a * self._est_vel_err_mps + b * cfg.est_vel_error_std_mps * (
+            self._est_rng.standard_normal(3))
 
     @property
     def mode(self) -> Px4Mode:
@@ -663,7 +687,7 @@ class FakePx4:
     def _control(self, dt_s: float) -> FloatArray:
         """Acceleration command for the vehicle from the current nav mode."""
         veh = self.vehicle
-        pos, vel = self.estimated_position_ned_m, veh.velocity_mps
+        pos, vel = self.estimated_position_ned_m, self.estimated_velocity_ned_mps
         nan3 = np.full(3, math.nan)
         if not self.armed:
             return np.zeros(3) if veh.on_ground else np.array([0.0, 0.0, GRAVITY_MPS2])
@@ -798,6 +822,7 @@ class FakePx4:
                 self._now_s = t
                 self._land_detector()
                 self._yaw_update(dt)
+                self._estimator_error_update(dt)
         self._now_s = max(self._now_s, now_s)
         if self._now_s >= self._next_commander_s:
             self._commander_tick()
@@ -855,7 +880,7 @@ class FakePx4:
         ms = int(t_boot * 1000) & 0xFFFFFFFF
         us = int(t_boot * 1e6)
         pos = self.estimated_position_ned_m
-        vel = self.vehicle.velocity_mps
+        vel = self.estimated_velocity_ned_mps
         if msg_id == HEARTBEAT:
             return self._heartbeat()
         if msg_id == MSG_ID_AUTOPILOT_VERSION:
@@ -905,7 +930,7 @@ class FakePx4:
                 return None
             h = float(-pos[2])
             return mav.altitude_encode(us, self.cfg.home_alt_m + h, self.cfg.home_alt_m + h, h,
-                                       h, math.nan, h)
+                                       h, math.nan, math.nan)  # no range sensor
         if msg_id == ESTIMATOR_STATUS:
             flags = EKF_GOOD if self.position_valid else EKF_ATTITUDE
             return mav.estimator_status_encode(us, flags, 0.1, 0.1, 0.1, 0.05, 0.0, 0.0, 0.5, 0.8)
@@ -946,25 +971,14 @@ class FakePx4:
         health = SENSORS_PRESENT & ~(S_GPS | S_PREARM)
         if self.position_valid:
             health |= S_GPS
-        if self.armed or not self._arming_failure_for_health():
-            health |= S_PREARM
+        if not self._arming_failure():
+            health |= S_PREARM  # SYS_STATUS.hpp: can_arm_mode_flags for the current nav_state
         voltage, remaining = self._battery()
         if self._battery_low():
             health &= ~S_BATTERY
         return self._mav.sys_status_encode(
             SENSORS_PRESENT, SENSORS_PRESENT, health, 250, int(voltage * 1000), 500, remaining,
             0, 0, 0, 0, 0, 0)
-
-    def _arming_failure_for_health(self) -> str:
-        """Pre-arm health as MAVSDK's is_armable reads it: the checks that do not depend on
-        the offboard stream (PX4 reports the mode requirement separately)."""
-        if self.nav_mode == pm.OFFBOARD:
-            saved, self.nav_mode = self.nav_mode, pm.AUTO_LOITER
-            try:
-                return self._arming_failure()
-            finally:
-                self.nav_mode = saved
-        return self._arming_failure()
 
     def _autopilot_version(self) -> Any:
         return self._mav.autopilot_version_encode(

@@ -362,3 +362,32 @@ def test_odometry_as_px4_streams_it(h):
     assert math.isnan(odo.pose_covariance[1]) and odo.pose_covariance[0] > 0
     assert sum(c * c for c in odo.q) == pytest.approx(1.0, abs=1e-5)
     assert h.last("ATTITUDE").pitch < -0.05  # nose down to accelerate north
+
+
+def test_estimation_error_is_seeded_and_bounded(make_harness):
+    cfg = FakePx4Config(est_pos_error_std_m=0.5, est_vel_error_std_mps=0.3, seed=4)
+    runs = []
+    for _ in range(2):
+        h = make_harness(cfg)
+        h.boot_until_ready()
+        errs = []
+        for _ in range(100):
+            h.run(0.1)
+            errs.append(h.fake.estimated_position_ned_m - h.fake.position_ned_m)
+        runs.append(np.array(errs))
+    np.testing.assert_array_equal(runs[0], runs[1])  # same seed, same error
+    assert 0.1 < float(np.std(runs[0])) < 1.5
+    assert h.last("LOCAL_POSITION_NED").x == pytest.approx(
+        float(h.fake.estimated_position_ned_m[0]), abs=0.2)
+
+
+def test_prearm_bit_follows_the_current_mode(h):
+    h.boot_until_ready()
+    h.run(0.3)
+    assert h.last("SYS_STATUS").onboard_control_sensors_health & 0x10000000
+    h.set_mode(pm.OFFBOARD)
+    h.run(0.3)
+    assert not h.last("SYS_STATUS").onboard_control_sensors_health & 0x10000000  # no signal
+    h.stream(10.0, 3135)
+    h.run(0.3)
+    assert h.last("SYS_STATUS").onboard_control_sensors_health & 0x10000000
