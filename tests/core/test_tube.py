@@ -489,3 +489,13 @@ def test_mission_assumptions_ok_and_each_failure_named() -> None:
     assert paper.speed_feasible
     with pytest.raises(ValueError, match="speed_margin"):
         check_mission_assumptions(TASK_2D, VEHICLE_PARAMS, clear, speed_margin=0.0)
+
+
+def test_four_dimensional_tube_goes_round_an_obstacle() -> None:
+    """v_j is defined for any n ≥ 3 (projection on the plane ⊥ m_j), not only for 3D."""
+    task = ReachAvoidTask((0.0,) * 4, 1.0, (6.0,) * 4, 1.0, 16.0)
+    field = obstacles([[3.0] * 4], [0.6], [[0.0, 0.05, 0.0, -0.05]])
+    trace = run(SpatiotemporalTube(task, VEHICLE_PARAMS), field, 17.0)
+    _assert_safe(trace, VEHICLE_PARAMS)
+    assert max(s.active_obstacles for s, _ in trace) == 1
+    np.testing.assert_allclose(trace[-1][0].centre_m, task.target_m, atol=1e-6)
