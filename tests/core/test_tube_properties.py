@@ -21,7 +21,7 @@ from stt_offboard.core.tube import PAPER_PARAMS_3D, VEHICLE_PARAMS, Spatiotempor
 from stt_offboard.core.types import ObstacleSet, ReachAvoidTask, TubeParams
 
 DT = 0.02
-SETTINGS = settings(max_examples=60, deadline=None, derandomize=True)
+SETTINGS = settings(max_examples=100, deadline=None, derandomize=True)
 
 
 def random_scene(
@@ -92,7 +92,7 @@ def test_realistic_scenes_are_always_certified_ok(seed: int, dim: int, m: int,
     params = VEHICLE_PARAMS
     assert speed < params.centre_speed_max_mps / 2
     task, field = random_scene(seed, dim, m, speed, params)
-    assert check_run(task, field, params, 4.0) == 0
+    assert check_run(task, field, params, 5.0) == 0
 
 
 @SETTINGS
