@@ -284,7 +284,7 @@ def _avoidance(
     gn = math.sqrt(float(goal @ goal))
     ghat = goal / gn if gn > _GOAL_FLOOR_M else np.zeros_like(goal)
     v = _tangents(ghat, mhat, ids[idx], mem_ids, mem_v)
-    velocity = (params.k2 * theta) @ m + (params.k3 * theta) @ v
+    velocity = theta @ (params.k2 * m + params.k3 * v)
     return AvoidanceTerms(idx, theta, m, v, velocity)
 
 
@@ -585,20 +585,20 @@ class SpatiotemporalTube:
             if ob.m == 0 or math.isinf(gmin):
                 h = seg
             else:
-                so = ob.closing_speeds()
-                if self._vehicle:
-                    vb = self._vmax
-                    if frac * gmin < (vb + ob.so_max) * seg:  # tighten before sub-stepping
-                        vb = min(vb, self._speed_bound(goal, a, tau, reach))
-                else:
-                    vb = self._speed_bound(goal, a, tau, reach)
+                vb = self._vmax if self._vehicle else self._speed_bound(goal, a, tau, reach)
                 if gmin <= 0.0:
                     h = h_floor  # already inside a margin: nothing to bound the step with
-                elif frac * gmin >= (vb + ob.so_max) * seg:
-                    h = seg
+                elif frac * gmin >= (vb + ob.crude_speed_bound()) * seg:
+                    h = seg  # cheap bound suffices (the common case)
                 else:
-                    gaps = geo[2] - rho_min
-                    h = frac * float((gaps / np.maximum(vb + so, 1e-300)).min())
+                    so = ob.closing_speeds()
+                    if self._vehicle:  # tighten before sub-stepping
+                        vb = min(vb, self._speed_bound(goal, a, tau, reach))
+                    if frac * gmin >= (vb + ob.so_max) * seg:
+                        h = seg
+                    else:
+                        gaps = geo[2] - rho_min
+                        h = frac * float((gaps / np.maximum(vb + so, 1e-300)).min())
             h_rule = h
             if last:
                 if h < seg:
@@ -623,9 +623,9 @@ class SpatiotemporalTube:
                     cap = frac * gmin - h * ob.so_max
                     if cap > 0.0:
                         max_disp = cap
-                cand, clipped, _, _ = self._propose(sigma, goal, a, tau, h, reach, max_disp)
+                cand, clipped, disp, dn = self._propose(sigma, goal, a, tau, h, reach, max_disp)
                 cgeo = self._pass(cand, tau + h if h < seg else seg_end, ob)
-                if ob.m == 0 or self._acceptable(geo, cgeo, sigma, cand, h, ob):
+                if ob.m == 0 or self._acceptable(geo, cgeo, disp, dn, h, ob):
                     break
                 if last or halvings >= _MAX_HALVINGS:
                     cand, cgeo = self._last_resort(sigma, geo, terms, tau, h, seg, seg_end, ob)
@@ -736,8 +736,8 @@ class SpatiotemporalTube:
         self,
         geo: tuple[FloatArray, FloatArray, FloatArray, float],
         cgeo: tuple[FloatArray, FloatArray, FloatArray, float],
-        sigma: FloatArray,
-        cand: FloatArray,
+        disp: FloatArray,
+        disp_norm: float,
         h: float,
         ob: _Obs,
     ) -> bool:
@@ -746,9 +746,10 @@ class SpatiotemporalTube:
         rho_min = self._params.rho_min_m
         # Fast path: if the centre's travel plus any obstacle's travel and growth is below
         # the smallest start gap, no gap can have reached 0 anywhere along the sub-step.
-        disp = cand - sigma
+        if disp_norm + h * ob.crude_speed_bound() < geo[3] - rho_min:
+            return True
         ob.closing_speeds()
-        if math.sqrt(float(disp @ disp)) + h * ob.so_max < geo[3] - rho_min:
+        if disp_norm + h * ob.so_max < geo[3] - rho_min:
             return True
         gaps_end = cgeo[2] - rho_min
         gaps_start = geo[2] - rho_min
