@@ -78,6 +78,12 @@ def parse_set_position_target_local_ned(
         return None, "not_for_us"
     mask = int(msg.type_mask)  # type: ignore[attr-defined]
     frame = int(msg.coordinate_frame)  # type: ignore[attr-defined]
+    with np.errstate(invalid="ignore", over="ignore"):  # ±inf fields rotate to NaN, as in C
+        return _parse(msg, mask, frame, attitude_dcm, yaw_rad)
+
+
+def _parse(msg: object, mask: int, frame: int, attitude_dcm: FloatArray,
+           yaw_rad: float) -> tuple[TrajectorySetpoint | None, str]:
     pos_v = (msg.x, msg.y, msg.z)  # type: ignore[attr-defined]
     vel_v = (msg.vx, msg.vy, msg.vz)  # type: ignore[attr-defined]
     acc_v = (msg.afx, msg.afy, msg.afz)  # type: ignore[attr-defined]
