@@ -100,6 +100,7 @@ MSG_ID_AUTOPILOT_VERSION = 148
 # SYS_STATUS sensor bits (MAV_SYS_STATUS_SENSOR) as PX4 SITL reports them
 S_GYRO, S_ACCEL, S_MAG, S_BARO, S_GPS = 1, 2, 4, 8, 32
 S_MOTORS, S_AHRS, S_BATTERY, S_PREARM = 0x8000, 0x200000, 0x2000000, 0x10000000
+S_RC = 0x10000
 SENSORS_PRESENT = (S_GYRO | S_ACCEL | S_MAG | S_BARO | S_GPS | S_MOTORS | S_AHRS | S_BATTERY
                    | S_PREARM)
 
@@ -968,7 +969,8 @@ class FakePx4:
                                           mode.custom_mode, state, 3)
 
     def _sys_status(self) -> Any:
-        health = SENSORS_PRESENT & ~(S_GPS | S_PREARM)
+        present = SENSORS_PRESENT | (S_RC if self.rc_present else 0)
+        health = present & ~(S_GPS | S_PREARM)
         if self.position_valid:
             health |= S_GPS
         if not self._arming_failure():
@@ -977,7 +979,7 @@ class FakePx4:
         if self._battery_low():
             health &= ~S_BATTERY
         return self._mav.sys_status_encode(
-            SENSORS_PRESENT, SENSORS_PRESENT, health, 250, int(voltage * 1000), 500, remaining,
+            present, present, health, 250, int(voltage * 1000), 500, remaining,
             0, 0, 0, 0, 0, 0)
 
     def _autopilot_version(self) -> Any:

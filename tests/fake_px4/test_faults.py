@@ -86,6 +86,8 @@ def test_pilot_mode_change_takes_over(make_harness):
     airborne_in_offboard(h)
     h.run(max(0.0, 8.1 - h.t))
     assert h.fake.user_mode == pm.POSCTL and h.fake.nav_mode == pm.POSCTL
+    h.run(0.3)
+    assert h.last("SYS_STATUS").onboard_control_sensors_health & 0x10000  # RC receiver
     h.run(4.0)
     z = h.fake.position_ned_m[2]
     h.run(2.0)
