@@ -473,8 +473,11 @@ class FakePx4:
         elif cmd == MAV_CMD_NAV_TAKEOFF:
             self._ack(cmd, self._cmd_takeoff(p), ssys, scomp)
         elif cmd == MAV_CMD_NAV_LAND:
-            self._request_mode(pm.AUTO_LAND)
-            self._ack(cmd, MAV_RESULT_ACCEPTED, ssys, scomp)
+            ok = self._request_mode(pm.AUTO_LAND)
+            if ok:
+                self._text("Landing at current position")
+            self._ack(cmd, MAV_RESULT_ACCEPTED if ok else MAV_RESULT_TEMPORARILY_REJECTED,
+                      ssys, scomp)
         elif cmd == MAV_CMD_NAV_RETURN_TO_LAUNCH:
             ok = self._request_mode(pm.AUTO_RTL)
             self._ack(cmd, MAV_RESULT_ACCEPTED if ok else MAV_RESULT_TEMPORARILY_REJECTED,
