@@ -499,3 +499,46 @@ def test_four_dimensional_tube_goes_round_an_obstacle() -> None:
     _assert_safe(trace, VEHICLE_PARAMS)
     assert max(s.active_obstacles for s, _ in trace) == 1
     np.testing.assert_allclose(trace[-1][0].centre_m, task.target_m, atol=1e-6)
+
+
+def test_growing_obstacle_and_vehicle_radius() -> None:
+    """Radius rates are extrapolated across sub-steps; vehicle mode inflates everything."""
+    task = ReachAvoidTask((0.0, 0.0), 1.0, (10.0, 0.0), 1.0, 16.0)
+    params = dataclasses.replace(VEHICLE_PARAMS, vehicle_radius_m=0.25)
+    field = obstacles([[4.0, 0.3]], [0.2], [[-0.2, 0.0]], rates=[0.1])
+    trace = run(SpatiotemporalTube(task, params), field, 16.0)
+    _assert_safe(trace, params)
+    assert min(s.certificate.centre_margin_m for s, _ in trace) < 1.0
+
+
+def test_stale_obstacle_report_is_extrapolated_to_the_tick() -> None:
+    task = ReachAvoidTask((0.0, 0.0), 1.0, (10.0, 0.0), 1.0, 16.0)
+    truth = obstacles([[9.0, 0.2]], [0.4], [[-0.8, 0.0]])
+    tube = SpatiotemporalTube(task, VEHICLE_PARAMS)
+    for k in range(1, 600):
+        t = k * DT
+        stale = truth.extrapolated(t - 0.1)  # the report is 100 ms old
+        s = tube.step(t, stale)
+        now = truth.extrapolated(t)
+        d = exact_dhat(s.centre_m, now).min()
+        assert s.certificate.centre_margin_m == pytest.approx(d - 0.1, abs=1e-9)
+        assert s.certificate.ok
+
+
+def test_obstacle_appearing_inside_the_margin_is_reported_then_escaped() -> None:
+    task = ReachAvoidTask((0.0, 0.0), 1.0, (10.0, 0.0), 1.0, 16.0)
+    tube = SpatiotemporalTube(task, VEHICLE_PARAMS)
+    run(tube, ObstacleSet.empty(2), 2.0)
+    c = tube.centre_m
+    # A static obstacle pops up 0.05 m from the centre: inside the ρ_min margin.
+    pop = obstacles([[c[0] + 0.25, c[1] + 0.05]], [0.2], t_s=2.0)
+    margins = []
+    oks = []
+    for k in range(1, 100):
+        s = tube.step(2.0 + k * DT, pop)
+        assert np.all(np.isfinite(s.centre_m)) and math.isfinite(s.radius_m)
+        margins.append(s.certificate.centre_margin_m)
+        oks.append(s.certificate.ok)
+    assert not oks[0] and margins[0] < 0.0  # reported, not hidden
+    assert all(b >= a - 1e-12 for a, b in itertools.pairwise(margins[: oks.index(True)]))
+    assert all(oks[oks.index(True):])  # once out, it stays out
