@@ -91,6 +91,7 @@ _DEGENERATE_SIN = 1e-6  # below this the projection has no usable direction at a
 _MAX_HALVINGS = 6  # a rejected sub-step is retried at most this many times at half length
 _PAPER_FALLBACK_SPEED_MPS = 1.0  # last-resort repulsion speed floor in paper mode
 _T_EPS_S = 1e-12
+_PRUNE_MIN = 32  # radius (15): prune far obstacles only in sets larger than this
 # Skip the fast-path attempt next tick when this one ended within d_act + this of an obstacle
 # (pure performance heuristic: the general path is correct everywhere).
 _FAST_PATH_SKIP_M = 0.3
@@ -205,15 +206,17 @@ def _radius_from_dhat(
 ) -> float:
     """Eq. (15): ρ = −1/ν ln(e^{−νρ_max} + Σ_j e^{−ν d̂_j}) = smoothmin(ρ_max, d̂_1..d̂_m).
 
-    Obstacles with d̂_j > ρ_max + cutoff are left out: they cannot bind because the result is
-    ≤ ρ_max < d̂_j anyway, and their weight e^{−ν(d̂_j − ρ_max)} < e^{−ν·cutoff} changes ρ by
-    less than that over ν. Shifted by the minimum, so ρ ≤ min(ρ_max, min_j d̂_j) exactly.
+    Obstacles with d̂_j > ρ_max + cutoff may be left out: they cannot bind because the result
+    is ≤ ρ_max < d̂_j anyway, and their weight e^{−ν(d̂_j − ρ_max)} < e^{−ν·cutoff} changes ρ
+    by less than that over ν. They are: all of them when every obstacle is that far (ρ = ρ_max
+    exactly), and in large sets (> _PRUNE_MIN obstacles), where selecting is cheaper than
+    exponentiating. Shifted by the minimum, so ρ ≤ min(ρ_max, min_j d̂_j) exactly.
     """
     limit = rho_max + cutoff
     if not dhat_min <= limit:  # also: no obstacles (dhat_min = +inf)
         return rho_max
     shift = rho_max if rho_max < dhat_min else dhat_min
-    near = dhat[dhat <= limit]
+    near = dhat[dhat <= limit] if dhat.shape[0] > _PRUNE_MIN else dhat
     total = math.exp(-nu * (rho_max - shift)) + float(np.exp((near - shift) * -nu).sum())
     return shift - math.log(total) / nu
 
@@ -233,8 +236,17 @@ def _tangents(
     id is kept, re-projected: hysteresis, no side flipping. With no usable history and a
     degenerate projection: the least aligned world axis, projected.
     """
+    if mhat.shape[0] == 0:
+        return mhat.copy()
     c = mhat @ ghat
     p = ghat - c[:, None] * mhat
+    if ghat.any():
+        # ĝ and m̂_j are unit vectors, so ‖p_j‖² = 1 − c_j²; good to ~1e-16, plenty while
+        # ‖p_j‖ ≥ _KEEP_SIDE_SIN (the common case: no memory, no fallback needed).
+        pn2 = 1.0 - c * c
+        if float(pn2.min()) >= _KEEP_SIDE_SIN * _KEEP_SIDE_SIN:
+            fast: FloatArray = p / np.sqrt(pn2)[:, None]
+            return fast
     pn = np.sqrt(np.einsum("ij,ij->i", p, p))
     v: FloatArray = p / np.maximum(pn, _DEGENERATE_SIN)[:, None]
     weak = pn < _KEEP_SIDE_SIN
