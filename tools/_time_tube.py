@@ -7,8 +7,9 @@ Scenes (vehicle mode, VEHICLE_PARAMS, 50 Hz, 400 ticks from t = 0):
          but outside the activation distance: still the 1-sub-step fast path;
   busy   obstacles strewn over the path (radius 0.3 m, 0.05 m for m > 100): avoidance
          active on most ticks, general path, sub-steps when close.
-"best" is the best 20-tick block (the uncontended speed on a shared machine), "mean" the
-mean over all ticks.
+Times are CPU time of this process (time.process_time: robust to other jobs on a shared
+machine, though cache contention still inflates it). "mean" is over all ticks, "best" is the
+best 20-tick block.
 """
 
 from __future__ import annotations
@@ -56,13 +57,13 @@ def run(dim: int, m: int, kind: str, ticks: int = 400) -> dict[str, float]:
     active = 0
     blocks = []
     for b in range(0, ticks, 20):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         for k in range(b + 1, b + 21):
             s = tube.step(0.02 * k, frames[k - 1])
             subs += s.certificate.substeps
             max_subs = max(max_subs, s.certificate.substeps)
             active += s.active_obstacles > 0
-        blocks.append((time.perf_counter() - t0) / 20)
+        blocks.append((time.process_time() - t0) / 20)
     return {"best": min(blocks) * 1e6, "mean": sum(blocks) / len(blocks) * 1e6,
             "subs": subs / ticks, "max_subs": max_subs, "active": active / ticks,
             "m": obs.count}

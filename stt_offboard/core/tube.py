@@ -288,10 +288,15 @@ def _avoidance(
     """Σ_j θ_j (k2 m_j + k3 v_j) over the active obstacles ``idx`` (eqs. (6)-(7))."""
     d = diff[idx]
     dh = dhat[idx]
-    gap = np.maximum(dh - params.rho_min_m, _GAP_FLOOR_M)
-    theta = 1.0 / np.maximum(dh, _GAP_FLOOR_M) - 1.0 / d_act
-    mhat = d / np.maximum(dist[idx], _DIST_FLOOR_M)[:, None]
-    m = d / (gap**3)[:, None]
+    di = dist[idx]
+    gap = dh - params.rho_min_m
+    if gap.shape[0] and float(gap.min()) <= _GAP_FLOOR_M:  # at/inside a margin: floor
+        gap = np.maximum(gap, _GAP_FLOOR_M)
+        dh = np.maximum(dh, _GAP_FLOOR_M)
+        di = np.maximum(di, _DIST_FLOOR_M)
+    theta = 1.0 / dh - 1.0 / d_act
+    mhat = d / di[:, None]
+    m = d / (gap * gap * gap)[:, None]
     goal = eta - sigma
     gn = math.sqrt(float(goal @ goal))
     ghat = goal / gn if gn > _GOAL_FLOOR_M else np.zeros_like(goal)
@@ -487,7 +492,7 @@ class SpatiotemporalTube:
                 self._mem_ids = ob.no_ids
                 self._mem_v = ob.empty2
             return None
-        idx = np.flatnonzero(dhat <= self._d_act)
+        idx = (dhat <= self._d_act).nonzero()[0]
         terms = _avoidance(
             sigma, self._eta, diff, dist, dhat, idx, ob.ids, self._params, self._d_act,
             self._mem_ids, self._mem_v,
