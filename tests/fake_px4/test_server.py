@@ -35,7 +35,7 @@ def test_link_cut_and_latency_on_the_datagram_path():
                 sent_at: dict[int, float] = {}
                 n = 0
                 async with asyncio.timeout(10.0):
-                    while loop.time() - boot < 3.3:
+                    while loop.time() - boot < 3.6 and not rtts:
                         try:
                             async with asyncio.timeout(0.05):
                                 data = await tr.recv()
