@@ -99,13 +99,14 @@ def simulate(scenario: Scenario, method: Method, config: SimConfig | None = None
     vehicle.reset(start, np.zeros(dim))
     field.reset(0.0)
     failure: Failure = ""
+    detail = ""
     k_end = n + 1
     try:
         method.reset(task, start + noise_p[0], noise_v[0].copy())
-    except InfeasibleMission:
-        failure, k_end = "infeasible", 1
-    except Exception:  # a baseline's bug must not take the benchmark down
-        failure, k_end = "error", 1
+    except InfeasibleMission as exc:
+        failure, k_end, detail = "infeasible", 1, f"reset: {exc}"
+    except Exception as exc:  # a baseline's bug must not take the benchmark down
+        failure, k_end, detail = "error", 1, f"reset: {type(exc).__name__}: {exc}"
 
     if failure == "":
         step: Callable[..., FloatArray] = method.step
@@ -126,11 +127,12 @@ def simulate(scenario: Scenario, method: Method, config: SimConfig | None = None
                 u = np.asarray(u, dtype=np.float64)
                 if u.shape != (dim,) or not np.all(np.isfinite(u)):
                     raise ValueError(f"method {method.name} returned a bad command {u!r}")
-            except InfeasibleMission:  # a method may only learn it at t = 0 (obstacles)
-                failure, k_end = "infeasible", k + 1
+            except InfeasibleMission as exc:  # a method may only learn it at t = 0 (obstacles)
+                failure, k_end, detail = "infeasible", k + 1, f"t={tk:.2f} s: {exc}"
                 break
-            except Exception:
+            except Exception as exc:
                 failure, k_end = "error", k + 1
+                detail = f"t={tk:.2f} s: {type(exc).__name__}: {exc}"
                 break
             cmd[k] = u
             if k < n:
@@ -175,4 +177,5 @@ def simulate(scenario: Scenario, method: Method, config: SimConfig | None = None
         reached=bool(reached),
         failure=failure,
         traces=traces,
+        detail=detail,
     )

@@ -72,3 +72,6 @@ class SimResult:
     failure: Literal["", "collision", "timeout", "infeasible", "error"]
     # method-specific per-tick traces (e.g. tube centre/radius, e1) keyed by name
     traces: dict[str, FloatArray] = field(default_factory=dict)
+    # why the run ended early: exception text for "error", the refusal for "infeasible"
+    # (added by the simulator helper; "" otherwise)
+    detail: str = ""

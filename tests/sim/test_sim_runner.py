@@ -100,9 +100,13 @@ def test_method_exception_nan_and_infeasible_are_failures_not_crashes() -> None:
 
     r = simulate(sc, Boom(1))
     assert r.failure == "error" and r.t_s[-1] == pytest.approx(1.02)
-    assert simulate(sc, Nan(1)).failure == "error"
+    assert "ZeroDivisionError: bug" in r.detail and "t=1.02" in r.detail
+    r = simulate(sc, Nan(1))
+    assert r.failure == "error" and "bad command" in r.detail
     r = simulate(sc, Refuse(1))
     assert r.failure == "infeasible" and r.t_s.shape == (1,) and not r.reached_on_time
+    assert r.detail == "reset: no"
+    assert simulate(sc, GoalSeeker(1)).detail == ""
 
 
 def test_collision_uses_vehicle_radius() -> None:

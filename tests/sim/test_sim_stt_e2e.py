@@ -88,6 +88,7 @@ def test_blocked_start_is_infeasible_not_flown() -> None:
         [ObstacleSpec(ConstantVelocity((1.0, 1.0, 1.55), (0.0, 0.0, 0.0)), radius_m=0.5)], 3))
     r = simulate(blocked, stt_for(blocked))
     assert r.failure == "infeasible" and not r.reached_on_time
+    assert "t=0.00 s" in r.detail and r.t_s.shape == (1,)
     r = simulate(blocked, SttMethod(sc.tube_params, sc.funnel_params, sc.limits,
                                     check_assumptions=False))
     assert r.failure != "infeasible"
