@@ -51,12 +51,13 @@ __all__ = [
     "tube_radius_m",
     "validate_params",
     "validate_task",
+    "with_overrides",
 ]
 
 # Recommended vehicle-mode tuning (docs/tube.md explains each value). k1·t_c ≈ 2 for
 # t_c = 16-18 s: the goal term starts at k1·‖η − s‖ ≈ 1.2-1.5 m/s and decays to 0 at t_c,
 # instead of front-loading the whole path into the first seconds (k1·t_c = 16 would start
-# at ~10 m/s). Repulsion dominates within ~0.6 m of an obstacle, tangential steering acts
+# at ~10 m/s). Repulsion dominates within ~0.7 m of an obstacle, tangential steering acts
 # from the activation distance on. ν = 16 keeps ρ > 0 with up to 4 obstacles at the margin.
 VEHICLE_PARAMS = TubeParams(
     rho_max_m=0.9,
