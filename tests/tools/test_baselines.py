@@ -51,7 +51,7 @@ def _scene(dim: int, vehicle: str, obstacle: bool):
 
 
 CASES = [
-    (name, dim, vehicle)
+    pytest.param(name, dim, vehicle, marks=[pytest.mark.slow] if name == "nmpc" else [])
     for name in BASELINES
     for dim in (2, 3)
     for vehicle in ("second_order", "first_order")
@@ -108,3 +108,37 @@ def test_cruise_speed_is_bounded_by_limits() -> None:
 def test_bad_vehicle_kind_is_named() -> None:
     with pytest.raises(ValueError, match="third_order"):
         make_baseline("apf", "third_order", None)
+
+
+def test_dwa_with_no_admissible_sample_brakes_and_is_counted() -> None:
+    sc = _scene(2, "second_order", obstacle=False)
+    m = make_baseline("dwa", "second_order", sc.limits)
+    m.reset(sc.task, np.array([1.0, 1.0]), np.zeros(2))
+    v = np.array([1.0, 0.5])
+    # the vehicle is inside an obstacle: every rollout starts in collision
+    obs = ObstacleSet(
+        0.0, np.array([0]), np.array([[1.1, 1.0]]), np.zeros((1, 2)), np.array([0.5]), np.zeros(1)
+    )
+    u = m.step(0.0, np.array([1.0, 1.0]), v, obs)
+    assert m.stats.infeasible_ticks == 1
+    np.testing.assert_allclose(u, brake_command(v, "second_order", sc.limits))
+
+
+def test_nmpc_keeps_clear_of_a_head_on_mover() -> None:
+    """One NMPC tick: an obstacle coming head-on makes the plan swerve (non-zero lateral u)."""
+    sc = _scene(2, "second_order", obstacle=False)
+    m = make_baseline("nmpc", "second_order", sc.limits)
+    x, v = np.array([1.0, 1.0]), np.array([0.8, 0.0])
+    m.reset(sc.task, x, v)
+    obs = ObstacleSet(
+        0.0,
+        np.array([0]),
+        np.array([[2.6, 1.02]]),
+        np.array([[-0.8, 0.0]]),
+        np.array([0.4]),
+        np.zeros(1),
+    )
+    u = m.step(0.0, x, v, obs)
+    assert np.all(np.isfinite(u))
+    assert m.stats.infeasible_ticks == 0
+    assert u[1] < -0.5  # swerves to the side away from the obstacle's offset

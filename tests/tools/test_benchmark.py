@@ -80,8 +80,17 @@ def test_tiny_benchmark_json(tmp_path: Path) -> None:
     assert set(doc) >= {"table2", "table3"}
     assert set(doc["table2"]) == set(TABLE2_METHODS)
     assert set(doc["table2"]) <= set(METHODS)
-    keys = {"success_nominal", "success_disturbed", "step_ms_mean", "step_ms_sd", "path_m_mean",
-            "curvature_mean", "min_clearance_m", "on_time", "failures"}
+    keys = {
+        "success_nominal",
+        "success_disturbed",
+        "step_ms_mean",
+        "step_ms_sd",
+        "path_m_mean",
+        "curvature_mean",
+        "min_clearance_m",
+        "on_time",
+        "failures",
+    }
     for row in doc["table2"].values():
         assert keys <= set(row)
         assert row["runs"] == 4  # 2 environments x (nominal, disturbed)
