@@ -9,7 +9,7 @@ second-order quad, (1,1,1) → (8,8,8), t_c = 16 s) with n_o random moving obsta
 shared generator (``random_scenario``, speeds up to 1 m/s). The STT flies the vehicle in
 closed loop (``PointMassQuad`` / ``FirstOrderRobot``, nominal conditions), so ticks with and
 without active obstacles are both sampled; missions with consecutive seeds are flown until
-``--ticks`` ticks are timed, after a warm-up of ``WARMUP_TICKS`` untimed ticks.
+``--ticks`` ticks are timed, after one untimed warm-up mission (~900 ticks).
 Only ``tube.step(t, obstacles)`` + ``funnel.update(t, x, v, Γ)`` are timed, with
 ``time.perf_counter_ns`` around each tick; the obstacle sets are computed before timing.
 The APF step (``tools.baselines.apf.apf_step``) is timed on exactly the same recorded
@@ -49,7 +49,6 @@ from tools.baselines.apf import ApfParams, apf_step  # noqa: E402
 from tools.baselines.common import cruise_speed_mps  # noqa: E402
 
 COUNTS = (1, 10, 50, 100, 1000)
-WARMUP_TICKS = 200
 SEED0 = 7000
 
 
@@ -63,10 +62,11 @@ Inputs = list[tuple[float, FloatArray, FloatArray, ObstacleSet]]
 
 def _fly(
     sc: Scenario, timed: bool, profiler: cProfile.Profile | None = None
-) -> tuple[list[tuple[int, int]], Inputs, list[bool]]:
+) -> tuple[list[tuple[int, int, int]], Inputs, list[bool]]:
     """One closed-loop STT mission.
 
-    Returns per-tick (tube ns, funnel ns), the recorded inputs and "obstacle active" flags.
+    Returns per-tick (tube ns, funnel ns, thread CPU ns of both), the recorded inputs and
+    "obstacle active" flags.
     With ``profiler``, only the timed region (tube + funnel) is profiled.
     """
     cfg = replace(
@@ -84,7 +84,8 @@ def _fly(
     tube = SpatiotemporalTube(sc.task, sc.tube_params)
     funnel = FunnelController(sc.funnel_params, sc.limits, sc.task.dim)
     clock = time.perf_counter_ns
-    ns: list[tuple[int, int]] = []
+    cpu = time.thread_time_ns
+    ns: list[tuple[int, int, int]] = []
     inputs: Inputs = []
     active: list[bool] = []
     for k in range(n):
@@ -92,39 +93,51 @@ def _fly(
         x, v, obs = vehicle.position_m, vehicle.velocity_mps, obs_sets[k]
         if profiler is not None:
             profiler.enable()
+        c0 = cpu()
         t0 = clock()
         sample = tube.step(t, obs)
         t1 = clock()
         out = funnel.update(t, x, v, sample)
         t2 = clock()
+        c1 = cpu()
         if profiler is not None:
             profiler.disable()
         if timed:
-            ns.append((t1 - t0, t2 - t1))
+            ns.append((t1 - t0, t2 - t1, c1 - c0))
             inputs.append((t, x, v, obs))
             active.append(sample.active_obstacles > 0)
         vehicle.step(out.command, dt)
     return ns, inputs, active
 
 
-def _apf_ns(sc: Scenario, inputs: Inputs) -> list[int]:
+def _apf_ns(sc: Scenario, inputs: Inputs) -> list[tuple[int, int]]:
+    """Per-tick (wall ns, thread CPU ns) of ``apf_step`` on the recorded inputs."""
     params = ApfParams()
     cap = cruise_speed_mps(sc.task, sc.limits)
     target = np.asarray(sc.task.target_m, float)
     second = sc.sim_config.vehicle == "second_order"
     clock = time.perf_counter_ns
-    out: list[int] = []
+    cpu = time.thread_time_ns
+    out: list[tuple[int, int]] = []
     for _t, x, v, obs in inputs:
+        c0 = cpu()
         t0 = clock()
         apf_step(x, v, target, obs.centres_m, obs.radii_m, params, cap, second_order=second)
-        out.append(clock() - t0)
+        t1 = clock()
+        out.append((t1 - t0, cpu() - c0))
     return out
 
 
 def _row(
-    method: str, dim: int, n_o: int, ns: Sequence[int], extra: dict[str, Any]
+    method: str,
+    dim: int,
+    n_o: int,
+    ns: Sequence[int],
+    cpu_ns: Sequence[int],
+    extra: dict[str, Any],
 ) -> dict[str, Any]:
     us = np.asarray(ns, dtype=np.float64) / 1e3
+    cpu_us = np.asarray(cpu_ns, dtype=np.float64) / 1e3
     return {
         "method": method,
         "dim": dim,
@@ -134,16 +147,19 @@ def _row(
         "p99_us": float(np.percentile(us, 99)),
         "median_us": float(np.median(us)),
         "max_us": float(us.max()),
+        # thread CPU time: insensitive to preemption on a loaded machine (coarser clock)
+        "cpu_mean_us": float(cpu_us.mean()),
+        "cpu_median_us": float(np.median(cpu_us)),
         **extra,
     }
 
 
 def bench_case(dim: int, n_o: int, ticks: int) -> list[dict[str, Any]]:
     """STT and APF rows for one (dim, n_o)."""
-    _fly(_scene(dim, n_o, SEED0 - 1), timed=False)  # warm-up (imports, caches, branch paths)
+    _fly(_scene(dim, n_o, SEED0 - 1), timed=False)  # warm-up mission (caches, branch paths)
     gc.collect()
-    stt_ns: list[tuple[int, int]] = []
-    apf_ns: list[int] = []
+    stt_ns: list[tuple[int, int, int]] = []
+    apf_ns: list[tuple[int, int]] = []
     active: list[bool] = []
     seed = SEED0
     while len(stt_ns) < ticks:
@@ -163,8 +179,11 @@ def bench_case(dim: int, n_o: int, ticks: int) -> list[dict[str, Any]]:
         "tube_median_us": float(np.median(parts[:, 0])),
         "funnel_median_us": float(np.median(parts[:, 1])),
     }
-    total = [a + b for a, b in stt_ns]
-    return [_row("stt", dim, n_o, total, stt_extra), _row("apf", dim, n_o, apf_ns, extra)]
+    total = [a + b for a, b, _ in stt_ns]
+    return [
+        _row("stt", dim, n_o, total, [c for _, _, c in stt_ns], stt_extra),
+        _row("apf", dim, n_o, [w for w, _ in apf_ns], [c for _, c in apf_ns], extra),
+    ]
 
 
 def profile_case(dim: int, n_o: int, ticks: int) -> str:
@@ -205,14 +224,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     print(
         f"{'method':6} {'dim':>3} {'n_o':>5} {'ticks':>6} {'mean µs':>9} {'p99 µs':>9} "
-        f"{'median µs':>10} {'max µs':>9}"
+        f"{'median µs':>10} {'max µs':>9} {'tube µs':>8} {'funnel µs':>9} {'cpu µs':>7} "
+        f"{'active':>6}"
     )
     for r in rows:
         print(
             f"{r['method']:6} {r['dim']:>3} {r['n_obstacles']:>5} {r['ticks']:>6} "
             f"{r['mean_us']:>9.1f} {r['p99_us']:>9.1f} {r['median_us']:>10.1f} {r['max_us']:>9.1f}"
             f" {r.get('tube_mean_us', float('nan')):>8.1f}"
-            f" {r.get('funnel_mean_us', float('nan')):>9.1f} {r['active_tick_fraction']:>6.2f}"
+            f" {r.get('funnel_mean_us', float('nan')):>9.1f} {r['cpu_mean_us']:>7.1f}"
+            f" {r['active_tick_fraction']:>6.2f}"
         )
     return 0
 
