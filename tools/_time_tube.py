@@ -41,8 +41,14 @@ def scene(dim: int, m: int, kind: str, rng: np.random.Generator) -> ObstacleSet:
     obs = ObstacleSet(0.0, np.arange(m, dtype=np.int64), centres, vel, radii, np.zeros(m))
     d = np.sqrt(((obs.centres_m - 1.0) ** 2).sum(axis=1)) - obs.radii_m
     keep = d > 1.2  # clear start
-    return ObstacleSet(0.0, obs.ids[keep], obs.centres_m[keep], obs.velocities_mps[keep],
-                       obs.radii_m[keep], obs.radius_rates_mps[keep])
+    return ObstacleSet(
+        0.0,
+        obs.ids[keep],
+        obs.centres_m[keep],
+        obs.velocities_mps[keep],
+        obs.radii_m[keep],
+        obs.radius_rates_mps[keep],
+    )
 
 
 def run(dim: int, m: int, kind: str, ticks: int = 400) -> dict[str, float]:
@@ -64,9 +70,14 @@ def run(dim: int, m: int, kind: str, ticks: int = 400) -> dict[str, float]:
             max_subs = max(max_subs, s.certificate.substeps)
             active += s.active_obstacles > 0
         blocks.append((time.process_time() - t0) / 20)
-    return {"best": min(blocks) * 1e6, "mean": sum(blocks) / len(blocks) * 1e6,
-            "subs": subs / ticks, "max_subs": max_subs, "active": active / ticks,
-            "m": obs.count}
+    return {
+        "best": min(blocks) * 1e6,
+        "mean": sum(blocks) / len(blocks) * 1e6,
+        "subs": subs / ticks,
+        "max_subs": max_subs,
+        "active": active / ticks,
+        "m": obs.count,
+    }
 
 
 def main() -> None:
@@ -74,9 +85,11 @@ def main() -> None:
         for dim in (2, 3):
             for m in (1, 10, 50, 100, 1000):
                 r = min((run(dim, m, kind) for _ in range(2)), key=lambda r: r["best"])
-                print(f"{kind:5s} {dim}D m={r['m']:5d}  best {r['best']:7.1f} us  "
-                      f"mean {r['mean']:7.1f} us  substeps/tick {r['subs']:.2f} "
-                      f"(max {r['max_subs']})  active ticks {r['active']:.0%}")
+                print(
+                    f"{kind:5s} {dim}D m={r['m']:5d}  best {r['best']:7.1f} us  "
+                    f"mean {r['mean']:7.1f} us  substeps/tick {r['subs']:.2f} "
+                    f"(max {r['max_subs']})  active ticks {r['active']:.0%}"
+                )
 
 
 if __name__ == "__main__":

@@ -45,6 +45,7 @@ from stt_offboard.core.tube import SpatiotemporalTube  # noqa: E402
 from stt_offboard.core.types import FloatArray, ObstacleSet  # noqa: E402
 from stt_offboard.sim.runner import build_vehicle  # noqa: E402
 from stt_offboard.sim.scenarios import Scenario, random_scenario  # noqa: E402
+from stt_offboard.sim.types import VehicleKind  # noqa: E402
 from tools.baselines.apf import ApfParams, apf_step  # noqa: E402
 from tools.baselines.common import cruise_speed_mps  # noqa: E402
 
@@ -53,7 +54,7 @@ SEED0 = 7000
 
 
 def _scene(dim: int, n_obstacles: int, seed: int) -> Scenario:
-    vehicle = "first_order" if dim == 2 else "second_order"
+    vehicle: VehicleKind = "first_order" if dim == 2 else "second_order"
     return random_scenario(seed=seed, dim=dim, n_obstacles=n_obstacles, vehicle=vehicle)
 
 

@@ -46,7 +46,7 @@ import numpy as np  # noqa: E402
 
 from stt_offboard.sim.runner import simulate  # noqa: E402
 from stt_offboard.sim.scenarios import Scenario, random_scenario  # noqa: E402
-from stt_offboard.sim.types import Method, SimConfig, SimResult  # noqa: E402
+from stt_offboard.sim.types import Method, SimConfig, SimResult, VehicleKind  # noqa: E402
 
 METHODS = ("stt", "apf", "dwa", "cbf", "nmpc")
 N_OBSTACLES_RANGE = (5, 50)  # Table 2: n_o ~ U{5..50} per environment (paper §6)
@@ -80,7 +80,7 @@ class Job:
     dim: int
     n_obstacles: int
     disturbed: bool
-    vehicle: str
+    vehicle: VehicleKind
     max_speed_mps: float = 1.0
     keep_trajectory: bool = False
 
@@ -105,7 +105,7 @@ def scenario_for(job: Job) -> Scenario:
         n_obstacles=job.n_obstacles,
         max_speed_mps=job.max_speed_mps,
         vehicle=job.vehicle,
-    )  # type: ignore[arg-type]
+    )
 
 
 def config_for(scenario: Scenario, disturbed: bool) -> SimConfig:
@@ -534,7 +534,7 @@ def build_jobs(args: argparse.Namespace) -> list[Job]:
             )
     if args.scalability:
         for dim in (2, 3):
-            vehicle = "first_order" if dim == 2 else "second_order"
+            vehicle: VehicleKind = "first_order" if dim == 2 else "second_order"
             for n_o in args.counts:
                 for k in range(args.trials):
                     for m in args.scalability_methods:

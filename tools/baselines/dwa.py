@@ -64,7 +64,8 @@ def _unit_directions(dim: int, n_2d: int) -> FloatArray:
         ],
         dtype=np.float64,
     )
-    return grid / np.linalg.norm(grid, axis=1, keepdims=True)
+    unit: FloatArray = grid / np.linalg.norm(grid, axis=1, keepdims=True)
+    return unit
 
 
 class DwaMethod:
@@ -87,7 +88,7 @@ class DwaMethod:
         self._cap = 1.0
         self._d0 = 1.0
         self._unit: FloatArray = np.zeros((0, 3))
-        self._t_roll = np.zeros(0)
+        self._t_roll: FloatArray = np.zeros(0)
 
     def reset(self, task: ReachAvoidTask, position_m: FloatArray, velocity_mps: FloatArray) -> None:
         p = self.params
@@ -102,7 +103,7 @@ class DwaMethod:
             [np.zeros((1, dim)), (mags[:, None, None] * dirs[None]).reshape(-1, dim)]
         )
         n_t = round(p.horizon_s / p.rollout_dt_s)
-        self._t_roll = p.rollout_dt_s * np.arange(1, n_t + 1)
+        self._t_roll = p.rollout_dt_s * np.arange(1, n_t + 1, dtype=np.float64)
         self.stats = MethodStats()
 
     def _candidates(self, velocity_mps: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -139,7 +140,8 @@ class DwaMethod:
         )
         if self.kind == "first_order":
             p_acc = np.broadcast_to(position_m, p_acc.shape)
-        return p_acc + v_star[:, None, :] * np.maximum(t - tw, 0.0)
+        traj: FloatArray = p_acc + v_star[:, None, :] * np.maximum(t - tw, 0.0)
+        return traj
 
     def step(
         self,

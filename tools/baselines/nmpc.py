@@ -83,7 +83,7 @@ def _build_solver(dim: int, kind: str, p: NmpcParams) -> Any:
     ]
     obs_r = [par[o_base + j * (2 * dim + 1) + 2 * dim] for j in range(k_obs)]
 
-    cost = 0
+    cost: Any = ca.SX(0)
     g_obs, g_speed, g_acc = [], [], []
     for k in range(n):
         uk = u[:, k]
@@ -103,8 +103,8 @@ def _build_solver(dim: int, kind: str, p: NmpcParams) -> Any:
             g_obs.append(ca.sumsqr(pos - o_k) - obs_r[j] ** 2 + s[j])
     cost += p.w_slack * (ca.sum1(s) + ca.sumsqr(s))
     g = ca.vertcat(*g_obs, *g_speed, *g_acc)
-    nlp = {"x": ca.vertcat(ca.vec(u), s), "p": par, "f": cost, "g": g}
-    opts = {
+    nlp: dict[str, Any] = {"x": ca.vertcat(ca.vec(u), s), "p": par, "f": cost, "g": g}
+    opts: dict[str, Any] = {
         "ipopt.print_level": 0,
         "ipopt.sb": "yes",
         "print_time": False,
@@ -211,7 +211,8 @@ class NmpcMethod:
         if self._plan is not None:
             k = int((t_s - self._plan_t_s) / p.dt_s)
             if 0 <= k < p.horizon:
-                return self._plan[k].copy()
+                step_cmd: FloatArray = self._plan[k].copy()
+                return step_cmd
         return brake_command(velocity_mps, self.kind, self.limits)
 
     def step(
