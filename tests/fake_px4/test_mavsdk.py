@@ -7,12 +7,12 @@ from __future__ import annotations
 
 import asyncio
 
+import mavsdk.asyncio  # a declared test dependency: a missing install must fail, not skip
 import pytest
 
 from stt_offboard.fake_px4.autopilot import FakePx4Config
 from stt_offboard.fake_px4.server import running_fake_px4
 
-mavsdk = pytest.importorskip("mavsdk.asyncio")
 pytestmark = pytest.mark.slow
 
 

@@ -67,7 +67,8 @@ def test_obstacle_distance_3d_wire_compatible_with_ardupilotmega() -> None:
 
 
 def test_dialect_xml_validates_against_mavlink_schema() -> None:
-    etree = pytest.importorskip("lxml.etree")
+    from lxml import etree  # pymavlink depends on lxml: no skip
+
     schema = etree.XMLSchema(
         etree.parse(str(PYMAVLINK_XML.parent.parent / "generator" / "mavschema.xsd"))
     )
