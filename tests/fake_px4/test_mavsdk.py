@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import asyncio
 
-import mavsdk.asyncio  # a declared test dependency: a missing install must fail, not skip
+import mavsdk.asyncio  # noqa: F401  (declared test dependency: missing must fail, not skip)
 import pytest
 
 from stt_offboard.fake_px4.autopilot import FakePx4Config
