@@ -46,7 +46,8 @@ class SimConfig:
     physics_dt_s: float = 0.002  # integration step inside one control period
     duration_s: float | None = None  # default: t_c + 2 s
     disturbed: bool = False
-    disturbance_max_mps2: float = 0.5  # bound on the unknown disturbance (accel, or vel for 1st order)
+    # bound on the unknown disturbance (acceleration; velocity for the first-order robot)
+    disturbance_max_mps2: float = 0.5
     accel_bias_mps2: tuple[float, ...] | None = None  # constant unknown bias (None: none)
     position_noise_std_m: float = 0.0
     velocity_noise_std_mps: float = 0.0
