@@ -15,10 +15,6 @@ from stt_offboard.core.types import ObstacleSet, ReachAvoidTask
 from stt_offboard.sim.obstacles import ConstantVelocity, ObstacleField, ObstacleSpec
 from stt_offboard.sim.runner import simulate
 from stt_offboard.sim.scenarios import paper_case_2d, paper_case_3d
-
-pytest.importorskip("osqp")
-pytest.importorskip("casadi")
-
 from tools.baselines import BASELINES, make_baseline
 from tools.baselines.apf import ApfParams, apf_step
 from tools.baselines.common import brake_command, cruise_speed_mps
@@ -50,6 +46,12 @@ def _scene(dim: int, vehicle: str, obstacle: bool):
     )
 
 
+def _needs(name: str) -> None:
+    """CBF needs osqp + scipy, NMPC casadi: the optional ``bench`` extra."""
+    for module in {"cbf": ("osqp", "scipy"), "nmpc": ("casadi",)}.get(name, ()):
+        pytest.importorskip(module)
+
+
 CASES = [
     pytest.param(name, dim, vehicle, marks=[pytest.mark.slow] if name == "nmpc" else [])
     for name in BASELINES
@@ -62,6 +64,7 @@ CASES = [
 @pytest.mark.parametrize(("name", "dim", "vehicle"), CASES)
 @pytest.mark.parametrize("obstacle", [False, True])
 def test_reaches_goal_and_avoids(name: str, dim: int, vehicle: str, obstacle: bool) -> None:
+    _needs(name)
     sc = _scene(dim, vehicle, obstacle)
     method = make_baseline(name, vehicle, sc.limits)
     res = simulate(sc, method)
@@ -88,6 +91,7 @@ def test_apf_step_pushes_away_from_obstacle() -> None:
 
 
 def test_cbf_infeasible_brakes_and_is_counted() -> None:
+    _needs("cbf")
     sc = _scene(2, "second_order", obstacle=False)
     m = make_baseline("cbf", "second_order", sc.limits)
     m.reset(sc.task, np.array([1.0, 1.0]), np.zeros(2))
@@ -126,6 +130,7 @@ def test_dwa_with_no_admissible_sample_brakes_and_is_counted() -> None:
 
 def test_nmpc_keeps_clear_of_a_head_on_mover() -> None:
     """One NMPC tick: an obstacle coming head-on makes the plan swerve (non-zero lateral u)."""
+    _needs("nmpc")
     sc = _scene(2, "second_order", obstacle=False)
     m = make_baseline("nmpc", "second_order", sc.limits)
     x, v = np.array([1.0, 1.0]), np.array([0.8, 0.0])

@@ -62,14 +62,13 @@ def test_env_counts_deterministic() -> None:
     assert [env_obstacle_count(s) for s in range(10)] == [env_obstacle_count(s) for s in range(10)]
 
 
-# The STT runs in this test once stt_offboard.sim.stt_method is importable.
-TABLE2_METHODS = ("apf", "cbf")
-TABLE3_METHOD = "apf"
+# Methods without the optional ``bench`` extra (CBF/NMPC need osqp/casadi), so CI runs it.
+TABLE2_METHODS = ("stt", "apf", "dwa")
+TABLE3_METHOD = "stt"
 
 
 @pytest.mark.slow
 def test_tiny_benchmark_json(tmp_path: Path) -> None:
-    pytest.importorskip("osqp")
     script = str(ROOT / "tools" / "benchmark.py")
     cmd = [sys.executable, script, "--envs", "2", "--methods", *TABLE2_METHODS]
     cmd += ["--scalability-methods", TABLE3_METHOD, "--trials", "1", "--counts", "1", "10"]
