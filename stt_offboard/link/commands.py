@@ -34,8 +34,10 @@ from __future__ import annotations
 
 import collections
 import enum
+import itertools
 import math
 import struct
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 from stt_offboard.link.events import (
@@ -215,19 +217,21 @@ class CommandManager:
     rate: timeouts are detected only there, so resolution is one tick).
     """
 
-    def __init__(self, config: CommandConfig | None = None) -> None:
+    def __init__(
+        self, config: CommandConfig | None = None, op_ids: Iterator[int] | None = None
+    ) -> None:
+        """``op_ids``: share one counter with a ``ParamManager`` so op ids never collide."""
         self.config = config or CommandConfig()
         self._active: dict[int, _Op] = {}  # command id -> op on the wire
         self._queued: dict[int, collections.deque[_Op]] = {}
         self._quiet_until_s: dict[int, float] = {}  # command id -> stale-ACK window end
-        self._next_id = 1
+        self._op_ids = itertools.count(1) if op_ids is None else op_ids
         self._sends: list[CommandSend] = []
 
     # -- inputs
     def submit(self, request: CommandRequest, now_s: float) -> int:
         """Queue ``request``; its first frame is returned by the next ``poll``/``take_sends``."""
-        op = _Op(self._next_id, request)
-        self._next_id += 1
+        op = _Op(next(self._op_ids), request)
         if request.command in self._active or self._quiet(request.command, now_s):
             self._queued.setdefault(request.command, collections.deque()).append(op)
         else:
@@ -542,27 +546,30 @@ class _ParamOp:
 class ParamManager:
     """PARAM_REQUEST_READ / PARAM_SET with timeout and retries; one op per name at a time."""
 
-    def __init__(self, config: CommandConfig | None = None) -> None:
+    def __init__(
+        self, config: CommandConfig | None = None, op_ids: Iterator[int] | None = None
+    ) -> None:
+        """``op_ids``: share one counter with a ``CommandManager`` so op ids never collide."""
         self.config = config or CommandConfig()
         self._active: dict[str, _ParamOp] = {}
-        self._next_id = 1
+        self._op_ids = itertools.count(1) if op_ids is None else op_ids
         self._sends: list[ParamSend] = []
 
     def read(self, name: str, now_s: float) -> int:
         _check_param_name(name)
-        return self._start(_ParamOp(self._next_id, name, None, MAV_PARAM_TYPE_REAL32), now_s)
+        return self._start(_ParamOp(0, name, None, MAV_PARAM_TYPE_REAL32), now_s)
 
     def set(
         self, name: str, value: float, now_s: float, param_type: int = MAV_PARAM_TYPE_REAL32
     ) -> int:
         _check_param_name(name)
         encode_param_value(value, param_type)  # validate now, not at send time
-        return self._start(_ParamOp(self._next_id, name, float(value), param_type), now_s)
+        return self._start(_ParamOp(0, name, float(value), param_type), now_s)
 
     def _start(self, op: _ParamOp, now_s: float) -> int:
         if op.name in self._active:
             raise ValueError(f"parameter {op.name!r} already has an operation in flight")
-        self._next_id += 1
+        op.op_id = next(self._op_ids)
         self._active[op.name] = op
         self._send(op, now_s)
         return op.op_id

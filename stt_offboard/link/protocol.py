@@ -29,6 +29,7 @@ Rules:
 from __future__ import annotations
 
 import collections
+import itertools
 import math
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -190,8 +191,10 @@ class MavlinkSession:
         self.codec = MavlinkCodec(cfg.src_system, cfg.src_component, signing=cfg.signing)
         self.mav = self.codec.mav
         self.stats = SessionStats()
-        self.commands = cmd.CommandManager(cfg.commands)
-        self.params = cmd.ParamManager(cfg.commands)
+        # One id space: a CommandResult and a ParamResult never carry the same op_id.
+        op_ids = itertools.count(1)
+        self.commands = cmd.CommandManager(cfg.commands, op_ids)
+        self.params = cmd.ParamManager(cfg.commands, op_ids)
         self._tracker = TelemetryTracker()
         self._events: collections.deque[Event] = collections.deque()
         self._outbox = bytearray()

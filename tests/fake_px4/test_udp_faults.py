@@ -297,6 +297,27 @@ def test_offboard_refused_without_stream_then_accel_flight_and_offboard_loss_fai
     run(body, 20.0)
 
 
+def test_command_and_param_results_are_found_by_op_id_alone() -> None:
+    """One op-id space per session: a runtime (or test) that waits for "the result with op_id
+    N" must not pick up a ParamResult for a command (ids used to restart at 1 for each)."""
+
+    async def body() -> None:
+        async with companion(Scenario()) as c:
+            await ekf_ready(c)
+            p_op = c.session.param_read("COM_OF_LOSS_T", c.now)
+            c_op = c.session.request_message(MSG_AUTOPILOT_VERSION, c.now)
+            c.flush()
+            assert p_op != c_op
+            for op, typ in ((p_op, ParamResult), (c_op, CommandResult)):
+                def is_op(e: CommandResult | ParamResult, op: int = op) -> bool:
+                    return e.op_id == op
+
+                r = await c.wait(CommandResult | ParamResult, is_op)  # type: ignore[arg-type]
+                assert isinstance(r, typ) and r.ok
+
+    run(body, 10.0)
+
+
 # ==================================================================== one fault each
 async def check_packet_loss(c: Companion, f: dict[str, Any]) -> None:
     """30 % both ways: every op still succeeds through retries; each frame the fake dropped
