@@ -13,7 +13,47 @@ import numpy as np
 from stt_offboard.core.tube import SpatiotemporalTube, validate_params, validate_task
 from stt_offboard.core.types import MissionAssumptions, ObstacleSet, ReachAvoidTask, TubeParams
 
-__all__ = ["check_mission_assumptions"]
+__all__ = ["check_accel_envelope", "check_mission_assumptions", "stopping_distance_m"]
+
+
+def stopping_distance_m(params: TubeParams, obstacle_speed_max_mps: float) -> float:
+    """Worst relative stopping distance of the limited centre, (v_max + v_obs)²/(2 a_c).
+
+    Centre at full speed straight at an obstacle moving at it; inf if no limit is set."""
+    if not (math.isfinite(obstacle_speed_max_mps) and obstacle_speed_max_mps >= 0.0):
+        raise ValueError(
+            f"obstacle_speed_max_mps must be finite and >= 0, got {obstacle_speed_max_mps!r}"
+        )
+    a_c = params.centre_accel_max_mps2
+    if a_c is None:
+        return math.inf
+    closing = params.centre_speed_max_mps + obstacle_speed_max_mps
+    return closing * closing / (2.0 * a_c)
+
+
+def check_accel_envelope(params: TubeParams, obstacle_speed_max_mps: float) -> str | None:
+    """Warning (not a failure) when the centre acceleration limit will often be overridden.
+
+    The braking envelope of the tube (docs/tube.md) lifts the limit for a sub-step whenever a
+    closing obstacle is nearer than its relative stopping distance. For that to stay rare the
+    avoidance must start earlier: activation_distance_m > (v_max + v_obs)²/(2 a_c). When it does
+    not, safety is unchanged (the override keeps the tube clear) but the centre may turn harder
+    than a_c and the vehicle may fall out of the funnel (flagged per tick). None = fine, or no
+    limit (vehicle mode without centre_accel_max_mps2, or paper mode).
+    """
+    validate_params(params)
+    stop_m = stopping_distance_m(params, obstacle_speed_max_mps)
+    if params.mode != "vehicle" or math.isinf(stop_m):
+        return None
+    if params.activation_distance_m > stop_m:
+        return None
+    return (
+        f"activation_distance_m = {params.activation_distance_m!r} does not exceed the "
+        f"stopping distance (centre_speed_max_mps + v_obs)^2/(2 centre_accel_max_mps2) = "
+        f"({params.centre_speed_max_mps!r} + {obstacle_speed_max_mps!r})^2/"
+        f"(2*{params.centre_accel_max_mps2!r}) = {stop_m:.6g} m: the acceleration limit will "
+        "often be overridden near obstacles"
+    )
 
 
 def check_mission_assumptions(

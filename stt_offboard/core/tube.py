@@ -70,6 +70,7 @@ VEHICLE_PARAMS = TubeParams(
     centre_speed_max_mps=2.0,
     activation_distance_m=1.5,
     vehicle_radius_m=0.0,
+    centre_accel_max_mps2=2.0,
 )
 # Table I of the paper, literal (paper mode). Only meaningful with the authors' speed
 # normalisation; integrated literally the centre jumps to η within the first tick.
@@ -163,6 +164,12 @@ def validate_params(params: TubeParams) -> None:
         raise ValueError(f"params.mode must be 'paper' or 'vehicle', got {params.mode!r}")
     if not isinstance(params.max_substeps, int) or params.max_substeps < 2:
         raise ValueError(f"params.max_substeps must be an int >= 2, got {params.max_substeps!r}")
+    a_c = params.centre_accel_max_mps2
+    if a_c is not None and not (isinstance(a_c, (int, float)) and math.isfinite(a_c)
+                                and a_c > 0.0):
+        raise ValueError(
+            f"params.centre_accel_max_mps2 must be None or finite and > 0, got {a_c!r}"
+        )
     if not 0.0 < params.substep_gap_fraction < 1.0:
         raise ValueError(
             f"params.substep_gap_fraction must be in (0, 1), got {params.substep_gap_fraction!r}"
@@ -396,9 +403,9 @@ class SpatiotemporalTube:
     """
 
     __slots__ = (
-        "_d_act", "_dim", "_eta", "_inflate", "_last_radius", "_mem_ids", "_mem_v", "_near",
-        "_p", "_params", "_radius_rate", "_sigma", "_t", "_t_c", "_task", "_vehicle",
-        "_velocity", "_vmax",
+        "_amax", "_cvel", "_d_act", "_dim", "_eta", "_inflate", "_last_radius", "_mem_ids",
+        "_mem_v", "_near", "_p", "_params", "_radius_rate", "_sigma", "_t", "_t_c", "_task",
+        "_tick_limited", "_tick_overridden", "_vehicle", "_velocity", "_vmax",
     )
 
     def __init__(self, task: ReachAvoidTask, params: TubeParams) -> None:
@@ -422,6 +429,13 @@ class SpatiotemporalTube:
         self._velocity = np.zeros(self._dim)
         self._radius_rate = 0.0
         self._near = False
+        # Centre acceleration limit (vehicle mode only) and the centre velocity state σ̇
+        # (the last sub-step's applied velocity; σ̇(0) = 0).
+        a_c = params.centre_accel_max_mps2
+        self._amax: float | None = float(a_c) if (self._vehicle and a_c is not None) else None
+        self._cvel = np.zeros(self._dim)
+        self._tick_limited = False
+        self._tick_overridden = False
 
     @property
     def t_s(self) -> float:
@@ -480,6 +494,8 @@ class SpatiotemporalTube:
             substep_budget_exhausted=exhausted,
             speed_limited=limited,
             fallback_step=fallback,
+            accel_limited=self._tick_limited,
+            accel_limit_overridden=self._tick_overridden,
         )
         return rho, cert
 
@@ -514,6 +530,7 @@ class SpatiotemporalTube:
         """Γ at the current time (obstacles extrapolated to it), without advancing."""
         ob = _Obs(obstacles, self._dim, self._inflate)
         geo = self._pass(self._sigma, self._t, ob)
+        self._tick_limited = self._tick_overridden = False
         active = 0 if not geo[3] <= self._d_act else int((geo[2] <= self._d_act).sum())
         rho, cert = self._certify(geo[2], geo[3], 0, False, False, False)
         if self._last_radius is None:
@@ -552,6 +569,8 @@ class SpatiotemporalTube:
         t_c = self._t_c
         sigma0 = self._sigma
         reach = t0 < t_c
+        amax = self._amax
+        self._tick_limited = self._tick_overridden = False
         # Fast path (the common tick): one exact goal-only sub-step and ONE distance pass,
         # at the end. The start distances are bounded from the end ones by the triangle
         # inequality, d̂_j(t0) ≥ d̂_j(t_s) − ‖Δσ‖ − (‖ȯ_j‖ + |ρ̇_o,j|) dt, so if even that lower
@@ -563,8 +582,18 @@ class SpatiotemporalTube:
             cand, clipped, disp, disp_norm = self._propose(sigma0, goal, None, t0, dt, reach)
             if not math.isfinite(disp_norm):
                 raise ValueError(f"tube centre became non-finite at t_s={t_s!r}: {cand!r}")
+            if amax is not None:
+                # Nothing is active at either end of this step (checked below before it is
+                # accepted), so the braking envelope has nothing to check: limit and go.
+                lim = self._accel_limit(disp, dt, amax)
+                if lim is not None:
+                    disp, disp_norm = lim
+                    cand = sigma0 + disp
+                    self._tick_limited = True
             geo = self._pass(cand, t_s, ob)
             if ob.m == 0:
+                if amax is not None:
+                    self._cvel = disp * (1.0 / dt)
                 return self._finish(t_s, dt, cand, geo, 1, False, clipped, False, disp)
             crude = ob.crude_speed_bound()
             travel = disp_norm + crude * dt
@@ -576,7 +605,10 @@ class SpatiotemporalTube:
                     if self._mem_ids.shape[0]:
                         self._mem_ids = ob.no_ids
                         self._mem_v = ob.empty2
+                    if amax is not None:
+                        self._cvel = disp * (1.0 / dt)
                     return self._finish(t_s, dt, cand, geo, 1, False, clipped, False, disp)
+            self._tick_limited = False
         geo = self._pass(sigma0, t0, ob)
         h_floor = dt / p.max_substeps
         sigma = sigma0
@@ -611,7 +643,11 @@ class SpatiotemporalTube:
                 else:
                     so = ob.closing_speeds()
                     if self._vehicle:  # tighten before sub-stepping
-                        vb = min(vb, self._speed_bound(goal, a, tau, reach))
+                        tight = self._speed_bound(goal, a, tau, reach)
+                        if amax is not None:  # the limited σ̇ stays within a·seg of σ̇_prev
+                            cv = self._cvel
+                            tight = max(tight, math.sqrt(float(cv @ cv)) + amax * seg)
+                        vb = min(vb, tight)
                     if frac * gmin >= (vb + ob.so_max) * seg:
                         h = seg
                     else:
@@ -642,7 +678,25 @@ class SpatiotemporalTube:
                     if cap > 0.0:
                         max_disp = cap
                 cand, clipped, disp, dn = self._propose(sigma, goal, a, tau, h, reach, max_disp)
-                cgeo = self._pass(cand, tau + h if h < seg else seg_end, ob)
+                t_end = tau + h if h < seg else seg_end
+                if amax is not None:
+                    # Centre acceleration limit with a safety override: the limited σ̇ is
+                    # used only if it keeps the braking envelope of every active obstacle,
+                    # the budget-floor displacement cap and the exact re-check; otherwise
+                    # the unlimited σ̇_d of eq. (6) is taken (flagged after the step).
+                    lim = self._accel_limit(disp, h, amax)
+                    if lim is not None:
+                        ldisp, ldn = lim
+                        if max_disp is None or ldn <= max_disp:
+                            lcand = sigma + ldisp
+                            lgeo = self._pass(lcand, t_end, ob)
+                            if self._brakes(lgeo, ldisp, h, amax, ob) and (
+                                ob.m == 0 or self._acceptable(geo, lgeo, ldisp, ldn, h, ob)
+                            ):
+                                cand, disp, dn, cgeo = lcand, ldisp, ldn, lgeo
+                                self._tick_limited = True
+                                break
+                cgeo = self._pass(cand, t_end, ob)
                 if ob.m == 0 or self._acceptable(geo, cgeo, disp, dn, h, ob):
                     break
                 if last or halvings >= _MAX_HALVINGS:
@@ -654,6 +708,13 @@ class SpatiotemporalTube:
                 halvings += 1
                 exhausted = True
             limited = limited or clipped
+            if amax is not None:
+                step_h = seg if h >= seg else h
+                vel = (cand - sigma) * (1.0 / step_h)
+                dv = vel - self._cvel
+                if math.sqrt(float(dv @ dv)) > amax * step_h * (1.0 + 1e-9) + 1e-12:
+                    self._tick_overridden = True
+                self._cvel = vel
             sigma = cand
             geo = cgeo
             tau = seg_end if h >= seg else tau + h
@@ -749,6 +810,52 @@ class SpatiotemporalTube:
                 disp = disp * (limit / dn)
                 return sigma + disp, True, disp, limit
         return sigma + disp, False, disp, dn
+
+    def _accel_limit(
+        self, disp: FloatArray, h: float, amax: float
+    ) -> tuple[FloatArray, float] | None:
+        """Acceleration-limited displacement over a sub-step of length ``h``, or None when
+        the limit does not bind (then the caller keeps ``disp`` bit for bit, so the exact
+        goal-term solution, and σ(t_c) = η, survive in clear scenes).
+
+        σ̇_d = disp/h; applied σ̇ = σ̇_prev + clip_norm(σ̇_d − σ̇_prev, a_c·h). The result is
+        a convex combination of σ̇_prev and σ̇_d, so it keeps the speed limit."""
+        prev = self._cvel
+        dv = disp * (1.0 / h) - prev
+        dvn = math.sqrt(float(dv @ dv))
+        budget = amax * h
+        if dvn <= budget:
+            return None
+        vel = prev + dv * (budget / dvn)
+        out = vel * h
+        return out, math.sqrt(float(out @ out))
+
+    def _brakes(
+        self,
+        geo: tuple[FloatArray, FloatArray, FloatArray, float],
+        disp: FloatArray,
+        h: float,
+        amax: float,
+        ob: _Obs,
+    ) -> bool:
+        """Braking envelope at the end of a sub-step with the limited velocity σ̇ = disp/h:
+        every active obstacle j must satisfy gap_j > c_j²/(2 a_c) + c_j·h, with the closing
+        speed c_j = −û_j·(σ̇ − ȯ_j) + ρ̇_o,j (û_j from o_j to σ) and gap_j = d̂_j − ρ_min.
+        c_j²/(2 a_c) is the relative stopping distance under constant obstacle velocity;
+        c_j·h covers the one sub-step before the next check can react."""
+        diff, dist, dhat, dmin = geo
+        if ob.m == 0 or not dmin <= self._d_act:
+            return True
+        idx = (dhat <= self._d_act).nonzero()[0]
+        vel = disp * (1.0 / h)
+        rel = ob.v[idx] - vel  # ȯ_j − σ̇
+        c = np.einsum("ij,ij->i", diff[idx], rel) / np.maximum(dist[idx], _DIST_FLOOR_M)
+        if ob.rates:
+            c = c + ob.rr[idx]
+        gap = dhat[idx] - self._params.rho_min_m
+        closing = c > 0.0
+        need = c * c * (0.5 / amax) + c * h
+        return bool(np.all(~closing | (gap > need)))
 
     def _acceptable(
         self,

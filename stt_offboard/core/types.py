@@ -69,6 +69,11 @@ class TubeParams:
     # Far obstacles (d̂ > ρ_max + this) are left out of the smooth minimum: they cannot bind
     # because ρ ≤ ρ_max always, and their e^{-ν d̂} weight is below ~1e-12.
     radius_cutoff_extra_m: float = 3.5
+    # --- vehicle mode only (added by the tube helper, v2) ---
+    # Bound on the centre's acceleration ‖σ̈‖ (m/s²); None = unbounded (eq. (6) as written).
+    # A safety override lifts it for a sub-step when braking at this rate could not keep the
+    # centre out of an obstacle's ρ_min margin (TubeCertificate.accel_limit_overridden).
+    centre_accel_max_mps2: float | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -134,6 +139,13 @@ class TubeCertificate:
     # The last tick had to take a last-resort step (pure repulsion or hold) because the
     # integrated step would have entered an obstacle's ρ_min margin (added by the tube helper).
     fallback_step: bool = False
+    # Vehicle mode with centre_accel_max_mps2 set (added by the tube helper, v2):
+    # accel_limited: the limit shaped σ̇ in at least one sub-step of the last tick;
+    # accel_limit_overridden: in at least one sub-step σ̇ changed faster than the limit
+    # (braking-envelope / gap-rule override, or a last-resort step): safety went first and
+    # the vehicle may fall behind the tube on this tick.
+    accel_limited: bool = False
+    accel_limit_overridden: bool = False
 
     @property
     def ok(self) -> bool:

@@ -193,8 +193,13 @@ def test_tangent_is_orthogonal_and_unit_in_3d_including_degenerate_goal() -> Non
 # ------------------------------------------------------------------ exact goal term
 
 
+# The exact goal solution is what eq. (6) integrates to without a centre acceleration limit
+# (σ̇ jumps at t = 0); the limited centre is tested in test_tube_accel.py.
+UNLIMITED = dataclasses.replace(VEHICLE_PARAMS, centre_accel_max_mps2=None)
+
+
 @pytest.mark.parametrize("task", [TASK_2D, TASK_3D], ids=["2d", "3d"])
-@pytest.mark.parametrize("params", [VEHICLE_PARAMS, PAPER_PARAMS_2D], ids=["vehicle", "paper"])
+@pytest.mark.parametrize("params", [UNLIMITED, PAPER_PARAMS_2D], ids=["vehicle", "paper"])
 def test_reaches_target_exactly_at_t_c_without_obstacles(
     task: ReachAvoidTask, params: TubeParams
 ) -> None:
@@ -387,7 +392,8 @@ def test_obstacle_faster_than_the_centre_is_reported_not_hidden() -> None:
 
 def test_substep_budget_floor_is_reported() -> None:
     task = ReachAvoidTask((0.0, 0.0), 1.0, (10.0, 0.0), 1.0, 16.0)
-    params = dataclasses.replace(WEAK, max_substeps=2, k2=0.0005)
+    # The pincer's timing assumes the unlimited centre (full speed from t = 0).
+    params = dataclasses.replace(WEAK, max_substeps=2, k2=0.0005, centre_accel_max_mps2=None)
     trace = run(SpatiotemporalTube(task, params), _pincer(1.5), 16.0)
     _honest(trace, params)
     assert any(s.certificate.substep_budget_exhausted for s, _ in trace)

@@ -5,7 +5,9 @@ Two properties, both at every 50 Hz tick:
   computed here independently from the reported centre and obstacles; Γ ∩ U = ∅ always
   (closed-form radius); values finite; sub-steps within budget;
 * safety under realistic conditions (vehicle mode, obstacles slower than half the centre
-  speed limit, clear start): the certificate is always ok.
+  speed limit, clear start): the certificate is always ok;
+* with the centre acceleration limit (VEHICLE_PARAMS has one): tick-to-tick ‖Δσ̇‖/dt ≤ a_c
+  (2·a_c when a tick took sub-steps) except on ticks flagged accel_limit_overridden.
 """
 
 from __future__ import annotations
@@ -60,6 +62,9 @@ def check_run(task: ReachAvoidTask, field: ObstacleSet, params: TubeParams,
     tube = SpatiotemporalTube(task, params)
     inflate = params.vehicle_radius_m if params.mode == "vehicle" else 0.0
     not_ok = 0
+    a_c = params.centre_accel_max_mps2 if params.mode == "vehicle" else None
+    prev_v = np.zeros(task.dim)
+    prev_subs, prev_over = 1, False
     for k in range(1, round(duration_s / DT) + 1):
         t = k * DT
         obs = field.extrapolated(t)
@@ -76,6 +81,11 @@ def check_run(task: ReachAvoidTask, field: ObstacleSet, params: TubeParams,
         assert c.centre_margin_ok == (d_min - params.rho_min_m > 0.0)
         assert abs(c.centre_margin_m - (d_min - params.rho_min_m)) < 1e-9
         assert s.radius_m <= params.rho_max_m
+        if a_c is not None and not (c.accel_limit_overridden or prev_over):
+            bound = a_c if c.substeps == 1 and prev_subs == 1 else 2.0 * a_c
+            acc = float(np.linalg.norm(s.centre_velocity_mps - prev_v)) / DT
+            assert acc <= bound * (1 + 1e-9) + 1e-9
+        prev_v, prev_subs, prev_over = s.centre_velocity_mps, c.substeps, c.accel_limit_overridden
         not_ok += not c.ok
     return not_ok
 
