@@ -53,6 +53,7 @@ class CodecCounters:
     rx_rejected_signature: int = 0  # BAD signature or replayed timestamp
     rx_rejected_unsigned: int = 0  # unsigned while signing is required
     rx_seq_lost: int = 0  # frames missing per the per-source sequence numbers
+    rx_seq_late: int = 0  # frames older than the newest seen (UDP reordering, duplicates)
     tx_messages: int = 0
     tx_bytes: int = 0
     bad_by_kind: dict[BadDataKind, int] = field(default_factory=dict)
@@ -312,9 +313,20 @@ class MavlinkCodec:
         key = (int(m.get_srcSystem()), int(m.get_srcComponent()))
         seq = int(m.get_seq())
         last = self._last_seq.get(key)
-        if last is not None:
-            self.counters.rx_seq_lost += (seq - last - 1) % 256
-        self._last_seq[key] = seq
+        if last is None:
+            self._last_seq[key] = seq
+            return
+        gap = (seq - last - 1) % 256
+        if gap < 128:  # ahead of the newest frame (RFC 1982 serial-number arithmetic)
+            self.counters.rx_seq_lost += gap
+            self._last_seq[key] = seq
+            return
+        # Behind the newest: a late (reordered) frame, or a duplicate. Counting it as a
+        # ~255-frame gap would report hundreds of phantom losses per reordered datagram. A late
+        # frame fills a gap counted when its successor overtook it.
+        self.counters.rx_seq_late += 1
+        if seq != last and self.counters.rx_seq_lost > 0:
+            self.counters.rx_seq_lost -= 1
 
     # ------------------------------------------------------------------ send
     def encode(self, msg: Message) -> bytes:

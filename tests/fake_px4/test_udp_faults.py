@@ -42,6 +42,7 @@ from stt_offboard.fake_px4.autopilot import (
 from stt_offboard.fake_px4.faults import FAULT_KINDS, Scenario, parse_scenario
 from stt_offboard.fake_px4.server import FakePx4Server, running_fake_px4
 from stt_offboard.link import px4_modes as pm
+from stt_offboard.link.codec import MavlinkCodec
 from stt_offboard.link.commands import CommandConfig
 from stt_offboard.link.events import (
     CommandAckEvent,
@@ -314,6 +315,36 @@ def test_command_and_param_results_are_found_by_op_id_alone() -> None:
 
                 r = await c.wait(CommandResult | ParamResult, is_op)  # type: ignore[arg-type]
                 assert isinstance(r, typ) and r.ok
+
+    run(body, 10.0)
+
+
+def test_sequence_numbers_reordered_frames_are_late_not_lost() -> None:
+    """Serial-number arithmetic on the 8-bit MAVLink seq: a frame behind the newest is late
+    (reordered / duplicated), not a ~255-frame gap; a late frame fills the gap it left."""
+    vehicle, ours = MavlinkCodec(1, 1), MavlinkCodec(1, 191)
+    frames = [vehicle.encode(vehicle.mav.heartbeat_encode(2, 12, 0, 0, 3)) for _ in range(300)]
+    order = [*range(250), 252, 250, 251, 253, 253, *range(254, 260), 265, 266]
+    for i in order:
+        ours.receive_datagram(frames[i])
+    assert ours.counters.rx_seq_late == 3  # 250, 251 reordered; the second 253 duplicated
+    assert ours.counters.rx_seq_lost == 5  # 260..264 only (the 255 → 0 wrap is no gap)
+
+
+def test_reordering_when_a_latency_window_ends_is_not_loss() -> None:
+    """When 200 ms latency stops, new datagrams overtake the delayed ones (UDP may reorder
+    anyway). The codec used to count every overtaken frame as a ~255-frame gap: thousands
+    of phantom losses with nothing lost."""
+    sc = one_fault("latency", at_s=0.5, duration_s=0.5, ms=200, direction="out")
+
+    async def body() -> None:
+        async with companion(sc) as c:
+            await c.until_boot(1.4)
+            await c.wait(LocalPosition, since=c.mark())
+            assert c.server.stats.tx_dropped_loss == 0 and c.tr.stats.rx_dropped == 0
+            counters = c.session.codec.counters
+            assert counters.rx_seq_late > 0  # the reordering did happen ...
+            assert counters.rx_seq_lost == 0  # ... and nothing was lost
 
     run(body, 10.0)
 
