@@ -535,10 +535,15 @@ async def check_pilot_mode_change(c: Companion, f: dict[str, Any]) -> None:
     assert c.server.fake is not None
     c.accel_ned_mps2 = (0.0, 0.0, -1.0)
     await ekf_ready(c)
-    r, _ = await c.command(lambda t: c.session.set_mode(pm.OFFBOARD, t))
-    assert r.ok
-    r, _ = await c.command(c.session.arm)
-    assert r.ok and c.state.mode == pm.OFFBOARD and c.state.armed
+    # both at once (PX4 takes them in order: OFFBOARD while disarmed, then arm in OFFBOARD
+    # with a stream), so one HEARTBEAT confirms both and the fault time can stay early
+    mode_op = c.session.set_mode(pm.OFFBOARD, c.now)
+    arm_op = c.session.arm(c.now)
+    c.flush()
+    for op in (mode_op, arm_op):
+        r = await c.wait(CommandResult, lambda e, op=op: e.op_id == op)  # type: ignore[misc]
+        assert r.ok, r
+    assert c.state.mode == pm.OFFBOARD and c.state.armed
     assert c.boot_t() < f["at_s"], "setup too slow for the fault time"
     hb = await c.wait(Heartbeat, lambda e: e.mode != pm.OFFBOARD, since=c.mark(),
                       timeout_s=f["at_s"] + 2.0)
