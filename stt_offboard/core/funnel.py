@@ -41,6 +41,7 @@ position loop a few times slower than the velocity loop (docs/funnel.md).
 from __future__ import annotations
 
 import math
+import sys
 
 import numpy as np
 
@@ -57,27 +58,41 @@ from stt_offboard.core.types import (
 _CAP_FACTOR = 1.0e3
 # p is raised to this factor times the initial velocity error when that error does not fit.
 _P_MARGIN = 1.25
+# Upper bound on the re-seeded p: (p − q) e^{−μt} + q stays finite (|x₂ − r₂| ≳ 1.4e308 would
+# make 1.25·|x₂ − r₂| overflow, and inf·e^{−μt} is NaN once the exponential underflows).
+_P_MAX = 0.25 * sys.float_info.max
+_F64 = np.dtype(np.float64)
 
 
-def _norm(v: FloatArray) -> float:
-    """Overflow-safe Euclidean norm."""
-    m = float(np.max(np.abs(v))) if v.size else 0.0
-    if m == 0.0 or not math.isfinite(m):
-        return m
-    return m * float(np.sqrt(np.sum((v / m) ** 2)))
+def _components(name: str, v: FloatArray, dim: int) -> tuple[float, float, float]:
+    """The input as three Python floats (z = 0 in 2D); shape / finiteness errors name it.
 
-
-def _require_finite(name: str, v: FloatArray, dim: int) -> FloatArray:
-    arr = np.asarray(v, dtype=np.float64).reshape(-1)
-    if arr.shape != (dim,):
-        raise ValueError(f"funnel {name} must have {dim} components, got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"funnel {name} must be finite, got {arr.tolist()}")
-    return arr
+    Python floats and the math module instead of numpy: on 2-/3-vectors numpy's per-call
+    overhead (~1 µs a call) is the whole cost of the controller.
+    """
+    if type(v) is np.ndarray and v.dtype is _F64 and v.shape == (dim,):
+        vals = v.tolist()
+    else:
+        arr = np.asarray(v, dtype=np.float64).reshape(-1)
+        if arr.shape != (dim,):
+            raise ValueError(f"funnel {name} must have {dim} components, got shape {arr.shape}")
+        vals = arr.tolist()
+    if dim == 2:
+        a, b = vals
+        c = 0.0
+    else:
+        a, b, c = vals
+    # x·0 is ±0 for finite x and NaN for ±inf / NaN: one comparison checks all three.
+    if not (a * 0.0 + b * 0.0 + c * 0.0 == 0.0):
+        raise ValueError(f"funnel {name} must be finite, got {vals}")
+    return a, b, c
 
 
 class FunnelController:
-    """Eq. (18) for N ∈ {1, 2} in 2D or 3D, with saturation and violation reporting."""
+    """Eq. (18) for N ∈ {1, 2} in 2D or 3D, with saturation and violation reporting.
+
+    ``params``, ``limits`` and ``dim`` are fixed at construction (read-only).
+    """
 
     def __init__(self, params: FunnelParams, limits: VehicleLimits, dim: int) -> None:
         if dim not in (2, 3):
@@ -101,119 +116,152 @@ class FunnelController:
             value = getattr(limits, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"vehicle limit {name} must be finite and > 0, got {value}")
-        self.params = params
-        self.limits = limits
-        self.dim = dim
+        self._params = params
+        self._limits = limits
+        self._dim = dim
         self._e_max = 1.0 - params.boundary_eps
+        self._speed_cap = _CAP_FACTOR * max(limits.speed_max_xy_mps, limits.speed_max_z_mps)
         self._t0_s: float | None = None
         self._p_eff = params.gamma_p_mps
         self.last_reference_mps: FloatArray = np.zeros(dim)
         self.last_gamma_mps: float = params.gamma_p_mps
 
+    @property
+    def params(self) -> FunnelParams:
+        return self._params
+
+    @property
+    def limits(self) -> VehicleLimits:
+        return self._limits
+
+    @property
+    def dim(self) -> int:
+        return self._dim
+
     def reset(self) -> None:
         """Forget the velocity funnel's origin: the next update starts γ at p."""
         self._t0_s = None
-        self._p_eff = self.params.gamma_p_mps
-        self.last_reference_mps = np.zeros(self.dim)
+        self._p_eff = self._params.gamma_p_mps
+        self.last_reference_mps = np.zeros(self._dim)
 
     def gamma(self, t_s: float) -> float:
         """γ(t) = (p − q) e^{−μ (t − t₀)} + q (same for every axis)."""
-        p, q, mu = self._p_eff, self.params.gamma_q_mps, self.params.gamma_mu_per_s
+        p, q, mu = self._p_eff, self._params.gamma_q_mps, self._params.gamma_mu_per_s
         elapsed = 0.0 if self._t0_s is None else max(0.0, t_s - self._t0_s)
-        return (p - q) * math.exp(-mu * elapsed) + q
-
-    # --- saturation --------------------------------------------------------------------
-    def _saturate_speed(self, v: FloatArray) -> tuple[FloatArray, bool]:
-        out = v.copy()
-        lim = self.limits
-        clipped = False
-        nxy = _norm(out[:2])
-        if nxy > lim.speed_max_xy_mps:
-            out[:2] *= lim.speed_max_xy_mps / nxy
-            clipped = True
-        if self.dim == 3 and abs(out[2]) > lim.speed_max_z_mps:
-            out[2] = math.copysign(lim.speed_max_z_mps, out[2])
-            clipped = True
-        return out, clipped
-
-    def _saturate_accel(self, a: FloatArray) -> tuple[FloatArray, bool]:
-        lim = self.limits
-        # Per-axis clip first, then the horizontal norm: when one axis' velocity error sits at
-        # its funnel boundary its raw command is ~10⁴ m/s², and scaling the raw vector would
-        # zero the other horizontal axis even if its error is large too.
-        out = a.copy()
-        out[:2] = np.clip(out[:2], -lim.accel_max_xy_mps2, lim.accel_max_xy_mps2)
-        clipped = bool(np.any(out[:2] != a[:2]))
-        nxy = _norm(out[:2])
-        if nxy > lim.accel_max_xy_mps2:
-            out[:2] *= lim.accel_max_xy_mps2 / nxy
-            clipped = True
-        if self.dim == 3:
-            z = min(max(out[2], -lim.accel_max_up_mps2), lim.accel_max_down_mps2)
-            clipped = clipped or z != out[2]
-            out[2] = z
-        return out, clipped
+        # μ = 0 is a constant funnel; the guard keeps 0·inf (t − t₀ overflowing) from NaN.
+        decay = math.exp(-mu * elapsed) if mu > 0.0 else 1.0
+        return (p - q) * decay + q
 
     # --- the law -------------------------------------------------------------------------
     def update(
         self, t_s: float, position_m: FloatArray, velocity_mps: FloatArray, tube: TubeSample
     ) -> FunnelOutput:
-        """One tick of eq. (18): command for the measured state and the current tube sample."""
+        """One tick of eq. (18): command for the measured state and the current tube sample.
+
+        Component-wise on Python floats (2D runs as 3D with z ≡ 0, which leaves x and y
+        untouched); one numpy array is built, for the command.
+        """
         if not math.isfinite(t_s):
             raise ValueError(f"funnel t_s must be finite, got {t_s}")
-        x = _require_finite("position_m", position_m, self.dim)
-        v = _require_finite("velocity_mps", velocity_mps, self.dim)
-        sigma = _require_finite("tube centre_m", tube.centre_m, self.dim)
-        sigma_dot = _require_finite("tube centre_velocity_mps", tube.centre_velocity_mps,
-                                    self.dim)
-        p = self.params
-        lim = self.limits
-        speed_cap = _CAP_FACTOR * max(lim.speed_max_xy_mps, lim.speed_max_z_mps)
+        dim = self._dim
+        x0, x1, x2 = _components("position_m", position_m, dim)
+        v0, v1, v2 = _components("velocity_mps", velocity_mps, dim)
+        s0, s1, s2 = _components("tube centre_m", tube.centre_m, dim)
+        d0, d1, d2 = _components("tube centre_velocity_mps", tube.centre_velocity_mps, dim)
+        p = self._params
+        lim = self._limits
+        e_max = self._e_max
+        cap = self._speed_cap
 
         # Stage 1: ball funnel on the position error.
-        err = x - sigma
-        dist = _norm(err)
+        err0, err1, err2 = x0 - s0, x1 - s1, x2 - s2
+        dist = math.hypot(err0, err1, err2)
+        if dist == math.inf:  # x − σ overflowed: its direction from the halved inputs
+            err0, err1, err2 = 0.5 * x0 - 0.5 * s0, 0.5 * x1 - 0.5 * s1, 0.5 * x2 - 0.5 * s2
+            unit = math.hypot(err0, err1, err2)
+        else:
+            unit = dist
         rho = float(tube.radius_m)
-        ff = np.clip(sigma_dot, -speed_cap, speed_cap) if p.feedforward else np.zeros(self.dim)
+        if p.feedforward:
+            f0 = min(max(d0, -cap), cap)
+            f1 = min(max(d1, -cap), cap)
+            f2 = min(max(d2, -cap), cap)
+        else:
+            f0 = f1 = f2 = 0.0
         if not (math.isfinite(rho) and rho > 0.0):
             e1 = math.inf
-            toward = -err / dist if dist > 0.0 else np.zeros(self.dim)
-            r2_raw = ff + speed_cap * toward
+            magnitude = cap
         else:
             e1 = dist / rho
-            e1c = min(e1, self._e_max)
+            e1c = min(e1, e_max)
             eps1 = math.log((1.0 + e1c) / (1.0 - e1c))
-            magnitude = min(p.kappa1 * eps1 * dist, speed_cap)
-            toward = -err / dist if dist > 0.0 else np.zeros(self.dim)
-            r2_raw = ff + magnitude * toward
-        r2, ref_sat = self._saturate_speed(r2_raw)
-        self.last_reference_mps = r2
-        outside = e1 >= self._e_max
+            magnitude = min(p.kappa1 * eps1 * dist, cap)
+        if unit > 0.0:
+            r0 = f0 + magnitude * (-err0 / unit)
+            r1 = f1 + magnitude * (-err1 / unit)
+            r2 = f2 + magnitude * (-err2 / unit)
+        else:  # x = σ: no direction, r₂ = σ̇ (or 0)
+            r0, r1, r2 = f0, f1, f2
+
+        # Speed saturation of r₂: horizontal norm, then |v_z| (3D).
+        ref_sat = False
+        vxy = lim.speed_max_xy_mps
+        nxy = math.hypot(r0, r1)
+        if nxy > vxy:
+            scale = vxy / nxy
+            r0 *= scale
+            r1 *= scale
+            ref_sat = True
+        if dim == 3 and abs(r2) > lim.speed_max_z_mps:
+            r2 = math.copysign(lim.speed_max_z_mps, r2)
+            ref_sat = True
+        outside = e1 >= e_max
 
         if p.order == 1:
-            return FunnelOutput(
-                command=r2, e1=e1, e2_max=0.0, outside_tube=outside,
-                velocity_funnel_violated=False, reference_saturated=ref_sat,
-                command_saturated=ref_sat,
-            )
+            command = np.array((r0, r1, r2) if dim == 3 else (r0, r1))
+            self.last_reference_mps = command
+            # positional: FunnelOutput's field order (command, e1, e2_max, outside_tube,
+            # velocity_funnel_violated, reference_saturated, command_saturated)
+            return FunnelOutput(command, e1, 0.0, outside, False, ref_sat, ref_sat)
 
+        self.last_reference_mps = np.array((r0, r1, r2) if dim == 3 else (r0, r1))
         # Stage 2: box funnel on the velocity error, per axis.
-        verr = v - r2
-        if self._t0_s is None:
+        w0, w1, w2 = v0 - r0, v1 - r1, v2 - r2
+        if self._t0_s is None:  # γ's origin: p re-seeded so |x₂(0) − r₂(0)| ≤ p holds
             self._t0_s = t_s
-            worst = float(np.max(np.abs(verr)))
-            self._p_eff = max(p.gamma_p_mps, _P_MARGIN * worst)
+            worst = max(abs(w0), abs(w1), abs(w2))
+            self._p_eff = min(max(p.gamma_p_mps, _P_MARGIN * worst), _P_MAX)
         g = self.gamma(t_s)
         self.last_gamma_mps = g
-        e2 = verr / g
-        e2_max = float(np.max(np.abs(e2)))
-        e2c = np.clip(e2, -self._e_max, self._e_max)
-        eps2 = np.log((1.0 + e2c) / (1.0 - e2c))
-        xi2 = 4.0 / (g * (1.0 - e2c * e2c))
-        u_raw = -p.kappa2 * xi2 * eps2
-        u, cmd_sat = self._saturate_accel(u_raw)
-        return FunnelOutput(
-            command=u, e1=e1, e2_max=e2_max, outside_tube=outside,
-            velocity_funnel_violated=e2_max >= self._e_max, reference_saturated=ref_sat,
-            command_saturated=cmd_sat,
-        )
+        e20, e21, e22 = w0 / g, w1 / g, w2 / g
+        e2_max = max(abs(e20), abs(e21), abs(e22))
+        k2 = -p.kappa2
+        c0 = min(max(e20, -e_max), e_max)
+        c1 = min(max(e21, -e_max), e_max)
+        c2 = min(max(e22, -e_max), e_max)
+        # u = −κ₂ ξ₂ ε₂ with ξ₂ = 4 / (γ (1 − e²)), ε₂ = ln((1 + e)/(1 − e)), per axis
+        u0 = k2 * (4.0 / (g * (1.0 - c0 * c0))) * math.log((1.0 + c0) / (1.0 - c0))
+        u1 = k2 * (4.0 / (g * (1.0 - c1 * c1))) * math.log((1.0 + c1) / (1.0 - c1))
+        u2 = k2 * (4.0 / (g * (1.0 - c2 * c2))) * math.log((1.0 + c2) / (1.0 - c2))
+
+        # Acceleration saturation. Per-axis clip first, then the horizontal norm: when one
+        # axis' velocity error sits at its funnel boundary its raw command is ~10⁴ m/s², and
+        # scaling the raw vector would zero the other horizontal axis even if its error is
+        # large too. Then up/down separately (NED: up is −z), 3D only.
+        axy = lim.accel_max_xy_mps2
+        a0 = min(max(u0, -axy), axy)
+        a1 = min(max(u1, -axy), axy)
+        cmd_sat = a0 != u0 or a1 != u1
+        nxy = math.hypot(a0, a1)
+        if nxy > axy:
+            scale = axy / nxy
+            a0 *= scale
+            a1 *= scale
+            cmd_sat = True
+        if dim == 3:
+            a2 = min(max(u2, -lim.accel_max_up_mps2), lim.accel_max_down_mps2)
+            cmd_sat = cmd_sat or a2 != u2
+            command = np.array((a0, a1, a2))
+        else:
+            command = np.array((a0, a1))
+        return FunnelOutput(command, e1, e2_max, outside, e2_max >= e_max, ref_sat, cmd_sat)

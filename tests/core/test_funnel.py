@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import event, given, settings
 from hypothesis import strategies as st
 
 from stt_offboard.core.funnel import FunnelController
@@ -197,3 +197,192 @@ def test_gain_margin_of_the_default_velocity_loop() -> None:
     assert np.ptp(u[tail], axis=0).max() < 0.1
     _, u = _closed_loop(FUNNEL_ORDER2, kappa_scale=50.0)
     assert np.ptp(u[tail], axis=0).max() > 1.0
+
+
+# --- equivalence with the numpy reference (tests/core/_funnel_reference.py) ------------------
+# The controller computes on Python floats; the reference is the numpy implementation it
+# replaced. Over random finite inputs (up to ±1e300) and update sequences both must agree to
+# ~1e-12 and set the same flags and γ state.
+
+_REL = 1e-12
+
+
+def _close(a: float, b: float, scale: float) -> bool:
+    if math.isinf(a) or math.isinf(b):
+        return a == b
+    return math.isclose(a, b, rel_tol=_REL, abs_tol=_REL * scale)
+
+
+def _assert_matches_reference(out, ref, limits: VehicleLimits) -> None:
+    # Commands are bounded by the limits: differences of a few ulp of a limit are rounding
+    # (cancellation in σ̇ + r₂, e.g.), not behaviour.
+    scale = max(limits.speed_max_xy_mps, limits.speed_max_z_mps, limits.accel_max_xy_mps2,
+                limits.accel_max_up_mps2, limits.accel_max_down_mps2)
+    assert type(out) is type(ref)
+    assert out.command.shape == ref.command.shape and out.command.dtype == np.float64
+    assert all(_close(a, b, scale) for a, b in zip(out.command.tolist(), ref.command.tolist(),
+                                                   strict=True)), (out, ref)
+    assert _close(out.e1, ref.e1, 1.0), (out.e1, ref.e1)
+    assert _close(out.e2_max, ref.e2_max, 1.0), (out.e2_max, ref.e2_max)
+    for flag in ("outside_tube", "velocity_funnel_violated", "reference_saturated",
+                 "command_saturated"):
+        # the reference sometimes returns np.bool_ (a numpy comparison); the flags are bool now
+        assert getattr(out, flag) is bool(getattr(ref, flag)), (flag, out, ref)
+    assert type(out.e1) is float and type(out.e2_max) is float
+
+
+def _reference():
+    from _funnel_reference import ReferenceFunnelController
+
+    return ReferenceFunnelController
+
+
+_any_finite = st.floats(min_value=-1e300, max_value=1e300, allow_nan=False,
+                        allow_infinity=False)
+# normal values, extremes, and values just around QUAD's limits (x = σ makes r₂ = σ̇ exactly)
+_component = st.one_of(
+    st.floats(min_value=-3.0, max_value=3.0), _any_finite, st.floats(min_value=-6.0, max_value=6.0),
+    st.sampled_from([0.0, -0.0, 1e-300, 2.5, 2.51, -2.0, 2.02, -2.02, 1.9, 1e300]))
+_radius = st.one_of(
+    st.floats(min_value=0.05, max_value=2.0), st.floats(min_value=-1.0, max_value=1e6),
+    st.sampled_from([0.0, -0.0, 1e-300, math.inf, -math.inf, math.nan]))
+_limits = st.one_of(st.just(QUAD), st.builds(
+    VehicleLimits, *(st.floats(min_value=0.1, max_value=1e3) for _ in range(5))))
+_params = st.builds(
+    FunnelParams,
+    order=st.sampled_from([1, 2]),
+    kappa1=st.floats(min_value=0.1, max_value=10.0),
+    kappa2=st.floats(min_value=0.1, max_value=50.0),
+    gamma_p_mps=st.floats(min_value=2.01, max_value=6.0),
+    gamma_q_mps=st.floats(min_value=0.1, max_value=2.0),
+    gamma_mu_per_s=st.one_of(st.just(0.0), st.floats(min_value=0.0, max_value=5.0)),
+    feedforward=st.booleans(),
+    boundary_eps=st.sampled_from([1e-3, 1e-2, 0.1]),
+)
+
+
+@st.composite
+def _tick(draw, dim: int):
+    vec = st.lists(_component, min_size=dim, max_size=dim)
+    x, c = np.array(draw(vec)), np.array(draw(vec))
+    rho = draw(_radius)
+    where = draw(st.sampled_from(["free", "free", "boundary", "centre", "near"]))
+    d = x - c
+    n = float(np.hypot.reduce(d)) if np.all(np.abs(d) < 1e150) else math.inf
+    if where == "boundary" and math.isfinite(rho) and 0.0 < rho < 1e6 and 0.0 < n < math.inf:
+        x = c + d / n * rho  # e₁ ≈ 1: on the tube's surface
+    elif where == "centre":
+        x = c.copy()
+    elif where == "near" and math.isfinite(rho) and 0.0 < rho < 1e6 and 0.0 < n < math.inf:
+        x = c + d / n * rho * draw(st.floats(min_value=0.0, max_value=0.99))
+    dt = draw(st.one_of(st.just(0.02), st.floats(min_value=-1.0, max_value=1e3)))
+    return dt, x, np.array(draw(vec)), c, np.array(draw(vec)), rho, draw(st.booleans())
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(data=st.data(), dim=st.sampled_from([2, 3]), params=_params, limits=_limits,
+       t0=st.floats(min_value=-1e6, max_value=1e9), n_ticks=st.integers(1, 8))
+def test_matches_the_numpy_reference_over_update_sequences(
+        data, dim, params, limits, t0, n_ticks) -> None:
+    ref_cls = _reference()
+    f, ref = FunnelController(params, limits, dim), ref_cls(params, limits, dim)
+    t = t0
+    for _ in range(n_ticks):
+        dt, x, v, c, cv, rho, reset = data.draw(_tick(dim))
+        if reset:  # γ's time origin and the p re-seed start again on this update
+            f.reset()
+            ref.reset()
+        t += dt
+        sample = tube(c, rho, cv, t_s=t)
+        out, ref_out = f.update(t, x, v, sample), ref.update(t, x, v, sample)
+        _assert_matches_reference(out, ref_out, limits)
+        assert np.all(np.isfinite(out.command))
+        event(f"outside={out.outside_tube} ref_sat={out.reference_saturated} "
+              f"cmd_sat={out.command_saturated} violated={out.velocity_funnel_violated}")
+        assert np.allclose(f.last_reference_mps, ref.last_reference_mps, rtol=_REL, atol=1e-11)
+        assert math.isclose(f.last_gamma_mps, ref.last_gamma_mps, rel_tol=_REL)
+        assert math.isclose(f.gamma(t + 1.0), ref.gamma(t + 1.0), rel_tol=_REL)
+
+
+def test_matches_the_reference_on_the_case_study_closed_loop() -> None:
+    """Defaults, 3D, lag + bias loop of the stability tests: same command on every tick."""
+    from stt_offboard.sim.scenarios import FUNNEL_ORDER2
+
+    f = FunnelController(FUNNEL_ORDER2, QUAD, 3)
+    ref = _reference()(FUNNEL_ORDER2, QUAD, 3)
+    x, v = np.array([0.5, -0.3, 0.4]), np.zeros(3)
+    for k in range(300):
+        t = k * 0.02
+        sample = tube([0.3 * math.sin(t), 0.1 * t, -0.2], 0.9, [0.3 * math.cos(t), 0.1, 0.0], t)
+        out, ref_out = f.update(t, x, v, sample), ref.update(t, x, v, sample)
+        _assert_matches_reference(out, ref_out, QUAD)
+        v = v + 0.02 * ref_out.command
+        x = x + 0.02 * v
+
+
+_BAD = [
+    np.array([math.nan, 0.0, 0.0]), np.array([0.0, math.inf, 0.0]),
+    np.array([0.0, 0.0, -math.inf]), np.zeros(2), np.zeros(4), np.zeros((1, 3)), np.zeros((3, 1)),
+    [0.1, 0.2, 0.3], (1, 2, 3), np.array([1, 2, 3]), np.array([0.1, 0.2, 0.3], dtype=np.float32),
+    np.array([1.0, 2.0, 3.0])[::-1], np.array([0.1, 0.2, 0.3], dtype=">f8"),
+    np.array([[0.1, math.nan, 0.3]]), [math.nan, 0.0],
+]
+
+
+@pytest.mark.parametrize("which", ["position", "velocity", "centre", "centre_velocity"])
+@pytest.mark.parametrize("bad", range(len(_BAD)))
+def test_bad_and_unusual_inputs_are_handled_like_the_reference(which: str, bad: int) -> None:
+    """Same ValueError message (shape / finiteness, naming the input) or the same output."""
+    value = _BAD[bad]
+    args = {"position": np.array([0.2, -0.1, 0.3]), "velocity": np.array([0.5, 0.0, -0.2]),
+            "centre": np.zeros(3), "centre_velocity": np.array([0.1, 0.2, 0.0])}
+    args[which] = value
+    results = []
+    for cls in (FunnelController, _reference()):
+        f = cls(FunnelParams(order=2), QUAD, 3)
+        sample = TubeSample(t_s=0.0, centre_m=args["centre"],
+                            centre_velocity_mps=args["centre_velocity"], radius_m=0.9,
+                            radius_rate_mps=0.0, phase="reach", active_obstacles=0,
+                            certificate=CERT)
+        try:
+            results.append(f.update(0.0, args["position"], args["velocity"], sample))
+        except ValueError as exc:
+            results.append(str(exc))
+    new, ref = results
+    if isinstance(ref, str):
+        assert new == ref
+    else:
+        _assert_matches_reference(new, ref, QUAD)
+
+
+def test_first_bad_input_is_the_one_named() -> None:
+    f = FunnelController(FunnelParams(), QUAD, 3)
+    with pytest.raises(ValueError, match="funnel position_m must be finite"):
+        f.update(0.0, np.array([math.nan, 0, 0]), np.zeros(2),
+                 tube([0, 0, 0], 1.0, [math.inf, 0, 0]))
+    with pytest.raises(ValueError, match="funnel t_s must be finite"):
+        f.update(math.nan, np.zeros(3), np.zeros(3), tube([0, 0, 0]))
+    with pytest.raises(ValueError, match=r"tube centre_velocity_mps must have 3 components"):
+        f.update(0.0, np.zeros(3), np.zeros(3), tube([0, 0, 0], 1.0, [0.0, 0.0]))
+
+
+_HUGE = 1.7e308
+
+
+@pytest.mark.parametrize("order", [1, 2])
+@pytest.mark.parametrize("mu", [0.0, 0.5])
+def test_finite_beyond_1e300_where_the_reference_was_not(order: int, mu: float) -> None:
+    """x − σ, 1.25·|x₂ − r₂| and t − t₀ overflowing: the command stays finite and sane."""
+    params = FunnelParams(order=order, gamma_mu_per_s=mu, feedforward=False)
+    f = FunnelController(params, QUAD, 3)
+    # x − σ overflows to inf: r₂ still points from x toward σ, at the speed limit
+    out = f.update(-_HUGE, np.array([_HUGE, 0.0, 0.0]), np.array([-_HUGE, 0.0, _HUGE]),
+                   tube([-_HUGE, 0.0, 0.0], 0.5))
+    assert out.outside_tube and out.e1 == math.inf
+    assert np.all(np.isfinite(out.command))
+    if order == 1:
+        assert out.command == pytest.approx([-2.5, 0.0, 0.0])
+    else:  # p re-seeded from an error of ~1.7e308 (1.25× that overflows): γ stays finite
+        assert math.isfinite(f.gamma(_HUGE)) and f.gamma(_HUGE) > 0.0
+        out = f.update(_HUGE, np.zeros(3), np.array([2.0, 0.0, 0.0]), tube([0, 0, 0], 0.5))
+        assert np.all(np.isfinite(out.command)) and math.isfinite(out.e2_max)
