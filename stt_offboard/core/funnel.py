@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import math
 import sys
+from math import copysign, exp, hypot, isfinite, log
 
 import numpy as np
 
@@ -61,31 +62,25 @@ _P_MARGIN = 1.25
 # Upper bound on the re-seeded p: (p − q) e^{−μt} + q stays finite (|x₂ − r₂| ≳ 1.4e308 would
 # make 1.25·|x₂ − r₂| overflow, and inf·e^{−μt} is NaN once the exponential underflows).
 _P_MAX = 0.25 * sys.float_info.max
+_ND = np.ndarray
 _F64 = np.dtype(np.float64)
 
+# Performance: a tick works on Python floats with the math module, component by component.
+# On 2-/3-vectors numpy's per-call overhead (0.3–1 µs a call) was the whole cost of the
+# controller (~40–65 µs a tick); builtin min/max calls cost ~10× a conditional expression,
+# hence the spelled-out clips. tests/core/_funnel_reference.py keeps the numpy version, and
+# tests/core/test_funnel.py checks the two agree.
 
-def _components(name: str, v: FloatArray, dim: int) -> tuple[float, float, float]:
-    """The input as three Python floats (z = 0 in 2D); shape / finiteness errors name it.
 
-    Python floats and the math module instead of numpy: on 2-/3-vectors numpy's per-call
-    overhead (~1 µs a call) is the whole cost of the controller.
-    """
-    if type(v) is np.ndarray and v.dtype is _F64 and v.shape == (dim,):
-        vals = v.tolist()
-    else:
-        arr = np.asarray(v, dtype=np.float64).reshape(-1)
-        if arr.shape != (dim,):
-            raise ValueError(f"funnel {name} must have {dim} components, got shape {arr.shape}")
-        vals = arr.tolist()
-    if dim == 2:
-        a, b = vals
-        c = 0.0
-    else:
-        a, b, c = vals
-    # x·0 is ±0 for finite x and NaN for ±inf / NaN: one comparison checks all three.
-    if not (a * 0.0 + b * 0.0 + c * 0.0 == 0.0):
+def _validated(name: str, v: FloatArray, dim: int) -> list[float]:
+    """The input's components as floats; ValueError naming it if its shape or a value is bad."""
+    arr = np.asarray(v, dtype=np.float64).reshape(-1)
+    if arr.shape != (dim,):
+        raise ValueError(f"funnel {name} must have {dim} components, got shape {arr.shape}")
+    vals: list[float] = arr.tolist()
+    if not all(map(isfinite, vals)):
         raise ValueError(f"funnel {name} must be finite, got {vals}")
-    return a, b, c
+    return vals
 
 
 class FunnelController:
@@ -119,11 +114,13 @@ class FunnelController:
         self._params = params
         self._limits = limits
         self._dim = dim
+        self._shape = (dim,)
         self._e_max = 1.0 - params.boundary_eps
         self._speed_cap = _CAP_FACTOR * max(limits.speed_max_xy_mps, limits.speed_max_z_mps)
         self._t0_s: float | None = None
         self._p_eff = params.gamma_p_mps
-        self.last_reference_mps: FloatArray = np.zeros(dim)
+        # r₂ of the last update; order 2 keeps the floats and builds the array when asked
+        self._last_reference: FloatArray | tuple[float, ...] = np.zeros(dim)
         self.last_gamma_mps: float = params.gamma_p_mps
 
     @property
@@ -138,19 +135,62 @@ class FunnelController:
     def dim(self) -> int:
         return self._dim
 
+    @property
+    def last_reference_mps(self) -> FloatArray:
+        """The velocity reference r₂ of the last update (after speed saturation)."""
+        ref = self._last_reference
+        if isinstance(ref, tuple):
+            ref = self._last_reference = np.array(ref)
+        return ref
+
     def reset(self) -> None:
         """Forget the velocity funnel's origin: the next update starts γ at p."""
         self._t0_s = None
         self._p_eff = self._params.gamma_p_mps
-        self.last_reference_mps = np.zeros(self._dim)
+        self._last_reference = np.zeros(self._dim)
 
     def gamma(self, t_s: float) -> float:
         """γ(t) = (p − q) e^{−μ (t − t₀)} + q (same for every axis)."""
         p, q, mu = self._p_eff, self._params.gamma_q_mps, self._params.gamma_mu_per_s
         elapsed = 0.0 if self._t0_s is None else max(0.0, t_s - self._t0_s)
         # μ = 0 is a constant funnel; the guard keeps 0·inf (t − t₀ overflowing) from NaN.
-        decay = math.exp(-mu * elapsed) if mu > 0.0 else 1.0
+        decay = exp(-mu * elapsed) if mu > 0.0 else 1.0
         return (p - q) * decay + q
+
+    def _inputs(
+        self, x: FloatArray, v: FloatArray, c: FloatArray, cv: FloatArray
+    ) -> tuple[float, float, float, float, float, float, float, float, float, float, float, float]:
+        """x, v, σ, σ̇ as 12 floats (2D: z ≡ 0), validated; errors name the first bad input."""
+        shape = self._shape
+        if (type(x) is _ND and type(v) is _ND and type(c) is _ND and type(cv) is _ND
+                and x.dtype is _F64 and v.dtype is _F64 and c.dtype is _F64 and cv.dtype is _F64
+                and x.shape == shape and v.shape == shape and c.shape == shape
+                and cv.shape == shape):  # the usual case: float64 vectors, converted directly
+            if self._dim == 3:
+                x0, x1, x2 = x.tolist()
+                v0, v1, v2 = v.tolist()
+                s0, s1, s2 = c.tolist()
+                d0, d1, d2 = cv.tolist()
+            else:
+                x0, x1 = x.tolist()
+                v0, v1 = v.tolist()
+                s0, s1 = c.tolist()
+                d0, d1 = cv.tolist()
+                x2 = v2 = s2 = d2 = 0.0
+            # a·0 is ±0 for finite a, NaN for ±inf / NaN: one comparison checks all twelve
+            if (x0 * 0.0 + x1 * 0.0 + x2 * 0.0 + v0 * 0.0 + v1 * 0.0 + v2 * 0.0
+                    + s0 * 0.0 + s1 * 0.0 + s2 * 0.0 + d0 * 0.0 + d1 * 0.0 + d2 * 0.0 == 0.0):
+                return x0, x1, x2, v0, v1, v2, s0, s1, s2, d0, d1, d2
+        # anything else (lists, other dtypes or shapes, a non-finite value): checked in order
+        dim = self._dim
+        vals = (_validated("position_m", x, dim) + _validated("velocity_mps", v, dim)
+                + _validated("tube centre_m", c, dim)
+                + _validated("tube centre_velocity_mps", cv, dim))
+        if dim == 2:
+            for i in (2, 5, 8, 11):
+                vals.insert(i, 0.0)
+        x0, x1, x2, v0, v1, v2, s0, s1, s2, d0, d1, d2 = vals
+        return x0, x1, x2, v0, v1, v2, s0, s1, s2, d0, d1, d2
 
     # --- the law -------------------------------------------------------------------------
     def update(
@@ -158,44 +198,44 @@ class FunnelController:
     ) -> FunnelOutput:
         """One tick of eq. (18): command for the measured state and the current tube sample.
 
-        Component-wise on Python floats (2D runs as 3D with z ≡ 0, which leaves x and y
-        untouched); one numpy array is built, for the command.
+        Per component on Python floats; 2D runs as 3D with z ≡ 0, which leaves x and y as they
+        are (its z terms are exact zeros). Clips are min(max(a, lo), hi) written out.
         """
-        if not math.isfinite(t_s):
+        if not isfinite(t_s):
             raise ValueError(f"funnel t_s must be finite, got {t_s}")
-        dim = self._dim
-        x0, x1, x2 = _components("position_m", position_m, dim)
-        v0, v1, v2 = _components("velocity_mps", velocity_mps, dim)
-        s0, s1, s2 = _components("tube centre_m", tube.centre_m, dim)
-        d0, d1, d2 = _components("tube centre_velocity_mps", tube.centre_velocity_mps, dim)
+        x0, x1, x2, v0, v1, v2, s0, s1, s2, d0, d1, d2 = self._inputs(
+            position_m, velocity_mps, tube.centre_m, tube.centre_velocity_mps)
         p = self._params
         lim = self._limits
+        dim = self._dim
         e_max = self._e_max
         cap = self._speed_cap
 
-        # Stage 1: ball funnel on the position error.
+        # Stage 1: ball funnel on the position error, r₂ = −κ₁ ε₁ (x − σ) [+ σ̇].
         err0, err1, err2 = x0 - s0, x1 - s1, x2 - s2
-        dist = math.hypot(err0, err1, err2)
+        dist = hypot(err0, err1, err2)
         if dist == math.inf:  # x − σ overflowed: its direction from the halved inputs
             err0, err1, err2 = 0.5 * x0 - 0.5 * s0, 0.5 * x1 - 0.5 * s1, 0.5 * x2 - 0.5 * s2
-            unit = math.hypot(err0, err1, err2)
+            unit = hypot(err0, err1, err2)
         else:
             unit = dist
         rho = float(tube.radius_m)
         if p.feedforward:
-            f0 = min(max(d0, -cap), cap)
-            f1 = min(max(d1, -cap), cap)
-            f2 = min(max(d2, -cap), cap)
+            f0 = -cap if d0 < -cap else (cap if d0 > cap else d0)
+            f1 = -cap if d1 < -cap else (cap if d1 > cap else d1)
+            f2 = -cap if d2 < -cap else (cap if d2 > cap else d2)
         else:
             f0 = f1 = f2 = 0.0
-        if not (math.isfinite(rho) and rho > 0.0):
+        if not (isfinite(rho) and rho > 0.0):  # degenerate tube: "outside", full speed to σ
             e1 = math.inf
             magnitude = cap
         else:
             e1 = dist / rho
-            e1c = min(e1, e_max)
-            eps1 = math.log((1.0 + e1c) / (1.0 - e1c))
-            magnitude = min(p.kappa1 * eps1 * dist, cap)
+            e1c = e_max if e1 > e_max else e1
+            eps1 = log((1.0 + e1c) / (1.0 - e1c))
+            magnitude = p.kappa1 * eps1 * dist
+            if magnitude > cap:
+                magnitude = cap
         if unit > 0.0:
             r0 = f0 + magnitude * (-err0 / unit)
             r1 = f1 + magnitude * (-err1 / unit)
@@ -206,60 +246,68 @@ class FunnelController:
         # Speed saturation of r₂: horizontal norm, then |v_z| (3D).
         ref_sat = False
         vxy = lim.speed_max_xy_mps
-        nxy = math.hypot(r0, r1)
+        nxy = hypot(r0, r1)
         if nxy > vxy:
             scale = vxy / nxy
             r0 *= scale
             r1 *= scale
             ref_sat = True
         if dim == 3 and abs(r2) > lim.speed_max_z_mps:
-            r2 = math.copysign(lim.speed_max_z_mps, r2)
+            r2 = copysign(lim.speed_max_z_mps, r2)
             ref_sat = True
         outside = e1 >= e_max
 
         if p.order == 1:
             command = np.array((r0, r1, r2) if dim == 3 else (r0, r1))
-            self.last_reference_mps = command
-            # positional: FunnelOutput's field order (command, e1, e2_max, outside_tube,
-            # velocity_funnel_violated, reference_saturated, command_saturated)
+            self._last_reference = command
+            # positional, in FunnelOutput's field order: command, e1, e2_max, outside_tube,
+            # velocity_funnel_violated, reference_saturated, command_saturated
             return FunnelOutput(command, e1, 0.0, outside, False, ref_sat, ref_sat)
 
-        self.last_reference_mps = np.array((r0, r1, r2) if dim == 3 else (r0, r1))
+        self._last_reference = (r0, r1, r2) if dim == 3 else (r0, r1)
         # Stage 2: box funnel on the velocity error, per axis.
         w0, w1, w2 = v0 - r0, v1 - r1, v2 - r2
-        if self._t0_s is None:  # γ's origin: p re-seeded so |x₂(0) − r₂(0)| ≤ p holds
-            self._t0_s = t_s
+        t0_s = self._t0_s
+        if t0_s is None:  # γ's origin; p re-seeded so that |x₂(0) − r₂(0)| ≤ p holds
+            t0_s = self._t0_s = t_s
             worst = max(abs(w0), abs(w1), abs(w2))
             self._p_eff = min(max(p.gamma_p_mps, _P_MARGIN * worst), _P_MAX)
-        g = self.gamma(t_s)
+        # γ(t) = (p − q) e^{−μ (t − t₀)} + q, as gamma()
+        q, mu = p.gamma_q_mps, p.gamma_mu_per_s
+        elapsed = t_s - t0_s
+        decay = exp(-mu * elapsed) if mu > 0.0 and elapsed > 0.0 else 1.0
+        g = (self._p_eff - q) * decay + q
         self.last_gamma_mps = g
         e20, e21, e22 = w0 / g, w1 / g, w2 / g
-        e2_max = max(abs(e20), abs(e21), abs(e22))
+        m0, m1, m2 = abs(e20), abs(e21), abs(e22)
+        e2_max = m0 if m0 >= m1 and m0 >= m2 else (m1 if m1 >= m2 else m2)
+        lo = -e_max
+        c0 = lo if e20 < lo else (e_max if e20 > e_max else e20)
+        c1 = lo if e21 < lo else (e_max if e21 > e_max else e21)
+        c2 = lo if e22 < lo else (e_max if e22 > e_max else e22)
+        # u = −κ₂ ξ₂ ε₂ per axis, ξ₂ = 4 / (γ (1 − e²)), ε₂ = ln((1 + e) / (1 − e))
         k2 = -p.kappa2
-        c0 = min(max(e20, -e_max), e_max)
-        c1 = min(max(e21, -e_max), e_max)
-        c2 = min(max(e22, -e_max), e_max)
-        # u = −κ₂ ξ₂ ε₂ with ξ₂ = 4 / (γ (1 − e²)), ε₂ = ln((1 + e)/(1 − e)), per axis
-        u0 = k2 * (4.0 / (g * (1.0 - c0 * c0))) * math.log((1.0 + c0) / (1.0 - c0))
-        u1 = k2 * (4.0 / (g * (1.0 - c1 * c1))) * math.log((1.0 + c1) / (1.0 - c1))
-        u2 = k2 * (4.0 / (g * (1.0 - c2 * c2))) * math.log((1.0 + c2) / (1.0 - c2))
+        u0 = k2 * (4.0 / (g * (1.0 - c0 * c0))) * log((1.0 + c0) / (1.0 - c0))
+        u1 = k2 * (4.0 / (g * (1.0 - c1 * c1))) * log((1.0 + c1) / (1.0 - c1))
+        u2 = k2 * (4.0 / (g * (1.0 - c2 * c2))) * log((1.0 + c2) / (1.0 - c2))
 
         # Acceleration saturation. Per-axis clip first, then the horizontal norm: when one
         # axis' velocity error sits at its funnel boundary its raw command is ~10⁴ m/s², and
         # scaling the raw vector would zero the other horizontal axis even if its error is
         # large too. Then up/down separately (NED: up is −z), 3D only.
         axy = lim.accel_max_xy_mps2
-        a0 = min(max(u0, -axy), axy)
-        a1 = min(max(u1, -axy), axy)
+        a0 = -axy if u0 < -axy else (axy if u0 > axy else u0)
+        a1 = -axy if u1 < -axy else (axy if u1 > axy else u1)
         cmd_sat = a0 != u0 or a1 != u1
-        nxy = math.hypot(a0, a1)
+        nxy = hypot(a0, a1)
         if nxy > axy:
             scale = axy / nxy
             a0 *= scale
             a1 *= scale
             cmd_sat = True
         if dim == 3:
-            a2 = min(max(u2, -lim.accel_max_up_mps2), lim.accel_max_down_mps2)
+            up, down = -lim.accel_max_up_mps2, lim.accel_max_down_mps2
+            a2 = up if u2 < up else (down if u2 > down else u2)
             cmd_sat = cmd_sat or a2 != u2
             command = np.array((a0, a1, a2))
         else:
