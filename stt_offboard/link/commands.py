@@ -22,7 +22,10 @@ Stale ACKs: an op that ends without its final ACK (HEARTBEAT-confirmed, or timed
 still have ACKs in flight — PX4's second DO_SET_MODE ACK, or ACKs for a retransmission. As
 matching is by id only, the next op with the same id is held back for ``stale_ack_window_s``
 (ACKs for that id in the window are dropped), so a late TEMPORARILY_REJECTED for an earlier
-request can never fail, say, a following switch to AUTO.LAND.
+request can never fail, say, a following switch to AUTO.LAND. An op answered by an ACK after
+it was retransmitted (round trip longer than ``timeout_s``) may likewise have the ACKs for its
+later copies in flight: the next op with its id waits until the last copy's ACK is due (last
+send + the longest round trip this op can have seen, now − first send) plus the window.
 
 Parameters: PARAM_REQUEST_READ by name is answered by PARAM_VALUE with that name; PARAM_SET is
 confirmed by the echoed PARAM_VALUE (a different echoed value means the vehicle refused or
@@ -201,6 +204,8 @@ class _Op:
     phase: _Phase = _Phase.WAIT_ACK
     deadline_s: float = 0.0
     last_result: MavResult | int | None = None
+    first_send_s: float | None = None
+    last_send_s: float = 0.0
 
 
 def _result(v: int) -> MavResult | int:
@@ -350,6 +355,9 @@ class CommandManager:
         self._sends.append(CommandSend(op.op_id, r.command, min(op.attempts, 255), r.params))
         op.attempts += 1
         op.deadline_s = now_s + self.config.timeout_s
+        if op.first_send_s is None:
+            op.first_send_s = now_s
+        op.last_send_s = now_s
 
     def _result(
         self,
@@ -383,8 +391,14 @@ class CommandManager:
         command = op.request.command
         del self._active[command]
         done = [self._result(op, now_s, outcome, result, detail)]
+        window_s = self.config.stale_ack_window_s
         if quiet:
-            self._quiet_until_s[command] = now_s + self.config.stale_ack_window_s
+            self._quiet_until_s[command] = now_s + window_s
+        elif op.attempts > 1 and op.first_send_s is not None:
+            # Answered by an ACK after a retransmission: ACKs for the later copies may still
+            # come, up to one round trip (≤ now − first send) after the last copy.
+            rtt_max_s = now_s - op.first_send_s
+            self._quiet_until_s[command] = max(now_s, op.last_send_s + rtt_max_s) + window_s
         elif command in self._queued:
             self._start_next(command, now_s)
         return done

@@ -43,7 +43,7 @@ from stt_offboard.fake_px4.faults import FAULT_KINDS, Scenario, parse_scenario
 from stt_offboard.fake_px4.server import FakePx4Server, running_fake_px4
 from stt_offboard.link import px4_modes as pm
 from stt_offboard.link.codec import MavlinkCodec
-from stt_offboard.link.commands import CommandConfig
+from stt_offboard.link.commands import CommandConfig, CommandManager, set_mode_request
 from stt_offboard.link.events import (
     CommandAckEvent,
     CommandOutcome,
@@ -347,6 +347,57 @@ def test_reordering_when_a_latency_window_ends_is_not_loss() -> None:
             assert counters.rx_seq_lost == 0  # ... and nothing was lost
 
     run(body, 10.0)
+
+
+def test_late_acks_for_a_retransmission_cannot_fail_the_next_op() -> None:
+    """Round trip 0.6 s > the 0.5 s ACK timeout: set_mode is sent twice, the first copy's
+    TEMPORARILY_REJECTED ends it, and the second copy's ACKs are still in flight. They used
+    to be matched to the next set_mode(OFFBOARD) (by command id), reporting REJECTED while
+    the vehicle did switch to OFFBOARD."""
+    mgr = CommandManager(CommandConfig())
+    first = mgr.submit(set_mode_request(pm.OFFBOARD), 0.0)
+    assert [s.confirmation for s in mgr.take_sends()] == [0]
+    sends, _ = mgr.poll(0.5)
+    assert [s.confirmation for s in sends] == [1]  # no ACK yet: retransmitted
+    acks = [CommandAckEvent(0.6, MAV_CMD_DO_SET_MODE, r, 0, 0)
+            for r in (MavResult.ACCEPTED, MavResult.TEMPORARILY_REJECTED)]
+    done = mgr.on_ack(acks[0], 0.6) + mgr.on_ack(acks[1], 0.6)
+    assert [(r.op_id, r.outcome) for r in done] == [(first, CommandOutcome.REJECTED)]
+    second = mgr.submit(set_mode_request(pm.OFFBOARD), 0.65)
+    assert mgr.take_sends() == []  # held back: copy 1's ACKs are due until ~1.1 s
+    for t in (1.1, 1.104):  # they arrive: dropped, not matched to the second op
+        assert mgr.on_ack(CommandAckEvent(t, MAV_CMD_DO_SET_MODE, acks[1].result, 0, 0), t) == []
+        assert mgr.poll(t) == ([], [])
+    sends, _ = mgr.poll(1.45)
+    assert [(s.op_id, s.confirmation) for s in sends] == [(second, 0)]
+    assert mgr.on_ack(CommandAckEvent(1.5, MAV_CMD_DO_SET_MODE, MavResult.ACCEPTED, 0, 0),
+                      1.5) == []
+    hb = Heartbeat(2.0, True, pm.OFFBOARD, True, MAV_STATE_ACTIVE, 157,
+                   pm.OFFBOARD.custom_mode, 2, 12)
+    (r,) = mgr.on_heartbeat(hb, 2.0)
+    assert (r.op_id, r.outcome) == (second, CommandOutcome.ACCEPTED)
+
+
+def test_offboard_entry_over_a_slow_link_is_reported_as_it_happened() -> None:
+    """The same over UDP with 300 ms latency each way: what the session reports must match
+    the mode the vehicle is in."""
+    sc = one_fault("latency", at_s=0.0, ms=300, direction="both")
+
+    async def body() -> None:
+        async with companion(sc) as c:
+            assert c.server.fake is not None
+            await ekf_ready(c)
+            r, _ = await c.command(c.session.arm)
+            assert r.ok
+            r, _ = await c.command(lambda t: c.session.set_mode(pm.OFFBOARD, t))
+            assert r.outcome is CommandOutcome.REJECTED and r.attempts == 2  # no stream yet
+            c.accel_ned_mps2 = (0.0, 0.0, 0.0)
+            await asyncio.sleep(0.05)
+            r, _ = await c.command(lambda t: c.session.set_mode(pm.OFFBOARD, t))
+            assert c.server.fake.nav_mode == pm.OFFBOARD
+            assert r.ok, r
+
+    run(body, 15.0)
 
 
 # ==================================================================== one fault each
