@@ -94,6 +94,7 @@ _MAX_HALVINGS = 6  # a rejected sub-step is retried at most this many times at h
 _PAPER_FALLBACK_SPEED_MPS = 1.0  # last-resort repulsion speed floor in paper mode
 _T_EPS_S = 1e-12
 _PRUNE_MIN = 32  # radius (15): prune far obstacles only in sets larger than this
+_BRAKES_WHOLE_MAX = 64  # braking envelope: whole-array evaluation up to this many obstacles
 # Skip the fast-path attempt next tick when this one ended within d_act + this of an obstacle
 # (pure performance heuristic: the general path is correct everywhere).
 _FAST_PATH_SKIP_M = 0.3
@@ -225,7 +226,7 @@ def _radius_from_dhat(
         return rho_max
     shift = rho_max if rho_max < dhat_min else dhat_min
     near = dhat[dhat <= limit] if dhat.shape[0] > _PRUNE_MIN else dhat
-    total = math.exp(-nu * (rho_max - shift)) + float(np.exp((near - shift) * -nu).sum())
+    total = math.exp(-nu * (rho_max - shift)) + float(_ADD_REDUCE(np.exp((near - shift) * -nu)))
     return shift - math.log(total) / nu
 
 
@@ -235,6 +236,7 @@ def _tangents(
     ids: IntArray,
     mem_ids: IntArray,
     mem_v: FloatArray,
+    has_goal: bool = True,
 ) -> FloatArray:
     """Unit v_j ⟂ m_j, steering toward the goal, with per-id memory (docs/tube.md).
 
@@ -248,17 +250,17 @@ def _tangents(
         return mhat.copy()
     c = mhat @ ghat
     p = ghat - c[:, None] * mhat
-    if ghat.any():
+    if has_goal:
         # ĝ and m̂_j are unit vectors, so ‖p_j‖² = 1 − c_j²; good to ~1e-16, plenty while
         # ‖p_j‖ ≥ _KEEP_SIDE_SIN (the common case: no memory, no fallback needed).
         pn2 = 1.0 - c * c
-        if float(pn2.min()) >= _KEEP_SIDE_SIN * _KEEP_SIDE_SIN:
+        if float(_MIN_REDUCE(pn2)) >= _KEEP_SIDE_SIN * _KEEP_SIDE_SIN:
             fast: FloatArray = p / np.sqrt(pn2)[:, None]
             return fast
     pn = np.sqrt(np.einsum("ij,ij->i", p, p))
     v: FloatArray = p / np.maximum(pn, _DEGENERATE_SIN)[:, None]
     weak = pn < _KEEP_SIDE_SIN
-    if not weak.any():
+    if not _ANY(weak):
         return v
     use_prev = np.zeros(ids.shape[0], dtype=bool)
     if mem_ids.shape[0]:
@@ -270,7 +272,7 @@ def _tangents(
         use_prev = weak & found & (qn > _DEGENERATE_SIN)
         v = np.where(use_prev[:, None], q / np.maximum(qn, _DEGENERATE_SIN)[:, None], v)
     degenerate = (pn < _DEGENERATE_SIN) & ~use_prev
-    if degenerate.any():
+    if _ANY(degenerate):
         rows = np.arange(mhat.shape[0])
         axis = np.argmin(np.abs(mhat), axis=1)
         f = -mhat[rows, axis][:, None] * mhat
@@ -294,11 +296,11 @@ def _avoidance(
     mem_v: FloatArray,
 ) -> AvoidanceTerms:
     """Σ_j θ_j (k2 m_j + k3 v_j) over the active obstacles ``idx`` (eqs. (6)-(7))."""
-    d = diff[idx]
-    dh = dhat[idx]
-    di = dist[idx]
+    d = diff.take(idx, axis=0)
+    dh = dhat.take(idx)
+    di = dist.take(idx)
     gap = dh - params.rho_min_m
-    if gap.shape[0] and float(gap.min()) <= _GAP_FLOOR_M:  # at/inside a margin: floor
+    if gap.shape[0] and float(_MIN_REDUCE(gap)) <= _GAP_FLOOR_M:  # at/inside a margin: floor
         gap = np.maximum(gap, _GAP_FLOOR_M)
         dh = np.maximum(dh, _GAP_FLOOR_M)
         di = np.maximum(di, _DIST_FLOOR_M)
@@ -307,8 +309,9 @@ def _avoidance(
     m = d / (gap * gap * gap)[:, None]
     goal = eta - sigma
     gn = math.sqrt(float(goal @ goal))
-    ghat = goal / gn if gn > _GOAL_FLOOR_M else np.zeros_like(goal)
-    v = _tangents(ghat, mhat, ids[idx], mem_ids, mem_v)
+    has_goal = gn > _GOAL_FLOOR_M
+    ghat = goal / gn if has_goal else np.zeros_like(goal)
+    v = _tangents(ghat, mhat, ids.take(idx), mem_ids, mem_v, has_goal)
     velocity = theta @ (params.k2 * m + params.k3 * v)
     return AvoidanceTerms(idx, theta, m, v, velocity)
 
@@ -515,8 +518,8 @@ class SpatiotemporalTube:
             self._mem_ids, self._mem_v,
         )
         # Remember v_j per id for the hysteresis, as a sorted id array for searchsorted.
-        ids_a = ob.ids[idx]
-        if ids_a.shape[0] > 1 and not bool((ids_a[1:] > ids_a[:-1]).all()):
+        ids_a = ob.ids.take(idx)
+        if ids_a.shape[0] > 1 and not bool(_ALL(ids_a[1:] > ids_a[:-1])):
             order = np.argsort(ids_a, kind="stable")
             self._mem_ids = ids_a[order]
             self._mem_v = terms.v[order]
@@ -531,7 +534,7 @@ class SpatiotemporalTube:
         ob = _Obs(obstacles, self._dim, self._inflate)
         geo = self._pass(self._sigma, self._t, ob)
         self._tick_limited = self._tick_overridden = False
-        active = 0 if not geo[3] <= self._d_act else int((geo[2] <= self._d_act).sum())
+        active = 0 if not geo[3] <= self._d_act else int(np.count_nonzero(geo[2] <= self._d_act))
         rho, cert = self._certify(geo[2], geo[3], 0, False, False, False)
         if self._last_radius is None:
             self._last_radius = rho
@@ -587,7 +590,7 @@ class SpatiotemporalTube:
                 # accepted), so the braking envelope has nothing to check: limit and go.
                 lim = self._accel_limit(disp, dt, amax)
                 if lim is not None:
-                    disp, disp_norm = lim
+                    disp, disp_norm, _ = lim
                     cand = sigma0 + disp
                     self._tick_limited = True
             geo = self._pass(cand, t_s, ob)
@@ -652,7 +655,7 @@ class SpatiotemporalTube:
                         h = seg
                     else:
                         gaps = geo[2] - rho_min
-                        h = frac * float((gaps / np.maximum(vb + so, 1e-300)).min())
+                        h = frac * float(_MIN_REDUCE(gaps / np.maximum(vb + so, 1e-300)))
             h_rule = h
             if last:
                 if h < seg:
@@ -666,6 +669,8 @@ class SpatiotemporalTube:
                     h = seg
             # propose, verify exactly, halve if needed
             halvings = 0
+            new_vel = None  # σ̇ applied over this sub-step (acceleration-limited tubes only)
+            over = False
             while True:
                 # Budget floor bound: the step is longer than the gap rule allows, so cap the
                 # centre's displacement to what the rule would have allowed. Without the cap a
@@ -686,16 +691,19 @@ class SpatiotemporalTube:
                     # the unlimited σ̇_d of eq. (6) is taken (flagged after the step).
                     lim = self._accel_limit(disp, h, amax)
                     if lim is not None:
-                        ldisp, ldn = lim
+                        ldisp, ldn, _ = lim
                         if max_disp is None or ldn <= max_disp:
                             lcand = sigma + ldisp
                             lgeo = self._pass(lcand, t_end, ob)
-                            if self._brakes(lgeo, ldisp, h, amax, ob) and (
+                            if self._brakes(lgeo, ldisp * (1.0 / h), h, amax, ob) and (
                                 ob.m == 0 or self._acceptable(geo, lgeo, ldisp, ldn, h, ob)
                             ):
                                 cand, disp, dn, cgeo = lcand, ldisp, ldn, lgeo
                                 self._tick_limited = True
+                                new_vel = (cand - sigma) * (1.0 / h)  # within a_c·h
                                 break
+                    # Unlimited σ̇_d: within a_c·h if the limit did not bind, else an override.
+                    over = lim is not None
                 cgeo = self._pass(cand, t_end, ob)
                 if ob.m == 0 or self._acceptable(geo, cgeo, disp, dn, h, ob):
                     break
@@ -703,18 +711,24 @@ class SpatiotemporalTube:
                     cand, cgeo = self._last_resort(sigma, geo, terms, tau, h, seg, seg_end, ob)
                     clipped = False
                     fallback = True
+                    over = False  # measured below
+                    new_vel = None
                     break
                 h *= 0.5
                 halvings += 1
                 exhausted = True
             limited = limited or clipped
             if amax is not None:
-                step_h = seg if h >= seg else h
-                vel = (cand - sigma) * (1.0 / step_h)
-                dv = vel - self._cvel
-                if math.sqrt(float(dv @ dv)) > amax * step_h * (1.0 + 1e-9) + 1e-12:
-                    self._tick_overridden = True
-                self._cvel = vel
+                if new_vel is None:
+                    new_vel = (cand - sigma) * (1.0 / h)
+                    if fallback and not over:  # a last-resort step: measure what it did
+                        dv = new_vel - self._cvel
+                        # tolerance: rounding of (σ' − σ)/h on tiny sub-steps
+                        tol = amax * h * 1e-9 + 1e-15 * (1.0 + float(np.abs(sigma).max())) / h
+                        over = math.sqrt(float(dv @ dv)) > amax * h + tol
+                    if over:
+                        self._tick_overridden = True
+                self._cvel = new_vel
             sigma = cand
             geo = cgeo
             tau = seg_end if h >= seg else tau + h
@@ -742,7 +756,7 @@ class SpatiotemporalTube:
             if not math.isfinite(float(disp @ disp)):
                 raise ValueError(f"tube centre became non-finite at t_s={t_s!r}: {sigma!r}")
         rho, cert = self._certify(geo[2], geo[3], n_sub, exhausted, limited, fallback)
-        active = int((geo[2] <= self._d_act).sum()) if geo[3] <= self._d_act else 0
+        active = int(np.count_nonzero(geo[2] <= self._d_act)) if geo[3] <= self._d_act else 0
         # Near an obstacle the fast path would fail next tick: skip its wasted pass.
         self._near = geo[3] <= self._d_act + _FAST_PATH_SKIP_M
         t_c = self._t_c
@@ -813,49 +827,71 @@ class SpatiotemporalTube:
 
     def _accel_limit(
         self, disp: FloatArray, h: float, amax: float
-    ) -> tuple[FloatArray, float] | None:
+    ) -> tuple[FloatArray, float, FloatArray] | None:
         """Acceleration-limited displacement over a sub-step of length ``h``, or None when
         the limit does not bind (then the caller keeps ``disp`` bit for bit, so the exact
         goal-term solution, and σ(t_c) = η, survive in clear scenes).
 
         σ̇_d = disp/h; applied σ̇ = σ̇_prev + clip_norm(σ̇_d − σ̇_prev, a_c·h). The result is
-        a convex combination of σ̇_prev and σ̇_d, so it keeps the speed limit."""
+        a convex combination of σ̇_prev and σ̇_d, so it keeps the speed limit. Returns
+        (Δσ, ‖Δσ‖, σ̇)."""
         prev = self._cvel
-        dv = disp * (1.0 / h) - prev
-        dvn = math.sqrt(float(dv @ dv))
+        inv_h = 1.0 / h
         budget = amax * h
+        # Binding test in Python floats (most ticks: the limit does not bind; numpy's
+        # per-call overhead dominates for n = 2-3). Same element values as below; only the
+        # rounding of the sum of squares can differ, i.e. only an exact tie can flip.
+        sq = 0.0
+        for d_i, p_i in zip(disp.tolist(), prev.tolist(), strict=True):
+            e_i = d_i * inv_h - p_i
+            sq += e_i * e_i
+        if math.sqrt(sq) <= budget:
+            return None
+        dv = disp * inv_h - prev
+        dvn = math.sqrt(float(dv @ dv))
         if dvn <= budget:
             return None
         vel = prev + dv * (budget / dvn)
         out = vel * h
-        return out, math.sqrt(float(out @ out))
+        return out, math.sqrt(float(out @ out)), vel
 
     def _brakes(
         self,
         geo: tuple[FloatArray, FloatArray, FloatArray, float],
-        disp: FloatArray,
+        vel: FloatArray,
         h: float,
         amax: float,
         ob: _Obs,
     ) -> bool:
-        """Braking envelope at the end of a sub-step with the limited velocity σ̇ = disp/h:
+        """Braking envelope at the end of a sub-step with the limited velocity σ̇ = ``vel``:
         every active obstacle j must satisfy gap_j > c_j²/(2 a_c) + c_j·h, with the closing
         speed c_j = −û_j·(σ̇ − ȯ_j) + ρ̇_o,j (û_j from o_j to σ) and gap_j = d̂_j − ρ_min.
         c_j²/(2 a_c) is the relative stopping distance under constant obstacle velocity;
-        c_j·h covers the one sub-step before the next check can react."""
+        c_j·h covers the one sub-step before the next check can react.
+
+        Small sets are evaluated whole and masked (fewer numpy calls than gathering the
+        active subset); large ones on the active subset only. Same values either way."""
         diff, dist, dhat, dmin = geo
-        if ob.m == 0 or not dmin <= self._d_act:
+        d_act = self._d_act
+        if ob.m == 0 or not dmin <= d_act:
             return True
-        idx = (dhat <= self._d_act).nonzero()[0]
-        vel = disp * (1.0 / h)
-        rel = ob.v[idx] - vel  # ȯ_j − σ̇
-        c = np.einsum("ij,ij->i", diff[idx], rel) / np.maximum(dist[idx], _DIST_FLOOR_M)
+        if ob.m <= _BRAKES_WHOLE_MAX:
+            rel = ob.v - vel  # ȯ_j − σ̇
+            c = np.einsum("ij,ij->i", diff, rel) / np.maximum(dist, _DIST_FLOOR_M)
+            if ob.rates:
+                c = c + ob.rr
+            gap = dhat - self._params.rho_min_m
+            need = c * c * (0.5 / amax) + c * h
+            return not bool(_ANY((c > 0.0) & (gap <= need) & (dhat <= d_act)))
+        idx = (dhat <= d_act).nonzero()[0]
+        rel = ob.v.take(idx, axis=0) - vel
+        c = np.einsum("ij,ij->i", diff.take(idx, axis=0), rel) / np.maximum(
+            dist.take(idx), _DIST_FLOOR_M)
         if ob.rates:
-            c = c + ob.rr[idx]
-        gap = dhat[idx] - self._params.rho_min_m
-        closing = c > 0.0
+            c = c + ob.rr.take(idx)
+        gap = dhat.take(idx) - self._params.rho_min_m
         need = c * c * (0.5 / amax) + c * h
-        return bool(np.all(~closing | (gap > need)))
+        return not bool(_ANY((c > 0.0) & (gap <= need)))
 
     def _acceptable(
         self,
@@ -879,7 +915,7 @@ class SpatiotemporalTube:
         gaps_end = cgeo[2] - rho_min
         gaps_start = geo[2] - rho_min
         not_worse = gaps_end >= gaps_start  # allowed for a gap that was already ≤ 0
-        if cgeo[3] - rho_min <= 0.0 and not bool(np.all((gaps_end > 0.0) | not_worse)):
+        if cgeo[3] - rho_min <= 0.0 and not bool(_ALL((gaps_end > 0.0) | not_worse)):
             return False
         # Swept check: σ − o_j moves linearly over the sub-step, so its closest approach is
         # a clamped quadratic minimum; bound the radius by its larger end value.
@@ -891,7 +927,7 @@ class SpatiotemporalTube:
         closest = np.sqrt(np.einsum("ij,ij->i", w, w))
         r_hi = np.maximum(geo[1] - geo[2], cgeo[1] - cgeo[2])  # max inflated radius
         gaps_swept = closest - r_hi - rho_min
-        return bool(np.all((gaps_swept > 0.0) | not_worse))
+        return bool(_ALL((gaps_swept > 0.0) | not_worse))
 
     def _last_resort(
         self,
@@ -959,7 +995,7 @@ class _Obs:
     def rates(self) -> bool:
         r = self._rates
         if r is None:
-            r = self._rates = bool(self.m and self.rr.any())
+            r = self._rates = bool(self.m and np.count_nonzero(self.rr))
         return r
 
     def crude_speed_bound(self) -> float:
@@ -968,7 +1004,9 @@ class _Obs:
             return self.so_max
         if self._crude < 0.0:
             v = self.v.ravel()
-            crude = math.sqrt(float(v @ v)) + math.sqrt(float(self.rr @ self.rr))
+            crude = math.sqrt(float(v @ v))
+            if self.rates:
+                crude += math.sqrt(float(self.rr @ self.rr))
             self._crude = crude
         return self._crude
 
@@ -980,12 +1018,16 @@ class _Obs:
             if self.rates:
                 so = so + np.abs(self.rr)
             self._so = so
-            self.so_max = float(so.max()) if self.m else 0.0
+            self.so_max = float(_MAX_REDUCE(so)) if self.m else 0.0
         return so
 
 
 _NO_IDS = np.zeros(0, dtype=np.int64)
 _MIN_REDUCE = np.minimum.reduce
+_MAX_REDUCE = np.maximum.reduce
+_ADD_REDUCE = np.add.reduce
+_ANY = np.logical_or.reduce  # bool arrays: same result as .any(), without the Python wrapper
+_ALL = np.logical_and.reduce
 _EMPTY: dict[int, tuple[FloatArray, FloatArray, FloatArray]] = {}
 
 
