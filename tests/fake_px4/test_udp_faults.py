@@ -672,7 +672,7 @@ CASES: dict[str, tuple[dict[str, Any], SessionConfig | None, Check, bool]] = {
                           check_estimator_invalid, False),
     "battery_low": ({"at_s": FAULT_AT_S, "remaining_percent": 12, "voltage_v": 14.0}, None,
                     check_battery_low, False),
-    "pilot_mode_change": ({"at_s": 2.5}, None, check_pilot_mode_change, False),
+    "pilot_mode_change": ({"at_s": 2.0}, None, check_pilot_mode_change, False),
     "arming_denied": ({"at_s": 0.0, "duration_s": 1.5}, None, check_arming_denied, False),
     "offboard_denied": ({"at_s": 0.0, "duration_s": 2.0}, None, check_offboard_denied, False),
 }
