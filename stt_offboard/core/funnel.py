@@ -116,7 +116,13 @@ class FunnelController:
         self._dim = dim
         self._shape = (dim,)
         self._e_max = 1.0 - params.boundary_eps
-        self._speed_cap = _CAP_FACTOR * max(limits.speed_max_xy_mps, limits.speed_max_z_mps)
+        # everything a tick reads from params / limits, unpacked in one go by update()
+        self._constants = (
+            dim, params.order, params.feedforward, params.kappa1, -params.kappa2,
+            params.gamma_q_mps, params.gamma_mu_per_s, self._e_max,
+            _CAP_FACTOR * max(limits.speed_max_xy_mps, limits.speed_max_z_mps),
+            limits.speed_max_xy_mps, limits.speed_max_z_mps, limits.accel_max_xy_mps2,
+            -limits.accel_max_up_mps2, limits.accel_max_down_mps2)
         self._t0_s: float | None = None
         self._p_eff = params.gamma_p_mps
         # r₂ of the last update; order 2 keeps the floats and builds the array when asked
@@ -177,9 +183,11 @@ class FunnelController:
                 s0, s1 = c.tolist()
                 d0, d1 = cv.tolist()
                 x2 = v2 = s2 = d2 = 0.0
-            # a·0 is ±0 for finite a, NaN for ±inf / NaN: one comparison checks all twelve
-            if (x0 * 0.0 + x1 * 0.0 + x2 * 0.0 + v0 * 0.0 + v1 * 0.0 + v2 * 0.0
-                    + s0 * 0.0 + s1 * 0.0 + s2 * 0.0 + d0 * 0.0 + d1 * 0.0 + d2 * 0.0 == 0.0):
+            # One check for all twelve: an inf or NaN makes the sum inf or NaN, and then
+            # total − total is NaN. (A sum of huge finite values that overflows takes the
+            # slow path below, which accepts it.)
+            total = x0 + x1 + x2 + v0 + v1 + v2 + s0 + s1 + s2 + d0 + d1 + d2
+            if total - total == 0.0:
                 return x0, x1, x2, v0, v1, v2, s0, s1, s2, d0, d1, d2
         # anything else (lists, other dtypes or shapes, a non-finite value): checked in order
         dim = self._dim
@@ -205,11 +213,8 @@ class FunnelController:
             raise ValueError(f"funnel t_s must be finite, got {t_s}")
         x0, x1, x2, v0, v1, v2, s0, s1, s2, d0, d1, d2 = self._inputs(
             position_m, velocity_mps, tube.centre_m, tube.centre_velocity_mps)
-        p = self._params
-        lim = self._limits
-        dim = self._dim
-        e_max = self._e_max
-        cap = self._speed_cap
+        (dim, order, feedforward, k1, neg_k2, q, mu, e_max, cap, v_xy, v_z, a_xy, a_up,
+         a_down) = self._constants  # a_up < 0: NED, up is −z
 
         # Stage 1: ball funnel on the position error, r₂ = −κ₁ ε₁ (x − σ) [+ σ̇].
         err0, err1, err2 = x0 - s0, x1 - s1, x2 - s2
@@ -220,7 +225,7 @@ class FunnelController:
         else:
             unit = dist
         rho = float(tube.radius_m)
-        if p.feedforward:
+        if feedforward:
             f0 = -cap if d0 < -cap else (cap if d0 > cap else d0)
             f1 = -cap if d1 < -cap else (cap if d1 > cap else d1)
             f2 = -cap if d2 < -cap else (cap if d2 > cap else d2)
@@ -233,7 +238,7 @@ class FunnelController:
             e1 = dist / rho
             e1c = e_max if e1 > e_max else e1
             eps1 = log((1.0 + e1c) / (1.0 - e1c))
-            magnitude = p.kappa1 * eps1 * dist
+            magnitude = k1 * eps1 * dist
             if magnitude > cap:
                 magnitude = cap
         if unit > 0.0:
@@ -245,19 +250,18 @@ class FunnelController:
 
         # Speed saturation of r₂: horizontal norm, then |v_z| (3D).
         ref_sat = False
-        vxy = lim.speed_max_xy_mps
         nxy = hypot(r0, r1)
-        if nxy > vxy:
-            scale = vxy / nxy
+        if nxy > v_xy:
+            scale = v_xy / nxy
             r0 *= scale
             r1 *= scale
             ref_sat = True
-        if dim == 3 and abs(r2) > lim.speed_max_z_mps:
-            r2 = copysign(lim.speed_max_z_mps, r2)
+        if dim == 3 and abs(r2) > v_z:
+            r2 = copysign(v_z, r2)
             ref_sat = True
         outside = e1 >= e_max
 
-        if p.order == 1:
+        if order == 1:
             command = np.array((r0, r1, r2) if dim == 3 else (r0, r1))
             self._last_reference = command
             # positional, in FunnelOutput's field order: command, e1, e2_max, outside_tube,
@@ -271,9 +275,8 @@ class FunnelController:
         if t0_s is None:  # γ's origin; p re-seeded so that |x₂(0) − r₂(0)| ≤ p holds
             t0_s = self._t0_s = t_s
             worst = max(abs(w0), abs(w1), abs(w2))
-            self._p_eff = min(max(p.gamma_p_mps, _P_MARGIN * worst), _P_MAX)
+            self._p_eff = min(max(self._params.gamma_p_mps, _P_MARGIN * worst), _P_MAX)
         # γ(t) = (p − q) e^{−μ (t − t₀)} + q, as gamma()
-        q, mu = p.gamma_q_mps, p.gamma_mu_per_s
         elapsed = t_s - t0_s
         decay = exp(-mu * elapsed) if mu > 0.0 and elapsed > 0.0 else 1.0
         g = (self._p_eff - q) * decay + q
@@ -286,28 +289,25 @@ class FunnelController:
         c1 = lo if e21 < lo else (e_max if e21 > e_max else e21)
         c2 = lo if e22 < lo else (e_max if e22 > e_max else e22)
         # u = −κ₂ ξ₂ ε₂ per axis, ξ₂ = 4 / (γ (1 − e²)), ε₂ = ln((1 + e) / (1 − e))
-        k2 = -p.kappa2
-        u0 = k2 * (4.0 / (g * (1.0 - c0 * c0))) * log((1.0 + c0) / (1.0 - c0))
-        u1 = k2 * (4.0 / (g * (1.0 - c1 * c1))) * log((1.0 + c1) / (1.0 - c1))
-        u2 = k2 * (4.0 / (g * (1.0 - c2 * c2))) * log((1.0 + c2) / (1.0 - c2))
+        u0 = neg_k2 * (4.0 / (g * (1.0 - c0 * c0))) * log((1.0 + c0) / (1.0 - c0))
+        u1 = neg_k2 * (4.0 / (g * (1.0 - c1 * c1))) * log((1.0 + c1) / (1.0 - c1))
+        u2 = neg_k2 * (4.0 / (g * (1.0 - c2 * c2))) * log((1.0 + c2) / (1.0 - c2))
 
         # Acceleration saturation. Per-axis clip first, then the horizontal norm: when one
         # axis' velocity error sits at its funnel boundary its raw command is ~10⁴ m/s², and
         # scaling the raw vector would zero the other horizontal axis even if its error is
         # large too. Then up/down separately (NED: up is −z), 3D only.
-        axy = lim.accel_max_xy_mps2
-        a0 = -axy if u0 < -axy else (axy if u0 > axy else u0)
-        a1 = -axy if u1 < -axy else (axy if u1 > axy else u1)
+        a0 = -a_xy if u0 < -a_xy else (a_xy if u0 > a_xy else u0)
+        a1 = -a_xy if u1 < -a_xy else (a_xy if u1 > a_xy else u1)
         cmd_sat = a0 != u0 or a1 != u1
         nxy = hypot(a0, a1)
-        if nxy > axy:
-            scale = axy / nxy
+        if nxy > a_xy:
+            scale = a_xy / nxy
             a0 *= scale
             a1 *= scale
             cmd_sat = True
         if dim == 3:
-            up, down = -lim.accel_max_up_mps2, lim.accel_max_down_mps2
-            a2 = up if u2 < up else (down if u2 > down else u2)
+            a2 = a_up if u2 < a_up else (a_down if u2 > a_down else u2)
             cmd_sat = cmd_sat or a2 != u2
             command = np.array((a0, a1, a2))
         else:

@@ -294,6 +294,8 @@ def test_matches_the_numpy_reference_over_update_sequences(
             ref.reset()
         t += dt
         sample = tube(c, rho, cv, t_s=t)
+        if data.draw(st.integers(0, 5)) == 0:  # a list is valid input too (the general path)
+            x = x.tolist()
         out, ref_out = f.update(t, x, v, sample), ref.update(t, x, v, sample)
         _assert_matches_reference(out, ref_out, limits)
         assert np.all(np.isfinite(out.command))
@@ -367,6 +369,16 @@ def test_first_bad_input_is_the_one_named() -> None:
 
 
 _HUGE = 1.7e308
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_huge_finite_inputs_are_accepted_like_the_reference(dim: int) -> None:
+    """Finite values whose sum overflows (the fast finiteness check) are still valid input."""
+    params = FunnelParams(order=1)
+    f, ref = FunnelController(params, QUAD, dim), _reference()(params, QUAD, dim)
+    x, v = np.full(dim, 0.3), np.full(dim, _HUGE)
+    sample = tube(np.zeros(dim), 0.9, np.full(dim, 1e308))
+    _assert_matches_reference(f.update(0.0, x, v, sample), ref.update(0.0, x, v, sample), QUAD)
 
 
 @pytest.mark.parametrize("order", [1, 2])
