@@ -105,6 +105,7 @@ class MavlinkCodec:
         self.counters = CodecCounters()
         self.signing = signing
         self._last_seq: dict[tuple[int, int], int] = {}
+        self._seq_missing: dict[tuple[int, int], set[int]] = {}  # counted lost, < 128 back
         self._verified_ts: dict[tuple[int, int, int], int] = {}
         # Checks framing only (no signing state): see _hidden_frame_offset.
         self._scratch = self.dialect.MAVLink(None, src_system, src_component)
@@ -310,23 +311,37 @@ class MavlinkCodec:
         out.append(BadData(kind, reason, data))
 
     def _track_seq(self, m: Message) -> None:
+        """Loss from the 8-bit sequence number, robust to reordering (UDP) and duplicates.
+
+        A frame behind the newest one used to count as a ~255-frame gap, so every reordered
+        datagram reported hundreds of phantom losses. Now: a late frame whose number was
+        counted missing (within 128 of the newest) fills its gap (``rx_seq_late``); a repeat
+        of the newest is a duplicate. Anything else ahead of or far behind the newest is a gap
+        (an outage of ≥ 128 frames cannot be told apart in 8 bits, so it counts modulo 256).
+        """
         key = (int(m.get_srcSystem()), int(m.get_srcComponent()))
         seq = int(m.get_seq())
         last = self._last_seq.get(key)
         if last is None:
             self._last_seq[key] = seq
             return
-        gap = (seq - last - 1) % 256
-        if gap < 128:  # ahead of the newest frame (RFC 1982 serial-number arithmetic)
-            self.counters.rx_seq_lost += gap
-            self._last_seq[key] = seq
+        c = self.counters
+        missing = self._seq_missing.setdefault(key, set())
+        if seq == last or seq in missing:  # a duplicate, or late after its successor
+            c.rx_seq_late += 1
+            if seq in missing:
+                missing.discard(seq)
+                c.rx_seq_lost -= 1
             return
-        # Behind the newest: a late (reordered) frame, or a duplicate. Counting it as a
-        # ~255-frame gap would report hundreds of phantom losses per reordered datagram. A late
-        # frame fills a gap counted when its successor overtook it.
-        self.counters.rx_seq_late += 1
-        if seq != last and self.counters.rx_seq_lost > 0:
-            self.counters.rx_seq_lost -= 1
+        gap = (seq - last - 1) % 256
+        c.rx_seq_lost += gap
+        self._last_seq[key] = seq
+        if gap >= 128:
+            missing.clear()  # outage: too far back to recognise late frames
+            return
+        missing.update((last + 1 + i) % 256 for i in range(gap))
+        if missing:  # forget numbers 128 or more behind the newest (they will wrap around)
+            self._seq_missing[key] = {s for s in missing if (seq - s) % 256 < 128}
 
     # ------------------------------------------------------------------ send
     def encode(self, msg: Message) -> bytes:

@@ -329,6 +329,15 @@ def test_sequence_numbers_reordered_frames_are_late_not_lost() -> None:
         ours.receive_datagram(frames[i])
     assert ours.counters.rx_seq_late == 3  # 250, 251 reordered; the second 253 duplicated
     assert ours.counters.rx_seq_lost == 5  # 260..264 only (the 255 → 0 wrap is no gap)
+    ours.receive_datagram(frames[263])  # late, after 265 and 266 overtook it
+    assert (ours.counters.rx_seq_late, ours.counters.rx_seq_lost) == (4, 4)
+    ours.receive_datagram(frames[266])  # a repeat of the newest: duplicate, not loss
+    assert (ours.counters.rx_seq_late, ours.counters.rx_seq_lost) == (5, 4)
+    # seq 200 is 66 behind the newest (10) but was never missing: in 8 bits that is also
+    # an outage of 189 frames, and counted as one
+    for i in (200, 201, 202):
+        ours.receive_datagram(frames[i])
+    assert (ours.counters.rx_seq_late, ours.counters.rx_seq_lost) == (5, 4 + 189)
 
 
 def test_reordering_when_a_latency_window_ends_is_not_loss() -> None:
