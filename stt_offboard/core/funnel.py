@@ -23,9 +23,9 @@ ideal loop; a 50 Hz loop with actuator lag and saturation is neither):
   with the full speed limit. x = σ needs no guard (r₂ = 0 there, no division by ‖x − σ‖).
 * **Saturation.** r₂ is clipped to the speed limits (horizontal norm, |v_z|) and u to the
   acceleration limits (per horizontal axis, then horizontal norm; up/down separately); both
-  are reported. Huge inputs are
-  handled with scaled norms and capped intermediates, so the output is finite for any finite
-  input.
+  are reported. Huge inputs are handled with overflow-safe norms (``math.hypot``) and capped
+  intermediates, so the output is finite for any finite input (also past ~1e308, where x − σ,
+  the p re-seed or t − t₀ overflow: guarded explicitly).
 * **Feedforward** (``FunnelParams.feedforward``): r₂ += σ̇. Not in the paper's law; it removes
   the tracking lag the pure error feedback needs to move with the tube (Φ₁ in the proof).
 * **Velocity-funnel origin.** γ's time origin is the first ``update`` after ``reset`` and p is
@@ -36,6 +36,9 @@ Discrete-time note: near e₂ = 0 the stage-2 law is a velocity loop with gain
 k_v = 8 κ₂ / γ² [1/s]; stage 1 is a position loop with local gain κ₁ (ε₁ + e₁ ε₁′(e₁)),
 ε₁′ = 2/(1 − e₁²) (≈ 2.4 κ₁ at e₁ = 0.5). Gains must keep k_v·dt ≪ 1, k_v·τ_lag ≲ 0.3 and the
 position loop a few times slower than the velocity loop (docs/funnel.md).
+
+Performance: a tick is ~3–5 µs (docs/funnel.md, "Performance") because it works on Python
+floats, component by component, and builds one numpy array (the command).
 """
 
 from __future__ import annotations
