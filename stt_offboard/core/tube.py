@@ -875,6 +875,13 @@ class SpatiotemporalTube:
         d_act = self._d_act
         if ob.m == 0 or not dmin <= d_act:
             return True
+        # Screen: c_j ≤ ‖σ̇‖ + ‖ȯ_j‖ + |ρ̇_o,j| ≤ C for every j, and need(c) grows with c > 0,
+        # so if the smallest gap clears need(C) no obstacle can fail (the factor covers
+        # rounding of the exact c_j below).
+        ob.closing_speeds()
+        big_c = (math.sqrt(float(vel @ vel)) + ob.so_max) * (1.0 + 1e-9)
+        if dmin - self._params.rho_min_m > big_c * big_c * (0.5 / amax) + big_c * h:
+            return True
         if ob.m <= _BRAKES_WHOLE_MAX:
             rel = ob.v - vel  # ȯ_j − σ̇
             c = np.einsum("ij,ij->i", diff, rel) / np.maximum(dist, _DIST_FLOOR_M)
