@@ -18,7 +18,9 @@ to earn it again, so this module:
 * reports a per-tick TubeCertificate with exact distances, so the supervisor acts on facts.
 
 ``mode="vehicle"`` adds what a real vehicle needs (centre speed limit, separate activation
-distance, inflation by the vehicle radius); ``mode="paper"`` is eqs. (6)-(9) literally.
+distance, inflation by the vehicle radius, and optionally a centre acceleration limit that a
+braking-envelope check lifts whenever safety needs it); ``mode="paper"`` is eqs. (6)-(9)
+literally.
 Design notes and deviations: docs/tube.md.
 """
 
