@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from _funnel_reference import ReferenceFunnelController  # test-only copy of the numpy version
 from hypothesis import event, given, settings
 from hypothesis import strategies as st
 
@@ -231,12 +232,6 @@ def _assert_matches_reference(out, ref, limits: VehicleLimits) -> None:
     assert type(out.e1) is float and type(out.e2_max) is float
 
 
-def _reference():
-    from _funnel_reference import ReferenceFunnelController
-
-    return ReferenceFunnelController
-
-
 _any_finite = st.floats(min_value=-1e300, max_value=1e300, allow_nan=False,
                         allow_infinity=False)
 # normal values, extremes, and values just around QUAD's limits (x = σ makes r₂ = σ̇ exactly)
@@ -284,8 +279,8 @@ def _tick(draw, dim: int):
        t0=st.floats(min_value=-1e6, max_value=1e9), n_ticks=st.integers(1, 8))
 def test_matches_the_numpy_reference_over_update_sequences(
         data, dim, params, limits, t0, n_ticks) -> None:
-    ref_cls = _reference()
-    f, ref = FunnelController(params, limits, dim), ref_cls(params, limits, dim)
+    f = FunnelController(params, limits, dim)
+    ref = ReferenceFunnelController(params, limits, dim)
     t = t0
     for _ in range(n_ticks):
         dt, x, v, c, cv, rho, reset = data.draw(_tick(dim))
@@ -311,7 +306,7 @@ def test_matches_the_reference_on_the_case_study_closed_loop() -> None:
     from stt_offboard.sim.scenarios import FUNNEL_ORDER2
 
     f = FunnelController(FUNNEL_ORDER2, QUAD, 3)
-    ref = _reference()(FUNNEL_ORDER2, QUAD, 3)
+    ref = ReferenceFunnelController(FUNNEL_ORDER2, QUAD, 3)
     x, v = np.array([0.5, -0.3, 0.4]), np.zeros(3)
     for k in range(300):
         t = k * 0.02
@@ -340,7 +335,7 @@ def test_bad_and_unusual_inputs_are_handled_like_the_reference(which: str, bad: 
             "centre": np.zeros(3), "centre_velocity": np.array([0.1, 0.2, 0.0])}
     args[which] = value
     results = []
-    for cls in (FunnelController, _reference()):
+    for cls in (FunnelController, ReferenceFunnelController):
         f = cls(FunnelParams(order=2), QUAD, 3)
         sample = TubeSample(t_s=0.0, centre_m=args["centre"],
                             centre_velocity_mps=args["centre_velocity"], radius_m=0.9,
@@ -375,7 +370,7 @@ _HUGE = 1.7e308
 def test_huge_finite_inputs_are_accepted_like_the_reference(dim: int) -> None:
     """Finite values whose sum overflows (the fast finiteness check) are still valid input."""
     params = FunnelParams(order=1)
-    f, ref = FunnelController(params, QUAD, dim), _reference()(params, QUAD, dim)
+    f, ref = FunnelController(params, QUAD, dim), ReferenceFunnelController(params, QUAD, dim)
     x, v = np.full(dim, 0.3), np.full(dim, _HUGE)
     sample = tube(np.zeros(dim), 0.9, np.full(dim, 1e308))
     _assert_matches_reference(f.update(0.0, x, v, sample), ref.update(0.0, x, v, sample), QUAD)
