@@ -1,0 +1,1055 @@
+"""Online spatiotemporal tube Γ(t) = B(σ(t), ρ(t)) of paper §3, safe in discrete time.
+
+Paper: R. Das, S. Upadhyay, P. Jagtap, "Real-Time Spatiotemporal Tubes for Dynamic Unsafe
+Sets" (shared/paper/real_time_stt.tex). Equation numbers refer to it: (6) centre dynamics,
+(7) switch θ_j, (9) smooth-minimum distance, (10) the ball Γ, (15) closed-form radius,
+Theorem 3.1 (tube properties).
+
+What the paper proves is a property of the continuous-time ODE. A 50 Hz implementation has
+to earn it again, so this module:
+
+* integrates the goal term of eq. (6) exactly (no division by t_c − t near t_c), and the
+  avoidance term with explicit Euler over adaptive sub-steps sized so that no sub-step can
+  close more than a fixed share of any centre gap g_j = ‖σ − o_j‖ − ρ_o,j − ρ_min;
+* re-checks every gap exactly after each sub-step and never accepts one that closes a gap,
+  falling back to halving, then to a flagged last-resort step;
+* evaluates the radius in closed form (15), ρ = smoothmin(ρ_max, d̂_1..d̂_m), so ρ ≤ min_j d̂_j
+  holds exactly at every tick instead of drifting with an integrated eq. (8);
+* reports a per-tick TubeCertificate with exact distances, so the supervisor acts on facts.
+
+``mode="vehicle"`` adds what a real vehicle needs (centre speed limit, separate activation
+distance, inflation by the vehicle radius, and optionally a centre acceleration limit that a
+braking-envelope check lifts whenever safety needs it); ``mode="paper"`` is eqs. (6)-(9)
+literally.
+Design notes and deviations: docs/tube.md.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from stt_offboard.core.types import (
+    FloatArray,
+    IntArray,
+    ObstacleSet,
+    ReachAvoidTask,
+    TubeCertificate,
+    TubeParams,
+    TubeSample,
+)
+
+__all__ = [
+    "PAPER_PARAMS_2D",
+    "PAPER_PARAMS_3D",
+    "VEHICLE_PARAMS",
+    "AvoidanceTerms",
+    "SpatiotemporalTube",
+    "avoidance_terms",
+    "centre_velocity_mps",
+    "tube_radius_m",
+    "validate_params",
+    "validate_task",
+    "with_overrides",
+]
+
+# Recommended vehicle-mode tuning (docs/tube.md explains each value). k1·t_c ≈ 2 for
+# t_c = 16-18 s: the goal term starts at k1·‖η − s‖ ≈ 1.2-1.5 m/s and decays to 0 at t_c,
+# instead of front-loading the whole path into the first seconds (k1·t_c = 16 would start
+# at ~10 m/s). Repulsion dominates within ~0.7 m of an obstacle, tangential steering acts
+# from the activation distance on. ν = 16 keeps ρ > 0 with up to 4 obstacles at the margin.
+VEHICLE_PARAMS = TubeParams(
+    rho_max_m=0.9,
+    rho_min_m=0.1,
+    nu_per_m=16.0,
+    k1=0.125,
+    k2=1.0,
+    k3=1.5,
+    mode="vehicle",
+    centre_speed_max_mps=2.0,
+    activation_distance_m=1.5,
+    vehicle_radius_m=0.0,
+    centre_accel_max_mps2=2.0,
+)
+# Table I of the paper, literal (paper mode). Only meaningful with the authors' speed
+# normalisation; integrated literally the centre jumps to η within the first tick.
+PAPER_PARAMS_2D = TubeParams(
+    rho_max_m=0.9, rho_min_m=0.1, nu_per_m=8.0, k1=600.0, k2=600.0, k3=600.0, mode="paper"
+)
+PAPER_PARAMS_3D = TubeParams(
+    rho_max_m=0.9, rho_min_m=0.1, nu_per_m=8.0, k1=300.0, k2=1000.0, k3=300.0, mode="paper"
+)
+
+_GAP_FLOOR_M = 1e-9  # denominator floor of m_j and θ_j when the centre is at/inside a margin
+_DIST_FLOOR_M = 1e-12  # ‖σ − o_j‖ floor for the unit normal
+_GOAL_FLOOR_M = 1e-9  # below this ‖η − σ‖ the goal direction is undefined
+# v_j memory: while the goal's share orthogonal to m_j is below this (|sin| of the angle
+# between the goal direction and m_j; in 2D |cos(R90 m̂_j, ĝ)|), keep the previous v_j
+# (re-projected) instead of following the goal. Hysteresis against side flips when the
+# goal is straight behind the obstacle.
+_KEEP_SIDE_SIN = 0.2
+_DEGENERATE_SIN = 1e-6  # below this the projection has no usable direction at all
+_MAX_HALVINGS = 6  # a rejected sub-step is retried at most this many times at half length
+_PAPER_FALLBACK_SPEED_MPS = 1.0  # last-resort repulsion speed floor in paper mode
+_T_EPS_S = 1e-12
+_PRUNE_MIN = 32  # radius (15): prune far obstacles only in sets larger than this
+_BRAKES_WHOLE_MAX = 64  # braking envelope: whole-array evaluation up to this many obstacles
+# Skip the fast-path attempt next tick when this one ended within d_act + this of an obstacle
+# (pure performance heuristic: the general path is correct everywhere).
+_FAST_PATH_SKIP_M = 0.3
+
+
+@dataclass(frozen=True, slots=True)
+class AvoidanceTerms:
+    """The avoidance part of eq. (6) at one point, for diagnostics and tests."""
+
+    indices: IntArray  # obstacles with θ_j ≠ 0, as indices into the ObstacleSet
+    theta: FloatArray  # (k,) eq. (7)
+    m: FloatArray  # (k, n) (σ − o_j) / (‖σ − o_j‖ − (ρ_o,j + ρ_min))³
+    v: FloatArray  # (k, n) unit vectors ⟂ m_j
+    velocity_mps: FloatArray  # (n,) Σ_j θ_j (k2 m_j + k3 v_j)
+
+
+# --------------------------------------------------------------------------------------
+# Validation
+# --------------------------------------------------------------------------------------
+
+
+def _finite(name: str, value: float) -> None:
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+
+
+def validate_task(task: ReachAvoidTask) -> None:
+    """Raise ValueError naming the field if ``task`` cannot define a tube."""
+    n = len(task.start_m)
+    if n < 2:
+        raise ValueError(f"task.start_m must have at least 2 coordinates, got {task.start_m!r}")
+    if len(task.target_m) != n:
+        raise ValueError(
+            f"task.target_m has {len(task.target_m)} coordinates but task.start_m has {n}"
+        )
+    for i, (s, e) in enumerate(zip(task.start_m, task.target_m, strict=True)):
+        _finite(f"task.start_m[{i}]", s)
+        _finite(f"task.target_m[{i}]", e)
+    for name in ("start_radius_m", "target_radius_m", "t_c_s"):
+        value = getattr(task, name)
+        _finite(f"task.{name}", value)
+        if value <= 0.0:
+            raise ValueError(f"task.{name} must be > 0, got {value!r}")
+
+
+def validate_params(params: TubeParams) -> None:
+    """Raise ValueError naming the field if ``params`` are unusable."""
+    for name in (
+        "rho_max_m", "rho_min_m", "nu_per_m", "k1", "k2", "k3", "centre_speed_max_mps",
+        "activation_distance_m", "vehicle_radius_m", "substep_gap_fraction",
+        "stay_gain_per_s", "radius_cutoff_extra_m",
+    ):
+        _finite(f"params.{name}", float(getattr(params, name)))
+    positive = ("rho_min_m", "nu_per_m", "k1", "k2", "centre_speed_max_mps",
+                "activation_distance_m", "stay_gain_per_s")
+    for name in positive:
+        if getattr(params, name) <= 0.0:
+            raise ValueError(f"params.{name} must be > 0, got {getattr(params, name)!r}")
+    for name in ("k3", "vehicle_radius_m", "radius_cutoff_extra_m"):
+        if getattr(params, name) < 0.0:
+            raise ValueError(f"params.{name} must be >= 0, got {getattr(params, name)!r}")
+    if params.rho_min_m >= params.rho_max_m:
+        raise ValueError(
+            f"params.rho_min_m ({params.rho_min_m!r}) must be < params.rho_max_m "
+            f"({params.rho_max_m!r})"
+        )
+    if params.mode not in ("paper", "vehicle"):
+        raise ValueError(f"params.mode must be 'paper' or 'vehicle', got {params.mode!r}")
+    if not isinstance(params.max_substeps, int) or params.max_substeps < 2:
+        raise ValueError(f"params.max_substeps must be an int >= 2, got {params.max_substeps!r}")
+    a_c = params.centre_accel_max_mps2
+    if a_c is not None and not (isinstance(a_c, (int, float)) and math.isfinite(a_c)
+                                and a_c > 0.0):
+        raise ValueError(
+            f"params.centre_accel_max_mps2 must be None or finite and > 0, got {a_c!r}"
+        )
+    if not 0.0 < params.substep_gap_fraction < 1.0:
+        raise ValueError(
+            f"params.substep_gap_fraction must be in (0, 1), got {params.substep_gap_fraction!r}"
+        )
+
+
+def _check_obstacles(obstacles: ObstacleSet, dim: int) -> None:
+    """Shapes only (cheap, every tick); values are checked when a distance comes out NaN."""
+    c = obstacles.centres_m
+    m = obstacles.ids.shape[0]
+    if c.ndim != 2 or c.shape[1] != dim or c.shape[0] != m:
+        raise ValueError(
+            f"obstacles.centres_m must have shape ({m}, {dim}), got {c.shape}"
+        )
+    if obstacles.velocities_mps.shape != c.shape:
+        raise ValueError(
+            f"obstacles.velocities_mps must have shape {c.shape}, "
+            f"got {obstacles.velocities_mps.shape}"
+        )
+    if obstacles.radii_m.shape != (m,) or obstacles.radius_rates_mps.shape != (m,):
+        raise ValueError(
+            f"obstacles.radii_m and radius_rates_mps must have shape ({m},), got "
+            f"{obstacles.radii_m.shape} and {obstacles.radius_rates_mps.shape}"
+        )
+
+
+def _raise_non_finite(obstacles: ObstacleSet, t_s: float) -> None:
+    for name in ("centres_m", "velocities_mps", "radii_m", "radius_rates_mps"):
+        arr = getattr(obstacles, name)
+        if not np.isfinite(arr).all():
+            raise ValueError(f"obstacles.{name} contains non-finite values: {arr!r}")
+    raise ValueError(f"obstacle distances are not finite at t_s={t_s!r}")
+
+
+# --------------------------------------------------------------------------------------
+# Pure pieces: radius (15) and the avoidance term of (6)-(7)
+# --------------------------------------------------------------------------------------
+
+
+def _radius_from_dhat(
+    dhat: FloatArray, dhat_min: float, rho_max: float, nu: float, cutoff: float
+) -> float:
+    """Eq. (15): ρ = −1/ν ln(e^{−νρ_max} + Σ_j e^{−ν d̂_j}) = smoothmin(ρ_max, d̂_1..d̂_m).
+
+    Obstacles with d̂_j > ρ_max + cutoff may be left out: they cannot bind because the result
+    is ≤ ρ_max < d̂_j anyway, and their weight e^{−ν(d̂_j − ρ_max)} < e^{−ν·cutoff} changes ρ
+    by less than that over ν. They are: all of them when every obstacle is that far (ρ = ρ_max
+    exactly), and in large sets (> _PRUNE_MIN obstacles), where selecting is cheaper than
+    exponentiating. Shifted by the minimum, so ρ ≤ min(ρ_max, min_j d̂_j) exactly.
+    """
+    limit = rho_max + cutoff
+    if not dhat_min <= limit:  # also: no obstacles (dhat_min = +inf)
+        return rho_max
+    shift = rho_max if rho_max < dhat_min else dhat_min
+    near = dhat[dhat <= limit] if dhat.shape[0] > _PRUNE_MIN else dhat
+    total = math.exp(-nu * (rho_max - shift)) + float(_ADD_REDUCE(np.exp((near - shift) * -nu)))
+    return shift - math.log(total) / nu
+
+
+def _tangents(
+    ghat: FloatArray,
+    mhat: FloatArray,
+    ids: IntArray,
+    mem_ids: IntArray,
+    mem_v: FloatArray,
+    has_goal: bool = True,
+) -> FloatArray:
+    """Unit v_j ⟂ m_j, steering toward the goal, with per-id memory (docs/tube.md).
+
+    v_j = normalised projection of the goal direction on the plane ⊥ m_j (in 2D this is
+    sign(R90 m̂_j · ĝ) R90 m̂_j: the side toward the goal). While that projection is weak
+    (goal nearly straight behind or in front of the obstacle) the previous v_j of the same
+    id is kept, re-projected: hysteresis, no side flipping. With no usable history and a
+    degenerate projection: the least aligned world axis, projected.
+    """
+    if mhat.shape[0] == 0:
+        return mhat.copy()
+    c = mhat @ ghat
+    p = ghat - c[:, None] * mhat
+    if has_goal:
+        # ĝ and m̂_j are unit vectors, so ‖p_j‖² = 1 − c_j²; good to ~1e-16, plenty while
+        # ‖p_j‖ ≥ _KEEP_SIDE_SIN (the common case: no memory, no fallback needed).
+        pn2 = 1.0 - c * c
+        if float(_MIN_REDUCE(pn2)) >= _KEEP_SIDE_SIN * _KEEP_SIDE_SIN:
+            fast: FloatArray = p / np.sqrt(pn2)[:, None]
+            return fast
+    pn = np.sqrt(np.einsum("ij,ij->i", p, p))
+    v: FloatArray = p / np.maximum(pn, _DEGENERATE_SIN)[:, None]
+    weak = pn < _KEEP_SIDE_SIN
+    if not _ANY(weak):
+        return v
+    use_prev = np.zeros(ids.shape[0], dtype=bool)
+    if mem_ids.shape[0]:
+        pos = np.minimum(np.searchsorted(mem_ids, ids), mem_ids.shape[0] - 1)
+        found = mem_ids[pos] == ids
+        prev = mem_v[pos]
+        q = prev - np.einsum("ij,ij->i", prev, mhat)[:, None] * mhat
+        qn = np.sqrt(np.einsum("ij,ij->i", q, q))
+        use_prev = weak & found & (qn > _DEGENERATE_SIN)
+        v = np.where(use_prev[:, None], q / np.maximum(qn, _DEGENERATE_SIN)[:, None], v)
+    degenerate = (pn < _DEGENERATE_SIN) & ~use_prev
+    if _ANY(degenerate):
+        rows = np.arange(mhat.shape[0])
+        axis = np.argmin(np.abs(mhat), axis=1)
+        f = -mhat[rows, axis][:, None] * mhat
+        f[rows, axis] += 1.0
+        fn = np.sqrt(np.einsum("ij,ij->i", f, f))
+        v = np.where(degenerate[:, None], f / fn[:, None], v)
+    return v
+
+
+def _avoidance(
+    sigma: FloatArray,
+    eta: FloatArray,
+    diff: FloatArray,
+    dist: FloatArray,
+    dhat: FloatArray,
+    idx: IntArray,
+    ids: IntArray,
+    params: TubeParams,
+    d_act: float,
+    mem_ids: IntArray,
+    mem_v: FloatArray,
+) -> AvoidanceTerms:
+    """Σ_j θ_j (k2 m_j + k3 v_j) over the active obstacles ``idx`` (eqs. (6)-(7))."""
+    d = diff.take(idx, axis=0)
+    dh = dhat.take(idx)
+    di = dist.take(idx)
+    gap = dh - params.rho_min_m
+    if gap.shape[0] and float(_MIN_REDUCE(gap)) <= _GAP_FLOOR_M:  # at/inside a margin: floor
+        gap = np.maximum(gap, _GAP_FLOOR_M)
+        dh = np.maximum(dh, _GAP_FLOOR_M)
+        di = np.maximum(di, _DIST_FLOOR_M)
+    theta = 1.0 / dh - 1.0 / d_act
+    mhat = d / di[:, None]
+    m = d / (gap * gap * gap)[:, None]
+    goal = eta - sigma
+    gn = math.sqrt(float(goal @ goal))
+    has_goal = gn > _GOAL_FLOOR_M
+    ghat = goal / gn if has_goal else np.zeros_like(goal)
+    v = _tangents(ghat, mhat, ids.take(idx), mem_ids, mem_v, has_goal)
+    velocity = theta @ (params.k2 * m + params.k3 * v)
+    return AvoidanceTerms(idx, theta, m, v, velocity)
+
+
+def _inflation(params: TubeParams) -> float:
+    return params.vehicle_radius_m if params.mode == "vehicle" else 0.0
+
+
+def _activation(params: TubeParams) -> float:
+    return params.activation_distance_m if params.mode == "vehicle" else params.rho_max_m
+
+
+def _geometry(
+    centre_m: FloatArray, obstacles: ObstacleSet, params: TubeParams
+) -> tuple[FloatArray, FloatArray, FloatArray, float]:
+    """diff (m, n), ‖σ − o_j‖, d̂_j (inflated in vehicle mode), min d̂ at obstacles.t_s."""
+    sigma = np.asarray(centre_m, dtype=np.float64)
+    _check_obstacles(obstacles, sigma.shape[0])
+    diff = sigma - obstacles.centres_m
+    dist = np.sqrt(np.einsum("ij,ij->i", diff, diff))
+    dhat = dist - (obstacles.radii_m + _inflation(params))
+    dmin = float(dhat.min()) if dhat.shape[0] else math.inf
+    if math.isnan(dmin):
+        _raise_non_finite(obstacles, obstacles.t_s)
+    return diff, dist, dhat, dmin
+
+
+def tube_radius_m(centre_m: FloatArray, obstacles: ObstacleSet, params: TubeParams) -> float:
+    """Closed-form radius (15) at ``centre_m`` against ``obstacles`` as reported (no
+    extrapolation). Not an integral of eq. (8): exact ρ ≤ min_j d̂_j at every call."""
+    validate_params(params)
+    _, _, dhat, dmin = _geometry(centre_m, obstacles, params)
+    return _radius_from_dhat(
+        dhat, dmin, params.rho_max_m, params.nu_per_m, params.radius_cutoff_extra_m
+    )
+
+
+def avoidance_terms(
+    centre_m: FloatArray, obstacles: ObstacleSet, task: ReachAvoidTask, params: TubeParams
+) -> AvoidanceTerms:
+    """θ_j, m_j, v_j of eqs. (6)-(7) at ``centre_m`` (no v_j history), obstacles as reported."""
+    validate_params(params)
+    sigma = np.asarray(centre_m, dtype=np.float64)
+    diff, dist, dhat, _ = _geometry(sigma, obstacles, params)
+    idx = np.flatnonzero(dhat <= _activation(params))
+    n = sigma.shape[0]
+    return _avoidance(
+        sigma, np.asarray(task.target_m, dtype=np.float64), diff, dist, dhat, idx,
+        obstacles.ids, params, _activation(params), np.zeros(0, dtype=np.int64),
+        np.zeros((0, n)),
+    )
+
+
+def centre_velocity_mps(
+    t_s: float,
+    centre_m: FloatArray,
+    obstacles: ObstacleSet,
+    task: ReachAvoidTask,
+    params: TubeParams,
+) -> FloatArray:
+    """Instantaneous σ̇ of eq. (6) at (t_s, centre_m), obstacles extrapolated to t_s.
+
+    Reach phase (t < t_c): k1 t_c/(t_c − t)(η − σ) + avoidance; stay phase (t ≥ t_c):
+    stay_gain (η − σ) + avoidance. Vehicle mode clips ‖σ̇‖ to centre_speed_max_mps. No v_j
+    history is used (the tube's integrator keeps one per obstacle id).
+    """
+    validate_task(task)
+    obs = obstacles.extrapolated(t_s) if t_s != obstacles.t_s else obstacles
+    terms = avoidance_terms(centre_m, obs, task, params)
+    sigma = np.asarray(centre_m, dtype=np.float64)
+    eta = np.asarray(task.target_m, dtype=np.float64)
+    t_c = task.t_c_s
+    gain = params.k1 * t_c / (t_c - t_s) if t_s < t_c else params.stay_gain_per_s
+    velocity: FloatArray = gain * (eta - sigma) + terms.velocity_mps
+    if params.mode == "vehicle":
+        speed = math.sqrt(float(velocity @ velocity))
+        if speed > params.centre_speed_max_mps:
+            velocity = velocity * (params.centre_speed_max_mps / speed)
+    return velocity
+
+
+# --------------------------------------------------------------------------------------
+# The tube
+# --------------------------------------------------------------------------------------
+
+
+class SpatiotemporalTube:
+    """Γ(t) = B(σ(t), ρ(t)), advanced tick by tick from reported obstacles.
+
+    σ(0) = s, t = 0. ``step(t_s, obstacles)`` integrates eq. (6) from the previous tick to
+    ``t_s``; ``sample(obstacles)`` evaluates Γ at the current time without advancing.
+    """
+
+    __slots__ = (
+        "_amax", "_cvel", "_d_act", "_dim", "_eta", "_inflate", "_last_radius", "_mem_ids",
+        "_mem_v", "_near", "_p", "_params", "_radius_rate", "_sigma", "_t", "_t_c", "_task",
+        "_tick_limited", "_tick_overridden", "_vehicle", "_velocity", "_vmax",
+    )
+
+    def __init__(self, task: ReachAvoidTask, params: TubeParams) -> None:
+        validate_task(task)
+        validate_params(params)
+        self._task = task
+        self._params = params
+        self._dim = task.dim
+        self._eta = np.array(task.target_m, dtype=np.float64)
+        self._sigma = np.array(task.start_m, dtype=np.float64)
+        self._t = 0.0
+        self._t_c = float(task.t_c_s)
+        self._p = params.k1 * self._t_c  # exponent of the exact goal-term solution
+        self._vehicle = params.mode == "vehicle"
+        self._d_act = _activation(params)
+        self._inflate = _inflation(params)
+        self._vmax = params.centre_speed_max_mps if self._vehicle else math.inf
+        self._mem_ids = np.zeros(0, dtype=np.int64)
+        self._mem_v = np.zeros((0, self._dim))
+        self._last_radius: float | None = None
+        self._velocity = np.zeros(self._dim)
+        self._radius_rate = 0.0
+        self._near = False
+        # Centre acceleration limit (vehicle mode only) and the centre velocity state σ̇
+        # (the last sub-step's applied velocity; σ̇(0) = 0).
+        a_c = params.centre_accel_max_mps2
+        self._amax: float | None = float(a_c) if (self._vehicle and a_c is not None) else None
+        self._cvel = np.zeros(self._dim)
+        self._tick_limited = False
+        self._tick_overridden = False
+
+    @property
+    def t_s(self) -> float:
+        return self._t
+
+    @property
+    def centre_m(self) -> FloatArray:
+        return self._sigma.copy()
+
+    @property
+    def task(self) -> ReachAvoidTask:
+        return self._task
+
+    @property
+    def params(self) -> TubeParams:
+        return self._params
+
+    # ---------------------------------------------------------------- geometry of a pass
+    def _pass(
+        self, sigma: FloatArray, tau: float, ob: _Obs
+    ) -> tuple[FloatArray, FloatArray, FloatArray, float]:
+        """diff, dist, d̂ and min d̂ with obstacles extrapolated to ``tau``."""
+        if ob.m == 0:
+            return ob.empty2, ob.empty1, ob.empty1, math.inf
+        dt_o = tau - ob.t_s
+        diff = sigma - ob.c
+        if dt_o != 0.0:
+            diff -= dt_o * ob.v
+        dist = np.sqrt((diff * diff) @ ob.ones)
+        if dt_o != 0.0 and ob.rates:
+            r = np.maximum(ob.r0 + dt_o * ob.rr, 0.0)
+            if self._inflate:
+                r += self._inflate
+        else:
+            r = ob.r_static
+        dhat = dist - r
+        dmin = float(_MIN_REDUCE(dhat))
+        if math.isnan(dmin):
+            _raise_non_finite(ob.src, tau)
+        return diff, dist, dhat, dmin
+
+    def _certify(
+        self, dhat: FloatArray, dmin: float, substeps: int, exhausted: bool, limited: bool,
+        fallback: bool,
+    ) -> tuple[float, TubeCertificate]:
+        p = self._params
+        rho = _radius_from_dhat(dhat, dmin, p.rho_max_m, p.nu_per_m, p.radius_cutoff_extra_m)
+        margin = dmin - p.rho_min_m
+        cert = TubeCertificate(
+            tube_clear=rho <= dmin,
+            radius_positive=rho > 0.0,
+            centre_margin_ok=margin > 0.0,
+            clearance_m=dmin - rho,
+            centre_margin_m=margin,
+            substeps=substeps,
+            substep_budget_exhausted=exhausted,
+            speed_limited=limited,
+            fallback_step=fallback,
+            accel_limited=self._tick_limited,
+            accel_limit_overridden=self._tick_overridden,
+        )
+        return rho, cert
+
+    def _active(
+        self, sigma: FloatArray, geo: tuple[FloatArray, FloatArray, FloatArray, float],
+        ob: _Obs,
+    ) -> AvoidanceTerms | None:
+        diff, dist, dhat, dmin = geo
+        if not dmin <= self._d_act:
+            if self._mem_ids.shape[0]:
+                self._mem_ids = ob.no_ids
+                self._mem_v = ob.empty2
+            return None
+        idx = (dhat <= self._d_act).nonzero()[0]
+        terms = _avoidance(
+            sigma, self._eta, diff, dist, dhat, idx, ob.ids, self._params, self._d_act,
+            self._mem_ids, self._mem_v,
+        )
+        # Remember v_j per id for the hysteresis, as a sorted id array for searchsorted.
+        ids_a = ob.ids.take(idx)
+        if ids_a.shape[0] > 1 and not bool(_ALL(ids_a[1:] > ids_a[:-1])):
+            order = np.argsort(ids_a, kind="stable")
+            self._mem_ids = ids_a[order]
+            self._mem_v = terms.v[order]
+        else:
+            self._mem_ids = ids_a
+            self._mem_v = terms.v
+        return terms
+
+    # ---------------------------------------------------------------- public
+    def sample(self, obstacles: ObstacleSet) -> TubeSample:
+        """Γ at the current time (obstacles extrapolated to it), without advancing."""
+        ob = _Obs(obstacles, self._dim, self._inflate)
+        geo = self._pass(self._sigma, self._t, ob)
+        self._tick_limited = self._tick_overridden = False
+        active = 0 if not geo[3] <= self._d_act else int(np.count_nonzero(geo[2] <= self._d_act))
+        rho, cert = self._certify(geo[2], geo[3], 0, False, False, False)
+        if self._last_radius is None:
+            self._last_radius = rho
+        return TubeSample(
+            t_s=self._t,
+            centre_m=self._sigma.copy(),
+            centre_velocity_mps=self._velocity.copy(),
+            radius_m=rho,
+            radius_rate_mps=self._radius_rate,
+            phase="stay" if self._t >= self._t_c else "reach",
+            active_obstacles=active,
+            certificate=cert,
+        )
+
+    def step(self, t_s: float, obstacles: ObstacleSet) -> TubeSample:
+        """Advance σ from the previous tick to ``t_s`` and return Γ(t_s) with its certificate.
+
+        Obstacles are as reported at ``obstacles.t_s`` and extrapolated with their velocities
+        to every sub-step time (either direction).
+        """
+        t0 = self._t
+        dt = t_s - t0
+        if not dt > 0.0:
+            if not math.isfinite(t_s):
+                raise ValueError(f"t_s must be finite, got {t_s!r}")
+            if dt == 0.0:
+                return self.sample(obstacles)
+            raise ValueError(f"t_s must not go back in time: t_s={t_s!r} < tube time {t0!r}")
+        if math.isinf(t_s):
+            raise ValueError(f"t_s must be finite, got {t_s!r}")
+        p = self._params
+        ob = _Obs(obstacles, self._dim, self._inflate)
+        rho_min = p.rho_min_m
+        frac = p.substep_gap_fraction
+        t_c = self._t_c
+        sigma0 = self._sigma
+        reach = t0 < t_c
+        amax = self._amax
+        self._tick_limited = self._tick_overridden = False
+        # Fast path (the common tick): one exact goal-only sub-step and ONE distance pass,
+        # at the end. The start distances are bounded from the end ones by the triangle
+        # inequality, d̂_j(t0) ≥ d̂_j(t_s) − ‖Δσ‖ − (‖ȯ_j‖ + |ρ̇_o,j|) dt, so if even that lower
+        # bound shows nothing active at t0 and a gap the rule of the general path would have
+        # stepped over in one go, the goal-only step *is* the general path's step, and the
+        # end pass is both its exact re-check and the certificate's input.
+        if not self._near and not (reach and t_s > t_c):
+            goal = self._eta - sigma0
+            cand, clipped, disp, disp_norm = self._propose(sigma0, goal, None, t0, dt, reach)
+            if not math.isfinite(disp_norm):
+                raise ValueError(f"tube centre became non-finite at t_s={t_s!r}: {cand!r}")
+            if amax is not None:
+                # Nothing is active at either end of this step (checked below before it is
+                # accepted), so the braking envelope has nothing to check: limit and go.
+                lim = self._accel_limit(disp, dt, amax)
+                if lim is not None:
+                    disp, disp_norm, _ = lim
+                    cand = sigma0 + disp
+                    self._tick_limited = True
+            geo = self._pass(cand, t_s, ob)
+            if ob.m == 0:
+                if amax is not None:
+                    self._cvel = disp * (1.0 / dt)
+                return self._finish(t_s, dt, cand, geo, 1, False, clipped, False, disp)
+            crude = ob.crude_speed_bound()
+            travel = disp_norm + crude * dt
+            dmin_start_lb = geo[3] - travel
+            if dmin_start_lb > self._d_act:
+                vb = self._vmax if self._vehicle else self._speed_bound(goal, None, t0, reach)
+                gmin_lb = dmin_start_lb - rho_min
+                if frac * gmin_lb >= (vb + crude) * dt and travel < gmin_lb:
+                    if self._mem_ids.shape[0]:
+                        self._mem_ids = ob.no_ids
+                        self._mem_v = ob.empty2
+                    if amax is not None:
+                        self._cvel = disp * (1.0 / dt)
+                    return self._finish(t_s, dt, cand, geo, 1, False, clipped, False, disp)
+            self._tick_limited = False
+        geo = self._pass(sigma0, t0, ob)
+        h_floor = dt / p.max_substeps
+        sigma = sigma0
+        tau = t0
+        n_sub = 0
+        exhausted = limited = fallback = False
+        while True:
+            reach = tau < t_c
+            split = reach and t_s > t_c  # the t_c boundary lies inside the rest of the tick
+            seg_end = t_c if split else t_s
+            seg = seg_end - tau
+            if seg <= _T_EPS_S * max(1.0, abs(seg_end)):
+                if split:  # land exactly on t_c
+                    tau = t_c
+                    continue
+                break
+            terms = self._active(sigma, geo, ob)
+            a = None if terms is None else terms.velocity_mps
+            goal = self._eta - sigma
+            last = n_sub >= p.max_substeps - (2 if split else 1)
+            # Sub-step length: no obstacle may close more than `frac` of its gap, with the
+            # closing speed bounded by ‖σ̇‖ + ‖ȯ_j‖ + |ρ̇_o,j| (triangle inequality).
+            gmin = geo[3] - rho_min
+            if ob.m == 0 or math.isinf(gmin):
+                h = seg
+            else:
+                vb = self._vmax if self._vehicle else self._speed_bound(goal, a, tau, reach)
+                if gmin <= 0.0:
+                    h = h_floor  # already inside a margin: nothing to bound the step with
+                elif frac * gmin >= (vb + ob.crude_speed_bound()) * seg:
+                    h = seg  # cheap bound suffices (the common case)
+                else:
+                    so = ob.closing_speeds()
+                    if self._vehicle:  # tighten before sub-stepping
+                        tight = self._speed_bound(goal, a, tau, reach)
+                        if amax is not None:  # the limited σ̇ stays within a·seg of σ̇_prev
+                            cv = self._cvel
+                            tight = max(tight, math.sqrt(float(cv @ cv)) + amax * seg)
+                        vb = min(vb, tight)
+                    if frac * gmin >= (vb + ob.so_max) * seg:
+                        h = seg
+                    else:
+                        gaps = geo[2] - rho_min
+                        h = frac * float(_MIN_REDUCE(gaps / np.maximum(vb + so, 1e-300)))
+            h_rule = h
+            if last:
+                if h < seg:
+                    exhausted = True
+                h = seg
+            else:
+                if h < h_floor and h < seg:  # the rule wants more sub-steps than the budget
+                    h = h_floor
+                    exhausted = True
+                if h > seg:
+                    h = seg
+            # propose, verify exactly, halve if needed
+            halvings = 0
+            new_vel = None  # σ̇ applied over this sub-step (acceleration-limited tubes only)
+            over = False
+            while True:
+                # Budget floor bound: the step is longer than the gap rule allows, so cap the
+                # centre's displacement to what the rule would have allowed. Without the cap a
+                # stiff eq. (6) (paper gains, gap → 0 makes m_j ~ 1/gap³) throws the centre
+                # hundreds of metres in one Euler step. The integration then lags the ODE,
+                # which substep_budget_exhausted reports.
+                max_disp = None
+                if h > h_rule and gmin > 0.0:
+                    cap = frac * gmin - h * ob.so_max
+                    if cap > 0.0:
+                        max_disp = cap
+                cand, clipped, disp, dn = self._propose(sigma, goal, a, tau, h, reach, max_disp)
+                t_end = tau + h if h < seg else seg_end
+                if amax is not None:
+                    # Centre acceleration limit with a safety override: the limited σ̇ is
+                    # used only if it keeps the braking envelope of every active obstacle,
+                    # the budget-floor displacement cap and the exact re-check; otherwise
+                    # the unlimited σ̇_d of eq. (6) is taken (flagged after the step).
+                    lim = self._accel_limit(disp, h, amax)
+                    if lim is not None:
+                        ldisp, ldn, _ = lim
+                        if max_disp is None or ldn <= max_disp:
+                            lcand = sigma + ldisp
+                            lgeo = self._pass(lcand, t_end, ob)
+                            if self._brakes(lgeo, ldisp * (1.0 / h), h, amax, ob) and (
+                                ob.m == 0 or self._acceptable(geo, lgeo, ldisp, ldn, h, ob)
+                            ):
+                                cand, disp, dn, cgeo = lcand, ldisp, ldn, lgeo
+                                self._tick_limited = True
+                                new_vel = (cand - sigma) * (1.0 / h)  # within a_c·h
+                                break
+                    # Unlimited σ̇_d: within a_c·h if the limit did not bind, else an override.
+                    over = lim is not None
+                cgeo = self._pass(cand, t_end, ob)
+                if ob.m == 0 or self._acceptable(geo, cgeo, disp, dn, h, ob):
+                    break
+                if last or halvings >= _MAX_HALVINGS:
+                    cand, cgeo = self._last_resort(sigma, geo, terms, tau, h, seg, seg_end, ob)
+                    clipped = False
+                    fallback = True
+                    over = False  # measured below
+                    new_vel = None
+                    break
+                h *= 0.5
+                halvings += 1
+                exhausted = True
+            limited = limited or clipped
+            if amax is not None:
+                if new_vel is None:
+                    new_vel = (cand - sigma) * (1.0 / h)
+                    if fallback and not over:  # a last-resort step: measure what it did
+                        dv = new_vel - self._cvel
+                        # tolerance: rounding of (σ' − σ)/h on tiny sub-steps
+                        tol = amax * h * 1e-9 + 1e-15 * (1.0 + float(np.abs(sigma).max())) / h
+                        over = math.sqrt(float(dv @ dv)) > amax * h + tol
+                    if over:
+                        self._tick_overridden = True
+                self._cvel = new_vel
+            sigma = cand
+            geo = cgeo
+            tau = seg_end if h >= seg else tau + h
+            n_sub += 1
+        return self._finish(t_s, dt, sigma, geo, n_sub, exhausted, limited, fallback)
+
+    def _finish(
+        self,
+        t_s: float,
+        dt: float,
+        sigma: FloatArray,
+        geo: tuple[FloatArray, FloatArray, FloatArray, float],
+        n_sub: int,
+        exhausted: bool,
+        limited: bool,
+        fallback: bool,
+        disp: FloatArray | None = None,
+    ) -> TubeSample:
+        """Commit σ(t_s), certify Γ(t_s) with exact distances, build the sample.
+
+        ``disp`` = σ(t_s) − σ(t0) when the caller already has it (and checked it finite).
+        """
+        if disp is None:
+            disp = sigma - self._sigma
+            if not math.isfinite(float(disp @ disp)):
+                raise ValueError(f"tube centre became non-finite at t_s={t_s!r}: {sigma!r}")
+        rho, cert = self._certify(geo[2], geo[3], n_sub, exhausted, limited, fallback)
+        active = int(np.count_nonzero(geo[2] <= self._d_act)) if geo[3] <= self._d_act else 0
+        # Near an obstacle the fast path would fail next tick: skip its wasted pass.
+        self._near = geo[3] <= self._d_act + _FAST_PATH_SKIP_M
+        t_c = self._t_c
+        self._velocity = disp * (1.0 / dt)
+        self._radius_rate = 0.0 if self._last_radius is None else (rho - self._last_radius) / dt
+        self._last_radius = rho
+        self._sigma = sigma
+        self._t = t_s
+        return TubeSample(
+            t_s=t_s,
+            centre_m=sigma.copy(),
+            centre_velocity_mps=self._velocity.copy(),
+            radius_m=rho,
+            radius_rate_mps=self._radius_rate,
+            phase="stay" if t_s >= t_c else "reach",
+            active_obstacles=active,
+            certificate=cert,
+        )
+
+    # ---------------------------------------------------------------- integration pieces
+    def _speed_bound(
+        self, goal: FloatArray, a: FloatArray | None, tau: float, reach: bool
+    ) -> float:
+        """Bound on ‖σ̇‖ over a sub-step starting at ``tau`` (before any clip).
+
+        The goal-only solution's speed k1 t_c ‖σ − η‖ (t_c − t)^{k1 t_c − 1}/(t_c − t_0)^{k1 t_c}
+        decreases along the sub-step when k1 t_c ≥ 1, so its start value bounds it; the Euler
+        avoidance velocity is constant over the sub-step. (For k1 t_c < 1 the exact re-check
+        after the step still applies.)
+        """
+        gain = self._p / (self._t_c - tau) if reach else self._params.stay_gain_per_s
+        vb = gain * math.sqrt(float(goal @ goal))
+        if a is not None:
+            vb += math.sqrt(float(a @ a))
+        return vb
+
+    def _propose(
+        self, sigma: FloatArray, goal: FloatArray, a: FloatArray | None, tau: float, h: float,
+        reach: bool,
+        max_disp_m: float | None = None,
+    ) -> tuple[FloatArray, bool, FloatArray, float]:
+        """σ after one sub-step: goal term exact, avoidance explicit Euler, speed clip.
+
+        Returns (σ', clipped, Δσ, ‖Δσ‖).
+
+        Reach phase: the goal-only ODE σ̇ = k1 t_c/(t_c − t)(η − σ) has the solution
+        σ(t+h) = η + (σ − η)((t_c − t − h)/(t_c − t))^{k1 t_c}: no 1/(t_c − t) is ever formed
+        with a small denominator. Stay phase: σ(t+h) = η + (σ − η) e^{−g h}.
+        """
+        if reach:
+            rem = self._t_c - tau
+            shrink = 0.0 if h >= rem else ((rem - h) / rem) ** self._p
+        else:
+            shrink = math.exp(-self._params.stay_gain_per_s * h)
+        disp = goal * (1.0 - shrink)
+        if a is not None:
+            disp = disp + h * a
+        dn = math.sqrt(float(disp @ disp))
+        if max_disp_m is not None and dn > max_disp_m:
+            disp = disp * (max_disp_m / dn)
+            dn = max_disp_m
+        if self._vehicle:
+            limit = self._vmax * h
+            if dn > limit:
+                disp = disp * (limit / dn)
+                return sigma + disp, True, disp, limit
+        return sigma + disp, False, disp, dn
+
+    def _accel_limit(
+        self, disp: FloatArray, h: float, amax: float
+    ) -> tuple[FloatArray, float, FloatArray] | None:
+        """Acceleration-limited displacement over a sub-step of length ``h``, or None when
+        the limit does not bind (then the caller keeps ``disp`` bit for bit, so the exact
+        goal-term solution, and σ(t_c) = η, survive in clear scenes).
+
+        σ̇_d = disp/h; applied σ̇ = σ̇_prev + clip_norm(σ̇_d − σ̇_prev, a_c·h). The result is
+        a convex combination of σ̇_prev and σ̇_d, so it keeps the speed limit. Returns
+        (Δσ, ‖Δσ‖, σ̇)."""
+        prev = self._cvel
+        inv_h = 1.0 / h
+        budget = amax * h
+        # Binding test in Python floats (most ticks: the limit does not bind; numpy's
+        # per-call overhead dominates for n = 2-3). Same element values as below; only the
+        # rounding of the sum of squares can differ, i.e. only an exact tie can flip.
+        sq = 0.0
+        for d_i, p_i in zip(disp.tolist(), prev.tolist(), strict=True):
+            e_i = d_i * inv_h - p_i
+            sq += e_i * e_i
+        if math.sqrt(sq) <= budget:
+            return None
+        dv = disp * inv_h - prev
+        dvn = math.sqrt(float(dv @ dv))
+        if dvn <= budget:
+            return None
+        vel = prev + dv * (budget / dvn)
+        out = vel * h
+        return out, math.sqrt(float(out @ out)), vel
+
+    def _brakes(
+        self,
+        geo: tuple[FloatArray, FloatArray, FloatArray, float],
+        vel: FloatArray,
+        h: float,
+        amax: float,
+        ob: _Obs,
+    ) -> bool:
+        """Braking envelope at the end of a sub-step with the limited velocity σ̇ = ``vel``:
+        every active obstacle j must satisfy gap_j > c_j²/(2 a_c) + c_j·h, with the closing
+        speed c_j = −û_j·(σ̇ − ȯ_j) + ρ̇_o,j (û_j from o_j to σ) and gap_j = d̂_j − ρ_min.
+        c_j²/(2 a_c) is the relative stopping distance under constant obstacle velocity;
+        c_j·h covers the one sub-step before the next check can react.
+
+        Small sets are evaluated whole and masked (fewer numpy calls than gathering the
+        active subset); large ones on the active subset only. Same values either way."""
+        diff, dist, dhat, dmin = geo
+        d_act = self._d_act
+        if ob.m == 0 or not dmin <= d_act:
+            return True
+        # Screen: c_j ≤ ‖σ̇‖ + ‖ȯ_j‖ + |ρ̇_o,j| ≤ C for every j, and need(c) grows with c > 0,
+        # so if the smallest gap clears need(C) no obstacle can fail (the factor covers
+        # rounding of the exact c_j below).
+        ob.closing_speeds()
+        big_c = (math.sqrt(float(vel @ vel)) + ob.so_max) * (1.0 + 1e-9)
+        if dmin - self._params.rho_min_m > big_c * big_c * (0.5 / amax) + big_c * h:
+            return True
+        if ob.m <= _BRAKES_WHOLE_MAX:
+            rel = ob.v - vel  # ȯ_j − σ̇
+            c = np.einsum("ij,ij->i", diff, rel) / np.maximum(dist, _DIST_FLOOR_M)
+            if ob.rates:
+                c = c + ob.rr
+            gap = dhat - self._params.rho_min_m
+            need = c * c * (0.5 / amax) + c * h
+            return not bool(_ANY((c > 0.0) & (gap <= need) & (dhat <= d_act)))
+        idx = (dhat <= d_act).nonzero()[0]
+        rel = ob.v.take(idx, axis=0) - vel
+        c = np.einsum("ij,ij->i", diff.take(idx, axis=0), rel) / np.maximum(
+            dist.take(idx), _DIST_FLOOR_M)
+        if ob.rates:
+            c = c + ob.rr.take(idx)
+        gap = dhat.take(idx) - self._params.rho_min_m
+        need = c * c * (0.5 / amax) + c * h
+        return not bool(_ANY((c > 0.0) & (gap <= need)))
+
+    def _acceptable(
+        self,
+        geo: tuple[FloatArray, FloatArray, FloatArray, float],
+        cgeo: tuple[FloatArray, FloatArray, FloatArray, float],
+        disp: FloatArray,
+        disp_norm: float,
+        h: float,
+        ob: _Obs,
+    ) -> bool:
+        """No gap may reach ≤ 0 (a gap already ≤ 0 must not shrink), checked at the end of
+        the sub-step and, when the end point looks close, along the whole linear segment."""
+        rho_min = self._params.rho_min_m
+        # Fast path: if the centre's travel plus any obstacle's travel and growth is below
+        # the smallest start gap, no gap can have reached 0 anywhere along the sub-step.
+        if disp_norm + h * ob.crude_speed_bound() < geo[3] - rho_min:
+            return True
+        ob.closing_speeds()
+        if disp_norm + h * ob.so_max < geo[3] - rho_min:
+            return True
+        gaps_end = cgeo[2] - rho_min
+        gaps_start = geo[2] - rho_min
+        not_worse = gaps_end >= gaps_start  # allowed for a gap that was already ≤ 0
+        if cgeo[3] - rho_min <= 0.0 and not bool(_ALL((gaps_end > 0.0) | not_worse)):
+            return False
+        # Swept check: σ − o_j moves linearly over the sub-step, so its closest approach is
+        # a clamped quadratic minimum; bound the radius by its larger end value.
+        rel = disp - h * ob.v
+        w0 = geo[0]
+        s = np.clip(-np.einsum("ij,ij->i", w0, rel) / np.maximum(
+            np.einsum("ij,ij->i", rel, rel), 1e-300), 0.0, 1.0)
+        w = w0 + s[:, None] * rel
+        closest = np.sqrt(np.einsum("ij,ij->i", w, w))
+        r_hi = np.maximum(geo[1] - geo[2], cgeo[1] - cgeo[2])  # max inflated radius
+        gaps_swept = closest - r_hi - rho_min
+        return bool(_ALL((gaps_swept > 0.0) | not_worse))
+
+    def _last_resort(
+        self,
+        sigma: FloatArray,
+        geo: tuple[FloatArray, FloatArray, FloatArray, float],
+        terms: AvoidanceTerms | None,
+        tau: float,
+        h: float,
+        seg: float,
+        seg_end: float,
+        ob: _Obs,
+    ) -> tuple[FloatArray, tuple[FloatArray, FloatArray, FloatArray, float]]:
+        """Pure repulsion from the nearest obstacles, or hold; whichever leaves the larger
+        minimum gap. The certificate then says what happened."""
+        t_end = tau + h if h < seg else seg_end
+        diff, dist, dhat, _ = geo
+        if terms is not None and terms.indices.shape[0]:
+            push = terms.theta @ terms.m
+        else:
+            j = int(np.argmin(dhat))
+            push = diff[j] / max(float(dist[j]), _DIST_FLOOR_M)
+        pn = math.sqrt(float(push @ push))
+        candidates = [sigma]
+        if pn > 0.0:
+            if self._vehicle:
+                speed = self._vmax
+            else:
+                ob.closing_speeds()
+                speed = max(_PAPER_FALLBACK_SPEED_MPS, 2.0 * ob.so_max)
+            candidates.insert(0, sigma + push * (speed * h / pn))
+        best = None
+        for c in candidates:
+            g = self._pass(c, t_end, ob)
+            if best is None or g[3] > best[1][3]:
+                best = (c, g)
+        assert best is not None
+        return best
+
+
+class _Obs:
+    """One tick's obstacle arrays, unpacked once (attribute access is the hot path)."""
+
+    __slots__ = ("_crude", "_rates", "_so", "c", "empty1", "empty2", "ids", "m", "no_ids",
+                 "ones", "r0", "r_static", "rr", "so_max", "src", "t_s", "v")
+
+    def __init__(self, obstacles: ObstacleSet, dim: int, inflate: float) -> None:
+        _check_obstacles(obstacles, dim)
+        self.src = obstacles
+        self.t_s = obstacles.t_s
+        self.c = obstacles.centres_m
+        self.v = obstacles.velocities_mps
+        self.r0 = obstacles.radii_m
+        self.rr = obstacles.radius_rates_mps
+        self.ids = obstacles.ids
+        self.m = int(self.ids.shape[0])
+        self._rates: bool | None = None  # any radius rate ≠ 0; evaluated on first need
+        self.r_static: Any = self.r0 + inflate if inflate else self.r0
+        self.empty1, self.empty2, self.ones = _empties(dim)
+        self.no_ids = _NO_IDS
+        self._so: FloatArray | None = None
+        self.so_max = 0.0
+        self._crude = -1.0
+
+    @property
+    def rates(self) -> bool:
+        r = self._rates
+        if r is None:
+            r = self._rates = bool(self.m and np.count_nonzero(self.rr))
+        return r
+
+    def crude_speed_bound(self) -> float:
+        """A cheap bound ≥ max_j (‖ȯ_j‖ + |ρ̇_o,j|): the Frobenius norms (one reduction)."""
+        if self._so is not None:
+            return self.so_max
+        if self._crude < 0.0:
+            v = self.v.ravel()
+            crude = math.sqrt(float(v @ v))
+            if self.rates:
+                crude += math.sqrt(float(self.rr @ self.rr))
+            self._crude = crude
+        return self._crude
+
+    def closing_speeds(self) -> FloatArray:
+        """‖ȯ_j‖ + |ρ̇_o,j| per obstacle (computed once per tick, on demand)."""
+        so = self._so
+        if so is None:
+            so = np.sqrt(np.einsum("ij,ij->i", self.v, self.v))
+            if self.rates:
+                so = so + np.abs(self.rr)
+            self._so = so
+            self.so_max = float(_MAX_REDUCE(so)) if self.m else 0.0
+        return so
+
+
+_NO_IDS = np.zeros(0, dtype=np.int64)
+_MIN_REDUCE = np.minimum.reduce
+_MAX_REDUCE = np.maximum.reduce
+_ADD_REDUCE = np.add.reduce
+_ANY = np.logical_or.reduce  # bool arrays: same result as .any(), without the Python wrapper
+_ALL = np.logical_and.reduce
+_EMPTY: dict[int, tuple[FloatArray, FloatArray, FloatArray]] = {}
+
+
+def _empties(dim: int) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Shared constant arrays (never written to): empty (0,), empty (0, n), ones (n,)."""
+    e = _EMPTY.get(dim)
+    if e is None:
+        e = _EMPTY[dim] = (np.zeros(0), np.zeros((0, dim)), np.ones(dim))
+    return e
+
+
+def with_overrides(params: TubeParams, **changes: Any) -> TubeParams:
+    """``dataclasses.replace`` that validates the result."""
+    out = replace(params, **changes)
+    validate_params(out)
+    return out
