@@ -192,7 +192,42 @@ def first_collision_t_s(res: SimResult, scenario: Scenario) -> float:
 
 
 def run_job(job: Job) -> dict[str, Any]:
-    """Fly one job and reduce it to metrics (picklable; runs in a worker process)."""
+    """Fly one job and reduce it to metrics (picklable; runs in a worker process).
+
+    Any exception outside the runner (scenario, method construction, metrics) becomes an
+    ``error`` row with its message: one broken run must not take the benchmark down.
+    """
+    try:
+        return _run_job(job)
+    except Exception as exc:  # reported per run, see docstring
+        return {
+            "table": job.table,
+            "method": job.method,
+            "seed": job.seed,
+            "dim": job.dim,
+            "n_obstacles": job.n_obstacles,
+            "disturbed": job.disturbed,
+            "failure": "error",
+            "runner_failure": "error",
+            "error": f"{type(exc).__name__}: {exc}",
+            "reached": False,
+            "on_time": False,
+            "collided": False,
+            "min_clearance_m": math.inf,
+            "path_m": math.nan,
+            "curvature_per_m": math.nan,
+            "ticks": 0,
+            "step_s_sum": 0.0,
+            "step_s_sumsq": 0.0,
+            "step_s_max": 0.0,
+            "step_s_p99": math.nan,
+            "infeasible_ticks": 0,
+            "wall_s": 0.0,
+            "step_s": np.zeros(0, dtype=np.float32),
+        }
+
+
+def _run_job(job: Job) -> dict[str, Any]:
     wall0 = time.perf_counter()
     scenario = scenario_for(job)
     cfg = config_for(scenario, job.disturbed)
@@ -337,7 +372,7 @@ def aggregate_table3(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
                 "step_ms_mean": step_mean,
                 "step_ms_sd": step_sd,
                 "step_ms_median": _step_quantile_ms(mine, 50.0),
-                "step_ms_p99_max": 1e3 * max(r["step_s_p99"] for r in mine),
+                "step_ms_p99_max": 1e3 * float(np.nanmax([r["step_s_p99"] for r in mine] + [0.0])),
                 "run_compute_s_mean": float(np.mean([r["step_s_sum"] for r in mine])),
                 "failures": {
                     c: sum(r["failure"] == c for r in mine)
@@ -612,6 +647,9 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
 def main(argv: Sequence[str] | None = None) -> int:
     args = parse_args(argv)
     jobs = build_jobs(args)
+    # Import every method before forking workers: they all fly one snapshot of the code.
+    for name in {j.method for j in jobs}:
+        make_method(name, scenario_for(Job("probe", name, 0, 2, 1, False, "second_order")))
     wall0 = time.perf_counter()
     log = sys.stderr if args.json else sys.stdout
     print(f"benchmark: {len(jobs)} runs on {args.workers} worker(s)", file=log, flush=True)
@@ -652,6 +690,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             for r in fig_rows
         ],
         "worker_wall_s": sum(r["wall_s"] for r in rows),
+        "errors": [f"{r['method']} seed {r['seed']}: {r['error']}" for r in rows if "error" in r][
+            :20
+        ],
     }
     args.out.mkdir(parents=True, exist_ok=True)
     md = [
