@@ -409,8 +409,8 @@ class SpatiotemporalTube:
 
     __slots__ = (
         "_amax", "_cvel", "_d_act", "_dim", "_eta", "_inflate", "_last_radius", "_mem_ids",
-        "_mem_v", "_near", "_p", "_params", "_radius_rate", "_sigma", "_t", "_t_c", "_task",
-        "_tick_limited", "_tick_overridden", "_vehicle", "_velocity", "_vmax",
+        "_mem_lazy", "_mem_v", "_near", "_p", "_params", "_radius_rate", "_sigma", "_t", "_t_c",
+        "_task", "_tick_limited", "_tick_overridden", "_vehicle", "_velocity", "_vmax",
     )
 
     def __init__(self, task: ReachAvoidTask, params: TubeParams) -> None:
@@ -429,7 +429,10 @@ class SpatiotemporalTube:
         self._inflate = _inflation(params)
         self._vmax = params.centre_speed_max_mps if self._vehicle else math.inf
         self._mem_ids = np.zeros(0, dtype=np.int64)
-        self._mem_v = np.zeros((0, self._dim))
+        self._mem_v: FloatArray | None = np.zeros((0, self._dim))
+        # v_j memory stored as its ingredients (ĝ, σ − o_j, ‖σ − o_j‖, c_j, s_j), see _active
+        self._mem_lazy: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray] | None
+        self._mem_lazy = None
         self._last_radius: float | None = None
         self._velocity = np.zeros(self._dim)
         self._radius_rate = 0.0
@@ -507,28 +510,85 @@ class SpatiotemporalTube:
     def _active(
         self, sigma: FloatArray, geo: tuple[FloatArray, FloatArray, FloatArray, float],
         ob: _Obs,
-    ) -> AvoidanceTerms | None:
+    ) -> _Terms | None:
+        """Avoidance velocity Σ_j θ_j (k2 m_j + k3 v_j) of eqs. (6)-(7) over the active set.
+
+        Common case (a goal direction exists and every v_j is the plain projection of ĝ,
+        ‖p_j‖ ≥ _KEEP_SIDE_SIN): with c_j = m̂_j·ĝ and s_j = ‖p_j‖ = √(1 − c_j²),
+        v_j = (ĝ − c_j m̂_j)/s_j, so the sum folds to α ĝ + Σ_j β_j (σ − o_j) with
+        α = k3 Σ θ_j/s_j and β_j = θ_j (k2/gap_j³ − k3 c_j/(‖σ − o_j‖ s_j)): one k-vector
+        pass, no (k, n) intermediates. v_j is then only stored lazily for the hysteresis
+        (materialised if a later sub-step needs it). Otherwise: _tangents, as in
+        avoidance_terms.
+        """
         diff, dist, dhat, dmin = geo
-        if not dmin <= self._d_act:
+        d_act = self._d_act
+        if not dmin <= d_act:
             if self._mem_ids.shape[0]:
                 self._mem_ids = ob.no_ids
                 self._mem_v = ob.empty2
+                self._mem_lazy = None
             return None
-        idx = (dhat <= self._d_act).nonzero()[0]
-        terms = _avoidance(
-            sigma, self._eta, diff, dist, dhat, idx, ob.ids, self._params, self._d_act,
-            self._mem_ids, self._mem_v,
-        )
-        # Remember v_j per id for the hysteresis, as a sorted id array for searchsorted.
+        idx = (dhat <= d_act).nonzero()[0]
+        p = self._params
+        d = diff.take(idx, axis=0)
+        dh = dhat.take(idx)
+        di = dist.take(idx)
+        gap = dh - p.rho_min_m
+        if float(_MIN_REDUCE(gap)) <= _GAP_FLOOR_M:  # at/inside a margin: floor
+            gap = np.maximum(gap, _GAP_FLOOR_M)
+            dh = np.maximum(dh, _GAP_FLOOR_M)
+            di = np.maximum(di, _DIST_FLOOR_M)
+        theta = 1.0 / dh - 1.0 / d_act
+        g3 = gap * gap * gap
         ids_a = ob.ids.take(idx)
+        goal = self._eta - sigma
+        gn = math.sqrt(float(goal @ goal))
+        has_goal = gn > _GOAL_FLOOR_M
+        if has_goal:
+            ghat = goal * (1.0 / gn)
+            c = (d @ ghat) / di
+            q = 1.0 - c * c
+            if float(_MIN_REDUCE(q)) >= _KEEP_SIDE_SIN * _KEEP_SIDE_SIN:
+                s_ = np.sqrt(q)
+                ts = theta / s_
+                beta = theta * (p.k2 / g3) - ts * (p.k3 * c / di)
+                velocity = beta @ d + (p.k3 * float(_ADD_REDUCE(ts))) * ghat
+                self._mem_ids = ids_a  # sorted when (if ever) materialised
+                self._mem_v = None
+                self._mem_lazy = (ghat, d, di, c, s_)
+                return _Terms(theta, g3, d, velocity)
+        else:
+            ghat = np.zeros_like(goal)
+        mhat = d / di[:, None]
+        m = d / g3[:, None]
+        mem_ids, mem_v = self._memory()
+        v = _tangents(ghat, mhat, ids_a, mem_ids, mem_v, has_goal)
+        velocity = theta @ (p.k2 * m + p.k3 * v)
+        self._remember(ids_a, v)
+        return _Terms(theta, g3, d, velocity)
+
+    def _remember(self, ids_a: IntArray, v: FloatArray) -> None:
+        """v_j per id for the hysteresis, as a sorted id array for searchsorted."""
+        self._mem_lazy = None
         if ids_a.shape[0] > 1 and not bool(_ALL(ids_a[1:] > ids_a[:-1])):
             order = np.argsort(ids_a, kind="stable")
             self._mem_ids = ids_a[order]
-            self._mem_v = terms.v[order]
+            self._mem_v = v[order]
         else:
             self._mem_ids = ids_a
-            self._mem_v = terms.v
-        return terms
+            self._mem_v = v
+
+    def _memory(self) -> tuple[IntArray, FloatArray]:
+        """(sorted ids, v_j) of the last active set, materialising a lazily stored one."""
+        lazy = self._mem_lazy
+        if lazy is not None:
+            ghat, d, di, c, s_ = lazy
+            v = (ghat - (c / di)[:, None] * d) / s_[:, None]
+            self._remember(self._mem_ids, v)
+        mem_v = self._mem_v
+        assert mem_v is not None
+        return self._mem_ids, mem_v
 
     # ---------------------------------------------------------------- public
     def sample(self, obstacles: ObstacleSet) -> TubeSample:
@@ -610,6 +670,7 @@ class SpatiotemporalTube:
                     if self._mem_ids.shape[0]:
                         self._mem_ids = ob.no_ids
                         self._mem_v = ob.empty2
+                        self._mem_lazy = None
                     if amax is not None:
                         self._cvel = disp * (1.0 / dt)
                     return self._finish(t_s, dt, cand, geo, 1, False, clipped, False, disp)
@@ -942,7 +1003,7 @@ class SpatiotemporalTube:
         self,
         sigma: FloatArray,
         geo: tuple[FloatArray, FloatArray, FloatArray, float],
-        terms: AvoidanceTerms | None,
+        terms: _Terms | None,
         tau: float,
         h: float,
         seg: float,
@@ -953,8 +1014,8 @@ class SpatiotemporalTube:
         minimum gap. The certificate then says what happened."""
         t_end = tau + h if h < seg else seg_end
         diff, dist, dhat, _ = geo
-        if terms is not None and terms.indices.shape[0]:
-            push = terms.theta @ terms.m
+        if terms is not None and terms.theta.shape[0]:
+            push = (terms.theta / terms.g3) @ terms.d  # Σ_j θ_j m_j
         else:
             j = int(np.argmin(dhat))
             push = diff[j] / max(float(dist[j]), _DIST_FLOOR_M)
@@ -974,6 +1035,20 @@ class SpatiotemporalTube:
                 best = (c, g)
         assert best is not None
         return best
+
+
+class _Terms:
+    """The avoidance term of one sub-step (hot path): θ_j, gap_j³, σ − o_j, Σ (6)."""
+
+    __slots__ = ("d", "g3", "theta", "velocity_mps")
+
+    def __init__(
+        self, theta: FloatArray, g3: FloatArray, d: FloatArray, velocity_mps: FloatArray
+    ) -> None:
+        self.theta = theta
+        self.g3 = g3
+        self.d = d
+        self.velocity_mps = velocity_mps
 
 
 class _Obs:

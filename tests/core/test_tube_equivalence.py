@@ -57,14 +57,20 @@ def _params(kind: str, dim: int) -> TubeParams:
     return PAPER_PARAMS_2D if dim == 2 else PAPER_PARAMS_3D  # Table I: stiff, many sub-steps
 
 
-# Seeds chosen so every scene has ≥ 20 active ticks; paper Table I (stiff) also sub-steps.
+# Seeds chosen so every scene has ≥ 20 active ticks. Paper mode with Table I gains is not
+# here: it is ill-conditioned (see test_paper_table_gains_are_ill_conditioned below).
 SCENES = [
-    (dim, n, 15 if kind != "paper" or dim == 2 else 18, t_c, kind)
+    (dim, n, 15, t_c, kind)
     for dim in (2, 3)
     for n in (10, 30, 50)
     for t_c, kind in ((4.0, "vehicle"), (3.0, "vehicle_unlimited"), (4.0, "vehicle_inflated"),
-                      (4.0, "paper_moderate"), (4.0, "paper"))
+                      (4.0, "paper_moderate"))
 ]
+
+
+def test_compares_every_certificate_flag() -> None:
+    assert {"tube_clear", "radius_positive", "centre_margin_ok", "fallback_step",
+            "accel_limit_overridden"} <= set(_FLAGS)
 
 
 @pytest.mark.parametrize(("dim", "n_obstacles", "seed", "t_c_s", "kind"), SCENES)
@@ -89,12 +95,41 @@ def test_matches_the_reference_over_busy_scenes(
         for name in _FLAGS:
             assert getattr(a.certificate, name) == getattr(b.certificate, name), (where, name)
         assert a.certificate.substeps == b.certificate.substeps, where
-        assert len(_FLAGS) >= 7
         ca, cb = a.certificate.centre_margin_m, b.certificate.centre_margin_m
         assert (math.isinf(ca) and ca == cb) or abs(ca - cb) <= TOL_M, where
         active_ticks += a.active_obstacles > 0
         multi_substep_ticks += a.certificate.substeps > 1
     # the scenes must actually exercise the active path (else this test could not fail)
     assert active_ticks >= TICKS // 10
-    if kind == "paper":
-        assert multi_substep_ticks >= TICKS // 10
+    if kind == "paper_moderate" and dim == 2 and n_obstacles == 50:  # sub-steps there
+        assert multi_substep_ticks > 0
+
+
+@pytest.mark.parametrize(("dim", "seed"), [(2, 15), (3, 18)])
+def test_paper_table_gains_are_ill_conditioned(dim: int, seed: int) -> None:
+    """Why Table I is not in SCENES: with k2 = 600-1000 and m_j ~ 1/gap³ the *reference*
+    moves its centre by > 1 cm when every obstacle centre moves by one ulp, so agreement to
+    1e-9 m after a change of rounding is not a meaningful requirement there. What must hold
+    instead is checked: every tick of the new tube certifies exact facts (its clearance and
+    centre margin are the independently recomputed distances)."""
+    n_obstacles = 30
+    sc = random_scenario(seed=seed, dim=dim, n_obstacles=n_obstacles, t_c_s=4.0)
+    params = _params("paper", dim)
+    ref = ReferenceTube(sc.task, params)
+    ref_ulp = ReferenceTube(sc.task, params)
+    new = SpatiotemporalTube(sc.task, params)
+    spread = 0.0
+    for k, obs in enumerate(_recorded(dim, n_obstacles, seed, 4.0), start=1):
+        t = k * DT_S
+        a = ref.step(t, obs)
+        b = ref_ulp.step(t, replace(obs, centres_m=np.nextafter(obs.centres_m, 100.0)))
+        spread = max(spread, float(np.max(np.abs(a.centre_m - b.centre_m))))
+        s = new.step(t, obs)
+        now = obs.extrapolated(t)
+        dhat = (np.linalg.norm(s.centre_m - now.centres_m, axis=1) - now.radii_m)
+        assert s.certificate.centre_margin_m == pytest.approx(
+            float(dhat.min()) - params.rho_min_m, abs=1e-12)
+        assert s.certificate.clearance_m == pytest.approx(
+            float(dhat.min()) - s.radius_m, abs=1e-12)
+        assert s.certificate.tube_clear == (s.radius_m <= float(dhat.min()))
+    assert spread > 1e-2
