@@ -95,7 +95,7 @@ _DEGENERATE_SIN = 1e-6  # below this the projection has no usable direction at a
 _MAX_HALVINGS = 6  # a rejected sub-step is retried at most this many times at half length
 _PAPER_FALLBACK_SPEED_MPS = 1.0  # last-resort repulsion speed floor in paper mode
 _T_EPS_S = 1e-12
-_PRUNE_MIN = 32  # radius (15): prune far obstacles only in sets larger than this
+_PRUNE_MIN = 128  # radius (15): prune far obstacles only in sets larger than this
 _BRAKES_WHOLE_MAX = 64  # braking envelope: whole-array evaluation up to this many obstacles
 # Skip the fast-path attempt next tick when this one ended within d_act + this of an obstacle
 # (pure performance heuristic: the general path is correct everywhere).
@@ -535,7 +535,7 @@ class SpatiotemporalTube:
         dh = dhat.take(idx)
         di = dist.take(idx)
         gap = dh - p.rho_min_m
-        if float(_MIN_REDUCE(gap)) <= _GAP_FLOOR_M:  # at/inside a margin: floor
+        if dmin - p.rho_min_m <= _GAP_FLOOR_M:  # = min_j gap_j: at/inside a margin: floor
             gap = np.maximum(gap, _GAP_FLOOR_M)
             dh = np.maximum(dh, _GAP_FLOOR_M)
             di = np.maximum(di, _DIST_FLOOR_M)
@@ -543,7 +543,7 @@ class SpatiotemporalTube:
         g3 = gap * gap * gap
         ids_a = ob.ids.take(idx)
         goal = self._eta - sigma
-        gn = math.sqrt(float(goal @ goal))
+        gn = _norm(goal)
         has_goal = gn > _GOAL_FLOOR_M
         if has_goal:
             ghat = goal * (1.0 / gn)
@@ -816,7 +816,7 @@ class SpatiotemporalTube:
         """
         if disp is None:
             disp = sigma - self._sigma
-            if not math.isfinite(float(disp @ disp)):
+            if not math.isfinite(_norm(disp)):
                 raise ValueError(f"tube centre became non-finite at t_s={t_s!r}: {sigma!r}")
         rho, cert = self._certify(geo[2], geo[3], n_sub, exhausted, limited, fallback)
         active = int(np.count_nonzero(geo[2] <= self._d_act)) if geo[3] <= self._d_act else 0
@@ -851,9 +851,9 @@ class SpatiotemporalTube:
         after the step still applies.)
         """
         gain = self._p / (self._t_c - tau) if reach else self._params.stay_gain_per_s
-        vb = gain * math.sqrt(float(goal @ goal))
+        vb = gain * _norm(goal)
         if a is not None:
-            vb += math.sqrt(float(a @ a))
+            vb += _norm(a)
         return vb
 
     def _propose(
@@ -874,19 +874,27 @@ class SpatiotemporalTube:
             shrink = 0.0 if h >= rem else ((rem - h) / rem) ** self._p
         else:
             shrink = math.exp(-self._params.stay_gain_per_s * h)
-        disp = goal * (1.0 - shrink)
-        if a is not None:
-            disp = disp + h * a
-        dn = math.sqrt(float(disp @ disp))
+        # Python floats: n = 2-3 elements, where numpy's per-call overhead dominates.
+        f = 1.0 - shrink
+        if a is None:
+            dl = [g_i * f for g_i in goal.tolist()]
+        else:
+            dl = [g_i * f + h * a_i for g_i, a_i in zip(goal.tolist(), a.tolist(), strict=True)]
+        dn = math.hypot(*dl)
+        clipped = False
         if max_disp_m is not None and dn > max_disp_m:
-            disp = disp * (max_disp_m / dn)
+            k = max_disp_m / dn
+            dl = [x * k for x in dl]
             dn = max_disp_m
         if self._vehicle:
             limit = self._vmax * h
             if dn > limit:
-                disp = disp * (limit / dn)
-                return sigma + disp, True, disp, limit
-        return sigma + disp, False, disp, dn
+                k = limit / dn
+                dl = [x * k for x in dl]
+                dn = limit
+                clipped = True
+        disp = np.array(dl)
+        return sigma + disp, clipped, disp, dn
 
     def _accel_limit(
         self, disp: FloatArray, h: float, amax: float
@@ -1113,6 +1121,11 @@ _ADD_REDUCE = np.add.reduce
 _ANY = np.logical_or.reduce  # bool arrays: same result as .any(), without the Python wrapper
 _ALL = np.logical_and.reduce
 _EMPTY: dict[int, tuple[FloatArray, FloatArray, FloatArray]] = {}
+
+
+def _norm(v: FloatArray) -> float:
+    """‖v‖ of a short (2-3 element) vector in Python floats (hypot: no numpy call)."""
+    return math.hypot(*v.tolist())
 
 
 def _empties(dim: int) -> tuple[FloatArray, FloatArray, FloatArray]:
