@@ -239,6 +239,7 @@ def _tangents(
     mem_ids: IntArray,
     mem_v: FloatArray,
     has_goal: bool = True,
+    c: FloatArray | None = None,
 ) -> FloatArray:
     """Unit v_j ⟂ m_j, steering toward the goal, with per-id memory (docs/tube.md).
 
@@ -247,12 +248,16 @@ def _tangents(
     (goal nearly straight behind or in front of the obstacle) the previous v_j of the same
     id is kept, re-projected: hysteresis, no side flipping. With no usable history and a
     degenerate projection: the least aligned world axis, projected.
+
+    ``c`` = m̂_j·ĝ when the caller has it and already knows some ‖p_j‖ < _KEEP_SIDE_SIN.
     """
     if mhat.shape[0] == 0:
         return mhat.copy()
-    c = mhat @ ghat
+    known = c is not None
+    if c is None:
+        c = mhat @ ghat
     p = ghat - c[:, None] * mhat
-    if has_goal:
+    if has_goal and not known:
         # ĝ and m̂_j are unit vectors, so ‖p_j‖² = 1 − c_j²; good to ~1e-16, plenty while
         # ‖p_j‖ ≥ _KEEP_SIDE_SIN (the common case: no memory, no fallback needed).
         pn2 = 1.0 - c * c
@@ -545,6 +550,7 @@ class SpatiotemporalTube:
         goal = self._eta - sigma
         gn = _norm(goal)
         has_goal = gn > _GOAL_FLOOR_M
+        c_known: FloatArray | None = None
         if has_goal:
             ghat = goal * (1.0 / gn)
             c = (d @ ghat) / di
@@ -558,12 +564,13 @@ class SpatiotemporalTube:
                 self._mem_v = None
                 self._mem_lazy = (ghat, d, di, c, s_)
                 return _Terms(theta, g3, d, velocity)
+            c_known = c
         else:
             ghat = np.zeros_like(goal)
         mhat = d / di[:, None]
         m = d / g3[:, None]
         mem_ids, mem_v = self._memory()
-        v = _tangents(ghat, mhat, ids_a, mem_ids, mem_v, has_goal)
+        v = _tangents(ghat, mhat, ids_a, mem_ids, mem_v, has_goal, c_known)
         velocity = theta @ (p.k2 * m + p.k3 * v)
         self._remember(ids_a, v)
         return _Terms(theta, g3, d, velocity)
