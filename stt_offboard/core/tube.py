@@ -513,8 +513,8 @@ class SpatiotemporalTube:
         return rho, cert
 
     def _active(
-        self, sigma: FloatArray, geo: tuple[FloatArray, FloatArray, FloatArray, float],
-        ob: _Obs,
+        self, sigma: FloatArray, goal: FloatArray,
+        geo: tuple[FloatArray, FloatArray, FloatArray, float], ob: _Obs,
     ) -> _Terms | None:
         """Avoidance velocity Σ_j θ_j (k2 m_j + k3 v_j) of eqs. (6)-(7) over the active set.
 
@@ -547,8 +547,7 @@ class SpatiotemporalTube:
         theta = 1.0 / dh - 1.0 / d_act
         g3 = gap * gap * gap
         ids_a = ob.ids.take(idx)
-        goal = self._eta - sigma
-        gn = _norm(goal)
+        gn = _norm(goal)  # goal = η − σ
         has_goal = gn > _GOAL_FLOOR_M
         c_known: FloatArray | None = None
         if has_goal:
@@ -698,9 +697,9 @@ class SpatiotemporalTube:
                     tau = t_c
                     continue
                 break
-            terms = self._active(sigma, geo, ob)
-            a = None if terms is None else terms.velocity_mps
             goal = self._eta - sigma
+            terms = self._active(sigma, goal, geo, ob)
+            a = None if terms is None else terms.velocity_mps
             last = n_sub >= p.max_substeps - (2 if split else 1)
             # Sub-step length: no obstacle may close more than `frac` of its gap, with the
             # closing speed bounded by ‖σ̇‖ + ‖ȯ_j‖ + |ρ̇_o,j| (triangle inequality).
@@ -719,7 +718,7 @@ class SpatiotemporalTube:
                         tight = self._speed_bound(goal, a, tau, reach)
                         if amax is not None:  # the limited σ̇ stays within a·seg of σ̇_prev
                             cv = self._cvel
-                            tight = max(tight, math.sqrt(float(cv @ cv)) + amax * seg)
+                            tight = max(tight, _norm(cv) + amax * seg)
                         vb = min(vb, tight)
                     if frac * gmin >= (vb + ob.so_max) * seg:
                         h = seg
@@ -916,22 +915,16 @@ class SpatiotemporalTube:
         prev = self._cvel
         inv_h = 1.0 / h
         budget = amax * h
-        # Binding test in Python floats (most ticks: the limit does not bind; numpy's
-        # per-call overhead dominates for n = 2-3). Same element values as below; only the
-        # rounding of the sum of squares can differ, i.e. only an exact tie can flip.
-        sq = 0.0
-        for d_i, p_i in zip(disp.tolist(), prev.tolist(), strict=True):
-            e_i = d_i * inv_h - p_i
-            sq += e_i * e_i
-        if math.sqrt(sq) <= budget:
-            return None
-        dv = disp * inv_h - prev
-        dvn = math.sqrt(float(dv @ dv))
+        # Python floats (numpy's per-call overhead dominates for n = 2-3).
+        pl = prev.tolist()
+        dv = [d_i * inv_h - p_i for d_i, p_i in zip(disp.tolist(), pl, strict=True)]
+        dvn = math.hypot(*dv)
         if dvn <= budget:
             return None
-        vel = prev + dv * (budget / dvn)
-        out = vel * h
-        return out, math.sqrt(float(out @ out)), vel
+        k = budget / dvn
+        vl = [p_i + e_i * k for p_i, e_i in zip(pl, dv, strict=True)]
+        ol = [v_i * h for v_i in vl]
+        return np.array(ol), math.hypot(*ol), np.array(vl)
 
     def _brakes(
         self,
@@ -957,7 +950,7 @@ class SpatiotemporalTube:
         # so if the smallest gap clears need(C) no obstacle can fail (the factor covers
         # rounding of the exact c_j below).
         ob.closing_speeds()
-        big_c = (math.sqrt(float(vel @ vel)) + ob.so_max) * (1.0 + 1e-9)
+        big_c = (_norm(vel) + ob.so_max) * (1.0 + 1e-9)
         if dmin - self._params.rho_min_m > big_c * big_c * (0.5 / amax) + big_c * h:
             return True
         if ob.m <= _BRAKES_WHOLE_MAX:
