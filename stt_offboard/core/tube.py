@@ -264,7 +264,7 @@ def _tangents(
         if float(_MIN_REDUCE(pn2)) >= _KEEP_SIDE_SIN * _KEEP_SIDE_SIN:
             fast: FloatArray = p / np.sqrt(pn2)[:, None]
             return fast
-    pn = np.sqrt(np.einsum("ij,ij->i", p, p))
+    pn = np.sqrt(_rowdot(p, p))
     v: FloatArray = p / np.maximum(pn, _DEGENERATE_SIN)[:, None]
     weak = pn < _KEEP_SIDE_SIN
     if not _ANY(weak):
@@ -274,8 +274,8 @@ def _tangents(
         pos = np.minimum(np.searchsorted(mem_ids, ids), mem_ids.shape[0] - 1)
         found = mem_ids[pos] == ids
         prev = mem_v[pos]
-        q = prev - np.einsum("ij,ij->i", prev, mhat)[:, None] * mhat
-        qn = np.sqrt(np.einsum("ij,ij->i", q, q))
+        q = prev - _rowdot(prev, mhat)[:, None] * mhat
+        qn = np.sqrt(_rowdot(q, q))
         use_prev = weak & found & (qn > _DEGENERATE_SIN)
         v = np.where(use_prev[:, None], q / np.maximum(qn, _DEGENERATE_SIN)[:, None], v)
     degenerate = (pn < _DEGENERATE_SIN) & ~use_prev
@@ -284,7 +284,7 @@ def _tangents(
         axis = np.argmin(np.abs(mhat), axis=1)
         f = -mhat[rows, axis][:, None] * mhat
         f[rows, axis] += 1.0
-        fn = np.sqrt(np.einsum("ij,ij->i", f, f))
+        fn = np.sqrt(_rowdot(f, f))
         v = np.where(degenerate[:, None], f / fn[:, None], v)
     return v
 
@@ -338,7 +338,7 @@ def _geometry(
     sigma = np.asarray(centre_m, dtype=np.float64)
     _check_obstacles(obstacles, sigma.shape[0])
     diff = sigma - obstacles.centres_m
-    dist = np.sqrt(np.einsum("ij,ij->i", diff, diff))
+    dist = np.sqrt(_rowdot(diff, diff))
     dhat = dist - (obstacles.radii_m + _inflation(params))
     dmin = float(dhat.min()) if dhat.shape[0] else math.inf
     if math.isnan(dmin):
@@ -955,7 +955,7 @@ class SpatiotemporalTube:
             return True
         if ob.m <= _BRAKES_WHOLE_MAX:
             rel = ob.v - vel  # ȯ_j − σ̇
-            c = np.einsum("ij,ij->i", diff, rel) / np.maximum(dist, _DIST_FLOOR_M)
+            c = _rowdot(diff, rel) / np.maximum(dist, _DIST_FLOOR_M)
             if ob.rates:
                 c = c + ob.rr
             gap = dhat - self._params.rho_min_m
@@ -963,7 +963,7 @@ class SpatiotemporalTube:
             return not bool(_ANY((c > 0.0) & (gap <= need) & (dhat <= d_act)))
         idx = (dhat <= d_act).nonzero()[0]
         rel = ob.v.take(idx, axis=0) - vel
-        c = np.einsum("ij,ij->i", diff.take(idx, axis=0), rel) / np.maximum(
+        c = _rowdot(diff.take(idx, axis=0), rel) / np.maximum(
             dist.take(idx), _DIST_FLOOR_M)
         if ob.rates:
             c = c + ob.rr.take(idx)
@@ -999,10 +999,10 @@ class SpatiotemporalTube:
         # a clamped quadratic minimum; bound the radius by its larger end value.
         rel = disp - h * ob.v
         w0 = geo[0]
-        s = np.clip(-np.einsum("ij,ij->i", w0, rel) / np.maximum(
-            np.einsum("ij,ij->i", rel, rel), 1e-300), 0.0, 1.0)
+        s = np.minimum(np.maximum(-_rowdot(w0, rel) / np.maximum(
+            _rowdot(rel, rel), 1e-300), 0.0), 1.0)
         w = w0 + s[:, None] * rel
-        closest = np.sqrt(np.einsum("ij,ij->i", w, w))
+        closest = np.sqrt(_rowdot(w, w))
         r_hi = np.maximum(geo[1] - geo[2], cgeo[1] - cgeo[2])  # max inflated radius
         gaps_swept = closest - r_hi - rho_min
         return bool(_ALL((gaps_swept > 0.0) | not_worse))
@@ -1106,7 +1106,7 @@ class _Obs:
         """‖ȯ_j‖ + |ρ̇_o,j| per obstacle (computed once per tick, on demand)."""
         so = self._so
         if so is None:
-            so = np.sqrt(np.einsum("ij,ij->i", self.v, self.v))
+            so = np.sqrt(_rowdot(self.v, self.v))
             if self.rates:
                 so = so + np.abs(self.rr)
             self._so = so
@@ -1121,6 +1121,13 @@ _ADD_REDUCE = np.add.reduce
 _ANY = np.logical_or.reduce  # bool arrays: same result as .any(), without the Python wrapper
 _ALL = np.logical_and.reduce
 _EMPTY: dict[int, tuple[FloatArray, FloatArray, FloatArray]] = {}
+
+
+def _rowdot(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Row-wise dot products of two (k, n) arrays: one multiply and one matmul with ones
+    (half the cost of einsum's dispatch at these sizes)."""
+    out: FloatArray = (a * b) @ _empties(a.shape[1])[2]
+    return out
 
 
 def _norm(v: FloatArray) -> float:
