@@ -269,7 +269,7 @@ def _tangents(
     weak = pn < _KEEP_SIDE_SIN
     if not _ANY(weak):
         return v
-    use_prev = np.zeros(ids.shape[0], dtype=bool)
+    use_prev = None
     if mem_ids.shape[0]:
         pos = np.minimum(np.searchsorted(mem_ids, ids), mem_ids.shape[0] - 1)
         found = mem_ids[pos] == ids
@@ -278,7 +278,11 @@ def _tangents(
         qn = np.sqrt(_rowdot(q, q))
         use_prev = weak & found & (qn > _DEGENERATE_SIN)
         v = np.where(use_prev[:, None], q / np.maximum(qn, _DEGENERATE_SIN)[:, None], v)
-    degenerate = (pn < _DEGENERATE_SIN) & ~use_prev
+    if float(_MIN_REDUCE(pn)) >= _DEGENERATE_SIN:  # the common case: nothing degenerate
+        return v
+    degenerate = pn < _DEGENERATE_SIN
+    if use_prev is not None:
+        degenerate &= ~use_prev
     if _ANY(degenerate):
         rows = np.arange(mhat.shape[0])
         axis = np.argmin(np.abs(mhat), axis=1)
