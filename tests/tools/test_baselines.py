@@ -6,6 +6,7 @@ scenes: a short straight mission so the slow NMPC stays cheap.
 
 from __future__ import annotations
 
+import importlib
 from dataclasses import replace
 
 import numpy as np
@@ -47,9 +48,10 @@ def _scene(dim: int, vehicle: str, obstacle: bool):
 
 
 def _needs(name: str) -> None:
-    """CBF needs osqp + scipy, NMPC casadi: the optional ``bench`` extra."""
+    """CBF needs osqp + scipy, NMPC casadi. The ``test`` extra installs them, so a missing
+    solver fails the test (a skip would hide an untested baseline in CI)."""
     for module in {"cbf": ("osqp", "scipy"), "nmpc": ("casadi",)}.get(name, ()):
-        pytest.importorskip(module)
+        importlib.import_module(module)
 
 
 CASES = [
