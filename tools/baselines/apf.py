@@ -20,9 +20,9 @@ import numpy as np
 
 from stt_offboard.core.types import FloatArray, ObstacleSet, ReachAvoidTask, VehicleLimits
 from tools.baselines.common import (
+    BaselineBase,
     MethodStats,
     as_vector,
-    check_kind,
     clip_norm,
     cruise_speed_mps,
     finite_command,
@@ -96,7 +96,7 @@ def apf_step(
     return force
 
 
-class ApfMethod:
+class ApfMethod(BaselineBase):
     """The APF as a ``Method`` for the shared runner."""
 
     def __init__(
@@ -106,12 +106,8 @@ class ApfMethod:
         params: ApfParams | None = None,
         vehicle_radius_m: float = 0.0,
     ) -> None:
-        self.name = "apf"
-        self.kind = check_kind(kind)
-        self.limits = limits or VehicleLimits()
+        super().__init__("apf", kind, limits, vehicle_radius_m)
         self.params = params or ApfParams()
-        self.vehicle_radius_m = vehicle_radius_m
-        self.stats = MethodStats()
         self._target = np.zeros(3)
         self._speed_cap = 1.0
 

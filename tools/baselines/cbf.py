@@ -25,10 +25,10 @@ from scipy import sparse
 
 from stt_offboard.core.types import FloatArray, ObstacleSet, ReachAvoidTask, VehicleLimits
 from tools.baselines.common import (
+    BaselineBase,
     MethodStats,
     as_vector,
     brake_command,
-    check_kind,
     clip_norm,
     cruise_speed_mps,
     finite_command,
@@ -53,7 +53,7 @@ class CbfParams:
     range_m: float = 3.0  # obstacles with a gap beyond this get no constraint
 
 
-class CbfMethod:
+class CbfMethod(BaselineBase):
     """The CBF-QP as a ``Method`` for the shared runner."""
 
     def __init__(
@@ -63,12 +63,8 @@ class CbfMethod:
         params: CbfParams | None = None,
         vehicle_radius_m: float = 0.0,
     ) -> None:
-        self.name = "cbf"
-        self.kind = check_kind(kind)
-        self.limits = limits or VehicleLimits()
+        super().__init__("cbf", kind, limits, vehicle_radius_m)
         self.params = params or CbfParams()
-        self.vehicle_radius_m = vehicle_radius_m
-        self.stats = MethodStats()
         self._target = np.zeros(3)
         self._cap = 1.0
         self._dim = 0

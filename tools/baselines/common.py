@@ -123,6 +123,23 @@ class MethodStats:
         self.infeasible_times_s.append(t_s)
 
 
+class BaselineBase:
+    """What every baseline holds: its name, vehicle kind, limits, body radius and run counters.
+
+    The benchmark reads ``stats`` after each run; ``limits`` are the scenario's, the same the
+    STT's funnel saturates to.
+    """
+
+    def __init__(
+        self, name: str, kind: str, limits: VehicleLimits | None, vehicle_radius_m: float
+    ) -> None:
+        self.name = name
+        self.kind = check_kind(kind)
+        self.limits = limits or VehicleLimits()
+        self.vehicle_radius_m = vehicle_radius_m
+        self.stats = MethodStats()
+
+
 def obstacle_geometry(
     position_m: FloatArray, obstacles: ObstacleSet, inflation_m: float
 ) -> tuple[FloatArray, FloatArray, FloatArray]:

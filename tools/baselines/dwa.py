@@ -21,10 +21,10 @@ import numpy as np
 
 from stt_offboard.core.types import FloatArray, ObstacleSet, ReachAvoidTask, VehicleLimits
 from tools.baselines.common import (
+    BaselineBase,
     MethodStats,
     as_vector,
     brake_command,
-    check_kind,
     cruise_speed_mps,
     finite_command,
     saturate_accel,
@@ -68,7 +68,7 @@ def _unit_directions(dim: int, n_2d: int) -> FloatArray:
     return unit
 
 
-class DwaMethod:
+class DwaMethod(BaselineBase):
     """DWA as a ``Method`` for the shared runner."""
 
     def __init__(
@@ -78,12 +78,8 @@ class DwaMethod:
         params: DwaParams | None = None,
         vehicle_radius_m: float = 0.0,
     ) -> None:
-        self.name = "dwa"
-        self.kind = check_kind(kind)
-        self.limits = limits or VehicleLimits()
+        super().__init__("dwa", kind, limits, vehicle_radius_m)
         self.params = params or DwaParams()
-        self.vehicle_radius_m = vehicle_radius_m
-        self.stats = MethodStats()
         self._target = np.zeros(3)
         self._cap = 1.0
         self._d0 = 1.0

@@ -26,10 +26,10 @@ import numpy as np
 
 from stt_offboard.core.types import FloatArray, ObstacleSet, ReachAvoidTask, VehicleLimits
 from tools.baselines.common import (
+    BaselineBase,
     MethodStats,
     as_vector,
     brake_command,
-    check_kind,
     cruise_speed_mps,
     finite_command,
     nearest_indices,
@@ -122,7 +122,7 @@ def _build_solver(dim: int, kind: str, p: NmpcParams) -> Any:
     return _SOLVER_CACHE[key]
 
 
-class NmpcMethod:
+class NmpcMethod(BaselineBase):
     """The NMPC as a ``Method`` for the shared runner."""
 
     def __init__(
@@ -132,12 +132,8 @@ class NmpcMethod:
         params: NmpcParams | None = None,
         vehicle_radius_m: float = 0.0,
     ) -> None:
-        self.name = "nmpc"
-        self.kind = check_kind(kind)
-        self.limits = limits or VehicleLimits()
+        super().__init__("nmpc", kind, limits, vehicle_radius_m)
         self.params = params or NmpcParams()
-        self.vehicle_radius_m = vehicle_radius_m
-        self.stats = MethodStats()
         self.solver_failures = 0
         self._dim = 0
         self._target = np.zeros(3)
