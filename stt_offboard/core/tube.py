@@ -996,7 +996,9 @@ class SpatiotemporalTube:
             return True
         gaps_end = cgeo[2] - rho_min
         gaps_start = geo[2] - rho_min
-        not_worse = gaps_end >= gaps_start  # allowed for a gap that was already ≤ 0
+        # Only a gap that was already ≤ 0 may (not) shrink; a positive one must stay > 0 along
+        # the whole segment, even if it ends wider than it started (an obstacle crossing).
+        not_worse = (gaps_start <= 0.0) & (gaps_end >= gaps_start)
         if cgeo[3] - rho_min <= 0.0 and not bool(_ALL((gaps_end > 0.0) | not_worse)):
             return False
         # Swept check: σ − o_j moves linearly over the sub-step, so its closest approach is

@@ -1,0 +1,87 @@
+"""Adversarial tests of the tube core: inputs built to make the certificate lie.
+
+Every check here is independent of tube.py's internals where it can be: distances are
+recomputed from σ, the obstacles as reported and extrapolated to t_s (radius rate floored
+at 0), with the vehicle-radius inflation, and compared with the certificate.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from stt_offboard.core.tube import VEHICLE_PARAMS, SpatiotemporalTube
+from stt_offboard.core.types import ObstacleSet, ReachAvoidTask, TubeParams, TubeSample
+
+TASK_2D = ReachAvoidTask((0.0, 0.0), 1.0, (10.0, 0.0), 1.0, 16.0)
+TASK_3D = ReachAvoidTask((0.0, 0.0, 0.0), 1.0, (8.0, 3.0, -2.0), 1.0, 16.0)
+UNLIMITED = dataclasses.replace(VEHICLE_PARAMS, centre_accel_max_mps2=None)
+
+
+def _obs(t_s: float, centres: list[list[float]], velocities: list[list[float]],
+         radius_m: float) -> ObstacleSet:
+    c = np.array(centres, dtype=np.float64)
+    m = c.shape[0]
+    return ObstacleSet(t_s, np.arange(m, dtype=np.int64), c,
+                       np.array(velocities, dtype=np.float64), np.full(m, radius_m),
+                       np.zeros(m))
+
+
+def _exact_dhat(s: TubeSample, obs: ObstacleSet, params: TubeParams) -> np.ndarray:
+    """d̂_j at s.t_s, from scratch: constant-velocity extrapolation, radius floored at 0."""
+    dt = s.t_s - obs.t_s
+    centres = obs.centres_m + dt * obs.velocities_mps
+    radii = np.maximum(obs.radii_m + dt * obs.radius_rates_mps, 0.0)
+    inflate = params.vehicle_radius_m if params.mode == "vehicle" else 0.0
+    return np.linalg.norm(s.centre_m - centres, axis=1) - radii - inflate
+
+
+def _assert_honest(s: TubeSample, obs: ObstacleSet, params: TubeParams) -> None:
+    assert np.isfinite(s.centre_m).all() and np.isfinite(s.centre_velocity_mps).all()
+    assert math.isfinite(s.radius_m) and math.isfinite(s.radius_rate_mps)
+    cert = s.certificate
+    dhat = _exact_dhat(s, obs, params)
+    dmin = float(dhat.min()) if dhat.size else math.inf
+    tol = 1e-9 * (1.0 + float(np.abs(s.centre_m).max()))
+    if dhat.size:
+        assert cert.centre_margin_m == pytest.approx(dmin - params.rho_min_m, abs=tol)
+        assert cert.clearance_m == pytest.approx(dmin - s.radius_m, abs=tol)
+    # A certificate that says ok must be true beyond rounding.
+    if cert.tube_clear:
+        assert s.radius_m <= dmin + tol
+    if cert.centre_margin_ok:
+        assert dmin - params.rho_min_m > -tol
+    assert cert.radius_positive == (s.radius_m > 0.0)
+    if dmin - s.radius_m > tol:
+        assert cert.tube_clear
+    if dmin - params.rho_min_m > tol:
+        assert cert.centre_margin_ok
+
+
+# ---------------------------------------------------------------------------------------
+# Hand-built cases
+# ---------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("max_substeps", [2, 64])
+@pytest.mark.parametrize("speed_mps", [37.5, 3000.0])
+def test_obstacle_crossing_the_centre_within_a_substep_is_flagged(
+    max_substeps: int, speed_mps: float
+) -> None:
+    """An obstacle that starts and ends the tick outside the ρ_min margin but passes through
+    σ(t0) in between. The centre moves at most v_max·dt = 0.04 m in the tick, so whatever
+    path it took its margin was entered: the tick may not look like a clean step (regression:
+    a positive gap that ended wider than it started skipped the swept check)."""
+    params = dataclasses.replace(UNLIMITED, max_substeps=max_substeps)
+    tube = SpatiotemporalTube(TASK_2D, params)
+    obs = _obs(0.0, [[0.0, 0.35]], [[0.0, -speed_mps]], 0.1)
+    s = tube.step(0.02, obs)
+    _assert_honest(s, obs, params)
+    # Independent: the obstacle centre passes through σ(0); the centre stays within
+    # v_max·dt of σ(0), so the margin gap along the tick reached ≤ 0.
+    reach = params.centre_speed_max_mps * 0.02
+    assert 0.0 - 0.1 - params.rho_min_m + reach < 0.0
+    assert s.certificate.fallback_step or not s.certificate.ok
