@@ -621,6 +621,32 @@ class SpatiotemporalTube:
             certificate=cert,
         )
 
+    def _negligible_tick(self, t_s: float, obstacles: ObstacleSet) -> TubeSample:
+        """A tick too short to integrate (dt ≤ 1e-12·max(1, |t_s|), the integrator's own
+        "empty segment" threshold): σ and σ̇ are held, time advances to ``t_s`` and Γ(t_s) is
+        certified against the obstacles extrapolated to ``t_s``. The tick-difference rates
+        would divide by ~dt (1/dt overflows to inf for subnormal dt: NaN, or a ValueError
+        from the acceleration limit), so the previous tick's rates are reported."""
+        ob = _Obs(obstacles, self._dim, self._inflate)
+        geo = self._pass(self._sigma, t_s, ob)
+        self._tick_limited = self._tick_overridden = False
+        rho, cert = self._certify(geo[2], geo[3], 0, False, False, False)
+        d_act = self._d_act
+        active = int(np.count_nonzero(geo[2] <= d_act)) if geo[3] <= d_act else 0
+        self._near = geo[3] <= d_act + _FAST_PATH_SKIP_M
+        self._last_radius = rho
+        self._t = t_s
+        return TubeSample(
+            t_s=t_s,
+            centre_m=self._sigma.copy(),
+            centre_velocity_mps=self._velocity.copy(),
+            radius_m=rho,
+            radius_rate_mps=self._radius_rate,
+            phase="stay" if t_s >= self._t_c else "reach",
+            active_obstacles=active,
+            certificate=cert,
+        )
+
     def step(self, t_s: float, obstacles: ObstacleSet) -> TubeSample:
         """Advance σ from the previous tick to ``t_s`` and return Γ(t_s) with its certificate.
 
@@ -637,6 +663,8 @@ class SpatiotemporalTube:
             raise ValueError(f"t_s must not go back in time: t_s={t_s!r} < tube time {t0!r}")
         if math.isinf(t_s):
             raise ValueError(f"t_s must be finite, got {t_s!r}")
+        if dt <= _T_EPS_S * max(1.0, abs(t_s)):
+            return self._negligible_tick(t_s, obstacles)
         p = self._params
         ob = _Obs(obstacles, self._dim, self._inflate)
         rho_min = p.rho_min_m

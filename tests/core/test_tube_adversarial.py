@@ -13,7 +13,7 @@ import math
 import numpy as np
 import pytest
 
-from stt_offboard.core.tube import VEHICLE_PARAMS, SpatiotemporalTube
+from stt_offboard.core.tube import PAPER_PARAMS_2D, VEHICLE_PARAMS, SpatiotemporalTube
 from stt_offboard.core.types import ObstacleSet, ReachAvoidTask, TubeParams, TubeSample
 
 TASK_2D = ReachAvoidTask((0.0, 0.0), 1.0, (10.0, 0.0), 1.0, 16.0)
@@ -85,3 +85,31 @@ def test_obstacle_crossing_the_centre_within_a_substep_is_flagged(
     reach = params.centre_speed_max_mps * 0.02
     assert 0.0 - 0.1 - params.rho_min_m + reach < 0.0
     assert s.certificate.fallback_step or not s.certificate.ok
+
+
+@pytest.mark.parametrize("params", [VEHICLE_PARAMS, UNLIMITED, PAPER_PARAMS_2D],
+                         ids=["accel", "unlimited", "paper"])
+@pytest.mark.parametrize("with_obstacle", [False, True], ids=["empty", "obstacle"])
+@pytest.mark.parametrize("dt_s", [5e-324, 1e-320, 1e-300, 1e-13])
+def test_negligible_tick_is_finite_and_honest(
+    params: TubeParams, with_obstacle: bool, dt_s: float
+) -> None:
+    """Regression: a first tick of subnormal length made 1/dt = inf: NaN centre (acceleration
+    limit, no obstacles), a ValueError (with obstacles) or a NaN centre velocity (all modes)."""
+    obs = (_obs(0.0, [[3.0, 0.4]], [[-0.5, 0.0]], 0.5) if with_obstacle
+           else ObstacleSet.empty(2))
+    tube = SpatiotemporalTube(TASK_2D, params)
+    s = tube.step(dt_s, obs)
+    _assert_honest(s, obs, params)
+    assert s.t_s == dt_s and tube.t_s == dt_s
+    assert np.array_equal(s.centre_m, np.array(TASK_2D.start_m))
+    # Normal ticks continue from there, and a negligible tick mid-flight keeps the rates.
+    s1 = tube.step(0.02, obs)
+    _assert_honest(s1, obs, params)
+    s2 = tube.step(0.02 + 1e-13, obs)
+    _assert_honest(s2, obs, params)
+    assert np.array_equal(s2.centre_m, s1.centre_m)
+    assert np.array_equal(s2.centre_velocity_mps, s1.centre_velocity_mps)
+    s3 = tube.step(0.04, obs)
+    _assert_honest(s3, obs, params)
+    assert float(np.linalg.norm(s3.centre_m - s1.centre_m)) > 0.0
