@@ -7,13 +7,21 @@ at 0), with the vehicle-radius inflation, and compared with the certificate.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from stt_offboard.core.tube import PAPER_PARAMS_2D, VEHICLE_PARAMS, SpatiotemporalTube
+from stt_offboard.core.tube import (
+    PAPER_PARAMS_2D,
+    PAPER_PARAMS_3D,
+    VEHICLE_PARAMS,
+    SpatiotemporalTube,
+)
 from stt_offboard.core.types import ObstacleSet, ReachAvoidTask, TubeParams, TubeSample
 
 TASK_2D = ReachAvoidTask((0.0, 0.0), 1.0, (10.0, 0.0), 1.0, 16.0)
@@ -36,7 +44,8 @@ def _exact_dhat(s: TubeSample, obs: ObstacleSet, params: TubeParams) -> np.ndarr
     centres = obs.centres_m + dt * obs.velocities_mps
     radii = np.maximum(obs.radii_m + dt * obs.radius_rates_mps, 0.0)
     inflate = params.vehicle_radius_m if params.mode == "vehicle" else 0.0
-    return np.linalg.norm(s.centre_m - centres, axis=1) - radii - inflate
+    dhat: np.ndarray = np.linalg.norm(s.centre_m - centres, axis=1) - radii - inflate
+    return dhat
 
 
 def _assert_honest(s: TubeSample, obs: ObstacleSet, params: TubeParams) -> None:
@@ -113,3 +122,101 @@ def test_negligible_tick_is_finite_and_honest(
     s3 = tube.step(0.04, obs)
     _assert_honest(s3, obs, params)
     assert float(np.linalg.norm(s3.centre_m - s1.centre_m)) > 0.0
+
+
+# ---------------------------------------------------------------------------------------
+# Random adversarial scenes (hypothesis drives a seeded generator)
+# ---------------------------------------------------------------------------------------
+
+PAPER_MODERATE = dataclasses.replace(UNLIMITED, mode="paper")
+PARAM_SETS: dict[str, TubeParams] = {
+    "vehicle_accel": VEHICLE_PARAMS,
+    "vehicle_unlimited": UNLIMITED,
+    "vehicle_inflated": dataclasses.replace(VEHICLE_PARAMS, vehicle_radius_m=0.25),
+    "vehicle_tight_budget": dataclasses.replace(UNLIMITED, max_substeps=3,
+                                                vehicle_radius_m=0.1),
+    "paper_moderate": PAPER_MODERATE,
+    "paper_table1_3d": PAPER_PARAMS_3D,
+}
+
+
+def _field(rng: np.random.Generator, t_s: float, centre: np.ndarray, m: int, speed: float,
+           id_mode: str, at_centre: bool, identical: bool) -> ObstacleSet:
+    dim = centre.shape[0]
+    c = centre + rng.uniform(-3.0, 3.0, (m, dim))
+    v = rng.normal(size=(m, dim)) * speed
+    r = rng.choice([0.0, 0.05, 0.3, 0.6], size=m)
+    rr = np.where(rng.uniform(size=m) < 0.3, rng.uniform(-0.3, 0.3, m), 0.0)
+    if m and at_centre:
+        c[0] = centre  # obstacle exactly at σ
+    if m and identical:
+        c[:] = c[0]
+        v[:] = v[0]
+        r[:] = r[0]
+        rr[:] = rr[0]
+    if id_mode == "duplicate":
+        ids = np.full(m, 7, dtype=np.int64)
+    elif id_mode == "reused":
+        ids = rng.integers(0, 4, m).astype(np.int64)
+    else:
+        ids = rng.permutation(m).astype(np.int64) * 5
+    return ObstacleSet(t_s, ids, c, v, r, rr)
+
+
+@settings(max_examples=60, deadline=None, derandomize=True)
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    dim=st.sampled_from([2, 3]),
+    pname=st.sampled_from(sorted(PARAM_SETS)),
+    m=st.sampled_from([0, 1, 3, 12, 40, 200]),
+    speed=st.sampled_from([0.0, 0.5, 3.0, 20.0]),
+    id_mode=st.sampled_from(["unique", "duplicate", "reused"]),
+    dt_kind=st.sampled_from(["50hz", "5hz", "tiny", "mixed"]),
+    near_t_c=st.booleans(),
+)
+def test_certificate_never_lies_and_fast_path_equals_general_path(
+    seed: int, dim: int, pname: str, m: int, speed: float, id_mode: str, dt_kind: str,
+    near_t_c: bool,
+) -> None:
+    """Every tick: the certificate agrees with an independent exact computation, nothing is
+    non-finite, and the fast path changes nothing: a copy of the tube's state forced onto the
+    general path for the same tick gives the bit-identical centre and certificate."""
+    rng = np.random.default_rng(seed)
+    params = PARAM_SETS[pname]
+    task = TASK_2D if dim == 2 else TASK_3D
+    tube = SpatiotemporalTube(task, params)
+    t = 0.0
+    if near_t_c:  # start just before t_c with a clear field
+        t = task.t_c_s - 0.05
+        tube.step(t, ObstacleSet.empty(dim, t))
+    for _ in range(12):
+        if dt_kind == "50hz":
+            dt = 0.02
+        elif dt_kind == "5hz":
+            dt = 0.2
+        elif dt_kind == "tiny":
+            dt = float(rng.choice([1e-9, 1e-6, 1e-4]))
+        else:
+            dt = float(rng.choice([1e-7, 0.013, 0.02, 0.2]))
+        t_next = t + dt
+        if near_t_c and t < task.t_c_s < t_next and rng.uniform() < 0.3:
+            t_next = task.t_c_s  # land exactly on t_c
+        t = t_next
+        k = m if m < 40 else int(rng.integers(m // 2, m + 1))  # appear / disappear
+        report_t = t + float(rng.uniform(-0.05, 0.05))  # report older or newer than t_s
+        obs = _field(rng, report_t, tube.centre_m, k, speed, id_mode,
+                     at_centre=rng.uniform() < 0.15, identical=rng.uniform() < 0.1)
+        twin = copy.deepcopy(tube)  # same state, then forced onto the general path
+        twin._near = True  # (private: this is its test)
+        s = tube.step(t, obs)
+        s_twin = twin.step(t, obs)
+        _assert_honest(s, obs, params)
+        assert s.certificate.substeps <= params.max_substeps
+        assert np.array_equal(s.centre_m, s_twin.centre_m)
+        # σ̇ = Δσ/dt: the fast path divides the proposed Δσ, the general one σ(t_s) − σ(t0);
+        # they may differ by the rounding of σ (an ulp of σ over dt), nothing more.
+        ulp_tol = 4.0 * float(np.spacing(1.0 + np.abs(s.centre_m).max())) / dt
+        assert np.allclose(s.centre_velocity_mps, s_twin.centre_velocity_mps, rtol=0.0,
+                           atol=ulp_tol)
+        assert s.radius_m == s_twin.radius_m
+        assert s.certificate == s_twin.certificate
