@@ -220,3 +220,42 @@ def test_certificate_never_lies_and_fast_path_equals_general_path(
                            atol=ulp_tol)
         assert s.radius_m == s_twin.radius_m
         assert s.certificate == s_twin.certificate
+
+
+# ---------------------------------------------------------------------------------------
+# v_j memory after an id is reused by a different obstacle
+# ---------------------------------------------------------------------------------------
+
+
+@settings(max_examples=80, deadline=None, derandomize=True)
+@given(seed=st.integers(0, 2**31 - 1), dim=st.sampled_from([2, 3, 4]),
+       k=st.integers(1, 6), tilt=st.sampled_from([0.0, 1e-9, 1e-3, 0.1, 0.19]),
+       stale=st.sampled_from(["parallel", "random", "antiparallel_goal"]))
+def test_remembered_tangent_is_unit_and_orthogonal_after_id_reuse(
+    seed: int, dim: int, k: int, tilt: float, stale: str
+) -> None:
+    """The memory holds v_j of *another* obstacle that had the same id (or several with a
+    duplicated id): whatever it holds, the v_j used now is unit and ⟂ m_j."""
+    from stt_offboard.core.tube import _tangents  # private: the hysteresis itself
+
+    rng = np.random.default_rng(seed)
+    ghat = rng.normal(size=dim)
+    ghat /= np.linalg.norm(ghat)
+    # goal nearly straight behind / in front of each obstacle: the weak-projection branch
+    mhat = np.sign(rng.uniform(-1.0, 1.0, (k, 1))) * ghat + tilt * rng.normal(size=(k, dim))
+    mhat /= np.linalg.norm(mhat, axis=1)[:, None]
+    ids = rng.integers(0, 3, k).astype(np.int64)  # duplicates among the current ones too
+    mem_ids = np.sort(rng.integers(0, 3, 4).astype(np.int64))
+    if stale == "parallel":  # previous v exactly along the new m_j: nothing left to project
+        mem_v = np.repeat(mhat[:1], 4, axis=0)
+    elif stale == "antiparallel_goal":
+        mem_v = np.repeat(-ghat[None, :], 4, axis=0)
+    else:
+        mem_v = rng.normal(size=(4, dim))
+        mem_v /= np.linalg.norm(mem_v, axis=1)[:, None]
+    for has_goal in (True, False):
+        g = ghat if has_goal else np.zeros(dim)
+        v = _tangents(g, mhat, ids, mem_ids, mem_v, has_goal)
+        assert np.isfinite(v).all()
+        np.testing.assert_allclose(np.linalg.norm(v, axis=1), 1.0, atol=1e-9)
+        np.testing.assert_allclose(np.sum(v * mhat, axis=1), 0.0, atol=1e-9)
