@@ -180,7 +180,7 @@ def validate_params(params: TubeParams) -> None:
 
 
 def _check_obstacles(obstacles: ObstacleSet, dim: int) -> None:
-    """Shapes only (cheap, every tick); values are checked when a distance comes out NaN."""
+    """Shapes (every tick); values: _check_obstacle_values."""
     c = obstacles.centres_m
     m = obstacles.ids.shape[0]
     if c.ndim != 2 or c.shape[1] != dim or c.shape[0] != m:
@@ -197,6 +197,37 @@ def _check_obstacles(obstacles: ObstacleSet, dim: int) -> None:
             f"obstacles.radii_m and radius_rates_mps must have shape ({m},), got "
             f"{obstacles.radii_m.shape} and {obstacles.radius_rates_mps.shape}"
         )
+
+
+def _check_obstacle_values(obstacles: ObstacleSet, speed_screen: float | None = None) -> None:
+    """Values, screened cheaply every tick: non-finite entries and negative radii raise.
+
+    An infinite entry does not show up as a NaN distance (an obstacle at/moving to infinity
+    gets d̂ = +inf and silently drops out of the certificate; an infinite radius gives
+    ρ = NaN), so shapes alone are not enough. Screen: one sum of the centres plus the
+    Frobenius speed bound (``speed_screen`` when the caller has it, _Obs.crude_speed_bound);
+    a non-finite screen means an inf/NaN entry or an overflow of huge finite ones, which the
+    exact check then tells apart. min(radii) ≥ 0 also rejects NaN radii.
+    """
+    if not math.isfinite(obstacles.t_s):
+        raise ValueError(f"obstacles.t_s must be finite, got {obstacles.t_s!r}")
+    r0 = obstacles.radii_m
+    if not r0.shape[0]:
+        return
+    if speed_screen is None:
+        v = obstacles.velocities_mps.ravel()
+        rr = obstacles.radius_rates_mps
+        speed_screen = float(v @ v) + float(rr @ rr)
+    if not math.isfinite(float(_ADD_REDUCE(obstacles.centres_m.ravel())) + speed_screen):
+        for name in ("centres_m", "velocities_mps", "radius_rates_mps"):
+            arr = getattr(obstacles, name)
+            if not np.isfinite(arr).all():
+                raise ValueError(f"obstacles.{name} contains non-finite values: {arr!r}")
+    if not float(_MIN_REDUCE(r0)) >= 0.0:
+        if np.isnan(r0).any():
+            raise ValueError(f"obstacles.radii_m contains non-finite values: {r0!r}")
+        raise ValueError(f"obstacles.radii_m must be >= 0, got {r0!r}")
+    # +inf radii: d̂ = −inf, caught where min d̂ is formed (_geometry, _pass).
 
 
 def _raise_non_finite(obstacles: ObstacleSet, t_s: float) -> None:
@@ -341,11 +372,12 @@ def _geometry(
     """diff (m, n), ‖σ − o_j‖, d̂_j (inflated in vehicle mode), min d̂ at obstacles.t_s."""
     sigma = np.asarray(centre_m, dtype=np.float64)
     _check_obstacles(obstacles, sigma.shape[0])
+    _check_obstacle_values(obstacles)
     diff = sigma - obstacles.centres_m
     dist = np.sqrt(_rowdot(diff, diff))
     dhat = dist - (obstacles.radii_m + _inflation(params))
     dmin = float(dhat.min()) if dhat.shape[0] else math.inf
-    if math.isnan(dmin):
+    if math.isnan(dmin) or dmin == -math.inf:  # −inf: an infinite radius
         _raise_non_finite(obstacles, obstacles.t_s)
     return diff, dist, dhat, dmin
 
@@ -490,7 +522,7 @@ class SpatiotemporalTube:
             r = ob.r_static
         dhat = dist - r
         dmin = float(_MIN_REDUCE(dhat))
-        if math.isnan(dmin):
+        if math.isnan(dmin) or dmin == -math.inf:  # −inf: an infinite radius
             _raise_non_finite(ob.src, tau)
         return diff, dist, dhat, dmin
 
@@ -1116,6 +1148,8 @@ class _Obs:
         self._so: FloatArray | None = None
         self.so_max = 0.0
         self._crude = -1.0
+        # Values: the fast path needs the crude speed bound anyway, so it doubles as a screen.
+        _check_obstacle_values(obstacles, self.crude_speed_bound() if self.m else 0.0)
 
     @property
     def rates(self) -> bool:

@@ -21,6 +21,7 @@ from stt_offboard.core.tube import (
     PAPER_PARAMS_3D,
     VEHICLE_PARAMS,
     SpatiotemporalTube,
+    tube_radius_m,
 )
 from stt_offboard.core.types import ObstacleSet, ReachAvoidTask, TubeParams, TubeSample
 
@@ -259,3 +260,65 @@ def test_remembered_tangent_is_unit_and_orthogonal_after_id_reuse(
         assert np.isfinite(v).all()
         np.testing.assert_allclose(np.linalg.norm(v, axis=1), 1.0, atol=1e-9)
         np.testing.assert_allclose(np.sum(v * mhat, axis=1), 0.0, atol=1e-9)
+
+
+# ---------------------------------------------------------------------------------------
+# Non-finite / invalid obstacle values
+# ---------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("field", "report_t_s", "centre", "velocity", "radius", "rate"),
+    [
+        ("velocities_mps", 0.02, [1.0, 0.5], [math.inf, 0.0], 0.2, 0.0),
+        ("velocities_mps", 0.0, [1.0, 0.5], [math.inf, math.inf], 0.2, 0.0),
+        ("velocities_mps", 0.02, [1.0, 0.5], [math.nan, 0.0], 0.2, 0.0),
+        ("radius_rates_mps", 0.0, [1.0, 0.5], [0.0, 0.0], 0.2, math.inf),
+        ("radius_rates_mps", 0.0, [1.0, 0.5], [0.0, 0.0], 0.2, -math.inf),
+        ("radius_rates_mps", 0.02, [1.0, 0.5], [0.0, 0.0], 0.2, math.nan),
+        ("centres_m", 0.02, [math.inf, 0.5], [0.0, 0.0], 0.2, 0.0),
+        ("radii_m", 0.02, [3.0, 0.5], [0.0, 0.0], math.inf, 0.0),
+        ("radii_m", 0.0, [3.0, 0.5], [0.0, 0.0], math.inf, 0.1),
+        ("radii_m", 0.02, [3.0, 0.5], [0.0, 0.0], math.nan, 0.0),
+        ("radii_m", 0.02, [0.5, 0.0], [0.0, 0.0], -0.3, 0.0),
+        ("t_s", math.inf, [1.0, 0.5], [1.0, 1.0], 0.2, 0.0),
+        ("t_s", math.nan, [1.0, 0.5], [1.0, 1.0], 0.2, 0.0),
+    ],
+)
+def test_invalid_obstacle_values_raise_naming_the_field(
+    field: str, report_t_s: float, centre: list[float], velocity: list[float], radius: float,
+    rate: float,
+) -> None:
+    """Regression: an infinite entry did not come out as a NaN distance, so it was accepted:
+    an obstacle at (or extrapolated to) infinity silently dropped out of an ok certificate,
+    an infinite radius gave ρ = NaN; a negative radius was used as reported. A clear error
+    instead, from the tube and from the stateless functions. A second obstacle at the origin
+    makes sure a finite d̂ elsewhere does not hide the bad one."""
+    obs = ObstacleSet(
+        report_t_s, np.array([1, 2], dtype=np.int64),
+        np.array([centre, [5.0, 5.0]]), np.array([velocity, [0.0, 0.0]]),
+        np.array([radius, 0.3]), np.array([rate, 0.0]),
+    )
+    with pytest.raises(ValueError, match=field):
+        SpatiotemporalTube(TASK_2D, VEHICLE_PARAMS).step(0.02, obs)
+    with pytest.raises(ValueError, match=field):
+        SpatiotemporalTube(TASK_2D, UNLIMITED).sample(obs)
+    with pytest.raises(ValueError, match=field):
+        tube_radius_m(np.zeros(2), obs, VEHICLE_PARAMS)
+
+
+@pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning")
+def test_value_screen_overflow_is_not_an_error() -> None:
+    """The cheap screen (sum of centres + Frobenius speed bound) overflows for entries
+    ~1e200; the exact check behind it must let such finite input through."""
+    from stt_offboard.core.tube import _check_obstacle_values  # private: the screen itself
+
+    obs = ObstacleSet(0.0, np.array([1, 2], dtype=np.int64),
+                      np.array([[1.5e308, 0.0], [1.5e308, 0.4]]),
+                      np.array([[1e200, 0.0], [-0.5, 0.0]]), np.array([0.2, 0.3]),
+                      np.array([0.0, 1e200]))
+    _check_obstacle_values(obs)
+    _check_obstacle_values(obs, math.inf)
+    bad = dataclasses.replace(obs, radius_rates_mps=np.array([math.nan, 0.0]))
+    with pytest.raises(ValueError, match="radius_rates_mps"):
+        _check_obstacle_values(bad, math.inf)
