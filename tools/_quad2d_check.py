@@ -12,7 +12,9 @@ Batches (all through the shared simulator, `stt_for(scenario)` plus the variant'
   case2d / case3d  the case studies (2D quad, 3D quad), noise seeds 0-9.
 Variant keys: funnel.<field>=v (FunnelParams), tube.<field>=v (TubeParams, via the scenario,
 never inside tube.py), tube2d.<field>=v (TubeParams in 2D second-order scenes only),
-accff=<clip m/s²> (prototype: u += clip(Δσ̇/dt) after the funnel, then re-saturated; 0 = off).
+accff=<clip m/s²> (prototype: u += clip(Δσ̇/dt) after the funnel, then re-saturated; 0 = off),
+vrho=<a m/s²>[,vrho_margin=m][,vrho_floor=m/s] (prototype, 2D second-order scenes only:
+centre speed ≤ √(a (ρ − margin)/2), defaults margin 0.1 m, floor 0.5 m/s).
 The baseline variant "base" (no changes) is always run first. Prints, per batch and variant:
 runs, success on time, collisions, timeouts, runs with e1 ≥ 1, max e1, tube-certificate
 failures, min clearance, failing seeds.
@@ -78,6 +80,28 @@ class _AccFeedforward(SttMethod):
         return u
 
 
+class _RadiusSpeedLimit(SttMethod):
+    """Prototype of hypothesis 3: centre speed ≤ √(a (ρ − margin) / 2) from the last tick's ρ.
+
+    A centre reversal needs a relative Δv of 2v; (2v)²/(2a) ≤ ρ − margin keeps its stopping
+    distance inside the tube. Measurement only: it sets the tube's private per-run speed limit
+    (tube.py has no per-tick limit), clipped to [floor, the scenario's limit].
+    """
+
+    def __init__(self, sc: Scenario, accel_mps2: float, margin_m: float, floor_mps: float) -> None:
+        super().__init__(sc.tube_params, sc.funnel_params, sc.limits)
+        self._a, self._margin, self._floor = accel_mps2, margin_m, floor_mps
+        self._v_base = sc.tube_params.centre_speed_max_mps
+
+    def step(self, t_s: float, position_m: FloatArray, velocity_mps: FloatArray,
+             obstacles: ObstacleSet) -> FloatArray:
+        if self.last_sample is not None and self._tube is not None:
+            gap = max(self.last_sample.radius_m - self._margin, 0.0)
+            v = min(self._v_base, max(self._floor, math.sqrt(0.5 * self._a * gap)))
+            self._tube._vmax = v  # prototype, see the docstring
+        return super().step(t_s, position_m, velocity_mps, obstacles)
+
+
 def _parse_variant(text: str) -> tuple[str, dict[str, float]]:
     name, _, spec = text.partition(":")
     changes = {k: float(v) for k, v in (kv.split("=") for kv in spec.split(",") if kv)}
@@ -99,14 +123,19 @@ def _scene(kind: str, seed: int) -> tuple[Scenario, Any]:
     return sc, sc.sim_config
 
 
-def _apply(sc: Scenario, changes: dict[str, float]) -> tuple[Scenario, float]:
+def _apply(sc: Scenario, changes: dict[str, float]
+           ) -> tuple[Scenario, float, dict[str, float]]:
     funnel: dict[str, Any] = {}
     tube: dict[str, Any] = {}
     accff = 0.0
+    vrho: dict[str, float] = {}
     quad2d = sc.task.dim == 2 and sc.funnel_params.order == 2
     for key, value in changes.items():
         if key == "accff":
             accff = value
+        elif key.startswith("vrho"):
+            if quad2d:
+                vrho[key] = value
         elif key.startswith("funnel."):
             funnel[key[7:]] = value
         elif key.startswith("tube."):
@@ -118,15 +147,21 @@ def _apply(sc: Scenario, changes: dict[str, float]) -> tuple[Scenario, float]:
             raise ValueError(f"unknown variant key {key!r}")
     sc = dataclasses.replace(sc, funnel_params=dataclasses.replace(sc.funnel_params, **funnel),
                              tube_params=dataclasses.replace(sc.tube_params, **tube))
-    return sc, accff
+    return sc, accff, vrho
 
 
 def _run(job: tuple[str, int, str, dict[str, float]]) -> dict[str, Any]:
     kind, seed, vname, changes = job
     sc, cfg = _scene(kind, seed)
-    sc, accff = _apply(sc, changes)
-    method: SttMethod = (_AccFeedforward(sc, accff) if accff > 0.0
-                         else SttMethod(sc.tube_params, sc.funnel_params, sc.limits))
+    sc, accff, vrho = _apply(sc, changes)
+    method: SttMethod
+    if accff > 0.0:
+        method = _AccFeedforward(sc, accff)
+    elif "vrho" in vrho:
+        method = _RadiusSpeedLimit(sc, vrho["vrho"], vrho.get("vrho_margin", 0.1),
+                                   vrho.get("vrho_floor", 0.5))
+    else:
+        method = SttMethod(sc.tube_params, sc.funnel_params, sc.limits)
     r = simulate(sc, method, cfg)
     tr = r.traces
     e1 = tr["e1"] if "e1" in tr and tr["e1"].size else np.zeros(1)
