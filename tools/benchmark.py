@@ -647,9 +647,11 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
 def main(argv: Sequence[str] | None = None) -> int:
     args = parse_args(argv)
     jobs = build_jobs(args)
-    # Import every method before forking workers: they all fly one snapshot of the code.
+    # Import every method before forking workers: they all fly one snapshot of the code, and
+    # the commit is read at the same moment (a tree edited during a long run must not relabel it).
     for name in {j.method for j in jobs}:
         make_method(name, scenario_for(Job("probe", name, 0, 2, 1, False, "second_order")))
+    git_at_start = _git_describe()
     wall0 = time.perf_counter()
     log = sys.stderr if args.json else sys.stdout
     print(f"benchmark: {len(jobs)} runs on {args.workers} worker(s)", file=log, flush=True)
@@ -673,7 +675,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         [r for r in rows if r["table"] == "figure"], key=lambda r: METHODS.index(r["method"])
     )
     meta = {
-        "git": _git_describe(),
+        "git": git_at_start,
         "envs": args.envs,
         "workers": args.workers,
         "methods": list(args.methods),
