@@ -191,6 +191,19 @@ def first_collision_t_s(res: SimResult, scenario: Scenario) -> float:
     return math.inf
 
 
+def _job_identity(job: Job) -> dict[str, Any]:
+    """The keys that say which run a row is; error rows and result rows share them, so the
+    aggregation groups both the same way."""
+    return {
+        "table": job.table,
+        "method": job.method,
+        "seed": job.seed,
+        "dim": job.dim,
+        "n_obstacles": job.n_obstacles,
+        "disturbed": job.disturbed,
+    }
+
+
 def run_job(job: Job) -> dict[str, Any]:
     """Fly one job and reduce it to metrics (picklable; runs in a worker process).
 
@@ -201,12 +214,7 @@ def run_job(job: Job) -> dict[str, Any]:
         return _run_job(job)
     except Exception as exc:  # reported per run, see docstring
         return {
-            "table": job.table,
-            "method": job.method,
-            "seed": job.seed,
-            "dim": job.dim,
-            "n_obstacles": job.n_obstacles,
-            "disturbed": job.disturbed,
+            **_job_identity(job),
             "failure": "error",
             "runner_failure": "error",
             "error": f"{type(exc).__name__}: {exc}",
@@ -239,12 +247,7 @@ def _run_job(job: Job) -> dict[str, Any]:
     end = _arrival_index(res, target, task.target_radius_m)
     comp = res.step_compute_s
     out: dict[str, Any] = {
-        "table": job.table,
-        "method": job.method,
-        "seed": job.seed,
-        "dim": job.dim,
-        "n_obstacles": job.n_obstacles,
-        "disturbed": job.disturbed,
+        **_job_identity(job),
         "failure": failure_cause(res, scenario, stats),
         "runner_failure": res.failure,
         "reached": bool(res.reached),
