@@ -14,9 +14,11 @@ import pytest
 from stt_offboard.sim.types import SimResult
 from tools.benchmark import (
     METHODS,
+    Job,
     env_obstacle_count,
     mean_curvature_per_m,
     path_length_m,
+    run_job,
 )
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -101,3 +103,14 @@ def test_tiny_benchmark_json(tmp_path: Path) -> None:
     assert all(r["method"] == TABLE3_METHOD and r["trials"] == 1 for r in t3)
     for name in ("results.md", "results.json", "trajectories.png", "scaling.png"):
         assert (tmp_path / name).stat().st_size > 0
+
+
+def test_a_failing_run_becomes_an_error_row_with_its_identity() -> None:
+    """One broken run must not take the pool down, and its row must group like a result row."""
+    job = Job("table2", "no-such-method", 7, 2, 5, True, "second_order")
+    row = run_job(job)
+    assert row["failure"] == "error" and "no-such-method" in row["error"]
+    assert {k: row[k] for k in ("table", "method", "seed", "dim", "n_obstacles", "disturbed")} == {
+        "table": "table2", "method": "no-such-method", "seed": 7, "dim": 2, "n_obstacles": 5,
+        "disturbed": True,
+    }
