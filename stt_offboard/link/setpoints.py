@@ -143,6 +143,18 @@ class PositionTargetLocalNed:
         )
 
 
+def _yaw_variant(
+    masks: tuple[int, int, int], yaw_rad: float | None, yaw_rate_rps: float | None
+) -> int:
+    """Pick (plain, with yaw, with yaw rate) from ``masks``; yaw and yaw rate exclude each other."""
+    if yaw_rad is not None and yaw_rate_rps is not None:
+        raise ValueError("give yaw_rad or yaw_rate_rps, not both")
+    plain, with_yaw, with_rate = masks
+    if yaw_rad is not None:
+        return with_yaw
+    return with_rate if yaw_rate_rps is not None else plain
+
+
 def accel_setpoint(
     t_s: float,
     accel_ned_mps2: Sequence[float],
@@ -155,13 +167,9 @@ def accel_setpoint(
     Raises:
         ValueError: non-finite input, or both yaw and yaw rate given.
     """
-    if yaw_rad is not None and yaw_rate_rps is not None:
-        raise ValueError("give yaw_rad or yaw_rate_rps, not both")
-    mask = TYPE_MASK_ACCEL
-    if yaw_rad is not None:
-        mask = TYPE_MASK_ACCEL_YAW
-    elif yaw_rate_rps is not None:
-        mask = TYPE_MASK_ACCEL_YAW_RATE
+    mask = _yaw_variant(
+        (TYPE_MASK_ACCEL, TYPE_MASK_ACCEL_YAW, TYPE_MASK_ACCEL_YAW_RATE), yaw_rad, yaw_rate_rps
+    )
     return PositionTargetLocalNed(
         time_boot_ms(t_s),
         mask,
@@ -179,13 +187,9 @@ def velocity_setpoint(
     yaw_rate_rps: float | None = None,
 ) -> PositionTargetLocalNed:
     """Velocity-only (3527), or with yaw (2503) / yaw rate (1479); not both."""
-    if yaw_rad is not None and yaw_rate_rps is not None:
-        raise ValueError("give yaw_rad or yaw_rate_rps, not both")
-    mask = TYPE_MASK_VEL
-    if yaw_rad is not None:
-        mask = TYPE_MASK_VEL_YAW
-    elif yaw_rate_rps is not None:
-        mask = TYPE_MASK_VEL_YAW_RATE
+    mask = _yaw_variant(
+        (TYPE_MASK_VEL, TYPE_MASK_VEL_YAW, TYPE_MASK_VEL_YAW_RATE), yaw_rad, yaw_rate_rps
+    )
     return PositionTargetLocalNed(
         time_boot_ms(t_s),
         mask,

@@ -46,6 +46,12 @@ def test_yaw_variants(pair: Pair) -> None:
 def test_velocity_and_position(pair: Pair) -> None:
     m = _decode(pair, sp.velocity_setpoint(2.0, (1.0, 2.0, -0.5)))
     assert m.type_mask == sp.TYPE_MASK_VEL and (m.vx, m.vy, m.vz) == (1.0, 2.0, -0.5)
+    m = _decode(pair, sp.velocity_setpoint(2.0, (1.0, 2.0, -0.5), yaw_rad=0.3))
+    assert m.type_mask == sp.TYPE_MASK_VEL_YAW == 2503 and m.yaw == pytest.approx(0.3)
+    m = _decode(pair, sp.velocity_setpoint(2.0, (1.0, 2.0, -0.5), yaw_rate_rps=0.2))
+    assert m.type_mask == sp.TYPE_MASK_VEL_YAW_RATE == 1479 and m.yaw_rate == pytest.approx(0.2)
+    with pytest.raises(ValueError, match="not both"):
+        sp.velocity_setpoint(2.0, (1.0, 2.0, -0.5), yaw_rad=0.3, yaw_rate_rps=0.2)
     m = _decode(pair, sp.position_setpoint(2.0, (3.0, 4.0, -5.0), yaw_rad=0.5))
     assert m.type_mask == sp.TYPE_MASK_POS_YAW and (m.x, m.y, m.z) == (3.0, 4.0, -5.0)
 
