@@ -1,0 +1,38 @@
+"""One place that decides how the core's compiled kernels are built.
+
+The tube's and the funnel's hot paths exist twice: the numpy/float implementation (the
+reference, always available, what the equivalence tests compare against) and a numba kernel
+(the default when numba imports). Numba is a runtime dependency; this shim keeps the core
+importable without it (``HAVE_NUMBA`` False: callers use the reference path).
+
+Kernels are compiled with IEEE semantics (no fastmath: NaN/inf checks must hold) and numpy's
+error model (1/0 → inf, as in the reference), and cached on disk so a companion computer
+compiles once, not at every start. Compilation happens on first call; the runtime warms the
+kernels up before arming (``warm_up`` in the owning module).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from typing import Any, TypeVar
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+try:  # pragma: no cover - exercised by whichever environment runs the tests
+    if os.environ.get("STT_OFFBOARD_NO_NUMBA"):
+        raise ImportError("disabled by STT_OFFBOARD_NO_NUMBA")
+    import numba as _numba
+
+    HAVE_NUMBA = True
+except ImportError:  # pragma: no cover
+    _numba = None
+    HAVE_NUMBA = False
+
+
+def kernel(func: F) -> F:
+    """``numba.njit`` with the project's settings, or the plain function without numba."""
+    if _numba is None:
+        return func
+    jitted: F = _numba.njit(cache=True, fastmath=False, error_model="numpy", nogil=True)(func)
+    return jitted
