@@ -2,7 +2,7 @@
 """Per-tick cost of the STT (tube.step + funnel.update) against a simple APF step.
 
     python3 tools/bench_tick.py [--json] [--ticks N] [--counts 1 10 50 100 1000] [--dims 2 3]
-                                [--profile DIM:N_O]
+                                [--kernel {auto,numba,numpy}] [--profile DIM:N_O]
 
 Scenes: the case-study mission (2D: first-order robot, (1,1) → (8,8), t_c = 18 s; 3D:
 second-order quad, (1,1,1) → (8,8,8), t_c = 16 s) with n_o random moving obstacles from the
@@ -15,8 +15,12 @@ Only ``tube.step(t, obstacles)`` + ``funnel.update(t, x, v, Γ)`` are timed, wit
 The APF step (``tools.baselines.apf.apf_step``) is timed on exactly the same recorded
 inputs (state and obstacle set of each tick).
 
-``--json``: one line, a JSON list of {"method", "dim", "n_obstacles", "mean_us", "p99_us",
-...}. ``--profile 3:50``: cProfile of the STT tick for that case (top functions by own time).
+``--kernel``: the tube implementation (``SpatiotemporalTube(..., kernel=...)``; default
+auto = numba when importable); every row carries the one in use as "kernel". The untimed
+warm-up mission also compiles (or loads) the numba kernels, outside the timed region.
+``--json``: one line, a JSON list of {"method", "dim", "n_obstacles", "kernel", "mean_us",
+"p99_us", ...}.
+``--profile 3:50``: cProfile of the STT tick for that case (top functions by own time).
 """
 
 from __future__ import annotations
@@ -41,7 +45,7 @@ if str(ROOT) not in sys.path:
 import numpy as np  # noqa: E402
 
 from stt_offboard.core.funnel import FunnelController  # noqa: E402
-from stt_offboard.core.tube import SpatiotemporalTube  # noqa: E402
+from stt_offboard.core.tube import KernelChoice, SpatiotemporalTube  # noqa: E402
 from stt_offboard.core.types import FloatArray, ObstacleSet  # noqa: E402
 from stt_offboard.sim.runner import build_vehicle  # noqa: E402
 from stt_offboard.sim.scenarios import Scenario, random_scenario  # noqa: E402
@@ -62,7 +66,8 @@ Inputs = list[tuple[float, FloatArray, FloatArray, ObstacleSet]]
 
 
 def _fly(
-    sc: Scenario, timed: bool, profiler: cProfile.Profile | None = None
+    sc: Scenario, timed: bool, profiler: cProfile.Profile | None = None,
+    kernel: KernelChoice = "auto",
 ) -> tuple[list[tuple[int, int, int]], Inputs, list[bool]]:
     """One closed-loop STT mission.
 
@@ -82,7 +87,7 @@ def _fly(
     obs_sets = [sc.obstacles.at(k * dt) for k in range(n)]
     vehicle = build_vehicle(sc, cfg)
     vehicle.reset(np.asarray(sc.task.start_m, float), np.zeros(sc.task.dim))
-    tube = SpatiotemporalTube(sc.task, sc.tube_params)
+    tube = SpatiotemporalTube(sc.task, sc.tube_params, kernel=kernel)
     funnel = FunnelController(sc.funnel_params, sc.limits, sc.task.dim)
     clock = time.perf_counter_ns
     cpu = time.thread_time_ns
@@ -155,9 +160,14 @@ def _row(
     }
 
 
-def bench_case(dim: int, n_o: int, ticks: int) -> list[dict[str, Any]]:
+def bench_case(
+    dim: int, n_o: int, ticks: int, kernel: KernelChoice = "auto"
+) -> list[dict[str, Any]]:
     """STT and APF rows for one (dim, n_o)."""
-    _fly(_scene(dim, n_o, SEED0 - 1), timed=False)  # warm-up mission (caches, branch paths)
+    sc0 = _scene(dim, n_o, SEED0 - 1)
+    # warm-up mission (caches, branch paths, numba compile/load)
+    _fly(sc0, timed=False, kernel=kernel)
+    used = SpatiotemporalTube(sc0.task, sc0.tube_params, kernel=kernel).kernel
     gc.collect()
     stt_ns: list[tuple[int, int, int]] = []
     apf_ns: list[tuple[int, int]] = []
@@ -165,14 +175,15 @@ def bench_case(dim: int, n_o: int, ticks: int) -> list[dict[str, Any]]:
     seed = SEED0
     while len(stt_ns) < ticks:
         sc = _scene(dim, n_o, seed)
-        ns, inputs, act = _fly(sc, timed=True)
+        ns, inputs, act = _fly(sc, timed=True, kernel=kernel)
         keep = min(len(ns), ticks - len(stt_ns))
         stt_ns += ns[:keep]
         active += act[:keep]
         apf_ns += _apf_ns(sc, inputs[:keep])
         seed += 1
     parts = np.asarray(stt_ns, dtype=np.float64) / 1e3
-    extra = {"missions": seed - SEED0, "active_tick_fraction": float(np.mean(active))}
+    extra = {"kernel": used, "missions": seed - SEED0,
+             "active_tick_fraction": float(np.mean(active))}
     stt_extra = {
         **extra,
         "tube_mean_us": float(parts[:, 0].mean()),
@@ -187,14 +198,14 @@ def bench_case(dim: int, n_o: int, ticks: int) -> list[dict[str, Any]]:
     ]
 
 
-def profile_case(dim: int, n_o: int, ticks: int) -> str:
+def profile_case(dim: int, n_o: int, ticks: int, kernel: KernelChoice = "auto") -> str:
     """cProfile of the timed region only (tube.step + funnel.update), top 30 by own time."""
-    _fly(_scene(dim, n_o, SEED0 - 1), timed=False)
+    _fly(_scene(dim, n_o, SEED0 - 1), timed=False, kernel=kernel)
     prof = cProfile.Profile()
     done = 0
     seed = SEED0
     while done < ticks:
-        ns, _, _ = _fly(_scene(dim, n_o, seed), timed=True, profiler=prof)
+        ns, _, _ = _fly(_scene(dim, n_o, seed), timed=True, profiler=prof, kernel=kernel)
         done += len(ns)
         seed += 1
     buf = io.StringIO()
@@ -208,25 +219,27 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--ticks", type=int, default=2000, help="timed ticks per case")
     p.add_argument("--counts", type=int, nargs="+", default=list(COUNTS))
     p.add_argument("--dims", type=int, nargs="+", default=[2, 3], choices=[2, 3])
+    p.add_argument("--kernel", choices=["auto", "numba", "numpy"], default="auto",
+                   help="tube implementation (default: auto = numba when importable)")
     p.add_argument("--profile", metavar="DIM:N_O", help="cProfile one case instead")
     args = p.parse_args(argv)
     if args.ticks < 1:
         p.error(f"--ticks must be ≥ 1, got {args.ticks}")
     if args.profile:
         dim_s, n_s = args.profile.split(":")
-        print(profile_case(int(dim_s), int(n_s), args.ticks))
+        print(profile_case(int(dim_s), int(n_s), args.ticks, args.kernel))
         return 0
     rows: list[dict[str, Any]] = []
     for dim in args.dims:
         for n_o in args.counts:
-            rows += bench_case(dim, n_o, args.ticks)
+            rows += bench_case(dim, n_o, args.ticks, args.kernel)
     if args.json:
         print(json.dumps(rows))
         return 0
     print(
         f"{'method':6} {'dim':>3} {'n_o':>5} {'ticks':>6} {'mean µs':>9} {'p99 µs':>9} "
         f"{'median µs':>10} {'max µs':>9} {'tube µs':>8} {'funnel µs':>9} {'cpu µs':>7} "
-        f"{'active':>6}"
+        f"{'active':>6} {'kernel':>6}"
     )
     for r in rows:
         print(
@@ -234,7 +247,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"{r['mean_us']:>9.1f} {r['p99_us']:>9.1f} {r['median_us']:>10.1f} {r['max_us']:>9.1f}"
             f" {r.get('tube_mean_us', float('nan')):>8.1f}"
             f" {r.get('funnel_mean_us', float('nan')):>9.1f} {r['cpu_mean_us']:>7.1f}"
-            f" {r['active_tick_fraction']:>6.2f}"
+            f" {r['active_tick_fraction']:>6.2f} {r['kernel']:>6}"
         )
     return 0
 

@@ -28,10 +28,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
+from stt_offboard.core._jit import HAVE_NUMBA
 from stt_offboard.core.types import (
     FloatArray,
     IntArray,
@@ -47,14 +48,18 @@ __all__ = [
     "PAPER_PARAMS_3D",
     "VEHICLE_PARAMS",
     "AvoidanceTerms",
+    "KernelChoice",
     "SpatiotemporalTube",
     "avoidance_terms",
     "centre_velocity_mps",
     "tube_radius_m",
     "validate_params",
     "validate_task",
+    "warm_up",
     "with_overrides",
 ]
+
+KernelChoice = Literal["auto", "numba", "numpy"]
 
 # Recommended vehicle-mode tuning (docs/tube.md explains each value). k1·t_c ≈ 2 for
 # t_c = 16-18 s: the goal term starts at k1·‖η − s‖ ≈ 1.2-1.5 m/s and decays to 0 at t_c,
@@ -449,14 +454,25 @@ class SpatiotemporalTube:
     """
 
     __slots__ = (
-        "_amax", "_cvel", "_d_act", "_dim", "_eta", "_inflate", "_last_radius", "_mem_ids",
-        "_mem_lazy", "_mem_v", "_near", "_p", "_params", "_radius_rate", "_sigma", "_t", "_t_c",
-        "_task", "_tick_limited", "_tick_overridden", "_vehicle", "_velocity", "_vmax",
+        "_amax", "_cvel", "_d_act", "_dim", "_eta", "_inflate", "_kernel", "_kmem_ids",
+        "_kmem_k", "_kmem_v", "_kres", "_kst", "_last_radius", "_mem_ids", "_mem_lazy", "_mem_v",
+        "_near", "_p", "_params", "_radius_rate", "_sigma", "_t", "_t_c", "_task",
+        "_tick_limited", "_tick_overridden", "_vehicle", "_velocity", "_vmax",
     )
 
-    def __init__(self, task: ReachAvoidTask, params: TubeParams) -> None:
+    def __init__(
+        self, task: ReachAvoidTask, params: TubeParams, kernel: KernelChoice = "auto"
+    ) -> None:
+        """``kernel``: "numpy" = the reference implementation in this module; "numba" = the
+        compiled translation in tube_kernel.py (ValueError if numba is not importable);
+        "auto" = numba when it is importable, else numpy. ``tube.kernel`` tells which."""
         validate_task(task)
         validate_params(params)
+        if kernel not in ("auto", "numba", "numpy"):
+            raise ValueError(f"kernel must be 'auto', 'numba' or 'numpy', got {kernel!r}")
+        if kernel == "numba" and not HAVE_NUMBA:
+            raise ValueError("kernel='numba' needs numba, which is not importable")
+        self._kernel: str = "numba" if kernel != "numpy" and HAVE_NUMBA else "numpy"
         self._task = task
         self._params = params
         self._dim = task.dim
@@ -485,6 +501,31 @@ class SpatiotemporalTube:
         self._cvel = np.zeros(self._dim)
         self._tick_limited = False
         self._tick_overridden = False
+        # Compiled path: the state vector (parameters, η, σ, σ̇, tick velocity; updated in
+        # place by the kernel, so _sigma / _cvel / _velocity are unused there) and the v_j
+        # memory as buffers (capacity ≥ the largest obstacle count seen; the first _kmem_k
+        # rows are the memory). _t, _near, _last_radius, _radius_rate stay Python values.
+        self._kst: FloatArray | None = None
+        self._kmem_ids = np.zeros(0, dtype=np.int64)
+        self._kmem_v = np.zeros((0, self._dim))
+        self._kmem_k = 0
+        self._kres = np.zeros(0)
+        if self._kernel == "numba":
+            self._kres = np.zeros(_tk().S_LEN)  # the kernel's scalar results (overwritten)
+            self._kst = _tk().state_vector(params, self._t_c, self._eta, self._sigma,
+                                           self._cvel, self._velocity)
+
+    @staticmethod
+    def _default_kernel() -> str:
+        """The kernel a tube built without ``kernel=`` gets (tests switch the default)."""
+        default = SpatiotemporalTube.__init__.__defaults__
+        choice = "auto" if not default else default[0]
+        return "numba" if choice != "numpy" and HAVE_NUMBA else "numpy"
+
+    @property
+    def kernel(self) -> str:
+        """The implementation in use: "numba" (compiled) or "numpy" (reference)."""
+        return self._kernel
 
     @property
     def t_s(self) -> float:
@@ -492,7 +533,15 @@ class SpatiotemporalTube:
 
     @property
     def centre_m(self) -> FloatArray:
+        if self._kst is not None:
+            return self._kvec(1).copy()
         return self._sigma.copy()
+
+    def _kvec(self, j: int) -> FloatArray:
+        """Compiled path: η (0), σ (1), σ̇ state (2), tick velocity (3), views into _kst."""
+        assert self._kst is not None
+        o = _tk().P_LEN + j * self._dim
+        return self._kst[o:o + self._dim]
 
     @property
     def task(self) -> ReachAvoidTask:
@@ -635,6 +684,8 @@ class SpatiotemporalTube:
     # ---------------------------------------------------------------- public
     def sample(self, obstacles: ObstacleSet) -> TubeSample:
         """Γ at the current time (obstacles extrapolated to it), without advancing."""
+        if self._kst is not None:
+            return self._sample_kernel(self._t, obstacles, False)
         ob = _Obs(obstacles, self._dim, self._inflate)
         geo = self._pass(self._sigma, self._t, ob)
         self._tick_limited = self._tick_overridden = False
@@ -659,6 +710,8 @@ class SpatiotemporalTube:
         certified against the obstacles extrapolated to ``t_s``. The tick-difference rates
         would divide by ~dt (1/dt overflows to inf for subnormal dt: NaN, or a ValueError
         from the acceleration limit), so the previous tick's rates are reported."""
+        if self._kst is not None:
+            return self._sample_kernel(t_s, obstacles, True)
         ob = _Obs(obstacles, self._dim, self._inflate)
         geo = self._pass(self._sigma, t_s, ob)
         self._tick_limited = self._tick_overridden = False
@@ -697,6 +750,8 @@ class SpatiotemporalTube:
             raise ValueError(f"t_s must be finite, got {t_s!r}")
         if dt <= _T_EPS_S * max(1.0, abs(t_s)):
             return self._negligible_tick(t_s, obstacles)
+        if self._kst is not None:
+            return self._step_kernel(float(t_s), obstacles)
         p = self._params
         ob = _Obs(obstacles, self._dim, self._inflate)
         rho_min = p.rho_min_m
@@ -908,6 +963,144 @@ class SpatiotemporalTube:
             active_obstacles=active,
             certificate=cert,
         )
+
+    # ---------------------------------------------------------------- compiled path
+    def _kernel_inputs(self, obstacles: ObstacleSet) -> None:
+        """What _Obs checks in Python before the kernel (shapes, report time), and buffer
+        capacity for the v_j memory."""
+        _check_obstacles(obstacles, self._dim)
+        if not math.isfinite(obstacles.t_s):
+            raise ValueError(f"obstacles.t_s must be finite, got {obstacles.t_s!r}")
+        m = obstacles.ids.shape[0]
+        if m > self._kmem_ids.shape[0]:
+            cap = max(m, 16)
+            k = self._kmem_k
+            ids = np.zeros(cap, dtype=np.int64)
+            v = np.zeros((cap, self._dim))
+            ids[:k] = self._kmem_ids[:k]
+            v[:k] = self._kmem_v[:k]
+            self._kmem_ids, self._kmem_v = ids, v
+
+    def _kernel_error(
+        self, status: int, vec: FloatArray, obstacles: ObstacleSet, t_s: float, tau: float
+    ) -> None:
+        """Raise what the numpy path raises for a kernel status code (same messages)."""
+        tk = _tk()
+        if status == tk.ERR_SHAPE:
+            _check_obstacles(obstacles, self._dim)
+        elif status == tk.ERR_VALUES:
+            if not math.isfinite(obstacles.t_s):
+                raise ValueError(f"obstacles.t_s must be finite, got {obstacles.t_s!r}")
+            _check_obstacle_values(obstacles)
+        elif status == tk.ERR_DIST:
+            _raise_non_finite(obstacles, tau)
+        elif status == tk.ERR_CENTRE:
+            cand = vec[: self._dim].copy()
+            raise ValueError(f"tube centre became non-finite at t_s={t_s!r}: {cand!r}")
+        raise ValueError(f"tube kernel failed with status {status} at t_s={t_s!r}")
+
+    def _sample_kernel(self, t_s: float, obstacles: ObstacleSet, advance: bool) -> TubeSample:
+        """sample (advance False) / _negligible_tick (True) on the compiled kernel."""
+        tk = _tk()
+        self._kernel_inputs(obstacles)
+        res = np.empty(tk.S_LEN)
+        std = _standard(obstacles)  # (not the hot path: convert unconditionally)
+        status = tk.tube_sample(
+            self._kst, float(t_s), std.t_s, std.centres_m, std.velocities_mps, std.radii_m,
+            std.radius_rates_mps, res,
+        )
+        if status:
+            self._kernel_error(status, res, obstacles, t_s, float(res[tk.S_TAU]))
+        rho, dmin, _, _, active, near, _, _ = res.tolist()
+        self._tick_limited = self._tick_overridden = False
+        cert = _certificate(rho, dmin, self._params.rho_min_m, 0, 0)
+        if advance:
+            self._near = near != 0.0
+            self._last_radius = rho
+            self._t = float(t_s)
+        elif self._last_radius is None:
+            self._last_radius = rho
+        return _sample(
+            t_s, self._kvec(1).copy(), self._kvec(3).copy(), rho, self._radius_rate,
+            "stay" if t_s >= self._t_c else "reach", int(active), cert,
+        )
+
+    def _step_kernel(self, t_s: float, obstacles: ObstacleSet) -> TubeSample:
+        """step after its time checks, on the compiled kernel (tube_kernel.tube_step).
+        The kernel checks the shapes (all but the number of dimensions, which selects the
+        compiled specialisation), the report time and the values itself."""
+        c, v, r0 = obstacles.centres_m, obstacles.velocities_mps, obstacles.radii_m
+        rr, ids = obstacles.radius_rates_mps, obstacles.ids
+        if c.ndim != 2 or v.ndim != 2 or r0.ndim != 1 or rr.ndim != 1 or ids.ndim != 1:
+            _check_obstacles(obstacles, self._dim)  # raises
+        n = self._dim
+        vec = np.empty(2 * n)
+        res = self._kres
+        try:
+            status = _TUBE_STEP(self._kst, self._t, t_s, self._near, float(obstacles.t_s), c, v,
+                                r0, rr, ids, self._kmem_ids, self._kmem_v, self._kmem_k, res,
+                                vec)
+        except TypeError:  # other dtypes / layouts: the kernel is compiled for the standard
+            std = _standard(obstacles)
+            status = _TUBE_STEP(self._kst, self._t, t_s, self._near, std.t_s, std.centres_m,
+                                std.velocities_mps, std.radii_m, std.radius_rates_mps,
+                                std.ids, self._kmem_ids, self._kmem_v, self._kmem_k, res, vec)
+        if status:
+            if status == _tk().ERR_CAPACITY:
+                self._kernel_inputs(obstacles)
+                return self._step_kernel(t_s, obstacles)
+            self._kernel_error(status, vec, obstacles, t_s, float(res[_tk().S_TAU]))
+        rho, dmin, n_sub, flags_f, active, near, _, mem_k = res.tolist()
+        flags = int(flags_f)
+        self._kmem_k = int(mem_k)
+        self._tick_limited = flags & 8 != 0
+        self._tick_overridden = flags & 16 != 0
+        self._near = near != 0.0
+        last = self._last_radius
+        rate = self._radius_rate = 0.0 if last is None else (rho - last) / (t_s - self._t)
+        self._last_radius = rho
+        self._t = t_s
+        return _sample(
+            t_s, vec[:n], vec[n:], rho, rate, "stay" if t_s >= self._t_c else "reach",
+            int(active), _certificate(rho, dmin, self._params.rho_min_m, int(n_sub), flags),
+        )
+
+    # ---------------------------------------------------------------- state (tests)
+    def _export_state(self) -> dict[str, Any]:
+        """The integrator state, path-independent (tests: identical states on both
+        kernels). The v_j memory is materialised."""
+        if self._kst is not None:
+            k = self._kmem_k
+            mem_ids, mem_v = self._kmem_ids[:k].copy(), self._kmem_v[:k].copy()
+            sigma, cvel, velocity = self._kvec(1), self._kvec(2), self._kvec(3)
+        else:
+            mem_ids, mem_v = self._memory()
+            sigma, cvel, velocity = self._sigma, self._cvel, self._velocity
+        return {
+            "sigma": sigma.copy(), "cvel": cvel.copy(), "t": self._t, "near": self._near,
+            "mem_ids": mem_ids.copy(), "mem_v": mem_v.copy(), "last_radius": self._last_radius,
+            "velocity": velocity.copy(), "radius_rate": self._radius_rate,
+        }
+
+    def _import_state(self, state: dict[str, Any]) -> None:
+        """Set the integrator state (``mem_ids`` sorted int64, ``mem_v`` matching rows)."""
+        sigma = np.array(state["sigma"], dtype=np.float64)
+        cvel = np.array(state["cvel"], dtype=np.float64)
+        velocity = np.array(state["velocity"], dtype=np.float64)
+        self._t = float(state["t"])
+        self._near = bool(state["near"])
+        self._last_radius = state["last_radius"]
+        self._radius_rate = float(state["radius_rate"])
+        mem_ids = np.array(state["mem_ids"], dtype=np.int64)
+        mem_v = np.array(state["mem_v"], dtype=np.float64).reshape(-1, self._dim)
+        if self._kst is not None:
+            self._kvec(1)[:] = sigma
+            self._kvec(2)[:] = cvel
+            self._kvec(3)[:] = velocity
+            self._kmem_ids, self._kmem_v, self._kmem_k = mem_ids, mem_v, int(mem_ids.shape[0])
+        else:
+            self._sigma, self._cvel, self._velocity = sigma, cvel, velocity
+            self._mem_ids, self._mem_v, self._mem_lazy = mem_ids, mem_v, None
 
     # ---------------------------------------------------------------- integration pieces
     def _speed_bound(
@@ -1182,6 +1375,83 @@ class _Obs:
         return so
 
 
+_TK: Any = None  # stt_offboard.core.tube_kernel, imported on first use (circular import)
+_TUBE_STEP: Any = None
+
+
+def _tk() -> Any:
+    """The compiled-kernel module (imported lazily: it imports this module's constants)."""
+    global _TK, _TUBE_STEP
+    if _TK is None:
+        from stt_offboard.core import tube_kernel
+
+        tube_kernel.load()  # compile or load from the disk cache, then lock the types
+        _TK, _TUBE_STEP = tube_kernel, tube_kernel.tube_step
+    return _TK
+
+
+def _standard(obstacles: ObstacleSet) -> ObstacleSet:
+    """The report with float64 / int64 C-contiguous arrays: the compiled kernels' types."""
+    f, i = np.float64, np.int64
+    return ObstacleSet(
+        float(obstacles.t_s),
+        np.ascontiguousarray(obstacles.ids, dtype=i),
+        np.ascontiguousarray(obstacles.centres_m, dtype=f),
+        np.ascontiguousarray(obstacles.velocities_mps, dtype=f),
+        np.ascontiguousarray(obstacles.radii_m, dtype=f),
+        np.ascontiguousarray(obstacles.radius_rates_mps, dtype=f),
+    )
+
+
+# TubeCertificate / TubeSample built through their slot descriptors: the same objects as
+# the frozen dataclasses' __init__ builds (tests: test_tube_kernel.py), at half the cost of
+# its object.__setattr__ per field (the compiled tick is ~2 µs of numbers, so this matters).
+_NEW = object.__new__
+_CERT_SET = tuple(getattr(TubeCertificate, f).__set__ for f in TubeCertificate.__slots__)
+_SAMPLE_SET = tuple(getattr(TubeSample, f).__set__ for f in TubeSample.__slots__)
+
+
+# tube_kernel's F_* bits (exhausted 1, limited 2, fallback 4, accel_limited 8, overridden 16)
+_FLAG_BITS = tuple(tuple(bool(f & (1 << b)) for b in range(5)) for f in range(32))
+
+
+def _certificate(rho: float, dmin: float, rho_min: float, substeps: int, flags: int
+                 ) -> TubeCertificate:
+    """numpy: SpatiotemporalTube._certify, from ρ, min d̂ and tube_kernel's F_* flag bits."""
+    margin = dmin - rho_min
+    c = _NEW(TubeCertificate)
+    s0, s1, s2, s3, s4, s5, s6, s7, s8, s9, s10 = _CERT_SET
+    s0(c, rho <= dmin)
+    s1(c, rho > 0.0)
+    s2(c, margin > 0.0)
+    s3(c, dmin - rho)
+    s4(c, margin)
+    s5(c, substeps)
+    f6, f7, f8, f9, f10 = _FLAG_BITS[flags]
+    s6(c, f6)
+    s7(c, f7)
+    s8(c, f8)
+    s9(c, f9)
+    s10(c, f10)
+    return c
+
+
+def _sample(t_s: float, centre: FloatArray, velocity: FloatArray, rho: float, rate: float,
+            phase: str, active: int, cert: TubeCertificate) -> TubeSample:
+    """TubeSample(...) with its fields in declaration order (see _CERT_SET)."""
+    o = _NEW(TubeSample)
+    s0, s1, s2, s3, s4, s5, s6, s7 = _SAMPLE_SET
+    s0(o, t_s)
+    s1(o, centre)
+    s2(o, velocity)
+    s3(o, rho)
+    s4(o, rate)
+    s5(o, phase)
+    s6(o, active)
+    s7(o, cert)
+    return o
+
+
 _NO_IDS = np.zeros(0, dtype=np.int64)
 _MIN_REDUCE = np.minimum.reduce
 _MAX_REDUCE = np.maximum.reduce
@@ -1216,3 +1486,28 @@ def with_overrides(params: TubeParams, **changes: Any) -> TubeParams:
     out = replace(params, **changes)
     validate_params(out)
     return out
+
+
+def warm_up() -> None:
+    """Compile the tube's numba kernels (2D and 3D, step and sample) so that the first
+    flight tick does not pay for it; the runtime calls this before arming. No-op without
+    numba. The first compile in a fresh environment takes ~10-20 s (measured: docs/tube.md,
+    "Performance"); the result is cached on disk next to the package (numba ``cache=True``),
+    so later process starts only load it (~1 s)."""
+    if not HAVE_NUMBA:
+        return
+    for dim in (2, 3):
+        target = (6.0,) + (0.0,) * (dim - 1)
+        task = ReachAvoidTask((0.0,) * dim, 1.0, target, 1.0, 1.0)
+        centres = np.zeros((3, dim))
+        centres[:, 0] = (1.6, 3.0, 4.5)
+        centres[1, 1] = 0.3
+        velocities = np.zeros((3, dim))
+        velocities[:, 1] = (0.2, -0.2, 0.0)
+        obs = ObstacleSet(0.0, np.array([3, 1, 2], dtype=np.int64), centres, velocities,
+                          np.full(3, 0.4), np.array([0.0, 0.01, 0.0]))
+        for params in (VEHICLE_PARAMS, PAPER_PARAMS_3D):
+            tube = SpatiotemporalTube(task, params, kernel="numba")
+            tube.sample(obs)
+            for k in range(1, 60):
+                tube.step(0.02 * k, obs)

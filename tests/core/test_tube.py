@@ -8,6 +8,7 @@ import math
 
 import numpy as np
 import pytest
+from _tube_kernels import tube_kernel  # noqa: F401  (runs every test on both kernels)
 
 from stt_offboard.core.assumptions import check_mission_assumptions
 from stt_offboard.core.smoothmin import smooth_min

@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 import pytest
+from _tube_kernels import tube_kernel  # noqa: F401  (runs every test on both kernels)
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
