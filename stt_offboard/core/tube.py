@@ -21,6 +21,14 @@ to earn it again, so this module:
 distance, inflation by the vehicle radius, and optionally a centre acceleration limit that a
 braking-envelope check lifts whenever safety needs it); ``mode="paper"`` is eqs. (6)-(9)
 literally.
+
+Two implementations of one algorithm: this module's numpy code is the reference
+(``SpatiotemporalTube(..., kernel="numpy")``); ``tube_kernel.py`` is its compiled (numba)
+translation, function by function, used by default when numba imports (``kernel="auto"``).
+Validation, errors and the dataclasses stay here. **Every change of the tube algorithm must
+be made in both**; tests/core/test_tube_kernel.py flies both against each other and every
+tube test runs on both. ``warm_up()`` compiles (first time ~25 s, then cached on disk) before
+arming.
 Design notes and deviations: docs/tube.md.
 """
 
@@ -982,7 +990,7 @@ class SpatiotemporalTube:
             self._kmem_ids, self._kmem_v = ids, v
 
     def _kernel_error(
-        self, status: int, vec: FloatArray, obstacles: ObstacleSet, t_s: float, tau: float
+        self, status: int, centre: FloatArray, obstacles: ObstacleSet, t_s: float, tau: float
     ) -> None:
         """Raise what the numpy path raises for a kernel status code (same messages)."""
         tk = _tk()
@@ -995,7 +1003,7 @@ class SpatiotemporalTube:
         elif status == tk.ERR_DIST:
             _raise_non_finite(obstacles, tau)
         elif status == tk.ERR_CENTRE:
-            cand = vec[: self._dim].copy()
+            cand = centre[: self._dim].copy()
             raise ValueError(f"tube centre became non-finite at t_s={t_s!r}: {cand!r}")
         raise ValueError(f"tube kernel failed with status {status} at t_s={t_s!r}")
 
@@ -1013,7 +1021,7 @@ class SpatiotemporalTube:
             self._kernel_error(status, res, obstacles, t_s, float(res[tk.S_TAU]))
         rho, dmin, _, _, active, near, _, _ = res.tolist()
         self._tick_limited = self._tick_overridden = False
-        cert = _certificate(rho, dmin, self._params.rho_min_m, 0, 0)
+        cert = _certificate(rho, dmin, self._params.rho_min_m, 0, 0.0)
         if advance:
             self._near = near != 0.0
             self._last_radius = rho
@@ -1027,41 +1035,39 @@ class SpatiotemporalTube:
 
     def _step_kernel(self, t_s: float, obstacles: ObstacleSet) -> TubeSample:
         """step after its time checks, on the compiled kernel (tube_kernel.tube_step).
-        The kernel checks the shapes (all but the number of dimensions, which selects the
-        compiled specialisation), the report time and the values itself."""
-        c, v, r0 = obstacles.centres_m, obstacles.velocities_mps, obstacles.radii_m
-        rr, ids = obstacles.radius_rates_mps, obstacles.ids
-        if c.ndim != 2 or v.ndim != 2 or r0.ndim != 1 or rr.ndim != 1 or ids.ndim != 1:
-            _check_obstacles(obstacles, self._dim)  # raises
+        The kernel checks shapes, report time and values itself (status codes); arrays of
+        another dtype, layout or number of dimensions do not match its compiled types."""
         n = self._dim
-        vec = np.empty(2 * n)
+        centre = _EMPTY_VEC(n)
+        velocity = _EMPTY_VEC(n)
         res = self._kres
         try:
-            status = _TUBE_STEP(self._kst, self._t, t_s, self._near, float(obstacles.t_s), c, v,
-                                r0, rr, ids, self._kmem_ids, self._kmem_v, self._kmem_k, res,
-                                vec)
-        except TypeError:  # other dtypes / layouts: the kernel is compiled for the standard
-            std = _standard(obstacles)
-            status = _TUBE_STEP(self._kst, self._t, t_s, self._near, std.t_s, std.centres_m,
-                                std.velocities_mps, std.radii_m, std.radius_rates_mps,
-                                std.ids, self._kmem_ids, self._kmem_v, self._kmem_k, res, vec)
+            status = _TUBE_STEP(
+                self._kst, self._t, t_s, self._near, float(obstacles.t_s),
+                obstacles.centres_m, obstacles.velocities_mps, obstacles.radii_m,
+                obstacles.radius_rates_mps, obstacles.ids, self._kmem_ids, self._kmem_v,
+                self._kmem_k, res, centre, velocity)
+        except TypeError:
+            _check_obstacles(obstacles, n)  # wrong number of dimensions: the ValueError
+            std = _standard(obstacles)  # other dtypes / layouts: convert and retry
+            status = _TUBE_STEP(
+                self._kst, self._t, t_s, self._near, std.t_s, std.centres_m,
+                std.velocities_mps, std.radii_m, std.radius_rates_mps, std.ids,
+                self._kmem_ids, self._kmem_v, self._kmem_k, res, centre, velocity)
         if status:
             if status == _tk().ERR_CAPACITY:
                 self._kernel_inputs(obstacles)
                 return self._step_kernel(t_s, obstacles)
-            self._kernel_error(status, vec, obstacles, t_s, float(res[_tk().S_TAU]))
-        rho, dmin, n_sub, flags_f, active, near, _, mem_k = res.tolist()
-        flags = int(flags_f)
+            self._kernel_error(status, centre, obstacles, t_s, float(res[_tk().S_TAU]))
+        rho, dmin, n_sub, flags, active, near, _, mem_k = res.tolist()
         self._kmem_k = int(mem_k)
-        self._tick_limited = flags & 8 != 0
-        self._tick_overridden = flags & 16 != 0
         self._near = near != 0.0
         last = self._last_radius
         rate = self._radius_rate = 0.0 if last is None else (rho - last) / (t_s - self._t)
         self._last_radius = rho
         self._t = t_s
         return _sample(
-            t_s, vec[:n], vec[n:], rho, rate, "stay" if t_s >= self._t_c else "reach",
+            t_s, centre, velocity, rho, rate, "stay" if t_s >= self._t_c else "reach",
             int(active), _certificate(rho, dmin, self._params.rho_min_m, int(n_sub), flags),
         )
 
@@ -1411,11 +1417,13 @@ _CERT_SET = tuple(getattr(TubeCertificate, f).__set__ for f in TubeCertificate._
 _SAMPLE_SET = tuple(getattr(TubeSample, f).__set__ for f in TubeSample.__slots__)
 
 
-# tube_kernel's F_* bits (exhausted 1, limited 2, fallback 4, accel_limited 8, overridden 16)
-_FLAG_BITS = tuple(tuple(bool(f & (1 << b)) for b in range(5)) for f in range(32))
+# tube_kernel's F_* bits (exhausted 1, limited 2, fallback 4, accel_limited 8, overridden 16),
+# keyed by the float the kernel stores them as
+_FLAG_BITS = {float(f): tuple(bool(f & (1 << b)) for b in range(5)) for f in range(32)}
+_EMPTY_VEC = np.empty
 
 
-def _certificate(rho: float, dmin: float, rho_min: float, substeps: int, flags: int
+def _certificate(rho: float, dmin: float, rho_min: float, substeps: int, flags: float
                  ) -> TubeCertificate:
     """numpy: SpatiotemporalTube._certify, from ρ, min d̂ and tube_kernel's F_* flag bits."""
     margin = dmin - rho_min

@@ -74,7 +74,7 @@ P_LEN = 26
 OK = 0
 ERR_VALUES = 1  # obstacle values: tube.py calls _check_obstacle_values (raises)
 ERR_DIST = 2  # non-finite distances at out[S_TAU]: tube.py calls _raise_non_finite
-ERR_CENTRE = 3  # centre became non-finite: candidate in vec[0:n]
+ERR_CENTRE = 3  # centre became non-finite: the candidate is in `centre`
 ERR_SHAPE = 4  # obstacle array shapes: tube.py calls _check_obstacles (raises)
 ERR_CAPACITY = 5  # the v_j memory buffers are smaller than the obstacle count: grow, retry
 
@@ -340,7 +340,7 @@ def _remember(ids_a, v):
             for i in range(v.shape[1]):
                 v_s[r, i] = v[order[r], i]
         return ids_s, v_s
-    return ids_a.copy(), v.copy()
+    return ids_a, v  # (fresh arrays of the caller: no copy needed)
 
 
 @kernel
@@ -444,15 +444,17 @@ def _tangents(ghat, mhat, ids, mem_ids, mem_v, has_goal, c, known, keep, deg):
 
 @kernel
 def _active(sigma, goal, diff, dist, dhat, dmin, ids, mem_ids, mem_v, prm):
-    """numpy: SpatiotemporalTube._active. Returns (k, theta, g3, d, velocity, mem_ids,
-    mem_v): k = 0 when nothing is active (numpy: None; memory cleared)."""
+    """numpy: SpatiotemporalTube._active. Returns (k, idx, theta, g3, velocity, mem_ids,
+    mem_v): k = 0 when nothing is active (numpy: None; memory cleared). numpy's
+    d = diff.take(idx), dh, di and gap are read in place (diff[idx[r]], floored as numpy
+    floors them), not copied."""
     n = sigma.shape[0]
     d_act = prm[P_DACT]
     velocity = np.zeros(n)
     if not dmin <= d_act:
         e1 = np.empty(0)
-        return (0, e1, e1, np.empty((0, n)), velocity, np.empty(0, dtype=np.int64),
-                np.empty((0, n)))
+        return (0, np.empty(0, dtype=np.int64), e1, e1, velocity,
+                np.empty(0, dtype=np.int64), np.empty((0, n)))
     rho_min = prm[P_RHO_MIN]
     k2 = prm[P_K2]
     k3 = prm[P_K3]
@@ -463,39 +465,33 @@ def _active(sigma, goal, diff, dist, dhat, dmin, ids, mem_ids, mem_v, prm):
         if dhat[j] <= d_act:
             k += 1
     idx = np.empty(k, dtype=np.int64)
-    r = 0
-    for j in range(m):
-        if dhat[j] <= d_act:
-            idx[r] = j
-            r += 1
-    d = np.empty((k, n))
-    dh = np.empty(k)
-    di = np.empty(k)
-    gap = np.empty(k)
     ids_a = np.empty(k, dtype=np.int64)
+    theta = np.empty(k)
+    g3 = np.empty(k)
+    di = np.empty(k)  # ‖σ − o_j‖ (floored)
     floor = dmin - rho_min <= prm[P_GAP_FLOOR]  # = min_j gap_j: at/inside a margin
     gfl = prm[P_GAP_FLOOR]
     dfl = prm[P_DIST_FLOOR]
-    for r in range(k):
-        j = idx[r]
-        for i in range(n):
-            d[r, i] = diff[j, i]
-        dh[r] = dhat[j]
-        di[r] = dist[j]
-        gap[r] = dh[r] - rho_min
+    r = 0
+    for j in range(m):
+        if not dhat[j] <= d_act:
+            continue
+        idx[r] = j
         ids_a[r] = ids[j]
+        dh = dhat[j]
+        gap = dh - rho_min
+        dj = dist[j]
         if floor:  # np.maximum(x, floor)
-            if gap[r] < gfl:
-                gap[r] = gfl
-            if dh[r] < gfl:
-                dh[r] = gfl
-            if di[r] < dfl:
-                di[r] = dfl
-    theta = np.empty(k)
-    g3 = np.empty(k)
-    for r in range(k):
-        theta[r] = 1.0 / dh[r] - 1.0 / d_act
-        g3[r] = gap[r] * gap[r] * gap[r]
+            if gap < gfl:
+                gap = gfl
+            if dh < gfl:
+                dh = gfl
+            if dj < dfl:
+                dj = dfl
+        di[r] = dj
+        theta[r] = 1.0 / dh - 1.0 / d_act
+        g3[r] = gap * gap * gap
+        r += 1
     gn = _hypot(goal)
     has_goal = gn > prm[P_GOAL_FLOOR]
     ghat = np.zeros(n)
@@ -506,9 +502,10 @@ def _active(sigma, goal, diff, dist, dhat, dmin, ids, mem_ids, mem_v, prm):
             ghat[i] = goal[i] * inv
         qmin_ok = True
         for r in range(k):
+            j = idx[r]
             s = 0.0
             for i in range(n):
-                s += d[r, i] * ghat[i]
+                s += diff[j, i] * ghat[i]
             c[r] = s / di[r]
             if not 1.0 - c[r] * c[r] >= keep * keep:
                 qmin_ok = False
@@ -518,31 +515,34 @@ def _active(sigma, goal, diff, dist, dhat, dmin, ids, mem_ids, mem_v, prm):
             v = np.empty((k, n))
             sum_ts = 0.0
             for r in range(k):
+                j = idx[r]
                 s_ = math.sqrt(1.0 - c[r] * c[r])
                 ts = theta[r] / s_
                 beta = theta[r] * (k2 / g3[r]) - ts * (k3 * c[r] / di[r])
                 for i in range(n):
-                    velocity[i] += beta * d[r, i]
+                    velocity[i] += beta * diff[j, i]
                 sum_ts += ts
                 cd = c[r] / di[r]
                 for i in range(n):
-                    v[r, i] = (ghat[i] - cd * d[r, i]) / s_
+                    v[r, i] = (ghat[i] - cd * diff[j, i]) / s_
             alpha = k3 * sum_ts
             for i in range(n):
                 velocity[i] += alpha * ghat[i]
             mi, mv = _remember(ids_a, v)
-            return k, theta, g3, d, velocity, mi, mv
+            return k, idx, theta, g3, velocity, mi, mv
     mhat = np.empty((k, n))
     for r in range(k):
+        j = idx[r]
         for i in range(n):
-            mhat[r, i] = d[r, i] / di[r]
+            mhat[r, i] = diff[j, i] / di[r]
     v = _tangents(ghat, mhat, ids_a, mem_ids, mem_v, has_goal, c, has_goal, keep,
                   prm[P_DEG_SIN])
     for r in range(k):
+        j = idx[r]
         for i in range(n):
-            velocity[i] += theta[r] * (k2 * (d[r, i] / g3[r]) + k3 * v[r, i])
+            velocity[i] += theta[r] * (k2 * (diff[j, i] / g3[r]) + k3 * v[r, i])
     mi, mv = _remember(ids_a, v)
-    return k, theta, g3, d, velocity, mi, mv
+    return k, idx, theta, g3, velocity, mi, mv
 
 
 # --------------------------------------------------------------------------------------
@@ -714,16 +714,16 @@ def _active_count(dhat, dmin, d_act):
 
 
 @kernel
-def _finish_out(kst, res, vec, n, sigma, vel, cvel, dhat, dmin, n_sub, flags):
+def _finish_out(kst, res, centre, velocity, n, sigma, vel, cvel, dhat, dmin, n_sub, flags):
     """numpy: SpatiotemporalTube._finish / _certify: commit the state into ``kst``, the
-    sample's vectors into ``vec`` and the certificate numbers into ``res``."""
+    sample's vectors into ``centre`` / ``velocity``, the certificate numbers into ``res``."""
     ks = P_LEN + n
     for i in range(n):
         kst[ks + i] = sigma[i]
         kst[ks + n + i] = cvel[i]
         kst[ks + 2 * n + i] = vel[i]
-        vec[i] = sigma[i]
-        vec[n + i] = vel[i]
+        centre[i] = sigma[i]
+        velocity[i] = vel[i]
     res[S_RHO] = _radius_from_dhat(dhat, dmin, kst[P_RHO_MAX], kst[P_NU], kst[P_CUTOFF],
                                    kst[P_PRUNE_MIN])
     res[S_DMIN] = dmin
@@ -735,7 +735,7 @@ def _finish_out(kst, res, vec, n, sigma, vel, cvel, dhat, dmin, n_sub, flags):
 
 
 @kernel
-def _last_resort(sigma, g_diff, g_dist, g_dhat, has_terms, theta, g3, t_d, tau, h, seg,
+def _last_resort(sigma, g_diff, g_dist, g_dhat, has_terms, theta, g3, t_idx, tau, h, seg,
                  seg_end, t_obs, c, v, r0, rr, r_static, rates, inflate, so, so_done, so_max,
                  prm):
     """numpy: SpatiotemporalTube._last_resort: pure repulsion or hold, whichever leaves the
@@ -745,11 +745,12 @@ def _last_resort(sigma, g_diff, g_dist, g_dhat, has_terms, theta, g3, t_d, tau, 
     t_end = tau + h if h < seg else seg_end
     push = np.zeros(n)
     dfl = prm[P_DIST_FLOOR]
-    if has_terms and theta.shape[0]:
+    if has_terms and theta.shape[0]:  # Σ_j θ_j m_j (numpy: (θ / gap³) @ d, d = diff[idx])
         for r in range(theta.shape[0]):
             w = theta[r] / g3[r]
+            j = t_idx[r]
             for i in range(n):
-                push[i] += w * t_d[r, i]
+                push[i] += w * g_diff[j, i]
     else:
         j = 0
         best = g_dhat[0]
@@ -831,16 +832,16 @@ def tube_sample(kst, tau, t_obs, c, v, r0, rr, out):
 
 @kernel
 def tube_step(kst, t0, t_s, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem_k, res,
-              vec):
+              centre, velocity):
     """numpy: SpatiotemporalTube.step after its time checks (dt > 0 and not negligible).
 
     ``kst``: parameter vector, then η, σ(t0), σ̇ state, tick velocity (n each; see
     state_vector); σ, σ̇ and the tick velocity are overwritten on success. ``near``: the
     fast-path skip flag. The v_j memory: ``mem_ids[:mem_k]`` (sorted), ``mem_v[:mem_k]``;
     capacity ≥ the number of obstacles, overwritten with the new memory. Out: ``res``
-    (S_LEN: rho, min d̂, sub-steps, flags, active count, near, error time, memory size) and
-    ``vec`` (2n: the sample's centre and velocity; the candidate on ERR_CENTRE). Returns a
-    status code (OK / ERR_*); on an error nothing is committed."""
+    (S_LEN: rho, min d̂, sub-steps, flags, active count, near, error time, memory size),
+    ``centre`` and ``velocity`` (n each: the sample's; the candidate centre on ERR_CENTRE).
+    Returns a status code (OK / ERR_*); on an error nothing is committed."""
     prm = kst
     n = (kst.shape[0] - P_LEN) // 4
     eta = kst[P_LEN:P_LEN + n]
@@ -880,8 +881,8 @@ def tube_step(kst, t0, t_s, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem_
     so = np.empty(m)
     so_done = False
     so_max = 0.0
-    mids = mem_ids[:mem_k].copy()
-    mv = mem_v[:mem_k].copy()
+    mids = mem_ids[:mem_k]  # views: read only; _active returns new arrays
+    mv = mem_v[:mem_k]
     reach = t0 < t_c
     cvel = cvel0.copy()
     tick_limited = False
@@ -894,7 +895,7 @@ def tube_step(kst, t0, t_s, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem_
         cand, clipped, disp, disp_norm = _propose(sigma0, goal, goal, False, t0, dt, reach,
                                                   math.nan, prm)
         if not math.isfinite(disp_norm):
-            vec[:n] = cand
+            centre[:] = cand
             return ERR_CENTRE
         if has_amax:
             binds, ldisp, ldn, _lv = _accel_limit(disp, dt, amax, cvel)
@@ -928,7 +929,8 @@ def tube_step(kst, t0, t_s, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem_
             if has_amax:
                 cvel = vel.copy()
             flags = (F_LIMITED if clipped else 0) + (F_ACCEL_LIMITED if tick_limited else 0)
-            _finish_out(kst, res, vec, n, cand, vel, cvel, g_dhat, g_dmin, 1, flags)
+            _finish_out(kst, res, centre, velocity, n, cand, vel, cvel, g_dhat, g_dmin, 1,
+                        flags)
             out[b + S_MEMK] = _store_memory(mids, mv, mem_ids, mem_v)
             return OK
         tick_limited = False
@@ -958,7 +960,7 @@ def tube_step(kst, t0, t_s, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem_
             break
         for i in range(n):
             goal[i] = eta[i] - sigma[i]
-        k_act, theta, g3, t_d, a, mids, mv = _active(sigma, goal, geo_diff, geo_dist, geo_dhat,
+        k_act, t_idx, theta, g3, a, mids, mv = _active(sigma, goal, geo_diff, geo_dist, geo_dhat,
                                                      geo_dmin, ids, mids, mv, prm)
         has_a = k_act > 0
         last = n_sub >= max_sub - (2 if split else 1)
@@ -1081,7 +1083,7 @@ def tube_step(kst, t0, t_s, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem_
             if last or halvings >= prm[P_MAX_HALV]:
                 (cand, c_diff, c_dist, c_dhat, c_dmin, t_lr, so_done,
                  so_max) = _last_resort(
-                    sigma, geo_diff, geo_dist, geo_dhat, has_a, theta, g3, t_d, tau, h, seg,
+                    sigma, geo_diff, geo_dist, geo_dhat, has_a, theta, g3, t_idx, tau, h, seg,
                     seg_end, t_obs, c, v, r0, rr, r_static, rates, inflate, so, so_done, so_max,
                     prm)
                 if _bad(c_dmin):
@@ -1123,7 +1125,7 @@ def tube_step(kst, t0, t_s, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem_
     for i in range(n):
         disp[i] = sigma[i] - sigma0[i]
     if not math.isfinite(_hypot(disp)):
-        vec[:n] = sigma
+        centre[:] = sigma
         return ERR_CENTRE
     vel = np.empty(n)
     inv_dt = 1.0 / dt
@@ -1132,7 +1134,8 @@ def tube_step(kst, t0, t_s, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem_
     flags = ((F_EXHAUSTED if exhausted else 0) + (F_LIMITED if limited else 0)
              + (F_FALLBACK if fallback else 0) + (F_ACCEL_LIMITED if tick_limited else 0)
              + (F_OVERRIDDEN if tick_overridden else 0))
-    _finish_out(kst, res, vec, n, sigma, vel, cvel, geo_dhat, geo_dmin, n_sub, flags)
+    _finish_out(kst, res, centre, velocity, n, sigma, vel, cvel, geo_dhat, geo_dmin, n_sub,
+                flags)
     out[b + S_MEMK] = _store_memory(mids, mv, mem_ids, mem_v)
     return OK
 
@@ -1168,7 +1171,7 @@ def load() -> None:
     res = np.zeros(S_LEN)
     tube_sample(kst, 0.0, 0.0, c, v, r0, rr, res)
     tube_step(kst, 0.0, 0.02, False, 0.0, c, v, r0, rr, ids, np.zeros(1, dtype=np.int64),
-              np.zeros((1, n)), 0, res, np.zeros(2 * n))
+              np.zeros((1, n)), 0, res, np.zeros(n), np.zeros(n))
     for entry in (tube_step, tube_sample):
         disable = getattr(entry, "disable_compile", None)
         if disable is not None:
