@@ -37,18 +37,25 @@ k_v = 8 κ₂ / γ² [1/s]; stage 1 is a position loop with local gain κ₁ (ε
 ε₁′ = 2/(1 − e₁²) (≈ 2.4 κ₁ at e₁ = 0.5). Gains must keep k_v·dt ≪ 1, k_v·τ_lag ≲ 0.3 and the
 position loop a few times slower than the velocity loop (docs/funnel.md).
 
-Performance: a tick is ~3–5 µs (docs/funnel.md, "Performance") because it works on Python
-floats, component by component, and builds one numpy array (the command).
+Performance (docs/funnel.md, "Performance"): two implementations of the same tick, chosen by
+``FunnelController(..., kernel=...)``. ``"numba"`` (the default when numba imports) runs the law
+in a compiled kernel (``stt_offboard/core/funnel_kernel.py``, a line-by-line translation of the
+float path below, which any change to the law must mirror). ``"numpy"`` is the reference: the
+law on Python floats with the ``math`` module, component by component, one numpy array out.
 """
 
 from __future__ import annotations
 
 import math
 import sys
+from dataclasses import fields
 from math import copysign, exp, hypot, isfinite, log
+from typing import Literal
 
 import numpy as np
 
+from stt_offboard.core import funnel_kernel as _fk
+from stt_offboard.core._jit import HAVE_NUMBA
 from stt_offboard.core.types import (
     FloatArray,
     FunnelOutput,
@@ -68,11 +75,45 @@ _P_MAX = 0.25 * sys.float_info.max
 _ND = np.ndarray
 _F64 = np.dtype(np.float64)
 
-# Performance: a tick works on Python floats with the math module, component by component.
-# On 2-/3-vectors numpy's per-call overhead (0.3–1 µs a call) was the whole cost of the
+# Performance: the float path works on Python floats with the math module, component by
+# component. On 2-/3-vectors numpy's per-call overhead (0.3–1 µs a call) was the whole cost of the
 # controller (~40–65 µs a tick); builtin min/max calls cost ~10× a conditional expression,
 # hence the spelled-out clips. tests/core/_funnel_reference.py keeps the numpy version, and
-# tests/core/test_funnel.py checks the two agree.
+# tests/core/test_funnel.py checks the two agree. The numba kernel (funnel_kernel.py) removes
+# the interpreter from the law itself; what is left of a tick is the call, one array for the
+# command and the FunnelOutput (docs/funnel.md, "Performance").
+
+KernelName = Literal["auto", "numba", "numpy"]
+_KERNELS = ("auto", "numba", "numpy")
+
+# FunnelOutput without its generated __init__: the frozen dataclass's __init__ costs ~0.85 µs
+# (seven object.__setattr__ calls, each looking the name up); setting the slots through their
+# member descriptors builds the same object in ~0.45 µs. Only used while FunnelOutput is what
+# this was written for: exactly these slots, in this order, and no __post_init__ (else the
+# ordinary constructor is used).
+_OUTPUT_FIELDS = ("command", "e1", "e2_max", "outside_tube", "velocity_funnel_violated",
+                  "reference_saturated", "command_saturated")
+_FAST_OUTPUT = (
+    tuple(f.name for f in fields(FunnelOutput)) == _OUTPUT_FIELDS
+    and getattr(FunnelOutput, "__slots__", None) == _OUTPUT_FIELDS
+    and not hasattr(FunnelOutput, "__post_init__")
+    and all(type(vars(FunnelOutput)[n]).__name__ == "member_descriptor" for n in _OUTPUT_FIELDS))
+_new_output = object.__new__
+# (the no-op setters are never called: without _FAST_OUTPUT update() uses the constructor)
+(_set_command, _set_e1, _set_e2_max, _set_outside, _set_violated, _set_ref_sat,
+ _set_cmd_sat) = (vars(FunnelOutput)[n].__set__ for n in _OUTPUT_FIELDS) if _FAST_OUTPUT else (
+    (lambda o, v: None,) * 7)
+_empty = np.empty
+_kernel_update = _fk.funnel_update
+
+
+def warm_up() -> None:
+    """Compile the funnel's numba kernel (or load it from numba's disk cache) now.
+
+    The runtime calls this before arming; ``FunnelController(kernel="numba"/"auto")`` also calls
+    it (idempotent), so no update ever compiles. A no-op without numba.
+    """
+    _fk.warm_up()
 
 
 def _validated(name: str, v: FloatArray, dim: int) -> list[float]:
@@ -89,10 +130,18 @@ def _validated(name: str, v: FloatArray, dim: int) -> list[float]:
 class FunnelController:
     """Eq. (18) for N ∈ {1, 2} in 2D or 3D, with saturation and violation reporting.
 
-    ``params``, ``limits`` and ``dim`` are fixed at construction (read-only).
+    ``params``, ``limits`` and ``dim`` are fixed at construction (read-only). ``kernel``:
+    ``"numba"`` the compiled kernel (``funnel_kernel.py``), ``"numpy"`` the reference float path,
+    ``"auto"`` numba when it is available; ``.kernel`` says which one runs.
     """
 
-    def __init__(self, params: FunnelParams, limits: VehicleLimits, dim: int) -> None:
+    def __init__(self, params: FunnelParams, limits: VehicleLimits, dim: int,
+                 kernel: KernelName = "auto") -> None:
+        if kernel not in _KERNELS:
+            raise ValueError(f"funnel kernel must be one of {_KERNELS}, got {kernel!r}")
+        if kernel == "numba" and not HAVE_NUMBA:
+            raise ValueError("funnel kernel 'numba' needs numba, which is not available "
+                             "(not installed or disabled by STT_OFFBOARD_NO_NUMBA)")
         if dim not in (2, 3):
             raise ValueError(f"funnel dim must be 2 or 3, got {dim}")
         if params.order not in (1, 2):
@@ -130,7 +179,23 @@ class FunnelController:
         self._p_eff = params.gamma_p_mps
         # r₂ of the last update; order 2 keeps the floats and builds the array when asked
         self._last_reference: FloatArray | tuple[float, ...] = np.zeros(dim)
-        self.last_gamma_mps: float = params.gamma_p_mps
+        self._last_gamma_mps: float = params.gamma_p_mps
+        self._numba = kernel == "numba" or (kernel == "auto" and HAVE_NUMBA)
+        # the numba kernel's constants and state (layout: funnel_kernel.py); the float path
+        # keeps its state in the attributes above
+        buf = np.zeros(_fk.BUF_SIZE)
+        (buf[_fk.DIM], buf[_fk.ORDER], buf[_fk.FEEDFORWARD], buf[_fk.KAPPA1],
+         buf[_fk.NEG_KAPPA2], buf[_fk.GAMMA_Q], buf[_fk.GAMMA_MU], buf[_fk.E_MAX], buf[_fk.CAP],
+         buf[_fk.SPEED_XY], buf[_fk.SPEED_Z], buf[_fk.ACCEL_XY], buf[_fk.ACCEL_UP],
+         buf[_fk.ACCEL_DOWN]) = (float(c) for c in self._constants)
+        buf[_fk.GAMMA_P] = params.gamma_p_mps
+        buf[_fk.P_MARGIN] = _P_MARGIN
+        buf[_fk.P_MAX] = _P_MAX
+        buf[_fk.P_EFF] = params.gamma_p_mps
+        buf[_fk.LAST_GAMMA] = params.gamma_p_mps
+        self._buf = buf
+        if self._numba:
+            _fk.warm_up()
 
     @property
     def params(self) -> FunnelParams:
@@ -145,23 +210,44 @@ class FunnelController:
         return self._dim
 
     @property
+    def kernel(self) -> Literal["numba", "numpy"]:
+        """The implementation that runs: the compiled kernel or the reference float path."""
+        return "numba" if self._numba else "numpy"
+
+    @property
     def last_reference_mps(self) -> FloatArray:
         """The velocity reference r₂ of the last update (after speed saturation)."""
+        if self._numba:
+            return self._buf[_fk.REF:_fk.REF + self._dim].copy()
         ref = self._last_reference
         if isinstance(ref, tuple):
             ref = self._last_reference = np.array(ref)
         return ref
+
+    @property
+    def last_gamma_mps(self) -> float:
+        """γ of the last order-2 update (p before the first one)."""
+        return float(self._buf[_fk.LAST_GAMMA]) if self._numba else self._last_gamma_mps
 
     def reset(self) -> None:
         """Forget the velocity funnel's origin: the next update starts γ at p."""
         self._t0_s = None
         self._p_eff = self._params.gamma_p_mps
         self._last_reference = np.zeros(self._dim)
+        buf = self._buf
+        buf[_fk.T0_SET] = 0.0
+        buf[_fk.P_EFF] = self._params.gamma_p_mps
+        buf[_fk.REF:_fk.REF + 3] = 0.0
 
     def gamma(self, t_s: float) -> float:
         """γ(t) = (p − q) e^{−μ (t − t₀)} + q (same for every axis)."""
-        p, q, mu = self._p_eff, self._params.gamma_q_mps, self._params.gamma_mu_per_s
-        elapsed = 0.0 if self._t0_s is None else max(0.0, t_s - self._t0_s)
+        t0_s, p = self._t0_s, self._p_eff
+        if self._numba:
+            buf = self._buf
+            t0_s = float(buf[_fk.T0]) if buf[_fk.T0_SET] else None
+            p = float(buf[_fk.P_EFF])
+        q, mu = self._params.gamma_q_mps, self._params.gamma_mu_per_s
+        elapsed = 0.0 if t0_s is None else max(0.0, t_s - t0_s)
         # μ = 0 is a constant funnel; the guard keeps 0·inf (t − t₀ overflowing) from NaN.
         decay = exp(-mu * elapsed) if mu > 0.0 else 1.0
         return (p - q) * decay + q
@@ -208,6 +294,71 @@ class FunnelController:
         self, t_s: float, position_m: FloatArray, velocity_mps: FloatArray, tube: TubeSample
     ) -> FunnelOutput:
         """One tick of eq. (18): command for the measured state and the current tube sample.
+
+        Non-finite or malformed input raises ``ValueError`` naming it (both kernels alike).
+        """
+        if not self._numba:
+            return self._update_float(t_s, position_m, velocity_mps, tube)
+        command = _empty(self._dim)
+        c, cv = tube.centre_m, tube.centre_velocity_mps
+        x, v = position_m, velocity_mps
+        # float64 1-d vectors go to the kernel as they are (~0.2 µs for this check): a type
+        # numba has no specialisation for raises TypeError there, but only after ~0.1-0.3 ms
+        # of numba's error reporting
+        if (type(x) is _ND and type(v) is _ND and type(c) is _ND and type(cv) is _ND
+                and x.dtype is _F64 and v.dtype is _F64 and c.dtype is _F64
+                and cv.dtype is _F64 and x.ndim == 1 and v.ndim == 1 and c.ndim == 1
+                and cv.ndim == 1):
+            try:
+                status, e1, e2_max, outside, violated, ref_sat, cmd_sat = _kernel_update(
+                    t_s, x, v, c, cv, tube.radius_m, self._buf, command)
+            except TypeError:  # a scalar numba does not convert, an unaligned array, ...
+                status, e1, e2_max, outside, violated, ref_sat, cmd_sat = (
+                    self._kernel_converted(t_s, x, v, tube, command))
+        else:  # lists, other dtypes or shapes: converted (or rejected) as the float path does
+            status, e1, e2_max, outside, violated, ref_sat, cmd_sat = self._kernel_converted(
+                t_s, x, v, tube, command)
+        if status != _fk.STATUS_OK:  # rejected by the kernel: the float path's error message
+            self._converted(t_s, position_m, velocity_mps, tube)
+            raise AssertionError("funnel kernel rejected an input the float path accepts")
+        if _FAST_OUTPUT:
+            out: FunnelOutput = _new_output(FunnelOutput)
+            _set_command(out, command)
+            _set_e1(out, e1)
+            _set_e2_max(out, e2_max)
+            _set_outside(out, outside)
+            _set_violated(out, violated)
+            _set_ref_sat(out, ref_sat)
+            _set_cmd_sat(out, cmd_sat)
+            return out
+        return FunnelOutput(command, e1, e2_max, outside, violated, ref_sat, cmd_sat)
+
+    def _converted(
+        self, t_s: float, position_m: FloatArray, velocity_mps: FloatArray, tube: TubeSample
+    ) -> tuple[float, FloatArray, FloatArray, FloatArray, FloatArray, float]:
+        """The kernel's arguments validated and converted as the float path does (same checks
+        in the same order, same errors): t_s, x, v, σ, σ̇ (float64 (dim,) arrays), ρ."""
+        if not isfinite(t_s):
+            raise ValueError(f"funnel t_s must be finite, got {t_s}")
+        vals = self._inputs(position_m, velocity_mps, tube.centre_m, tube.centre_velocity_mps)
+        rho = float(tube.radius_m)
+        d = self._dim
+        x, v, c, cv = (np.array(vals[i:i + d]) for i in (0, 3, 6, 9))
+        return float(t_s), x, v, c, cv, rho
+
+    def _kernel_converted(
+        self, t_s: float, position_m: FloatArray, velocity_mps: FloatArray, tube: TubeSample,
+        command: FloatArray,
+    ) -> tuple[int, float, float, bool, bool, bool, bool]:
+        """The kernel for anything it does not take as it is (lists, other dtypes, shapes or
+        layouts, ints beyond float range, ...): on the float path's conversion of it."""
+        t, x, v, c, cv, rho = self._converted(t_s, position_m, velocity_mps, tube)
+        return _kernel_update(t, x, v, c, cv, rho, self._buf, command)
+
+    def _update_float(
+        self, t_s: float, position_m: FloatArray, velocity_mps: FloatArray, tube: TubeSample
+    ) -> FunnelOutput:
+        """The reference implementation (``kernel="numpy"``); funnel_kernel.py mirrors it.
 
         Per component on Python floats; 2D runs as 3D with z ≡ 0, which leaves x and y as they
         are (its z terms are exact zeros). Clips are min(max(a, lo), hi) written out.
@@ -283,7 +434,7 @@ class FunnelController:
         elapsed = t_s - t0_s
         decay = exp(-mu * elapsed) if mu > 0.0 and elapsed > 0.0 else 1.0
         g = (self._p_eff - q) * decay + q
-        self.last_gamma_mps = g
+        self._last_gamma_mps = g
         e20, e21, e22 = w0 / g, w1 / g, w2 / g
         m0, m1, m2 = abs(e20), abs(e21), abs(e22)
         e2_max = m0 if m0 >= m1 and m0 >= m2 else (m1 if m1 >= m2 else m2)

@@ -1,4 +1,9 @@
-"""Funnel controller (eq. (18)): hand-computed values, guards, saturation, discrete stability."""
+"""Funnel controller (eq. (18)): hand-computed values, guards, saturation, discrete stability.
+
+Every test that builds a ``FunnelController`` runs on both kernels (the ``kernel`` fixture):
+the reference float path (``"numpy"``) and the compiled one (``"numba"``, skipped only when
+numba is not available). ``test_funnel_kernel.py`` compares the two directly.
+"""
 
 from __future__ import annotations
 
@@ -10,6 +15,8 @@ from _funnel_reference import ReferenceFunnelController  # test-only copy of the
 from hypothesis import event, given, settings
 from hypothesis import strategies as st
 
+from stt_offboard.core import funnel as funnel_module
+from stt_offboard.core._jit import HAVE_NUMBA
 from stt_offboard.core.funnel import FunnelController
 from stt_offboard.core.types import (
     FunnelParams,
@@ -25,6 +32,25 @@ QUAD = VehicleLimits(accel_max_xy_mps2=5.0, accel_max_up_mps2=4.0, accel_max_dow
                      speed_max_xy_mps=2.5, speed_max_z_mps=2.0)
 
 
+@pytest.fixture(scope="module", params=[
+    "numpy", pytest.param("numba", marks=pytest.mark.skipif(not HAVE_NUMBA, reason="no numba"))])
+def kernel(request: pytest.FixtureRequest) -> str:
+    """The FunnelController kernel under test (module scope: usable with hypothesis)."""
+    return str(request.param)
+
+
+def test_kernel_choice(monkeypatch: pytest.MonkeyPatch) -> None:
+    f = FunnelController(FunnelParams(), QUAD, 3)
+    assert f.kernel == ("numba" if HAVE_NUMBA else "numpy")
+    assert FunnelController(FunnelParams(), QUAD, 3, kernel="numpy").kernel == "numpy"
+    with pytest.raises(ValueError, match="kernel must be one of"):
+        FunnelController(FunnelParams(), QUAD, 3, kernel="cuda")  # type: ignore[arg-type]
+    monkeypatch.setattr(funnel_module, "HAVE_NUMBA", False)
+    with pytest.raises(ValueError, match="needs numba"):
+        FunnelController(FunnelParams(), QUAD, 3, kernel="numba")
+    assert FunnelController(FunnelParams(), QUAD, 3).kernel == "numpy"  # auto falls back
+
+
 def tube(centre, radius=1.0, centre_velocity=None, t_s=0.0) -> TubeSample:
     c = np.asarray(centre, float)
     cv = np.zeros_like(c) if centre_velocity is None else np.asarray(centre_velocity, float)
@@ -32,8 +58,10 @@ def tube(centre, radius=1.0, centre_velocity=None, t_s=0.0) -> TubeSample:
                       radius_rate_mps=0.0, phase="reach", active_obstacles=0, certificate=CERT)
 
 
-def test_stage1_matches_hand_computation() -> None:
-    f = FunnelController(FunnelParams(order=1, kappa1=2.0, feedforward=False), BIG, 2)
+def test_stage1_matches_hand_computation(kernel: str) -> None:
+    f = FunnelController(FunnelParams(order=1, kappa1=2.0, feedforward=False), BIG, 2,
+                         kernel=kernel)
+    assert f.kernel == kernel
     out = f.update(0.0, np.array([1.3, 2.4]), np.zeros(2), tube([1.0, 2.0], radius=1.0))
     # ‖x − σ‖ = 0.5, e1 = 0.5, ε1 = ln 3, r2 = −2 ln3 (0.3, 0.4)
     assert out.e1 == pytest.approx(0.5)
@@ -41,16 +69,17 @@ def test_stage1_matches_hand_computation() -> None:
     assert not out.outside_tube and not out.reference_saturated and out.e2_max == 0.0
 
 
-def test_feedforward_adds_centre_velocity() -> None:
-    f = FunnelController(FunnelParams(order=1, kappa1=2.0, feedforward=True), BIG, 3)
+def test_feedforward_adds_centre_velocity(kernel: str) -> None:
+    f = FunnelController(FunnelParams(order=1, kappa1=2.0, feedforward=True), BIG, 3,
+                         kernel=kernel)
     out = f.update(0.0, np.zeros(3), np.zeros(3), tube([0, 0, 0], 0.5, [0.3, -0.2, 0.1]))
     assert out.command == pytest.approx([0.3, -0.2, 0.1]) and out.e1 == 0.0
 
 
-def test_stage2_matches_hand_computation() -> None:
+def test_stage2_matches_hand_computation(kernel: str) -> None:
     params = FunnelParams(order=2, kappa1=1.0, kappa2=2.0, gamma_p_mps=4.0, gamma_q_mps=2.0,
                           gamma_mu_per_s=0.5, feedforward=False)
-    f = FunnelController(params, BIG, 2)
+    f = FunnelController(params, BIG, 2, kernel=kernel)
     x, sigma, v = np.array([0.0, 0.6]), np.zeros(2), np.array([1.0, -2.0])
     f.update(0.0, x, v, tube(sigma))  # sets the funnel's time origin at t = 0
     out = f.update(2.0, x, v, tube(sigma))
@@ -65,8 +94,9 @@ def test_stage2_matches_hand_computation() -> None:
     assert f.gamma(2.0) == pytest.approx(g)
 
 
-def test_outside_tube_is_reported_unclamped_and_pushes_back() -> None:
-    f = FunnelController(FunnelParams(order=1, kappa1=1.0, feedforward=False), QUAD, 2)
+def test_outside_tube_is_reported_unclamped_and_pushes_back(kernel: str) -> None:
+    f = FunnelController(FunnelParams(order=1, kappa1=1.0, feedforward=False), QUAD, 2,
+                         kernel=kernel)
     out = f.update(0.0, np.array([2.0, 0.0]), np.zeros(2), tube([0.0, 0.0], radius=1.0))
     assert out.e1 == pytest.approx(2.0) and out.outside_tube
     assert out.reference_saturated
@@ -75,8 +105,8 @@ def test_outside_tube_is_reported_unclamped_and_pushes_back() -> None:
     assert on_boundary.outside_tube and np.all(np.isfinite(on_boundary.command))
 
 
-def test_degenerate_radius_commands_toward_centre_at_the_limit() -> None:
-    f = FunnelController(FunnelParams(order=1, feedforward=False), QUAD, 3)
+def test_degenerate_radius_commands_toward_centre_at_the_limit(kernel: str) -> None:
+    f = FunnelController(FunnelParams(order=1, feedforward=False), QUAD, 3, kernel=kernel)
     for rho in (0.0, -1.0, math.nan):
         out = f.update(0.0, np.array([0.0, 0.0, 1.0]), np.zeros(3), tube([0, 0, 0], rho))
         assert out.outside_tube and out.e1 == math.inf
@@ -85,18 +115,37 @@ def test_degenerate_radius_commands_toward_centre_at_the_limit() -> None:
     assert out.command == pytest.approx([0.0, 0.0, 0.0])
 
 
-def test_velocity_funnel_violation_is_flagged() -> None:
+def test_velocity_funnel_violation_is_flagged(kernel: str) -> None:
     f = FunnelController(FunnelParams(order=2, gamma_p_mps=2.0, gamma_q_mps=1.0,
-                                      gamma_mu_per_s=1.0, feedforward=False), QUAD, 2)
+                                      gamma_mu_per_s=1.0, feedforward=False), QUAD, 2,
+                         kernel=kernel)
     f.update(0.0, np.zeros(2), np.zeros(2), tube([0, 0]))
     out = f.update(10.0, np.zeros(2), np.array([3.0, 0.0]), tube([0, 0]))
     assert out.velocity_funnel_violated and out.e2_max == pytest.approx(3.0, rel=1e-3)
     assert out.command_saturated and out.command == pytest.approx([-5.0, 0.0])
 
 
-def test_initial_velocity_error_larger_than_p_reseeds_p() -> None:
+def test_flags_are_set_exactly_at_the_boundary(kernel: str) -> None:
+    """e₁ = 1 − ε_b and max|e₂| = 1 − ε_b count as reached; one ulp below does not."""
+    eps = 1e-3
+    e_max = 1.0 - eps
+    below = math.nextafter(e_max, 0.0)
+    params = FunnelParams(order=2, gamma_p_mps=4.0, gamma_q_mps=2.0, gamma_mu_per_s=0.0,
+                          feedforward=False, boundary_eps=eps)
+    for e, expected in ((e_max, True), (below, False)):
+        f = FunnelController(params, QUAD, 3, kernel=kernel)
+        # x − σ = (e, 0, 0), ρ = 1: e₁ = e exactly
+        out = f.update(0.0, np.array([e, 0.0, 0.0]), np.zeros(3), tube([0, 0, 0], 1.0))
+        assert out.e1 == e and out.outside_tube is expected
+        # x = σ (r₂ = 0), γ ≡ p = 4 (μ = 0, set by the first update): e₂ = v/4 exactly
+        f.update(0.0, np.zeros(3), np.zeros(3), tube([0, 0, 0]))
+        out = f.update(1.0, np.zeros(3), np.array([0.0, -4.0 * e, 0.0]), tube([0, 0, 0]))
+        assert out.e2_max == e and out.velocity_funnel_violated is expected
+
+
+def test_initial_velocity_error_larger_than_p_reseeds_p(kernel: str) -> None:
     f = FunnelController(FunnelParams(order=2, gamma_p_mps=2.0, gamma_q_mps=1.0,
-                                      feedforward=False), QUAD, 2)
+                                      feedforward=False), QUAD, 2, kernel=kernel)
     out = f.update(5.0, np.zeros(2), np.array([4.0, 0.0]), tube([0, 0]))
     assert out.e2_max == pytest.approx(0.8) and not out.velocity_funnel_violated
     assert f.gamma(5.0) == pytest.approx(5.0)
@@ -104,8 +153,9 @@ def test_initial_velocity_error_larger_than_p_reseeds_p() -> None:
     assert f.gamma(100.0) == pytest.approx(2.0)
 
 
-def test_acceleration_saturation_is_ned_up_down() -> None:
-    f = FunnelController(FunnelParams(order=2, kappa2=50.0, feedforward=False), QUAD, 3)
+def test_acceleration_saturation_is_ned_up_down(kernel: str) -> None:
+    f = FunnelController(FunnelParams(order=2, kappa2=50.0, feedforward=False), QUAD, 3,
+                         kernel=kernel)
     f.update(0.0, np.zeros(3), np.zeros(3), tube([0, 0, 0]))
     up = f.update(0.0, np.zeros(3), np.array([0.0, 0.0, 3.0]), tube([0, 0, 0]))  # falling
     assert up.command[2] == pytest.approx(-4.0) and up.command_saturated  # up is −z
@@ -115,16 +165,16 @@ def test_acceleration_saturation_is_ned_up_down() -> None:
     assert np.hypot(*xy.command[:2]) == pytest.approx(5.0)
 
 
-def test_bad_input_is_named() -> None:
-    f = FunnelController(FunnelParams(), QUAD, 3)
+def test_bad_input_is_named(kernel: str) -> None:
+    f = FunnelController(FunnelParams(), QUAD, 3, kernel=kernel)
     with pytest.raises(ValueError, match="position_m"):
         f.update(0.0, np.array([np.nan, 0, 0]), np.zeros(3), tube([0, 0, 0]))
     with pytest.raises(ValueError, match="3 components"):
         f.update(0.0, np.zeros(2), np.zeros(3), tube([0, 0, 0]))
     with pytest.raises(ValueError, match="gamma_p_mps > gamma_q_mps"):
-        FunnelController(FunnelParams(gamma_p_mps=1.0, gamma_q_mps=2.0), QUAD, 3)
+        FunnelController(FunnelParams(gamma_p_mps=1.0, gamma_q_mps=2.0), QUAD, 3, kernel=kernel)
     with pytest.raises(ValueError, match="dim"):
-        FunnelController(FunnelParams(), QUAD, 4)
+        FunnelController(FunnelParams(), QUAD, 4, kernel=kernel)
 
 
 finite = st.floats(min_value=-1e300, max_value=1e300, allow_nan=False, allow_infinity=False)
@@ -137,8 +187,8 @@ vec3 = st.lists(finite, min_size=3, max_size=3)
        t=st.floats(min_value=-1e6, max_value=1e9), order=st.sampled_from([1, 2]),
        on_boundary=st.booleans())
 def test_output_is_finite_and_within_limits_for_any_finite_input(
-        x, v, c, cv, rho, t, order, on_boundary) -> None:
-    f = FunnelController(FunnelParams(order=order), QUAD, 3)
+        kernel, x, v, c, cv, rho, t, order, on_boundary) -> None:
+    f = FunnelController(FunnelParams(order=order), QUAD, 3, kernel=kernel)
     xa, ca = np.array(x), np.array(c)
     if on_boundary and math.isfinite(rho) and 0.0 < rho < 1e6:
         d = xa - ca
@@ -156,12 +206,13 @@ def test_output_is_finite_and_within_limits_for_any_finite_input(
         assert np.hypot(*out.command[:2]) <= 2.5 + 1e-9 and abs(out.command[2]) <= 2.0
 
 
-def _closed_loop(params: FunnelParams, kappa_scale: float = 1.0, bias_z: float = 0.3,
-                 lag_s: float = 0.05, seconds: float = 12.0):
+def _closed_loop(kernel: str, params: FunnelParams, kappa_scale: float = 1.0,
+                 bias_z: float = 0.3, lag_s: float = 0.05, seconds: float = 12.0):
     """Double integrator + first-order lag, 50 Hz ZOH, 2 ms physics; static tube at 0."""
     from dataclasses import replace
 
-    f = FunnelController(replace(params, kappa2=params.kappa2 * kappa_scale), QUAD, 3)
+    f = FunnelController(replace(params, kappa2=params.kappa2 * kappa_scale), QUAD, 3,
+                         kernel=kernel)
     x = np.array([0.5, -0.3, 0.4])
     v = np.zeros(3)
     a = np.zeros(3)
@@ -177,10 +228,10 @@ def _closed_loop(params: FunnelParams, kappa_scale: float = 1.0, bias_z: float =
     return np.array(e1s), np.array(us)
 
 
-def test_default_gains_are_stable_at_50hz_with_lag_and_bias() -> None:
+def test_default_gains_are_stable_at_50hz_with_lag_and_bias(kernel: str) -> None:
     from stt_offboard.sim.scenarios import FUNNEL_ORDER2
 
-    e1, u = _closed_loop(FUNNEL_ORDER2)
+    e1, u = _closed_loop(kernel, FUNNEL_ORDER2)
     assert e1.max() < 1.0
     tail = slice(len(e1) // 2, None)
     assert e1[tail].max() < 0.35  # steady error inside the funnel despite the 0.3 m/s² bias
@@ -189,14 +240,14 @@ def test_default_gains_are_stable_at_50hz_with_lag_and_bias() -> None:
     assert u[tail, 2].mean() == pytest.approx(-0.3, abs=0.05)
 
 
-def test_gain_margin_of_the_default_velocity_loop() -> None:
+def test_gain_margin_of_the_default_velocity_loop(kernel: str) -> None:
     """κ₂ × 10 still settles; κ₂ × 50 (k_v·dt ≈ 3.6) limit-cycles at 50 Hz with 50 ms lag."""
     from stt_offboard.sim.scenarios import FUNNEL_ORDER2
 
     tail = slice(300, None)
-    _, u = _closed_loop(FUNNEL_ORDER2, kappa_scale=10.0)
+    _, u = _closed_loop(kernel, FUNNEL_ORDER2, kappa_scale=10.0)
     assert np.ptp(u[tail], axis=0).max() < 0.1
-    _, u = _closed_loop(FUNNEL_ORDER2, kappa_scale=50.0)
+    _, u = _closed_loop(kernel, FUNNEL_ORDER2, kappa_scale=50.0)
     assert np.ptp(u[tail], axis=0).max() > 1.0
 
 
@@ -278,8 +329,8 @@ def _tick(draw, dim: int):
 @given(data=st.data(), dim=st.sampled_from([2, 3]), params=_params, limits=_limits,
        t0=st.floats(min_value=-1e6, max_value=1e9), n_ticks=st.integers(1, 8))
 def test_matches_the_numpy_reference_over_update_sequences(
-        data, dim, params, limits, t0, n_ticks) -> None:
-    f = FunnelController(params, limits, dim)
+        kernel, data, dim, params, limits, t0, n_ticks) -> None:
+    f = FunnelController(params, limits, dim, kernel=kernel)
     ref = ReferenceFunnelController(params, limits, dim)
     t = t0
     for _ in range(n_ticks):
@@ -301,11 +352,11 @@ def test_matches_the_numpy_reference_over_update_sequences(
         assert math.isclose(f.gamma(t + 1.0), ref.gamma(t + 1.0), rel_tol=_REL)
 
 
-def test_matches_the_reference_on_the_case_study_closed_loop() -> None:
+def test_matches_the_reference_on_the_case_study_closed_loop(kernel: str) -> None:
     """Defaults, 3D, lag + bias loop of the stability tests: same command on every tick."""
     from stt_offboard.sim.scenarios import FUNNEL_ORDER2
 
-    f = FunnelController(FUNNEL_ORDER2, QUAD, 3)
+    f = FunnelController(FUNNEL_ORDER2, QUAD, 3, kernel=kernel)
     ref = ReferenceFunnelController(FUNNEL_ORDER2, QUAD, 3)
     x, v = np.array([0.5, -0.3, 0.4]), np.zeros(3)
     for k in range(300):
@@ -328,7 +379,8 @@ _BAD = [
 
 @pytest.mark.parametrize("which", ["position", "velocity", "centre", "centre_velocity"])
 @pytest.mark.parametrize("bad", range(len(_BAD)))
-def test_bad_and_unusual_inputs_are_handled_like_the_reference(which: str, bad: int) -> None:
+def test_bad_and_unusual_inputs_are_handled_like_the_reference(
+        which: str, bad: int, kernel: str) -> None:
     """Same ValueError message (shape / finiteness, naming the input) or the same output."""
     value = _BAD[bad]
     args = {"position": np.array([0.2, -0.1, 0.3]), "velocity": np.array([0.5, 0.0, -0.2]),
@@ -336,7 +388,8 @@ def test_bad_and_unusual_inputs_are_handled_like_the_reference(which: str, bad: 
     args[which] = value
     results = []
     for cls in (FunnelController, ReferenceFunnelController):
-        f = cls(FunnelParams(order=2), QUAD, 3)
+        f = (FunnelController(FunnelParams(order=2), QUAD, 3, kernel=kernel)
+             if cls is FunnelController else cls(FunnelParams(order=2), QUAD, 3))
         sample = TubeSample(t_s=0.0, centre_m=args["centre"],
                             centre_velocity_mps=args["centre_velocity"], radius_m=0.9,
                             radius_rate_mps=0.0, phase="reach", active_obstacles=0,
@@ -352,8 +405,8 @@ def test_bad_and_unusual_inputs_are_handled_like_the_reference(which: str, bad: 
         _assert_matches_reference(new, ref, QUAD)
 
 
-def test_first_bad_input_is_the_one_named() -> None:
-    f = FunnelController(FunnelParams(), QUAD, 3)
+def test_first_bad_input_is_the_one_named(kernel: str) -> None:
+    f = FunnelController(FunnelParams(), QUAD, 3, kernel=kernel)
     with pytest.raises(ValueError, match="funnel position_m must be finite"):
         f.update(0.0, np.array([math.nan, 0, 0]), np.zeros(2),
                  tube([0, 0, 0], 1.0, [math.inf, 0, 0]))
@@ -367,10 +420,11 @@ _HUGE = 1.7e308
 
 
 @pytest.mark.parametrize("dim", [2, 3])
-def test_huge_finite_inputs_are_accepted_like_the_reference(dim: int) -> None:
+def test_huge_finite_inputs_are_accepted_like_the_reference(dim: int, kernel: str) -> None:
     """Finite values whose sum overflows (the fast finiteness check) are still valid input."""
     params = FunnelParams(order=1)
-    f, ref = FunnelController(params, QUAD, dim), ReferenceFunnelController(params, QUAD, dim)
+    f = FunnelController(params, QUAD, dim, kernel=kernel)
+    ref = ReferenceFunnelController(params, QUAD, dim)
     x, v = np.full(dim, 0.3), np.full(dim, _HUGE)
     sample = tube(np.zeros(dim), 0.9, np.full(dim, 1e308))
     _assert_matches_reference(f.update(0.0, x, v, sample), ref.update(0.0, x, v, sample), QUAD)
@@ -378,10 +432,11 @@ def test_huge_finite_inputs_are_accepted_like_the_reference(dim: int) -> None:
 
 @pytest.mark.parametrize("order", [1, 2])
 @pytest.mark.parametrize("mu", [0.0, 0.5])
-def test_finite_beyond_1e300_where_the_reference_was_not(order: int, mu: float) -> None:
+def test_finite_beyond_1e300_where_the_reference_was_not(
+        order: int, mu: float, kernel: str) -> None:
     """x − σ, 1.25·|x₂ − r₂| and t − t₀ overflowing: the command stays finite and sane."""
     params = FunnelParams(order=order, gamma_mu_per_s=mu, feedforward=False)
-    f = FunnelController(params, QUAD, 3)
+    f = FunnelController(params, QUAD, 3, kernel=kernel)
     # x − σ overflows to inf: r₂ still points from x toward σ, at the speed limit
     out = f.update(-_HUGE, np.array([_HUGE, 0.0, 0.0]), np.array([-_HUGE, 0.0, _HUGE]),
                    tube([-_HUGE, 0.0, 0.0], 0.5))
