@@ -83,7 +83,7 @@ _F64 = np.dtype(np.float64)
 # the interpreter from the law itself; what is left of a tick is the call, one array for the
 # command and the FunnelOutput (docs/funnel.md, "Performance").
 
-KernelName = Literal["auto", "numba", "numpy"]
+KernelChoice = Literal["auto", "numba", "numpy"]
 _KERNELS = ("auto", "numba", "numpy")
 
 # FunnelOutput without its generated __init__: the frozen dataclass's __init__ costs ~0.85 µs
@@ -136,7 +136,7 @@ class FunnelController:
     """
 
     def __init__(self, params: FunnelParams, limits: VehicleLimits, dim: int,
-                 kernel: KernelName = "auto") -> None:
+                 kernel: KernelChoice = "auto") -> None:
         if kernel not in _KERNELS:
             raise ValueError(f"funnel kernel must be one of {_KERNELS}, got {kernel!r}")
         if kernel == "numba" and not HAVE_NUMBA:
@@ -196,6 +196,7 @@ class FunnelController:
         self._buf = buf
         if self._numba:
             _fk.warm_up()
+        self._entry = _fk.fast_entry()
 
     @property
     def params(self) -> FunnelParams:
@@ -302,17 +303,19 @@ class FunnelController:
         command = _empty(self._dim)
         c, cv = tube.centre_m, tube.centre_velocity_mps
         x, v = position_m, velocity_mps
-        # float64 1-d vectors go to the kernel as they are (~0.2 µs for this check): a type
-        # numba has no specialisation for raises TypeError there, but only after ~0.1-0.3 ms
-        # of numba's error reporting
+        # Float64 (native byte order) 1-d ndarrays, of any stride, go to the kernel's entry
+        # point as they are: it reads them without checking dtype or ndim, so this check is
+        # what makes the call safe (~0.2 µs). Anything else would reach numba's dispatcher
+        # and its error reporting (~0.1-0.3 ms) before the conversion below.
         if (type(x) is _ND and type(v) is _ND and type(c) is _ND and type(cv) is _ND
                 and x.dtype is _F64 and v.dtype is _F64 and c.dtype is _F64
                 and cv.dtype is _F64 and x.ndim == 1 and v.ndim == 1 and c.ndim == 1
                 and cv.ndim == 1):
             try:
-                status, e1, e2_max, outside, violated, ref_sat, cmd_sat = _kernel_update(
+                status, e1, e2_max, outside, violated, ref_sat, cmd_sat = self._entry(
                     t_s, x, v, c, cv, tube.radius_m, self._buf, command)
-            except TypeError:  # a scalar numba does not convert, an unaligned array, ...
+            except Exception:  # t_s or ρ not convertible to float (raised before the kernel
+                # runs: nothing changed): converted, or rejected, as the float path does
                 status, e1, e2_max, outside, violated, ref_sat, cmd_sat = (
                     self._kernel_converted(t_s, x, v, tube, command))
         else:  # lists, other dtypes or shapes: converted (or rejected) as the float path does

@@ -27,6 +27,7 @@ of later versions' variant.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from math import copysign, exp, frexp, isfinite, isinf, isnan, ldexp, log, sqrt
 
 import numpy as np
@@ -288,28 +289,43 @@ def funnel_update(
 
 
 _warm = False
+_entry: Callable[..., tuple[int, float, float, bool, bool, bool, bool]] = funnel_update
 
 
 def warm_up() -> None:
-    """Compile (or load from numba's disk cache) every specialisation ``FunnelController``
-    uses, then freeze the dispatcher: from then on an argument of another type (float32 or
-    non-contiguous arrays, lists, ...) raises ``TypeError`` instead of compiling at run time,
-    and ``FunnelController`` takes its converting path. Idempotent; a no-op without numba."""
-    global _warm
+    """Compile (or load from numba's disk cache) the one specialisation ``FunnelController``
+    uses, then freeze the dispatcher: from then on an argument of another type (float32
+    arrays, lists, ...) raises ``TypeError`` instead of compiling at run time, and
+    ``FunnelController`` takes its converting path. Idempotent; a no-op without numba.
+
+    The specialisation takes the four vectors as read-only float64 1-d arrays of any stride,
+    so writable, read-only, contiguous and strided vectors all fit it.
+    """
+    global _warm, _entry
     if _warm or not HAVE_NUMBA:
         return
-    # Two specialisations: writable C-contiguous vectors (the usual case, an exact match) and
-    # read-only strided ones, which any other mix of float64 1-d vectors converts to (slices,
-    # read-only arrays; ~0.2 µs more for the conversion).
-    for general in (False, True):
-        vecs = []
-        for _ in range(4):
-            a = np.zeros(6)[::2] if general else np.zeros(3)
-            a.flags.writeable = not general
-            vecs.append(a)
-        buf = np.zeros(BUF_SIZE)
-        buf[DIM] = 3.0
-        funnel_update(0.0, vecs[0], vecs[1], vecs[2], vecs[3], 1.0, buf, np.empty(3))
+    vecs = []
+    for _ in range(4):
+        a = np.zeros(6)[::2]
+        a.flags.writeable = False
+        vecs.append(a)
+    buf = np.zeros(BUF_SIZE)
+    buf[DIM] = 3.0
+    funnel_update(0.0, vecs[0], vecs[1], vecs[2], vecs[3], 1.0, buf, np.empty(3))
     _hypot3(3.0, 4.0, 0.0)
     getattr(funnel_update, "disable_compile")()  # noqa: B009 - numba Dispatcher, not typed
+    # The compiled specialisation's own entry point (what the dispatcher calls once it has
+    # matched the argument types) skips the dispatcher's type matching, ~0.2 µs of a ~0.7 µs
+    # call. It converts its arguments as the signature says without checking an array's
+    # dtype or ndim: ``fast_entry`` callers guarantee float64 1-d ndarrays (funnel.py).
+    overloads = getattr(funnel_update, "overloads", {})
+    entry = getattr(next(iter(overloads.values())), "entry_point", None) if len(
+        overloads) == 1 else None
+    _entry = entry if callable(entry) else funnel_update
     _warm = True
+
+
+def fast_entry() -> Callable[..., tuple[int, float, float, bool, bool, bool, bool]]:
+    """``funnel_update`` for exact float64 1-d ndarray vectors (see ``warm_up``); any argument
+    it cannot convert (a scalar that is not a number, ...) raises before the kernel runs."""
+    return _entry

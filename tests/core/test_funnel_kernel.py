@@ -259,7 +259,7 @@ class _Sub(np.ndarray):
 def test_odd_inputs_give_the_reference_result_without_compiling(dim: int, order: int) -> None:
     params = FunnelParams(order=order)
     signatures = len(funnel_kernel.funnel_update.signatures)
-    assert signatures == 2  # warm_up: writable contiguous + read-only strided
+    assert signatures == 1  # warm_up: read-only float64 1-d vectors of any stride
     odd = [*list(_odd_inputs(dim)), ("subclass", np.linspace(0.1, 0.3, dim).view(_Sub))]
     for which in range(4):
         for _name, value in odd:
@@ -342,7 +342,12 @@ def test_fast_output_construction_builds_a_complete_funnel_output() -> None:
 def test_warm_up_is_idempotent_and_compiles_nothing_more() -> None:
     funnel_module.warm_up()
     funnel_module.warm_up()
-    assert len(funnel_kernel.funnel_update.signatures) == 2
+    assert len(funnel_kernel.funnel_update.signatures) == 1
+    # the compiled specialisation's entry point, not the dispatcher (numba internals: if a
+    # numba release drops them, the controller still works through the dispatcher, slower)
+    entry = funnel_kernel.fast_entry()
+    assert entry is not funnel_kernel.funnel_update and callable(entry)
+    assert FunnelController(FunnelParams(), QUAD, 3, kernel="numba")._entry is entry
 
 
 def test_the_comparison_detects_a_one_in_a_billion_difference() -> None:
