@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Micro-benchmark of FunnelController.update per kernel (a tool for the funnel's author).
 
-    python3 tools/_time_funnel.py [--repeats 7] [--json]
+    python3 tools/_time_funnel.py [--repeats 7] [--json] [--parts]
 
 Inputs are recorded from flown missions: the paper's case studies (``paper_case_2d`` /
 ``paper_case_3d``) flown in closed loop by the STT (tube + reference funnel, the scenario's
@@ -17,6 +17,10 @@ the same replay loop with no update call (its overhead is included in the figure
 The two kernels' outputs are compared on every replayed tick (max |Δcommand|, flags equal).
 The first controller built with the numba kernel compiles it (or loads numba's disk cache):
 that time is printed as ``warm-up``.
+
+``--parts``: where a numba update's time goes (3D order 2, one fixed input): each part alone,
+``timeit`` of 20 000 calls, min and median of 15 rounds with the parts interleaved, the cost
+of an empty lambda subtracted.
 """
 
 from __future__ import annotations
@@ -85,11 +89,70 @@ def empty_loop(ticks: Ticks) -> int:
     return time.perf_counter_ns() - t0
 
 
+def parts() -> None:
+    """Per-part cost of one numba update (see the module docstring)."""
+    import timeit
+
+    from stt_offboard.core import funnel_kernel
+    from stt_offboard.core.types import TubeCertificate
+    from stt_offboard.sim.scenarios import FUNNEL_ORDER2, QUAD_LIMITS
+
+    cert = TubeCertificate(True, True, True, 1.0, 1.0, 1, False, False)
+    s = TubeSample(0.0, np.zeros(3), np.array([0.3, 0.1, 0.0]), 0.9, 0.0, "reach", 0, cert)
+    x, v = np.array([0.2, -0.1, 0.3]), np.array([0.5, 0.0, -0.2])
+    c, cv = s.centre_m, s.centre_velocity_mps
+    f = FunnelController(FUNNEL_ORDER2, QUAD_LIMITS, 3, kernel="numba")
+    fn = FunnelController(FUNNEL_ORDER2, QUAD_LIMITS, 3, kernel="numpy")
+    buf, cmd, entry, dispatcher = f._buf, np.empty(3), f._entry, funnel_kernel.funnel_update
+    nd, f64 = np.ndarray, np.dtype(np.float64)
+    fm = funnel_module
+
+    def check() -> bool:  # as FunnelController.update
+        return (type(x) is nd and type(v) is nd and type(c) is nd and type(cv) is nd
+                and x.dtype is f64 and v.dtype is f64 and c.dtype is f64 and cv.dtype is f64
+                and x.ndim == 1 and v.ndim == 1 and c.ndim == 1 and cv.ndim == 1)
+
+    def slots() -> FunnelOutput:  # as FunnelController.update
+        o: FunnelOutput = fm._new_output(FunnelOutput)
+        fm._set_command(o, cmd)
+        fm._set_e1(o, 0.1)
+        fm._set_e2_max(o, 0.2)
+        fm._set_outside(o, False)
+        fm._set_violated(o, False)
+        fm._set_ref_sat(o, False)
+        fm._set_cmd_sat(o, False)
+        return o
+
+    cases = {
+        "update, numba kernel (total)": lambda: f.update(1.0, x, v, s),
+        "kernel via its compiled entry point": lambda: entry(1.0, x, v, c, cv, 0.9, buf, cmd),
+        "kernel via numba's dispatcher": lambda: dispatcher(1.0, x, v, c, cv, 0.9, buf, cmd),
+        "float64 1-d check of the vectors": check,
+        "np.empty(3)": lambda: np.empty(3),
+        "FunnelOutput via its slots": slots,
+        "FunnelOutput(...)": lambda: FunnelOutput(cmd, 0.1, 0.2, False, False, False, False),
+        "update, float path (reference)": lambda: fn.update(1.0, x, v, s),
+        "empty lambda": lambda: None,
+    }
+    n = 20000
+    res: dict[str, list[float]] = {k: [] for k in cases}
+    for _ in range(15):
+        for k, fun in cases.items():
+            res[k].append(timeit.timeit(fun, number=n) / n * 1e6)
+    base = min(res.pop("empty lambda"))
+    for k, r in res.items():
+        print(f"{k:38s} min {min(r) - base:6.3f} µs  median {statistics.median(r) - base:6.3f} µs")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--json", action="store_true", help="one JSON list of rows")
+    ap.add_argument("--parts", action="store_true", help="per-part cost of a numba update")
     args = ap.parse_args(argv)
+    if args.parts:
+        parts()
+        return 0
 
     t0 = time.perf_counter()
     funnel_module.warm_up()

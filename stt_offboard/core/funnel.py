@@ -198,6 +198,18 @@ class FunnelController:
             _fk.warm_up()
         self._entry = _fk.fast_entry()
 
+    def __getstate__(self) -> dict[str, object]:
+        """Picklable (the compiled entry point is not): it is looked up again on load."""
+        state = dict(self.__dict__)
+        del state["_entry"]
+        return state
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        self.__dict__.update(state)
+        if self._numba:
+            _fk.warm_up()
+        self._entry = _fk.fast_entry()
+
     @property
     def params(self) -> FunnelParams:
         return self._params

@@ -350,6 +350,18 @@ def test_warm_up_is_idempotent_and_compiles_nothing_more() -> None:
     assert FunnelController(FunnelParams(), QUAD, 3, kernel="numba")._entry is entry
 
 
+def test_a_controller_survives_pickle_and_deepcopy_mid_sequence() -> None:
+    fast, ref = pair(FunnelParams(order=2), QUAD, 3)
+    sample = _sample(np.zeros(3), np.array([0.3, 0.0, 0.1]), 0.9)
+    step_both(fast, ref, 0.0, np.full(3, 0.2), np.full(3, 3.0), sample)  # t₀ and p re-seeded
+    for twin in (pickle.loads(pickle.dumps(fast)), copy.deepcopy(fast)):
+        assert twin.kernel == "numba"
+        assert_same_state(twin, ref, 0.5)
+        assert_same(twin.update(0.5, np.full(3, 0.1), np.full(3, 1.0), sample),
+                    fast.update(0.5, np.full(3, 0.1), np.full(3, 1.0), sample))
+        assert_same_state(twin, fast, 0.5)
+
+
 def test_the_comparison_detects_a_one_in_a_billion_difference() -> None:
     """The equality check can fail: a 1e-9 relative change of κ₁ is caught."""
     from dataclasses import replace
