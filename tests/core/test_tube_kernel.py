@@ -67,15 +67,18 @@ def _close(a: Any, b: Any, tol: float = TOL) -> bool:
     return bool(ok.all())
 
 
-def assert_samples_equal(a: TubeSample, b: TubeSample, where: str, tol: float = TOL) -> None:
-    """``a`` (numba) agrees with ``b`` (numpy): numbers to ``tol`` abs + rel, the rest exactly."""
+def assert_samples_equal(a: TubeSample, b: TubeSample, where: str, tol: float = TOL,
+                         rate_tol: float | None = None) -> None:
+    """``a`` (numba) agrees with ``b`` (numpy): numbers to ``tol`` abs + rel (the tick rates
+    σ̇, ρ̇ to ``rate_tol``, default ``tol``), the rest exactly."""
+    rate_tol = tol if rate_tol is None else rate_tol
     assert a.t_s == b.t_s and a.phase == b.phase, where
     assert a.active_obstacles == b.active_obstacles, where
     assert _close(a.centre_m, b.centre_m, tol), (where, a.centre_m, b.centre_m)
-    assert _close(a.centre_velocity_mps, b.centre_velocity_mps, tol), (
+    assert _close(a.centre_velocity_mps, b.centre_velocity_mps, rate_tol), (
         where, a.centre_velocity_mps, b.centre_velocity_mps)
     assert _close(a.radius_m, b.radius_m, tol), (where, a.radius_m, b.radius_m)
-    assert _close(a.radius_rate_mps, b.radius_rate_mps, tol), (
+    assert _close(a.radius_rate_mps, b.radius_rate_mps, rate_tol), (
         where, a.radius_rate_mps, b.radius_rate_mps)
     for name in _FLOATS:
         x, y = getattr(a.certificate, name), getattr(b.certificate, name)
@@ -254,7 +257,7 @@ def _one_tick(seed: int, dim: int, m: int, pname: str) -> tuple[TubeSample, Tube
         dhat = (np.linalg.norm(a.centre_m - now.centres_m, axis=1)
                 - np.maximum(now.radii_m, 0.0) - inflate)
         assert a.certificate.centre_margin_m == pytest.approx(
-            float(dhat.min()) - params.rho_min_m, abs=1e-9), where
+            float(dhat.min()) - params.rho_min_m, rel=1e-9, abs=1e-9), where
         assert a.certificate.tube_clear == (a.radius_m <= a.certificate.centre_margin_m
                                             + params.rho_min_m), where
         return a, b
@@ -305,6 +308,9 @@ def test_one_tick_cases_exercise_every_branch() -> None:
 # ---------------------------------------------------------------------------------------
 
 
+MISSION_TOL = 1e-6
+
+
 def _fly_both(task: ReachAvoidTask, params: TubeParams, field: Any, duration_s: float,
               dt: float = 0.02) -> dict[str, float]:
     """Both kernels through the same obstacle reports; every tick compared. Returns the
@@ -317,8 +323,10 @@ def _fly_both(task: ReachAvoidTask, params: TubeParams, field: Any, duration_s: 
         t = k * dt
         obs = field.at(t)
         a, b = fast.step(t, obs), ref.step(t, obs)
-        # rounding differences grow slowly over a mission (≤ ~3e-9 m seen over 1000 ticks)
-        assert_samples_equal(a, b, f"tick {k}", tol=1e-7)
+        # Rounding differences grow over a mission: the dynamics amplify them (seed 101, 2D,
+        # 50 obstacles: 7.5e-8 m between the kernels; the numpy path against itself with
+        # obstacle centres moved by one ulp: 8e-7 m). Flags must still agree at every tick.
+        assert_samples_equal(a, b, f"tick {k}", tol=MISSION_TOL, rate_tol=MISSION_TOL / dt)
         worst["centre"] = max(worst["centre"], float(np.max(np.abs(a.centre_m - b.centre_m))))
         worst["radius"] = max(worst["radius"], abs(a.radius_m - b.radius_m))
         worst["ticks"] += 1
@@ -329,7 +337,7 @@ def _fly_both(task: ReachAvoidTask, params: TubeParams, field: Any, duration_s: 
 
 @pytest.mark.parametrize(("dim", "n_obstacles", "seed"), [
     (2, 5, 1), (2, 20, 2), (2, 50, 3), (3, 5, 4), (3, 20, 5), (3, 50, 6), (2, 50, 7000),
-    (3, 50, 7000),
+    (3, 50, 7000), (2, 50, 101),
 ])
 @pytest.mark.parametrize("pname", ["scenario", "vehicle"])
 def test_random_missions_tick_by_tick(dim: int, n_obstacles: int, seed: int,
@@ -340,7 +348,7 @@ def test_random_missions_tick_by_tick(dim: int, n_obstacles: int, seed: int,
     params = sc.tube_params if pname == "scenario" else VEHICLE_PARAMS
     worst = _fly_both(sc.task, params, sc.obstacles, sc.task.t_c_s + 2.0)
     assert worst["active"] > 0 or n_obstacles < 10  # the avoidance path was exercised
-    assert worst["centre"] <= 1e-7 and worst["radius"] <= 1e-7
+    assert worst["centre"] <= MISSION_TOL and worst["radius"] <= MISSION_TOL
 
 
 @pytest.mark.parametrize("case", ["paper_2d_first_order", "paper_2d_second_order",
