@@ -464,7 +464,7 @@ class SpatiotemporalTube:
     __slots__ = (
         "_amax", "_cvel", "_d_act", "_dim", "_eta", "_inflate", "_kernel", "_kmem_ids",
         "_kmem_k", "_kmem_v", "_kres", "_kst", "_last_radius", "_mem_ids", "_mem_lazy", "_mem_v",
-        "_near", "_p", "_params", "_radius_rate", "_sigma", "_t", "_t_c", "_task",
+        "_near", "_p", "_params", "_radius_rate", "_rho_min", "_sigma", "_t", "_t_c", "_task",
         "_tick_limited", "_tick_overridden", "_vehicle", "_velocity", "_vmax",
     )
 
@@ -489,6 +489,7 @@ class SpatiotemporalTube:
         self._t = 0.0
         self._t_c = float(task.t_c_s)
         self._p = params.k1 * self._t_c  # exponent of the exact goal-term solution
+        self._rho_min = params.rho_min_m
         self._vehicle = params.mode == "vehicle"
         self._d_act = _activation(params)
         self._inflate = _inflation(params)
@@ -1043,13 +1044,13 @@ class SpatiotemporalTube:
         res = self._kres
         try:
             status = _TUBE_STEP(
-                self._kst, self._t, t_s, self._near, float(obstacles.t_s),
-                obstacles.centres_m, obstacles.velocities_mps, obstacles.radii_m,
-                obstacles.radius_rates_mps, obstacles.ids, self._kmem_ids, self._kmem_v,
-                self._kmem_k, res, centre, velocity)
-        except TypeError:
+                self._kst, self._t, t_s, self._near, obstacles.t_s, obstacles.centres_m,
+                obstacles.velocities_mps, obstacles.radii_m, obstacles.radius_rates_mps,
+                obstacles.ids, self._kmem_ids, self._kmem_v, self._kmem_k, res, centre,
+                velocity)
+        except TypeError:  # an int report time, other dtypes / layouts / dimensions
             _check_obstacles(obstacles, n)  # wrong number of dimensions: the ValueError
-            std = _standard(obstacles)  # other dtypes / layouts: convert and retry
+            std = _standard(obstacles)  # else convert and retry
             status = _TUBE_STEP(
                 self._kst, self._t, t_s, self._near, std.t_s, std.centres_m,
                 std.velocities_mps, std.radii_m, std.radius_rates_mps, std.ids,
@@ -1066,10 +1067,33 @@ class SpatiotemporalTube:
         rate = self._radius_rate = 0.0 if last is None else (rho - last) / (t_s - self._t)
         self._last_radius = rho
         self._t = t_s
-        return _sample(
-            t_s, centre, velocity, rho, rate, "stay" if t_s >= self._t_c else "reach",
-            int(active), _certificate(rho, dmin, self._params.rho_min_m, int(n_sub), flags),
-        )
+        # _certificate and _sample, inlined (this is the hot path)
+        margin = dmin - self._rho_min
+        cert = _NEW(TubeCertificate)
+        c0, c1, c2, c3, c4, c5, c6, c7, c8, c9, c10 = _CERT_SET
+        f6, f7, f8, f9, f10 = _FLAG_BITS[flags]
+        c0(cert, rho <= dmin)
+        c1(cert, rho > 0.0)
+        c2(cert, margin > 0.0)
+        c3(cert, dmin - rho)
+        c4(cert, margin)
+        c5(cert, int(n_sub))
+        c6(cert, f6)
+        c7(cert, f7)
+        c8(cert, f8)
+        c9(cert, f9)
+        c10(cert, f10)
+        out = _NEW(TubeSample)
+        s0, s1, s2, s3, s4, s5, s6, s7 = _SAMPLE_SET
+        s0(out, t_s)
+        s1(out, centre)
+        s2(out, velocity)
+        s3(out, rho)
+        s4(out, rate)
+        s5(out, "stay" if t_s >= self._t_c else "reach")
+        s6(out, int(active))
+        s7(out, cert)
+        return out
 
     # ---------------------------------------------------------------- state (tests)
     def _export_state(self) -> dict[str, Any]:
