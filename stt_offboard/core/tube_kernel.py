@@ -884,7 +884,7 @@ def tube_step(kst, t0, t_s, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem_
     mids = mem_ids[:mem_k]  # views: read only; _active returns new arrays
     mv = mem_v[:mem_k]
     reach = t0 < t_c
-    cvel = cvel0.copy()
+    cvel = cvel0  # (never written in place: only rebound to new arrays below)
     tick_limited = False
     tick_overridden = False
     # ---- fast path (numpy: the block before the general path in step) ----
@@ -927,7 +927,7 @@ def tube_step(kst, t0, t_s, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem_
             for i in range(n):
                 vel[i] = disp[i] * inv_dt
             if has_amax:
-                cvel = vel.copy()
+                cvel = vel
             flags = (F_LIMITED if clipped else 0) + (F_ACCEL_LIMITED if tick_limited else 0)
             _finish_out(kst, res, centre, velocity, n, cand, vel, cvel, g_dhat, g_dmin, 1,
                         flags)
@@ -941,7 +941,7 @@ def tube_step(kst, t0, t_s, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem_
     if _bad(geo_dmin):
         return ERR_DIST
     h_floor = dt / max_sub
-    sigma = sigma0.copy()
+    sigma = sigma0  # (never written in place)
     tau = t0
     n_sub = 0
     exhausted = False
@@ -1009,7 +1009,7 @@ def tube_step(kst, t0, t_s, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem_
             if h > seg:
                 h = seg
         halvings = 0
-        new_vel = np.empty(n)
+        new_vel = np.empty(n) if has_amax else cvel  # σ̇ applied over this sub-step
         have_new_vel = False
         over = False
         while True:
@@ -1115,22 +1115,21 @@ def tube_step(kst, t0, t_s, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem_
                     over = math.sqrt(dvv) > amax * h + tol
                 if over:
                     tick_overridden = True
-            cvel = new_vel.copy()
+            cvel = new_vel
         sigma = cand
         geo_diff, geo_dist, geo_dhat, geo_dmin = c_diff, c_dist, c_dhat, c_dmin
         tau = seg_end if h >= seg else tau + h
         n_sub += 1
     # ---- _finish ----
-    disp = np.empty(n)
+    vel = np.empty(n)
     for i in range(n):
-        disp[i] = sigma[i] - sigma0[i]
-    if not math.isfinite(_hypot(disp)):
+        vel[i] = sigma[i] - sigma0[i]  # Δσ first, then σ̇ = Δσ · (1/dt) in place
+    if not math.isfinite(_hypot(vel)):
         centre[:] = sigma
         return ERR_CENTRE
-    vel = np.empty(n)
     inv_dt = 1.0 / dt
     for i in range(n):
-        vel[i] = disp[i] * inv_dt
+        vel[i] = vel[i] * inv_dt
     flags = ((F_EXHAUSTED if exhausted else 0) + (F_LIMITED if limited else 0)
              + (F_FALLBACK if fallback else 0) + (F_ACCEL_LIMITED if tick_limited else 0)
              + (F_OVERRIDDEN if tick_overridden else 0))
