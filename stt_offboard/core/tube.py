@@ -1523,9 +1523,11 @@ def with_overrides(params: TubeParams, **changes: Any) -> TubeParams:
 def warm_up() -> None:
     """Compile the tube's numba kernels (2D and 3D, step and sample) so that the first
     flight tick does not pay for it; the runtime calls this before arming. No-op without
-    numba. The first compile in a fresh environment takes ~10-20 s (measured: docs/tube.md,
-    "Performance"); the result is cached on disk next to the package (numba ``cache=True``),
-    so later process starts only load it (~1 s)."""
+    numba. The first compile in a fresh environment takes ~17-26 s on the development VM
+    (docs/tube.md, "Performance"); the result is cached on disk (numba ``cache=True``: next
+    to the package, or numba's user cache directory if that is read-only), so later process
+    starts only load it (~0.6-1.5 s). The first numba tube of a process loads the kernels
+    too; call this to move that before arming."""
     if not HAVE_NUMBA:
         return
     for dim in (2, 3):
