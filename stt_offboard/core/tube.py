@@ -1036,22 +1036,25 @@ class SpatiotemporalTube:
 
     def _step_kernel(self, t_s: float, obstacles: ObstacleSet) -> TubeSample:
         """step after its time checks, on the compiled kernel (tube_kernel.tube_step).
-        The kernel checks shapes, report time and values itself (status codes); arrays of
-        another dtype, layout or number of dimensions do not match its compiled types."""
+        The kernel checks shapes, report time and values itself (status codes). Called
+        through its C entry point, which checks dtypes (TypeError) but not the number of
+        dimensions: checked here first."""
         n = self._dim
         centre = _EMPTY_VEC(n)
         velocity = _EMPTY_VEC(n)
         res = self._kres
+        c, v, r0 = obstacles.centres_m, obstacles.velocities_mps, obstacles.radii_m
+        rr, ids = obstacles.radius_rates_mps, obstacles.ids
         try:
-            status = _TUBE_STEP(
-                self._kst, self._t, t_s, self._near, obstacles.t_s, obstacles.centres_m,
-                obstacles.velocities_mps, obstacles.radii_m, obstacles.radius_rates_mps,
-                obstacles.ids, self._kmem_ids, self._kmem_v, self._kmem_k, res, centre,
-                velocity)
-        except TypeError:  # an int report time, other dtypes / layouts / dimensions
-            _check_obstacles(obstacles, n)  # wrong number of dimensions: the ValueError
+            if c.ndim != 2 or v.ndim != 2 or r0.ndim != 1 or rr.ndim != 1 or ids.ndim != 1:
+                raise TypeError("obstacle arrays with the wrong number of dimensions")
+            status = _TUBE_STEP(self._kst, self._t, t_s, self._near, obstacles.t_s, c, v, r0,
+                                rr, ids, self._kmem_ids, self._kmem_v, self._kmem_k, res,
+                                centre, velocity)
+        except (TypeError, AttributeError):  # other dtypes, non-arrays, dimensions, int time
+            _check_obstacles(obstacles, n)  # wrong shapes: the ValueError
             std = _standard(obstacles)  # else convert and retry
-            status = _TUBE_STEP(
+            status = _TK.tube_step(
                 self._kst, self._t, t_s, self._near, std.t_s, std.centres_m,
                 std.velocities_mps, std.radii_m, std.radius_rates_mps, std.ids,
                 self._kmem_ids, self._kmem_v, self._kmem_k, res, centre, velocity)
@@ -1416,20 +1419,21 @@ def _tk() -> Any:
         from stt_offboard.core import tube_kernel
 
         tube_kernel.load()  # compile or load from the disk cache, then lock the types
-        _TK, _TUBE_STEP = tube_kernel, tube_kernel.tube_step
+        _TK, _TUBE_STEP = tube_kernel, tube_kernel.STEP_ENTRY
     return _TK
 
 
 def _standard(obstacles: ObstacleSet) -> ObstacleSet:
-    """The report with float64 / int64 C-contiguous arrays: the compiled kernels' types."""
+    """The report as writable float64 / int64 C-contiguous copies: the compiled kernels'
+    types (read-only or strided inputs included)."""
     f, i = np.float64, np.int64
     return ObstacleSet(
         float(obstacles.t_s),
-        np.ascontiguousarray(obstacles.ids, dtype=i),
-        np.ascontiguousarray(obstacles.centres_m, dtype=f),
-        np.ascontiguousarray(obstacles.velocities_mps, dtype=f),
-        np.ascontiguousarray(obstacles.radii_m, dtype=f),
-        np.ascontiguousarray(obstacles.radius_rates_mps, dtype=f),
+        np.array(obstacles.ids, dtype=i, order="C"),
+        np.array(obstacles.centres_m, dtype=f, order="C"),
+        np.array(obstacles.velocities_mps, dtype=f, order="C"),
+        np.array(obstacles.radii_m, dtype=f, order="C"),
+        np.array(obstacles.radius_rates_mps, dtype=f, order="C"),
     )
 
 

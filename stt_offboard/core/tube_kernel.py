@@ -32,6 +32,7 @@ TubeSample / TubeCertificate dataclasses.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -1150,28 +1151,38 @@ def _store_memory(mids, mv, mem_ids, mem_v):
     return k
 
 
+STEP_ENTRY: Any = None  # tube_step's compiled entry point (load), for tube.py's hot path
+
+
 def load() -> None:
-    """Compile (first use in an environment, ~25 s) or load from numba's on-disk cache
-    (~1 s) the two entry points for the standard argument types, then lock them: a call
-    with other dtypes or memory layouts raises TypeError instead of compiling a new
-    specialisation in the control loop (tube.py then converts the inputs and retries)."""
+    """Compile (first use in an environment, ~17-26 s) or load from numba's on-disk cache
+    (~1 s) the two entry points, then lock them (no further specialisation is compiled: a
+    call with other dtypes raises TypeError, tube.py converts the inputs and retries).
+
+    The obstacle arrays are typed with any memory layout ("A": views work, at the cost of
+    stride arithmetic), the tube's own buffers as C-contiguous. ``STEP_ENTRY`` is the
+    compiled step's C entry point: calling it skips numba's type dispatch (~0.5 µs a tick)
+    but checks only dtypes while unboxing, not the number of dimensions, so its caller
+    must check those (tube.py: ``SpatiotemporalTube._step_kernel``)."""
+    global STEP_ENTRY
     if not HAVE_NUMBA:
         return
-    n = 2
-    kst = np.zeros(P_LEN + 4 * n)
-    kst[P_RHO_MIN], kst[P_RHO_MAX], kst[P_NU], kst[P_DACT] = 0.1, 0.9, 8.0, 1.5
-    kst[P_TC], kst[P_MAXSUB], kst[P_VMAX], kst[P_AMAX] = 1.0, 4.0, 1.0, math.nan
-    c = np.zeros((1, n))
-    c[0, 0] = 5.0
-    v = np.zeros((1, n))
-    r0 = np.full(1, 0.1)
-    rr = np.zeros(1)
-    ids = np.zeros(1, dtype=np.int64)
-    res = np.zeros(S_LEN)
-    tube_sample(kst, 0.0, 0.0, c, v, r0, rr, res)
-    tube_step(kst, 0.0, 0.02, False, 0.0, c, v, r0, rr, ids, np.zeros(1, dtype=np.int64),
-              np.zeros((1, n)), 0, res, np.zeros(n), np.zeros(n))
-    for entry in (tube_step, tube_sample):
-        disable = getattr(entry, "disable_compile", None)
-        if disable is not None:
-            disable()
+    from numba import types as nbt
+
+    f1c = nbt.Array(nbt.float64, 1, "C")
+    f2c = nbt.Array(nbt.float64, 2, "C")
+    f1a = nbt.Array(nbt.float64, 1, "A")
+    f2a = nbt.Array(nbt.float64, 2, "A")
+    i1a = nbt.Array(nbt.int64, 1, "A")
+    i1c = nbt.Array(nbt.int64, 1, "C")
+    f64 = nbt.float64
+    step_sig = (f1c, f64, f64, nbt.boolean, f64, f2a, f2a, f1a, f1a, i1a, i1c, f2c, nbt.int64,
+                f1c, f1c, f1c)
+    sample_sig = (f1c, f64, f64, f2a, f2a, f1a, f1a, f1c)
+    step: Any = tube_step
+    sample: Any = tube_sample
+    step.compile(step_sig)
+    sample.compile(sample_sig)
+    step.disable_compile()
+    sample.disable_compile()
+    STEP_ENTRY = step.overloads[step_sig].entry_point

@@ -457,6 +457,18 @@ def test_int_times_views_and_other_dtypes_are_accepted() -> None:
     for k in range(1, 40):
         assert_samples_equal(fast.step(k * 0.02, obs), ref.step(k * 0.02, obs), f"tick {k}")
     assert_samples_equal(fast.step(2, obs), ref.step(2, obs), "int t_s")
+    read_only = obs.centres_m.copy()
+    read_only.setflags(write=False)
+    odd = {
+        "read-only": dataclasses.replace(obs, centres_m=read_only),
+        "float32": dataclasses.replace(obs, centres_m=obs.centres_m.astype(np.float32)),
+        "int radii": dataclasses.replace(obs, radii_m=np.array([0, 1, 0, 1])),
+        "fortran": dataclasses.replace(obs, centres_m=np.asfortranarray(obs.centres_m)),
+        "float32 time": dataclasses.replace(obs, t_s=np.float32(2.0)),
+    }
+    for k, (name, o) in enumerate(odd.items(), start=1):
+        t = 2.0 + 0.02 * k
+        assert_samples_equal(fast.step(t, o), ref.step(t, o), name)
 
 
 def test_warm_up_compiles_and_leaves_results_unchanged() -> None:
