@@ -265,17 +265,55 @@ def _close(a: float, b: float, scale: float) -> bool:
     return math.isclose(a, b, rel_tol=_REL, abs_tol=_REL * scale)
 
 
-def _assert_matches_reference(out, ref, limits: VehicleLimits) -> None:
+_ULP = 2.0**-52
+
+
+def _cancellation_slack(params: FunnelParams, limits: VehicleLimits, x, c, rho: float) -> float:
+    """Absolute rounding error in r₂ that is not behaviour, beyond a few ulp of r₂ itself.
+
+    The reference's norm (numpy: max · sqrt(sum((v/max)²))) and ``math.hypot`` differ by ~1 ulp,
+    so the direction (x − σ)/‖x − σ‖ does too; with feedforward r₂ = σ̇ − m·direction, and
+    when σ̇ and m·direction (m = min(κ₁ ε₁ ‖x − σ‖, cap), up to 10³ × the speed limit) nearly
+    cancel, that ulp of m is an absolute error in a small r₂ (seen: σ̇ = −41996 m/s,
+    m = 42000 m/s, r₂ ≈ 4 m/s differing by 1.5e-11). Zero without feedforward (no cancellation).
+    """
+    if not params.feedforward:
+        return 0.0
+    cap = 1e3 * max(limits.speed_max_xy_mps, limits.speed_max_z_mps)
+    with np.errstate(over="ignore", invalid="ignore"):
+        d = float(np.hypot.reduce(np.asarray(x, float).reshape(-1) - np.asarray(c, float)))
+    if not (math.isfinite(rho) and rho > 0.0 and math.isfinite(d)):
+        m = cap
+    else:
+        e = min(d / rho, 1.0 - params.boundary_eps)
+        m = min(params.kappa1 * math.log((1.0 + e) / (1.0 - e)) * d, cap)
+    return 8.0 * _ULP * m
+
+
+def _assert_matches_reference(out, ref, limits: VehicleLimits, dr: float = 0.0,
+                              params: FunnelParams | None = None, gamma: float = 1.0) -> None:
+    """``dr``: the rounding slack of r₂ (``_cancellation_slack``), carried through stage 2
+    (order 2: ``params`` and the reference's γ) with the law's local gain ∂u/∂w."""
     # Commands are bounded by the limits: differences of a few ulp of a limit are rounding
     # (cancellation in σ̇ + r₂, e.g.), not behaviour.
     scale = max(limits.speed_max_xy_mps, limits.speed_max_z_mps, limits.accel_max_xy_mps2,
                 limits.accel_max_up_mps2, limits.accel_max_down_mps2)
+    de2 = cmd_slack = dr
+    if params is not None and params.order == 2:
+        # w = x₂ − r₂ off by dr: e₂ = w/γ by 2·dr/γ (the p re-seed makes γ move with w too);
+        # u = −κ₂ (4/γ) ln((1+e)/(1−e)) / (1 − e²) by |∂u/∂e|·de₂ at the reference's max|e₂|
+        e = min(ref.e2_max, 1.0 - params.boundary_eps)
+        gain = (2.0 + 2.0 * e * math.log((1.0 + e) / (1.0 - e))) / (1.0 - e * e) ** 2
+        de2 = 2.0 * dr / gamma
+        cmd_slack = params.kappa2 * 4.0 / gamma * gain * de2
     assert type(out) is type(ref)
     assert out.command.shape == ref.command.shape and out.command.dtype == np.float64
-    assert all(_close(a, b, scale) for a, b in zip(out.command.tolist(), ref.command.tolist(),
-                                                   strict=True)), (out, ref)
+    assert all(math.isclose(a, b, rel_tol=_REL, abs_tol=_REL * scale + cmd_slack)
+               for a, b in zip(out.command.tolist(), ref.command.tolist(), strict=True)), (
+        out, ref, cmd_slack)
     assert _close(out.e1, ref.e1, 1.0), (out.e1, ref.e1)
-    assert _close(out.e2_max, ref.e2_max, 1.0), (out.e2_max, ref.e2_max)
+    assert math.isclose(out.e2_max, ref.e2_max, rel_tol=_REL, abs_tol=_REL + de2), (
+        out.e2_max, ref.e2_max, de2)
     for flag in ("outside_tube", "velocity_funnel_violated", "reference_saturated",
                  "command_saturated"):
         # the reference sometimes returns np.bool_ (a numpy comparison); the flags are bool now
@@ -343,13 +381,41 @@ def test_matches_the_numpy_reference_over_update_sequences(
         if data.draw(st.integers(0, 5)) == 0:  # a list is valid input too (the general path)
             x = x.tolist()
         out, ref_out = f.update(t, x, v, sample), ref.update(t, x, v, sample)
-        _assert_matches_reference(out, ref_out, limits)
+        dr = _cancellation_slack(params, limits, x, c, rho)
+        _assert_matches_reference(out, ref_out, limits, dr, params, ref.last_gamma_mps)
         assert np.all(np.isfinite(out.command))
         event(f"outside={out.outside_tube} ref_sat={out.reference_saturated} "
-              f"cmd_sat={out.command_saturated} violated={out.velocity_funnel_violated}")
-        assert np.allclose(f.last_reference_mps, ref.last_reference_mps, rtol=_REL, atol=1e-11)
-        assert math.isclose(f.last_gamma_mps, ref.last_gamma_mps, rel_tol=_REL)
-        assert math.isclose(f.gamma(t + 1.0), ref.gamma(t + 1.0), rel_tol=_REL)
+              f"cmd_sat={out.command_saturated} violated={out.velocity_funnel_violated} "
+              f"slack={'yes' if dr > 1e-12 else 'no'}")
+        assert np.allclose(f.last_reference_mps, ref.last_reference_mps, rtol=_REL,
+                           atol=1e-11 + dr)
+        # the p re-seed, 1.25·max|w|, carries w's slack into γ
+        assert math.isclose(f.last_gamma_mps, ref.last_gamma_mps, rel_tol=_REL,
+                            abs_tol=2.5 * dr)
+        assert math.isclose(f.gamma(t + 1.0), ref.gamma(t + 1.0), rel_tol=_REL,
+                            abs_tol=2.5 * dr)
+
+
+@pytest.mark.parametrize("limits", [VehicleLimits(1.0, 1.0, 1.0, 5.0, 42.0),
+                                    VehicleLimits(5.0, 1.0, 1.0, 42.0, 1.0)])
+def test_matches_the_reference_where_feedforward_cancels(kernel: str, limits) -> None:
+    """σ̇ ≈ −cap·direction (ρ = 0: full speed to σ): r₂ ≈ 4 m/s out of ±42 000 m/s terms.
+
+    Found by hypothesis: the two norms' last-bit difference is ~1.5e-11 in r₂ here, beyond
+    1e-12 × the limits; within the cancellation slack, which is what this pins down."""
+    params = FunnelParams(order=2, kappa1=1.0, kappa2=1.0, gamma_p_mps=5.0, gamma_q_mps=1.0,
+                          gamma_mu_per_s=0.0, feedforward=True, boundary_eps=0.001)
+    f = FunnelController(params, limits, 2, kernel=kernel)
+    ref = ReferenceFunnelController(params, limits, 2)
+    x, v, c, cv = np.array([-1.0, 0.0]), np.zeros(2), np.array([0.0, 1.16503348e-07]), np.array(
+        [-41996.0, 0.0])
+    sample = tube(c, 0.0, cv, t_s=0.02)
+    out, ref_out = f.update(0.02, x, v, sample), ref.update(0.02, x, v, sample)
+    dr = _cancellation_slack(params, limits, x, c, 0.0)
+    assert 1e-11 < dr < 1e-10
+    _assert_matches_reference(out, ref_out, limits, dr, params, ref.last_gamma_mps)
+    assert np.allclose(f.last_reference_mps, ref.last_reference_mps, rtol=_REL, atol=1e-11 + dr)
+    assert f.last_reference_mps[0] == pytest.approx(4.0, abs=1e-9)
 
 
 def test_matches_the_reference_on_the_case_study_closed_loop(kernel: str) -> None:
