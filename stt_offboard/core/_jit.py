@@ -15,10 +15,12 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable
-from typing import Any, TypeVar
+from types import ModuleType
+from typing import Any, TypeVar, cast
 
 F = TypeVar("F", bound=Callable[..., Any])
 
+_numba: ModuleType | None
 try:  # pragma: no cover - exercised by whichever environment runs the tests
     if os.environ.get("STT_OFFBOARD_NO_NUMBA"):
         raise ImportError("disabled by STT_OFFBOARD_NO_NUMBA")
@@ -34,5 +36,5 @@ def kernel(func: F) -> F:
     """``numba.njit`` with the project's settings, or the plain function without numba."""
     if _numba is None:
         return func
-    jitted: F = _numba.njit(cache=True, fastmath=False, error_model="numpy", nogil=True)(func)
-    return jitted
+    jitted = _numba.njit(cache=True, fastmath=False, error_model="numpy", nogil=True)(func)
+    return cast(F, jitted)
