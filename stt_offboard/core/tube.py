@@ -1527,10 +1527,10 @@ def with_overrides(params: TubeParams, **changes: Any) -> TubeParams:
 def warm_up() -> None:
     """Compile the tube's numba kernels (2D and 3D, step and sample) so that the first
     flight tick does not pay for it; the runtime calls this before arming. No-op without
-    numba. The first compile in a fresh environment takes ~17-26 s on the development VM
+    numba. The first compile in a fresh environment takes 17-26 s on the development VM
     (docs/tube.md, "Performance"); the result is cached on disk (numba ``cache=True``: next
     to the package, or numba's user cache directory if that is read-only), so later process
-    starts only load it (~0.6-1.5 s). The first numba tube of a process loads the kernels
+    starts only load it (0.3-0.6 s). The first numba tube of a process loads the kernels
     too; call this to move that before arming."""
     if not HAVE_NUMBA:
         return
