@@ -86,6 +86,7 @@ VEHICLE_PARAMS = TubeParams(
     activation_distance_m=1.5,
     vehicle_radius_m=0.0,
     centre_accel_max_mps2=2.0,
+    tangent_relative_weight=1.0,
 )
 # Table I of the paper, literal (paper mode). Only meaningful with the authors' speed
 # normalisation; integrated literally the centre jumps to η within the first tick.
@@ -104,7 +105,13 @@ _GOAL_FLOOR_M = 1e-9  # below this ‖η − σ‖ the goal direction is undefin
 # (re-projected) instead of following the goal. Hysteresis against side flips when the
 # goal is straight behind the obstacle.
 _KEEP_SIDE_SIN = 0.2
-_DEGENERATE_SIN = 1e-6  # below this the projection has no usable direction at all
+_DEGENERATE_SIN = 1e-6
+# Relative-velocity side choice of v_j (TubeParams.tangent_relative_weight): the relative
+# direction counts fully from this relative speed on, proportionally below it; and the blended
+# preference must keep at least this norm after projection ⊥ m_j, else the goal/hysteresis
+# tangent of _tangents is used (the preference points straight at or away from the obstacle).
+_REL_SPEED_FULL_MPS = 0.5
+_REL_MIN_NORM = 0.2  # below this the projection has no usable direction at all
 _MAX_HALVINGS = 6  # a rejected sub-step is retried at most this many times at half length
 _PAPER_FALLBACK_SPEED_MPS = 1.0  # last-resort repulsion speed floor in paper mode
 _T_EPS_S = 1e-12
@@ -160,7 +167,7 @@ def validate_params(params: TubeParams) -> None:
     for name in (
         "rho_max_m", "rho_min_m", "nu_per_m", "k1", "k2", "k3", "centre_speed_max_mps",
         "activation_distance_m", "vehicle_radius_m", "substep_gap_fraction",
-        "stay_gain_per_s", "radius_cutoff_extra_m",
+        "stay_gain_per_s", "radius_cutoff_extra_m", "tangent_relative_weight",
     ):
         _finite(f"params.{name}", float(getattr(params, name)))
     positive = ("rho_min_m", "nu_per_m", "k1", "k2", "centre_speed_max_mps",
@@ -168,7 +175,7 @@ def validate_params(params: TubeParams) -> None:
     for name in positive:
         if getattr(params, name) <= 0.0:
             raise ValueError(f"params.{name} must be > 0, got {getattr(params, name)!r}")
-    for name in ("k3", "vehicle_radius_m", "radius_cutoff_extra_m"):
+    for name in ("k3", "vehicle_radius_m", "radius_cutoff_extra_m", "tangent_relative_weight"):
         if getattr(params, name) < 0.0:
             raise ValueError(f"params.{name} must be >= 0, got {getattr(params, name)!r}")
     if params.rho_min_m >= params.rho_max_m:
@@ -464,8 +471,8 @@ class SpatiotemporalTube:
     __slots__ = (
         "_amax", "_cvel", "_d_act", "_dim", "_eta", "_inflate", "_kernel", "_kmem_ids",
         "_kmem_k", "_kmem_v", "_kres", "_kst", "_last_radius", "_mem_ids", "_mem_lazy", "_mem_v",
-        "_near", "_p", "_params", "_radius_rate", "_rho_min", "_sigma", "_t", "_t_c", "_task",
-        "_tick_limited", "_tick_overridden", "_vehicle", "_velocity", "_vmax",
+        "_near", "_p", "_params", "_radius_rate", "_relw", "_rho_min", "_sigma", "_t", "_t_c",
+        "_task", "_tick_limited", "_tick_overridden", "_vehicle", "_velocity", "_vmax",
     )
 
     def __init__(
@@ -494,6 +501,7 @@ class SpatiotemporalTube:
         self._d_act = _activation(params)
         self._inflate = _inflation(params)
         self._vmax = params.centre_speed_max_mps if self._vehicle else math.inf
+        self._relw = params.tangent_relative_weight if self._vehicle else 0.0
         self._mem_ids = np.zeros(0, dtype=np.int64)
         self._mem_v: FloatArray | None = np.zeros((0, self._dim))
         # v_j memory stored as its ingredients (ĝ, σ − o_j, ‖σ − o_j‖, c_j, s_j), see _active
@@ -644,6 +652,8 @@ class SpatiotemporalTube:
         gn = _norm(goal)  # goal = η − σ
         has_goal = gn > _GOAL_FLOOR_M
         c_known: FloatArray | None = None
+        if has_goal and self._relw > 0.0:
+            return self._active_relative(goal * (1.0 / gn), d, di, g3, theta, ids_a, idx, ob)
         if has_goal:
             ghat = goal * (1.0 / gn)
             c = (d @ ghat) / di
@@ -665,6 +675,39 @@ class SpatiotemporalTube:
         mem_ids, mem_v = self._memory()
         v = _tangents(ghat, mhat, ids_a, mem_ids, mem_v, has_goal, c_known)
         velocity = theta @ (p.k2 * m + p.k3 * v)
+        self._remember(ids_a, v)
+        return _Terms(theta, g3, d, velocity)
+
+    def _active_relative(
+        self, ghat: FloatArray, d: FloatArray, di: FloatArray, g3: FloatArray,
+        theta: FloatArray, ids_a: IntArray, idx: IntArray, ob: _Obs,
+    ) -> _Terms:
+        """The avoidance sum with the relative-velocity side choice of v_j (vehicle mode,
+        ``tangent_relative_weight`` w > 0; a deviation from the paper, docs/tube.md T12).
+
+        pref_j = ĝ + w·s_j·r̂_j, r_j = σ̇_prev − ȯ_j (σ̇_prev: the last tick's centre velocity,
+        fixed over the tick's sub-steps, so the step stays a function of the tick's inputs),
+        s_j = min(‖r_j‖/_REL_SPEED_FULL_MPS, 1); v_j = pref_j projected ⊥ m̂_j, normalised.
+        Where that projection is shorter than _REL_MIN_NORM, v_j is the goal/hysteresis
+        tangent of ``_tangents``. With ‖r_j‖ = 0 (a centre at rest next to a static
+        obstacle) pref_j = ĝ: the paper's goal projection.
+        """
+        p = self._params
+        mhat = d / di[:, None]
+        rel = self._velocity - ob.v.take(idx, axis=0)
+        rn = np.sqrt(_rowdot(rel, rel))
+        scale = (self._relw / _REL_SPEED_FULL_MPS) * np.minimum(
+            1.0, _REL_SPEED_FULL_MPS / np.maximum(rn, 1e-300))  # w·s_j/‖r_j‖
+        pref = ghat + scale[:, None] * rel
+        pp = pref - _rowdot(pref, mhat)[:, None] * mhat
+        ppn = np.sqrt(_rowdot(pp, pp))
+        strong = ppn >= _REL_MIN_NORM
+        v = pp / np.maximum(ppn, _REL_MIN_NORM)[:, None]
+        if not bool(_ALL(strong)):
+            mem_ids, mem_v = self._memory()
+            vt = _tangents(ghat, mhat, ids_a, mem_ids, mem_v, True)
+            v = np.where(strong[:, None], v, vt)
+        velocity = theta @ (p.k2 * (d / g3[:, None]) + p.k3 * v)
         self._remember(ids_a, v)
         return _Terms(theta, g3, d, velocity)
 

@@ -67,7 +67,10 @@ P_FALLBACK_SPEED = 22
 P_T_EPS = 23
 P_PRUNE_MIN = 24
 P_SKIP = 25
-P_LEN = 26
+P_RELW = 26  # tangent_relative_weight (0 in paper mode)
+P_REL_FULL = 27  # tube._REL_SPEED_FULL_MPS
+P_REL_MIN = 28  # tube._REL_MIN_NORM
+P_LEN = 29
 # ---- state vector (state_vector): the parameters, then η, σ, σ̇ state, tick velocity, n
 # each: η at P_LEN, σ at P_LEN + n, σ̇ at P_LEN + 2n, tick velocity at P_LEN + 3n ----
 
@@ -131,6 +134,9 @@ def param_vector(params: object, t_c: float) -> np.ndarray:
     out[P_T_EPS] = T._T_EPS_S
     out[P_PRUNE_MIN] = T._PRUNE_MIN
     out[P_SKIP] = T._FAST_PATH_SKIP_M
+    out[P_RELW] = p.tangent_relative_weight if vehicle else 0.0  # type: ignore[attr-defined]
+    out[P_REL_FULL] = T._REL_SPEED_FULL_MPS
+    out[P_REL_MIN] = T._REL_MIN_NORM
     return out
 
 
@@ -444,11 +450,11 @@ def _tangents(ghat, mhat, ids, mem_ids, mem_v, has_goal, c, known, keep, deg):
 
 
 @kernel
-def _active(sigma, goal, diff, dist, dhat, dmin, ids, mem_ids, mem_v, prm):
+def _active(sigma, goal, diff, dist, dhat, dmin, ids, ov, mem_ids, mem_v, prm):
     """numpy: SpatiotemporalTube._active. Returns (k, idx, theta, g3, velocity, mem_ids,
     mem_v): k = 0 when nothing is active (numpy: None; memory cleared). numpy's
     d = diff.take(idx), dh, di and gap are read in place (diff[idx[r]], floored as numpy
-    floors them), not copied."""
+    floors them), not copied. ``ov``: obstacle velocities (the relative side choice)."""
     n = sigma.shape[0]
     d_act = prm[P_DACT]
     velocity = np.zeros(n)
@@ -501,6 +507,10 @@ def _active(sigma, goal, diff, dist, dhat, dmin, ids, mem_ids, mem_v, prm):
         inv = 1.0 / gn
         for i in range(n):
             ghat[i] = goal[i] * inv
+        relw = prm[P_RELW]
+        if relw > 0.0:
+            return _active_relative(ghat, diff, di, g3, theta, idx, ids_a, ov, mem_ids, mem_v,
+                                    prm, velocity, c)
         qmin_ok = True
         for r in range(k):
             j = idx[r]
@@ -538,6 +548,68 @@ def _active(sigma, goal, diff, dist, dhat, dmin, ids, mem_ids, mem_v, prm):
             mhat[r, i] = diff[j, i] / di[r]
     v = _tangents(ghat, mhat, ids_a, mem_ids, mem_v, has_goal, c, has_goal, keep,
                   prm[P_DEG_SIN])
+    for r in range(k):
+        j = idx[r]
+        for i in range(n):
+            velocity[i] += theta[r] * (k2 * (diff[j, i] / g3[r]) + k3 * v[r, i])
+    mi, mv = _remember(ids_a, v)
+    return k, idx, theta, g3, velocity, mi, mv
+
+
+@kernel
+def _active_relative(ghat, diff, di, g3, theta, idx, ids_a, ov, mem_ids, mem_v, prm, velocity,
+                     c):
+    """numpy: SpatiotemporalTube._active_relative (docs/tube.md T12). v_j = P⊥m_j(ĝ + w s_j r̂_j)
+    normalised, r_j = σ̇_prev − ȯ_j (σ̇_prev: the tick velocity in the state vector, the last
+    tick's), s_j = min(‖r_j‖/full, 1); the goal/hysteresis tangent where that projection is
+    shorter than P_REL_MIN."""
+    k = idx.shape[0]
+    n = ghat.shape[0]
+    relw = prm[P_RELW]
+    full = prm[P_REL_FULL]
+    pmin = prm[P_REL_MIN]
+    k2 = prm[P_K2]
+    k3 = prm[P_K3]
+    vt0 = P_LEN + 3 * n  # tick velocity
+    mhat = np.empty((k, n))
+    v = np.empty((k, n))
+    strong = np.empty(k, dtype=np.bool_)
+    all_strong = True
+    pref = np.empty(n)
+    for r in range(k):
+        j = idx[r]
+        for i in range(n):
+            mhat[r, i] = diff[j, i] / di[r]
+        rn2 = 0.0
+        for i in range(n):
+            rel_i = prm[vt0 + i] - ov[j, i]
+            rn2 += rel_i * rel_i
+        rn = math.sqrt(rn2)
+        q = full / (rn if rn > 1e-300 else 1e-300)  # numpy: np.minimum(1, full/max(rn, tiny))
+        scale = (relw / full) * (q if q < 1.0 else 1.0)
+        dot = 0.0
+        for i in range(n):
+            pref[i] = ghat[i] + scale * (prm[vt0 + i] - ov[j, i])
+            dot += pref[i] * mhat[r, i]
+        pn2 = 0.0
+        for i in range(n):
+            pp = pref[i] - dot * mhat[r, i]
+            v[r, i] = pp
+            pn2 += pp * pp
+        ppn = math.sqrt(pn2)
+        strong[r] = ppn >= pmin
+        if not strong[r]:
+            all_strong = False
+        den = ppn if ppn > pmin else pmin  # np.maximum(ppn, pmin)
+        for i in range(n):
+            v[r, i] = v[r, i] / den
+    if not all_strong:
+        vt = _tangents(ghat, mhat, ids_a, mem_ids, mem_v, True, c, False, prm[P_KEEP_SIN],
+                       prm[P_DEG_SIN])
+        for r in range(k):
+            if not strong[r]:
+                for i in range(n):
+                    v[r, i] = vt[r, i]
     for r in range(k):
         j = idx[r]
         for i in range(n):
@@ -962,7 +1034,7 @@ def tube_step(kst, t0, t_s, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem_
         for i in range(n):
             goal[i] = eta[i] - sigma[i]
         k_act, t_idx, theta, g3, a, mids, mv = _active(sigma, goal, geo_diff, geo_dist, geo_dhat,
-                                                     geo_dmin, ids, mids, mv, prm)
+                                                     geo_dmin, ids, v, mids, mv, prm)
         has_a = k_act > 0
         last = n_sub >= max_sub - (2 if split else 1)
         gmin = geo_dmin - rho_min

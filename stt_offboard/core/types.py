@@ -74,6 +74,12 @@ class TubeParams:
     # A safety override lifts it for a sub-step when braking at this rate could not keep the
     # centre out of an obstacle's ρ_min margin (TubeCertificate.accel_limit_overridden).
     centre_accel_max_mps2: float | None = None
+    # Side choice of the tangent v_j (vehicle mode): v_j = P⊥m_j(ĝ + w·s_j·r̂_j), normalised,
+    # with r_j = σ̇_prev − ȯ_j the centre's last-tick velocity relative to obstacle j and
+    # s_j = min(‖r_j‖ / 0.5 m/s, 1): the tube passes a moving obstacle on the side it is
+    # already moving to relative to it (behind it, not across its path), instead of reversing.
+    # 0 = the goal projection alone (paper mode always uses that). docs/tube.md, T12.
+    tangent_relative_weight: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)

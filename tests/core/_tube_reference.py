@@ -519,6 +519,26 @@ class SpatiotemporalTube:
             sigma, self._eta, diff, dist, dhat, idx, ob.ids, self._params, self._d_act,
             self._mem_ids, self._mem_v,
         )
+        w = self._params.tangent_relative_weight if self._vehicle else 0.0
+        goal = self._eta - sigma
+        gn = float(np.linalg.norm(goal))
+        if w > 0.0 and gn > _GOAL_FLOOR_M:
+            # Relative-velocity side choice, obstacle by obstacle (an independent spelling of
+            # SpatiotemporalTube._active_relative): pref = ĝ + w min(‖r‖/0.5, 1) r̂.
+            ghat = goal / gn
+            v = terms.v.copy()
+            for row, j in enumerate(idx):
+                rel = self._velocity - ob.v[j]
+                rn = float(np.linalg.norm(rel))
+                pref = ghat + (w * min(rn / 0.5, 1.0) / rn) * rel if rn > 0.0 else ghat
+                mhat = diff[j] / float(dist[j])
+                proj = pref - float(pref @ mhat) * mhat
+                pn = float(np.linalg.norm(proj))
+                if pn >= 0.2:
+                    v[row] = proj / pn
+            p = self._params
+            velocity = terms.theta @ (p.k2 * terms.m + p.k3 * v)
+            terms = AvoidanceTerms(terms.indices, terms.theta, terms.m, v, velocity)
         # Remember v_j per id for the hysteresis, as a sorted id array for searchsorted.
         ids_a = ob.ids.take(idx)
         if ids_a.shape[0] > 1 and not bool(_ALL(ids_a[1:] > ids_a[:-1])):

@@ -308,7 +308,14 @@ def test_one_tick_cases_exercise_every_branch() -> None:
 # ---------------------------------------------------------------------------------------
 
 
-MISSION_TOL = 1e-6
+MISSION_TOL = 1e-6  # floor of the mission tolerance
+# The tolerance of a mission is the larger of MISSION_TOL and this multiple of the numpy path's
+# own spread: the numpy path flown a second time with every obstacle centre moved by one ulp
+# (running maximum over the ticks so far). With the relative side choice (T12, VEHICLE_PARAMS)
+# the tick velocity feeds back into v_j and some 2D missions amplify rounding further: seed
+# 7000, 2D, 50 obstacles: numpy vs its one-ulp twin 1.6e-6 m, numba vs numpy 1.3e-6 m; seed
+# 3: 1.1e-4 m vs 1e-12 m. Flags must still agree at every tick.
+SPREAD_FACTOR = 10.0
 
 
 def _fly_both(task: ReachAvoidTask, params: TubeParams, field: Any, duration_s: float,
@@ -317,18 +324,23 @@ def _fly_both(task: ReachAvoidTask, params: TubeParams, field: Any, duration_s: 
     worst differences seen (the tube does not depend on the vehicle, so an open-loop run
     over the mission's obstacle sequence is the tube's whole closed-loop input)."""
     fast, ref = _pair(task, params)
-    worst = {"centre": 0.0, "radius": 0.0, "ticks": 0, "active": 0, "substeps>1": 0}
+    twin = SpatiotemporalTube(task, params, kernel="numpy")  # one ulp off: the conditioning
+    worst = {"centre": 0.0, "radius": 0.0, "ticks": 0, "active": 0, "substeps>1": 0,
+             "tol": MISSION_TOL}
+    spread = 0.0
     ticks = round(duration_s / dt)
     for k in range(1, ticks + 1):
         t = k * dt
         obs = field.at(t)
         a, b = fast.step(t, obs), ref.step(t, obs)
-        # Rounding differences grow over a mission: the dynamics amplify them (seed 101, 2D,
-        # 50 obstacles: 7.5e-8 m between the kernels; the numpy path against itself with
-        # obstacle centres moved by one ulp: 8e-7 m). Flags must still agree at every tick.
-        assert_samples_equal(a, b, f"tick {k}", tol=MISSION_TOL, rate_tol=MISSION_TOL / dt)
+        c = twin.step(t, dataclasses.replace(obs, centres_m=np.nextafter(obs.centres_m, np.inf)))
+        spread = max(spread, float(np.max(np.abs(c.centre_m - b.centre_m))),
+                     abs(c.radius_m - b.radius_m))
+        tol = max(MISSION_TOL, SPREAD_FACTOR * spread)
+        assert_samples_equal(a, b, f"tick {k}", tol=tol, rate_tol=tol / dt)
         worst["centre"] = max(worst["centre"], float(np.max(np.abs(a.centre_m - b.centre_m))))
         worst["radius"] = max(worst["radius"], abs(a.radius_m - b.radius_m))
+        worst["tol"] = tol
         worst["ticks"] += 1
         worst["active"] += a.active_obstacles > 0
         worst["substeps>1"] += a.certificate.substeps > 1
@@ -348,7 +360,7 @@ def test_random_missions_tick_by_tick(dim: int, n_obstacles: int, seed: int,
     params = sc.tube_params if pname == "scenario" else VEHICLE_PARAMS
     worst = _fly_both(sc.task, params, sc.obstacles, sc.task.t_c_s + 2.0)
     assert worst["active"] > 0 or n_obstacles < 10  # the avoidance path was exercised
-    assert worst["centre"] <= MISSION_TOL and worst["radius"] <= MISSION_TOL
+    assert worst["centre"] <= worst["tol"] and worst["radius"] <= worst["tol"]
 
 
 @pytest.mark.parametrize("case", ["paper_2d_first_order", "paper_2d_second_order",
