@@ -161,7 +161,10 @@ def mean_curvature_per_m(res: SimResult, end: int, dt_s: float) -> float:
 def failure_cause(res: SimResult, scenario: Scenario, stats: Any) -> str:
     """'' for success, else collision / infeasible / timeout / error (docs/benchmark.md).
 
-    Success: no collision, no error and inside T at the end of the run (t_c + 2 s). A
+    Success: no collision, no error, and the vehicle entered T by the end of the run (t_c + 2
+    s). (Until 2026-12-15 success also required being inside T at the very end; that counted
+    a vehicle that reached T and then left it to let an obstacle pass as failed, although the
+    generator keeps T clear only at t_c. ``in_target_at_end`` still reports the old rule.) A
     collision within INFEASIBLE_BLAME_WINDOW_S after the method reported an infeasible tick
     (no QP/NLP solution, no admissible DWA sample) is blamed on the infeasibility.
     """
@@ -174,9 +177,16 @@ def failure_cause(res: SimResult, scenario: Scenario, stats: Any) -> str:
             if any(t_hit - INFEASIBLE_BLAME_WINDOW_S <= t <= t_hit for t in times):
                 return "infeasible"
         return "collision"
-    if not res.reached:
+    if not entered_target(res, scenario):
         return "timeout"
     return ""
+
+
+def entered_target(res: SimResult, scenario: Scenario) -> bool:
+    """The true position was inside T = B(η, d_T) at some sample of the run."""
+    target = np.asarray(scenario.task.target_m, float)
+    inside = np.linalg.norm(res.position_m - target, axis=1) <= scenario.task.target_radius_m
+    return bool(inside.any())
 
 
 def first_collision_t_s(res: SimResult, scenario: Scenario) -> float:
@@ -219,6 +229,7 @@ def run_job(job: Job) -> dict[str, Any]:
             "runner_failure": "error",
             "error": f"{type(exc).__name__}: {exc}",
             "reached": False,
+            "entered": False,
             "on_time": False,
             "collided": False,
             "min_clearance_m": math.inf,
@@ -251,6 +262,7 @@ def _run_job(job: Job) -> dict[str, Any]:
         "failure": failure_cause(res, scenario, stats),
         "runner_failure": res.failure,
         "reached": bool(res.reached),
+        "entered": entered_target(res, scenario),
         "on_time": bool(res.reached_on_time),
         "collided": bool(res.collided),
         "min_clearance_m": float(res.min_clearance_m),
@@ -326,6 +338,7 @@ def aggregate_table2(rows: Sequence[dict[str, Any]], methods: Sequence[str]) -> 
             "success_nominal": sum(r["failure"] == "" for r in nom) / max(len(nom), 1),
             "success_disturbed": sum(r["failure"] == "" for r in dis) / max(len(dis), 1),
             "on_time": sum(r["on_time"] for r in mine) / len(mine),
+            "in_target_at_end": sum(r["reached"] for r in mine) / len(mine),
             "on_time_nominal": sum(r["on_time"] for r in nom) / max(len(nom), 1),
             "on_time_disturbed": sum(r["on_time"] for r in dis) / max(len(dis), 1),
             "step_ms_mean": step_mean,
@@ -369,6 +382,7 @@ def aggregate_table3(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
                 "trials": len(mine),
                 "success": sum(r["failure"] == "" for r in mine) / len(mine),
                 "on_time": sum(r["on_time"] for r in mine) / len(mine),
+                "in_target_at_end": sum(r["reached"] for r in mine) / len(mine),
                 "collisions": sum(r["collided"] for r in mine),
                 "min_clearance_m": min(clear),
                 "min_clearance_m_mean": float(np.mean(clear)),
@@ -420,9 +434,9 @@ def markdown_table2(table2: dict[str, Any]) -> str:
     lines = [
         "| Method | step ms mean | step ms SD | step ms median | path m mean | path m SD "
         "| curvature mean (1/m) | curvature SD | success nominal % | success disturbed % "
-        "| on time % "
+        "| on time % | in T at end % "
         "| min clearance m | collision | timeout | infeasible | error |",
-        "|---|" + "---|" * 15,
+        "|---|" + "---|" * 16,
     ]
     for m, r in table2.items():
         f = r["failures"]
@@ -432,7 +446,8 @@ def markdown_table2(table2: dict[str, Any]) -> str:
             f"| {_num(r['path_m_mean'], '.2f')} | {_num(r['path_m_sd'], '.2f')} "
             f"| {_num(r['curvature_mean'])} | {_num(r['curvature_sd'])} "
             f"| {_pct(r['success_nominal'])} | {_pct(r['success_disturbed'])} "
-            f"| {_pct(r['on_time'])} | {_num(r['min_clearance_m'])} | {f['collision']} "
+            f"| {_pct(r['on_time'])} | {_pct(r['in_target_at_end'])} "
+            f"| {_num(r['min_clearance_m'])} | {f['collision']} "
             f"| {f['timeout']} | {f['infeasible']} | {f['error']} |"
         )
     return "\n".join(lines)
@@ -440,16 +455,18 @@ def markdown_table2(table2: dict[str, Any]) -> str:
 
 def markdown_table3(table3: Sequence[dict[str, Any]]) -> str:
     lines = [
-        "| method | dim | n_o | trials | success % | on time % | min clearance m "
+        "| method | dim | n_o | trials | success % | on time % | in T at end % "
+        "| collisions | min clearance m "
         "| mean min clearance m | step ms mean | step ms SD | step ms median "
         "| step p99 ms (worst run) "
         "| compute per run s |",
-        "|---|" + "---|" * 12,
+        "|---|" + "---|" * 14,
     ]
     for r in table3:
         lines.append(
             f"| {r['method']} | {r['dim']} | {r['n_obstacles']} | {r['trials']} "
-            f"| {_pct(r['success'])} | {_pct(r['on_time'])} | {_num(r['min_clearance_m'])} "
+            f"| {_pct(r['success'])} | {_pct(r['on_time'])} | {_pct(r['in_target_at_end'])} "
+            f"| {r['collisions']} | {_num(r['min_clearance_m'])} "
             f"| {_num(r['min_clearance_m_mean'])} | {_num(r['step_ms_mean'])} "
             f"| {_num(r['step_ms_sd'])} | {_num(r['step_ms_median'])} "
             f"| {_num(r['step_ms_p99_max'])} "

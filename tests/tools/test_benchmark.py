@@ -114,3 +114,23 @@ def test_a_failing_run_becomes_an_error_row_with_its_identity() -> None:
         "table": "table2", "method": "no-such-method", "seed": 7, "dim": 2, "n_obstacles": 5,
         "disturbed": True,
     }
+
+
+def test_success_needs_entering_target_not_being_in_it_at_the_end() -> None:
+    """A run that reached T and left it (an obstacle passing through T after t_c) succeeds;
+    one that never entered T is a timeout, whatever the runner's end-of-run flag says."""
+    from dataclasses import replace
+
+    from stt_offboard.sim.scenarios import random_scenario
+    from tools.benchmark import entered_target, failure_cause
+
+    sc = random_scenario(0, 2, 5)
+    eta = np.asarray(sc.task.target_m)
+    approach = np.linspace([1.0, 1.0], eta, 50)
+    leave = np.linspace(eta, eta + np.array([1.5, 0.0]), 20)
+    went_and_left = np.vstack([approach, leave])
+    res = replace(_result(went_and_left, np.zeros_like(went_and_left), 0.02), reached=False)
+    assert entered_target(res, sc) and failure_cause(res, sc, None) == ""
+    short = np.linspace([1.0, 1.0], eta - np.array([1.5, 1.5]), 60)
+    res = replace(_result(short, np.zeros_like(short), 0.02), reached=True)
+    assert not entered_target(res, sc) and failure_cause(res, sc, None) == "timeout"
