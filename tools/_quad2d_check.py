@@ -96,6 +96,8 @@ class _RadiusSpeedLimit(SttMethod):
     def step(self, t_s: float, position_m: FloatArray, velocity_mps: FloatArray,
              obstacles: ObstacleSet) -> FloatArray:
         if self.last_sample is not None and self._tube is not None:
+            if self._tube.kernel != "numpy":  # the compiled kernel reads its own copy
+                raise RuntimeError("vrho needs the numpy tube: STT_OFFBOARD_NO_NUMBA=1")
             gap = max(self.last_sample.radius_m - self._margin, 0.0)
             v = min(self._v_base, max(self._floor, math.sqrt(0.5 * self._a * gap)))
             self._tube._vmax = v  # prototype, see the docstring
