@@ -652,9 +652,10 @@ class SpatiotemporalTube:
         gn = _norm(goal)  # goal = η − σ
         has_goal = gn > _GOAL_FLOOR_M
         c_known: FloatArray | None = None
-        if has_goal and self._relw > 0.0:
-            return self._active_relative(goal * (1.0 / gn), d, di, g3, theta, ids_a, idx, ob)
-        if has_goal:
+        relative = has_goal and self._relw > 0.0
+        if relative:
+            ghat = goal * (1.0 / gn)
+        elif has_goal:
             ghat = goal * (1.0 / gn)
             c = (d @ ghat) / di
             q = 1.0 - c * c
@@ -672,17 +673,19 @@ class SpatiotemporalTube:
             ghat = np.zeros_like(goal)
         mhat = d / di[:, None]
         m = d / g3[:, None]
-        mem_ids, mem_v = self._memory()
-        v = _tangents(ghat, mhat, ids_a, mem_ids, mem_v, has_goal, c_known)
+        if relative:
+            v = self._relative_tangents(ghat, mhat, ids_a, idx, ob)
+        else:
+            mem_ids, mem_v = self._memory()
+            v = _tangents(ghat, mhat, ids_a, mem_ids, mem_v, has_goal, c_known)
         velocity = theta @ (p.k2 * m + p.k3 * v)
         self._remember(ids_a, v)
         return _Terms(theta, g3, d, velocity)
 
-    def _active_relative(
-        self, ghat: FloatArray, d: FloatArray, di: FloatArray, g3: FloatArray,
-        theta: FloatArray, ids_a: IntArray, idx: IntArray, ob: _Obs,
-    ) -> _Terms:
-        """The avoidance sum with the relative-velocity side choice of v_j (vehicle mode,
+    def _relative_tangents(
+        self, ghat: FloatArray, mhat: FloatArray, ids_a: IntArray, idx: IntArray, ob: _Obs,
+    ) -> FloatArray:
+        """v_j with the relative-velocity side choice (vehicle mode,
         ``tangent_relative_weight`` w > 0; a deviation from the paper, docs/tube.md T12).
 
         pref_j = ĝ + w·s_j·r̂_j, r_j = σ̇_prev − ȯ_j (σ̇_prev: the last tick's centre velocity,
@@ -692,8 +695,6 @@ class SpatiotemporalTube:
         tangent of ``_tangents``. With ‖r_j‖ = 0 (a centre at rest next to a static
         obstacle) pref_j = ĝ: the paper's goal projection.
         """
-        p = self._params
-        mhat = d / di[:, None]
         rel = self._velocity - ob.v.take(idx, axis=0)
         rn = np.sqrt(_rowdot(rel, rel))
         scale = (self._relw / _REL_SPEED_FULL_MPS) * np.minimum(
@@ -707,9 +708,7 @@ class SpatiotemporalTube:
             mem_ids, mem_v = self._memory()
             vt = _tangents(ghat, mhat, ids_a, mem_ids, mem_v, True)
             v = np.where(strong[:, None], v, vt)
-        velocity = theta @ (p.k2 * (d / g3[:, None]) + p.k3 * v)
-        self._remember(ids_a, v)
-        return _Terms(theta, g3, d, velocity)
+        return v
 
     def _remember(self, ids_a: IntArray, v: FloatArray) -> None:
         """v_j per id for the hysteresis, as a sorted id array for searchsorted."""

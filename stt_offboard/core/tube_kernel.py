@@ -507,10 +507,8 @@ def _active(sigma, goal, diff, dist, dhat, dmin, ids, ov, mem_ids, mem_v, prm):
         inv = 1.0 / gn
         for i in range(n):
             ghat[i] = goal[i] * inv
-        relw = prm[P_RELW]
-        if relw > 0.0:
-            return _active_relative(ghat, diff, di, g3, theta, idx, ids_a, ov, mem_ids, mem_v,
-                                    prm, velocity, c)
+    relative = has_goal and prm[P_RELW] > 0.0
+    if has_goal and not relative:
         qmin_ok = True
         for r in range(k):
             j = idx[r]
@@ -546,8 +544,11 @@ def _active(sigma, goal, diff, dist, dhat, dmin, ids, ov, mem_ids, mem_v, prm):
         j = idx[r]
         for i in range(n):
             mhat[r, i] = diff[j, i] / di[r]
-    v = _tangents(ghat, mhat, ids_a, mem_ids, mem_v, has_goal, c, has_goal, keep,
-                  prm[P_DEG_SIN])
+    if relative:
+        v = _relative_tangents(ghat, mhat, idx, ids_a, ov, mem_ids, mem_v, prm, c)
+    else:
+        v = _tangents(ghat, mhat, ids_a, mem_ids, mem_v, has_goal, c, has_goal, keep,
+                      prm[P_DEG_SIN])
     for r in range(k):
         j = idx[r]
         for i in range(n):
@@ -557,29 +558,23 @@ def _active(sigma, goal, diff, dist, dhat, dmin, ids, ov, mem_ids, mem_v, prm):
 
 
 @kernel
-def _active_relative(ghat, diff, di, g3, theta, idx, ids_a, ov, mem_ids, mem_v, prm, velocity,
-                     c):
-    """numpy: SpatiotemporalTube._active_relative (docs/tube.md T12). v_j = P⊥m_j(ĝ + w s_j r̂_j)
-    normalised, r_j = σ̇_prev − ȯ_j (σ̇_prev: the tick velocity in the state vector, the last
-    tick's), s_j = min(‖r_j‖/full, 1); the goal/hysteresis tangent where that projection is
-    shorter than P_REL_MIN."""
+def _relative_tangents(ghat, mhat, idx, ids_a, ov, mem_ids, mem_v, prm, c):
+    """numpy: SpatiotemporalTube._relative_tangents (docs/tube.md T12).
+    v_j = P⊥m_j(ĝ + w s_j r̂_j) normalised, r_j = σ̇_prev − ȯ_j (σ̇_prev: the tick velocity in
+    the state vector, the last tick's), s_j = min(‖r_j‖/full, 1); the goal/hysteresis tangent
+    where that projection is shorter than P_REL_MIN. The caller forms the avoidance sum."""
     k = idx.shape[0]
     n = ghat.shape[0]
     relw = prm[P_RELW]
     full = prm[P_REL_FULL]
     pmin = prm[P_REL_MIN]
-    k2 = prm[P_K2]
-    k3 = prm[P_K3]
     vt0 = P_LEN + 3 * n  # tick velocity
-    mhat = np.empty((k, n))
     v = np.empty((k, n))
     strong = np.empty(k, dtype=np.bool_)
     all_strong = True
     pref = np.empty(n)
     for r in range(k):
         j = idx[r]
-        for i in range(n):
-            mhat[r, i] = diff[j, i] / di[r]
         rn2 = 0.0
         for i in range(n):
             rel_i = prm[vt0 + i] - ov[j, i]
@@ -610,12 +605,7 @@ def _active_relative(ghat, diff, di, g3, theta, idx, ids_a, ov, mem_ids, mem_v, 
             if not strong[r]:
                 for i in range(n):
                     v[r, i] = vt[r, i]
-    for r in range(k):
-        j = idx[r]
-        for i in range(n):
-            velocity[i] += theta[r] * (k2 * (diff[j, i] / g3[r]) + k3 * v[r, i])
-    mi, mv = _remember(ids_a, v)
-    return k, idx, theta, g3, velocity, mi, mv
+    return v
 
 
 # --------------------------------------------------------------------------------------

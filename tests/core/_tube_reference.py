@@ -524,7 +524,7 @@ class SpatiotemporalTube:
         gn = float(np.linalg.norm(goal))
         if w > 0.0 and gn > _GOAL_FLOOR_M:
             # Relative-velocity side choice, obstacle by obstacle (an independent spelling of
-            # SpatiotemporalTube._active_relative): pref = ĝ + w min(‖r‖/0.5, 1) r̂.
+            # SpatiotemporalTube._relative_tangents): pref = ĝ + w min(‖r‖/0.5, 1) r̂.
             ghat = goal / gn
             v = terms.v.copy()
             for row, j in enumerate(idx):
