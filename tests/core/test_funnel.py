@@ -332,17 +332,23 @@ _radius = st.one_of(
     st.sampled_from([0.0, -0.0, 1e-300, math.inf, -math.inf, math.nan]))
 _limits = st.one_of(st.just(QUAD), st.builds(
     VehicleLimits, *(st.floats(min_value=0.1, max_value=1e3) for _ in range(5))))
-_params = st.builds(
-    FunnelParams,
-    order=st.sampled_from([1, 2]),
-    kappa1=st.floats(min_value=0.1, max_value=10.0),
-    kappa2=st.floats(min_value=0.1, max_value=50.0),
-    gamma_p_mps=st.floats(min_value=2.01, max_value=6.0),
-    gamma_q_mps=st.floats(min_value=0.1, max_value=2.0),
-    gamma_mu_per_s=st.one_of(st.just(0.0), st.floats(min_value=0.0, max_value=5.0)),
-    feedforward=st.booleans(),
-    boundary_eps=st.sampled_from([1e-3, 1e-2, 0.1]),
-)
+def funnel_params(boundary_eps: tuple[float, ...] = (1e-3, 1e-2, 0.1)) -> st.SearchStrategy[
+        FunnelParams]:
+    """Random valid FunnelParams (shared with test_funnel_kernel.py)."""
+    return st.builds(
+        FunnelParams,
+        order=st.sampled_from([1, 2]),
+        kappa1=st.floats(min_value=0.1, max_value=10.0),
+        kappa2=st.floats(min_value=0.1, max_value=50.0),
+        gamma_p_mps=st.floats(min_value=2.01, max_value=6.0),
+        gamma_q_mps=st.floats(min_value=0.1, max_value=2.0),
+        gamma_mu_per_s=st.one_of(st.just(0.0), st.floats(min_value=0.0, max_value=5.0)),
+        feedforward=st.booleans(),
+        boundary_eps=st.sampled_from(list(boundary_eps)),
+    )
+
+
+_params = funnel_params()
 
 
 @st.composite

@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from test_funnel import QUAD, _limits, funnel_params  # shared strategies and limits
 
 from stt_offboard.core import funnel as funnel_module
 from stt_offboard.core import funnel_kernel
@@ -38,8 +39,6 @@ from stt_offboard.core.types import (
 pytestmark = pytest.mark.skipif(not HAVE_NUMBA, reason="numba not available")
 
 CERT = TubeCertificate(True, True, True, 1.0, 1.0, 1, False, False)
-QUAD = VehicleLimits(accel_max_xy_mps2=5.0, accel_max_up_mps2=4.0, accel_max_down_mps2=3.0,
-                     speed_max_xy_mps=2.5, speed_max_z_mps=2.0)
 _TOL = 1e-12
 _FLAGS = ("outside_tube", "velocity_funnel_violated", "reference_saturated", "command_saturated")
 
@@ -129,19 +128,7 @@ _component = st.one_of(
 _radius = st.one_of(
     st.floats(min_value=0.05, max_value=2.0), st.floats(min_value=-1.0, max_value=1e6),
     st.sampled_from([0.0, -0.0, -1.0, 5e-324, 1e-300, 1e300, math.inf, -math.inf, math.nan]))
-_limits = st.one_of(st.just(QUAD), st.builds(
-    VehicleLimits, *(st.floats(min_value=0.1, max_value=1e3) for _ in range(5))))
-_params = st.builds(
-    FunnelParams,
-    order=st.sampled_from([1, 2]),
-    kappa1=st.floats(min_value=0.1, max_value=10.0),
-    kappa2=st.floats(min_value=0.1, max_value=50.0),
-    gamma_p_mps=st.floats(min_value=2.01, max_value=6.0),
-    gamma_q_mps=st.floats(min_value=0.1, max_value=2.0),
-    gamma_mu_per_s=st.one_of(st.just(0.0), st.floats(min_value=0.0, max_value=5.0)),
-    feedforward=st.booleans(),
-    boundary_eps=st.sampled_from([1e-3, 1e-2, 0.1, 0.499]),
-)
+_params = funnel_params((1e-3, 1e-2, 0.1, 0.499))
 # where x sits relative to the tube's surface: e₁ = factor (when ρ and x − σ allow it)
 _E1 = st.sampled_from([0.0, 0.5, 0.9, 0.999, 1.0 - 1e-12, 1.0, 1.0 + 1e-12, 1.001, 1.5, 10.0])
 
