@@ -123,10 +123,15 @@ def config_for(scenario: Scenario, disturbed: bool) -> SimConfig:
 
 
 # --- metrics ----------------------------------------------------------------------------
+def _inside_target(res: SimResult, target: np.ndarray, radius_m: float) -> np.ndarray:
+    """Per sample: the true position is inside T = B(η, d_T)."""
+    inside: np.ndarray = np.linalg.norm(res.position_m - target, axis=1) <= radius_m
+    return inside
+
+
 def _arrival_index(res: SimResult, target: np.ndarray, radius_m: float) -> int:
     """Index of the first sample inside T, or the last sample if T was never entered."""
-    inside = np.linalg.norm(res.position_m - target, axis=1) <= radius_m
-    hits = np.flatnonzero(inside)
+    hits = np.flatnonzero(_inside_target(res, target, radius_m))
     return int(hits[0]) if hits.size else res.position_m.shape[0] - 1
 
 
@@ -184,9 +189,8 @@ def failure_cause(res: SimResult, scenario: Scenario, stats: Any) -> str:
 
 def entered_target(res: SimResult, scenario: Scenario) -> bool:
     """The true position was inside T = B(η, d_T) at some sample of the run."""
-    target = np.asarray(scenario.task.target_m, float)
-    inside = np.linalg.norm(res.position_m - target, axis=1) <= scenario.task.target_radius_m
-    return bool(inside.any())
+    task = scenario.task
+    return bool(_inside_target(res, np.asarray(task.target_m, float), task.target_radius_m).any())
 
 
 def first_collision_t_s(res: SimResult, scenario: Scenario) -> float:
