@@ -16,9 +16,13 @@ from __future__ import annotations
 import os
 from collections.abc import Callable
 from types import ModuleType
-from typing import Any, TypeVar, cast
+from typing import Any, Literal, TypeVar, cast
 
 F = TypeVar("F", bound=Callable[..., Any])
+
+# The ``kernel=`` argument of SpatiotemporalTube and FunnelController.
+KernelChoice = Literal["auto", "numba", "numpy"]
+KERNELS = ("auto", "numba", "numpy")
 
 _numba: ModuleType | None
 try:  # pragma: no cover - exercised by whichever environment runs the tests
@@ -38,3 +42,15 @@ def kernel(func: F) -> F:
         return func
     jitted = _numba.njit(cache=True, fastmath=False, error_model="numpy", nogil=True)(func)
     return cast(F, jitted)
+
+
+def resolve_kernel(choice: str, owner: str) -> Literal["numba", "numpy"]:
+    """The kernel ``choice`` means here: "numpy" = the reference path; "numba" = the compiled
+    one (ValueError without numba); "auto" = numba when it imports, else numpy. ``owner``
+    names the component in the error."""
+    if choice not in KERNELS:
+        raise ValueError(f"{owner} kernel must be one of {KERNELS}, got {choice!r}")
+    if choice == "numba" and not HAVE_NUMBA:
+        raise ValueError(f"{owner} kernel 'numba' needs numba, which is not available "
+                         "(not installed or disabled by STT_OFFBOARD_NO_NUMBA)")
+    return "numba" if choice != "numpy" and HAVE_NUMBA else "numpy"

@@ -55,7 +55,7 @@ from typing import Literal
 import numpy as np
 
 from stt_offboard.core import funnel_kernel as _fk
-from stt_offboard.core._jit import HAVE_NUMBA
+from stt_offboard.core._jit import KernelChoice, resolve_kernel
 from stt_offboard.core.types import (
     FloatArray,
     FunnelOutput,
@@ -83,8 +83,6 @@ _F64 = np.dtype(np.float64)
 # the interpreter from the law itself; what is left of a tick is the call, one array for the
 # command and the FunnelOutput (docs/funnel.md, "Performance").
 
-KernelChoice = Literal["auto", "numba", "numpy"]
-_KERNELS = ("auto", "numba", "numpy")
 
 # FunnelOutput without its generated __init__: the frozen dataclass's __init__ costs ~0.85 µs
 # (seven object.__setattr__ calls, each looking the name up); setting the slots through their
@@ -137,11 +135,7 @@ class FunnelController:
 
     def __init__(self, params: FunnelParams, limits: VehicleLimits, dim: int,
                  kernel: KernelChoice = "auto") -> None:
-        if kernel not in _KERNELS:
-            raise ValueError(f"funnel kernel must be one of {_KERNELS}, got {kernel!r}")
-        if kernel == "numba" and not HAVE_NUMBA:
-            raise ValueError("funnel kernel 'numba' needs numba, which is not available "
-                             "(not installed or disabled by STT_OFFBOARD_NO_NUMBA)")
+        use_numba = resolve_kernel(kernel, "funnel") == "numba"
         if dim not in (2, 3):
             raise ValueError(f"funnel dim must be 2 or 3, got {dim}")
         if params.order not in (1, 2):
@@ -180,7 +174,7 @@ class FunnelController:
         # r₂ of the last update; order 2 keeps the floats and builds the array when asked
         self._last_reference: FloatArray | tuple[float, ...] = np.zeros(dim)
         self._last_gamma_mps: float = params.gamma_p_mps
-        self._numba = kernel == "numba" or (kernel == "auto" and HAVE_NUMBA)
+        self._numba = use_numba
         # the numba kernel's constants and state (layout: funnel_kernel.py); the float path
         # keeps its state in the attributes above
         buf = np.zeros(_fk.BUF_SIZE)

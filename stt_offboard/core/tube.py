@@ -36,11 +36,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 
-from stt_offboard.core._jit import HAVE_NUMBA
+from stt_offboard.core._jit import HAVE_NUMBA, KernelChoice, resolve_kernel
 from stt_offboard.core.types import (
     FloatArray,
     IntArray,
@@ -67,7 +67,6 @@ __all__ = [
     "with_overrides",
 ]
 
-KernelChoice = Literal["auto", "numba", "numpy"]
 
 # Recommended vehicle-mode tuning (docs/tube.md explains each value). k1·t_c ≈ 2 for
 # t_c = 16-18 s: the goal term starts at k1·‖η − s‖ ≈ 1.2-1.5 m/s and decays to 0 at t_c,
@@ -483,11 +482,7 @@ class SpatiotemporalTube:
         "auto" = numba when it is importable, else numpy. ``tube.kernel`` tells which."""
         validate_task(task)
         validate_params(params)
-        if kernel not in ("auto", "numba", "numpy"):
-            raise ValueError(f"kernel must be 'auto', 'numba' or 'numpy', got {kernel!r}")
-        if kernel == "numba" and not HAVE_NUMBA:
-            raise ValueError("kernel='numba' needs numba, which is not importable")
-        self._kernel: str = "numba" if kernel != "numpy" and HAVE_NUMBA else "numpy"
+        self._kernel: str = resolve_kernel(kernel, "tube")
         self._task = task
         self._params = params
         self._dim = task.dim
@@ -536,8 +531,7 @@ class SpatiotemporalTube:
     def _default_kernel() -> str:
         """The kernel a tube built without ``kernel=`` gets (tests switch the default)."""
         default = SpatiotemporalTube.__init__.__defaults__
-        choice = "auto" if not default else default[0]
-        return "numba" if choice != "numpy" and HAVE_NUMBA else "numpy"
+        return resolve_kernel("auto" if not default else default[0], "tube")
 
     @property
     def kernel(self) -> str:

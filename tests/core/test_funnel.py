@@ -15,7 +15,7 @@ from _funnel_reference import ReferenceFunnelController  # test-only copy of the
 from hypothesis import event, given, settings
 from hypothesis import strategies as st
 
-from stt_offboard.core import funnel as funnel_module
+from stt_offboard.core import _jit
 from stt_offboard.core._jit import HAVE_NUMBA
 from stt_offboard.core.funnel import FunnelController
 from stt_offboard.core.types import (
@@ -45,7 +45,7 @@ def test_kernel_choice(monkeypatch: pytest.MonkeyPatch) -> None:
     assert FunnelController(FunnelParams(), QUAD, 3, kernel="numpy").kernel == "numpy"
     with pytest.raises(ValueError, match="kernel must be one of"):
         FunnelController(FunnelParams(), QUAD, 3, kernel="cuda")  # type: ignore[arg-type]
-    monkeypatch.setattr(funnel_module, "HAVE_NUMBA", False)
+    monkeypatch.setattr(_jit, "HAVE_NUMBA", False)  # resolve_kernel reads it
     with pytest.raises(ValueError, match="needs numba"):
         FunnelController(FunnelParams(), QUAD, 3, kernel="numba")
     assert FunnelController(FunnelParams(), QUAD, 3).kernel == "numpy"  # auto falls back

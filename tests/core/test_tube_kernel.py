@@ -22,6 +22,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from stt_offboard.core import _jit
 from stt_offboard.core import tube as tube_mod
 from stt_offboard.core._jit import HAVE_NUMBA
 from stt_offboard.core.tube import (
@@ -112,7 +113,7 @@ def test_kernel_choice() -> None:
 
 def test_numba_kernel_without_numba_is_an_error(monkeypatch: pytest.MonkeyPatch) -> None:
     task = ReachAvoidTask((0.0, 0.0), 1.0, (5.0, 0.0), 1.0, 10.0)
-    monkeypatch.setattr(tube_mod, "HAVE_NUMBA", False)
+    monkeypatch.setattr(_jit, "HAVE_NUMBA", False)  # resolve_kernel reads it
     with pytest.raises(ValueError, match="needs numba"):
         SpatiotemporalTube(task, VEHICLE_PARAMS, kernel="numba")
     assert SpatiotemporalTube(task, VEHICLE_PARAMS, kernel="auto").kernel == "numpy"
