@@ -149,3 +149,100 @@ def test_nmpc_keeps_clear_of_a_head_on_mover() -> None:
     assert np.all(np.isfinite(u))
     assert m.stats.infeasible_ticks == 0
     assert u[1] < -0.5  # swerves to the side away from the obstacle's offset
+
+
+# --- the arena (issue #4) ----------------------------------------------------------------
+ARENA = (0.0, 9.0)
+
+
+def _wall_scene(dim: int, vehicle: str):
+    """A mission along the wall y = 0 with an obstacle that bulges from inside nearly to it.
+
+    Start (1, 0.6), target (8, 0.6); the obstacle (centre (4.5, 0.75), radius 0.75) sits on
+    the straight line but slightly on the arena's side of it, so every method's avoidance
+    pushes the vehicle toward y < 0: the short way round is outside the arena. The gap between
+    the obstacle and the wall (0 m) admits no vehicle: inside the arena the only way is round
+    the top (or to stop). Nominal conditions (no disturbance, no noise).
+    """
+    sc = _scene(dim, vehicle, obstacle=False)
+    rest = (4.5,) * (dim - 2)
+    task = ReachAvoidTask(
+        start_m=(1.0, 0.6, *rest),
+        start_radius_m=0.5,
+        target_m=(8.0, 0.6, *rest),
+        target_radius_m=0.5,
+        t_c_s=7.0,
+    )
+    spec = ObstacleSpec(ConstantVelocity((4.5, 0.75, *rest), (0.0,) * dim), radius_m=0.75)
+    return replace(sc, task=task, obstacles=ObstacleField([spec], dim))
+
+
+def _outside_m(position_m: np.ndarray, lo: float, hi: float) -> float:
+    return float(max(0.0, (lo - position_m).max(), (position_m - hi).max()))
+
+
+@pytest.mark.parametrize(("name", "dim", "vehicle"), CASES)
+def test_arena_keeps_the_vehicle_in_where_the_unbounded_method_leaves(
+    name: str, dim: int, vehicle: str
+) -> None:
+    """The scene pulls every baseline out (asserted with arena=None, so the test cannot pass
+    trivially); with the arena the whole trajectory stays inside [0, 9]^n, collision-free."""
+    _needs(name)
+    sc = _wall_scene(dim, vehicle)
+    free = simulate(sc, make_baseline(name, vehicle, sc.limits))
+    assert _outside_m(free.position_m, *ARENA) > 0.05, "the scene no longer pulls it out"
+    assert not free.collided
+    boxed = simulate(sc, make_baseline(name, vehicle, sc.limits, arena=ARENA))
+    assert boxed.failure in ("", "timeout"), boxed.failure
+    assert not boxed.collided
+    assert _outside_m(boxed.position_m, *ARENA) == 0.0
+    assert np.all(np.isfinite(boxed.command))
+
+
+@pytest.mark.parametrize("name", ["apf", "dwa", "cbf"])
+def test_arena_counts_the_vehicle_radius(name: str) -> None:
+    """With a 0.3 m body the *body* stays inside: the centre keeps ≥ 0.3 m from the wall."""
+    _needs(name)
+    r_v = 0.3
+    sc = _wall_scene(2, "second_order")
+    sc = replace(sc, sim_config=replace(sc.sim_config, vehicle_radius_m=r_v))
+    res = simulate(sc, make_baseline(name, "second_order", sc.limits, r_v, arena=ARENA))
+    assert not res.collided
+    assert _outside_m(res.position_m, ARENA[0] + r_v, ARENA[1] - r_v) == 0.0
+
+
+def test_apf_walls_repel_like_obstacles() -> None:
+    """A wall face at gap g repels with the obstacle formula at the same gap (same direction
+    convention: away from the source), and not at all beyond the influence distance."""
+    p = ApfParams(k_att_per_s=0.0)
+    none = np.zeros((0, 2)), np.zeros(0)
+    goal = np.array([4.5, 4.5])
+    x = np.array([4.5, 0.3])  # 0.3 m above the wall y = 0
+    wall = apf_step(x, np.zeros(2), goal, *none, p, 10.0, second_order=False, arena=ARENA)
+    # the same gap (0.3 m) to a ball of radius 0.1 centred 0.4 m below x: the same push, +y
+    ball_c, ball_r = np.array([[4.5, -0.1]]), np.array([0.1])
+    ball = apf_step(x, np.zeros(2), goal, ball_c, ball_r, p, 10.0, second_order=False)
+    np.testing.assert_allclose(wall, ball, atol=1e-12)
+    assert wall[1] > 0.1 and wall[0] == 0.0
+    far = apf_step(goal, np.zeros(2), goal, *none, p, 10.0, second_order=False, arena=ARENA)
+    np.testing.assert_allclose(far, 0.0)
+
+
+def test_dwa_inside_the_wall_band_steers_back_instead_of_braking() -> None:
+    """Resting 0.05 m from the wall (inside the 0.15 m inflation band, where every rollout
+    stays in the band for its first samples): samples that go no deeper stay admissible, so
+    the tick is feasible and the command points away from the wall."""
+    sc = _scene(2, "second_order", obstacle=False)
+    m = make_baseline("dwa", "second_order", sc.limits, arena=ARENA)
+    x, v = np.array([3.0, 0.05]), np.zeros(2)
+    m.reset(sc.task, x, v)
+    u = m.step(0.0, x, v, ObstacleSet.empty(2))
+    assert m.stats.infeasible_ticks == 0
+    assert u[1] > 0.0
+
+
+def test_bad_arena_is_named() -> None:
+    with pytest.raises(ValueError, match="arena"):
+        make_baseline("apf", "second_order", None, arena=(9.0, 0.0))
+    with pytest.raises(ValueError, match="arena"):
+        make_baseline("apf", "second_order", None, arena=(0.0,))

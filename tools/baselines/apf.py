@@ -7,6 +7,11 @@ negative gradient is k_rep (1/g_j − 1/g_0) / g_j² · n_j (n_j the unit normal
 obstacle j). Obstacles are used at their current positions only (no prediction), as the
 classic method does.
 
+Arena walls: each of the 2n faces of the arena box is one more repulsive source of exactly the
+same form, influence distance g_0 and inflation, with g the distance from the vehicle to the
+plane minus the vehicle radius and the inflation margin (instead of the distance to the
+ball) and n the inward unit normal of the face. Near a corner the two faces add up.
+
 First-order vehicle: the force is the velocity command. Second-order vehicle: the force is a
 desired velocity and the acceleration is k_v (F − v), i.e. the force plus velocity damping
 k_v v; the terminal speed along a constant force is therefore |F|, capped at the cruise speed.
@@ -20,12 +25,14 @@ import numpy as np
 
 from stt_offboard.core.types import FloatArray, ObstacleSet, ReachAvoidTask, VehicleLimits
 from tools.baselines.common import (
+    Arena,
     BaselineBase,
     MethodStats,
     as_vector,
     clip_norm,
     cruise_speed_mps,
     finite_command,
+    wall_geometry,
 )
 
 
@@ -49,11 +56,15 @@ def apf_force(
     radii_m: FloatArray,
     params: ApfParams,
     speed_cap_mps: float,
+    arena: Arena | None = None,
 ) -> FloatArray:
     """Negative gradient of the total potential at ``position_m`` (a desired velocity, m/s).
 
     Pure and vectorised: ``centres_m`` (m, n), ``radii_m`` (m,). The attractive part is scaled
     so that its conic (far-field) magnitude is ``speed_cap_mps``; the sum is capped at it.
+    ``arena`` = (lo, hi): the box the vehicle's *centre* must stay in (the caller shrinks the
+    arena by the vehicle radius, as it grows ``radii_m`` by it); each face repels like an
+    obstacle. None: no walls.
     """
     to_goal = target_m - position_m
     dist_goal = float(np.linalg.norm(to_goal))
@@ -69,11 +80,20 @@ def apf_force(
         gap = dist - radii_m - params.inflation_m
         near = gap < params.influence_m
         if np.any(near):
-            g = np.maximum(gap[near], params.gap_floor_m)
-            mag = params.k_rep * (1.0 / g - 1.0 / params.influence_m) / (g * g)
             normals = rel[near] / np.maximum(dist[near], 1e-9)[:, None]
-            force = force + mag @ normals
+            force = force + _repulsion(gap[near], normals, params)
+    if arena is not None:
+        force = force + _repulsion(*wall_geometry(position_m, arena, params.inflation_m), params)
     return clip_norm(force, speed_cap_mps)
+
+
+def _repulsion(gaps_m: FloatArray, normals: FloatArray, params: ApfParams) -> FloatArray:
+    """Σ_j k_rep (1/g_j − 1/g_0)/g_j² n_j over the sources with g_j < g_0 (Khatib's gradient)."""
+    near = gaps_m < params.influence_m
+    g = np.maximum(gaps_m[near], params.gap_floor_m)
+    mag = params.k_rep * (1.0 / g - 1.0 / params.influence_m) / (g * g)
+    out: FloatArray = mag @ normals[near]
+    return out
 
 
 def apf_step(
@@ -85,12 +105,14 @@ def apf_step(
     params: ApfParams,
     speed_cap_mps: float,
     second_order: bool = True,
+    arena: Arena | None = None,
 ) -> FloatArray:
     """One unsaturated APF command: velocity (first order) or acceleration (second order).
 
-    This is the function ``tools/bench_tick.py`` times against the STT tick.
+    This is the function ``tools/bench_tick.py`` times against the STT tick. ``arena``: as in
+    ``apf_force`` (already shrunk by the vehicle radius).
     """
-    force = apf_force(position_m, target_m, centres_m, radii_m, params, speed_cap_mps)
+    force = apf_force(position_m, target_m, centres_m, radii_m, params, speed_cap_mps, arena)
     if second_order:
         return params.k_v_per_s * (force - velocity_mps)
     return force
@@ -105,9 +127,15 @@ class ApfMethod(BaselineBase):
         limits: VehicleLimits | None = None,
         params: ApfParams | None = None,
         vehicle_radius_m: float = 0.0,
+        arena: Arena | None = None,
     ) -> None:
-        super().__init__("apf", kind, limits, vehicle_radius_m)
+        super().__init__("apf", kind, limits, vehicle_radius_m, arena)
         self.params = params or ApfParams()
+        # the box the centre must stay in: the arena shrunk by the body radius
+        self._centre_box: Arena | None = None
+        if self.arena is not None:
+            lo, hi = self.arena
+            self._centre_box = (lo + vehicle_radius_m, hi - vehicle_radius_m)
         self._target = np.zeros(3)
         self._speed_cap = 1.0
 
@@ -133,6 +161,7 @@ class ApfMethod(BaselineBase):
             self.params,
             self._speed_cap,
             second_order=self.kind == "second_order",
+            arena=self._centre_box,
         )
         out, fell_back = finite_command(cmd, velocity_mps, self.kind, self.limits)
         self.stats.fallback_ticks += int(fell_back)

@@ -9,6 +9,12 @@ current velocity taken constant), n = p/‖p‖ and R_j = ρ_o,j + vehicle radiu
 Second order (relative degree 2, exponential / high-order CBF):
     ḧ_j + (α₁ + α₂) ḣ_j + α₁α₂ h_j ≥ 0  ⇔  n·u ≥ −(‖w‖² − ḣ_j²)/‖p‖ − (α₁+α₂) ḣ_j − α₁α₂ h_j.
 First order: ḣ_j + α h_j ≥ 0  ⇔  n·u ≥ n·v_o,j − α h_j.
+Arena walls (one row per face whose gap is within ``range_m``, like the obstacles): with the
+inward unit normal n of the face and h = n·x − (its plane offset) − vehicle radius − margin
+(distance to the plane minus the same inflation as an obstacle), ḣ = n·v and ḧ = n·u (a
+plane has no curvature term), so the same high-order CBF gives the linear half-space
+    n·u ≥ −(α₁+α₂) n·v − α₁α₂ h             (second order),   n·u ≥ −α h   (first order).
+With an arena these 2n rows are always in the QP (lower bound −∞ for faces out of range).
 QP: min ‖u − u_nom‖² subject to those rows and the input set (horizontal octagon inscribed in
 the accel/speed circle, vertical box), solved by OSQP with a fixed sparsity pattern (padding
 rows for absent obstacles) and warm start. If OSQP reports anything but "solved", the
@@ -25,6 +31,7 @@ from scipy import sparse
 
 from stt_offboard.core.types import FloatArray, ObstacleSet, ReachAvoidTask, VehicleLimits
 from tools.baselines.common import (
+    Arena,
     BaselineBase,
     MethodStats,
     as_vector,
@@ -34,6 +41,7 @@ from tools.baselines.common import (
     finite_command,
     nearest_indices,
     obstacle_geometry,
+    wall_geometry,
 )
 
 _N_POLY = 8  # sides of the horizontal input polygon
@@ -62,8 +70,9 @@ class CbfMethod(BaselineBase):
         limits: VehicleLimits | None = None,
         params: CbfParams | None = None,
         vehicle_radius_m: float = 0.0,
+        arena: Arena | None = None,
     ) -> None:
-        super().__init__("cbf", kind, limits, vehicle_radius_m)
+        super().__init__("cbf", kind, limits, vehicle_radius_m, arena)
         self.params = params or CbfParams()
         self._target = np.zeros(3)
         self._cap = 1.0
@@ -99,9 +108,12 @@ class CbfMethod(BaselineBase):
     def _setup(self, dim: int) -> None:
         k = self.params.max_obstacles
         rows, lo, hi = self._input_rows(dim)
-        self._a_dense = np.vstack([np.zeros((k, dim)), rows])
-        self._l = np.concatenate([np.full(k, -np.inf), lo])
-        self._u = np.concatenate([np.full(k, np.inf), hi])
+        # obstacle rows (rewritten every tick), the 2n wall rows (fixed normals), input set
+        n_w = 2 * dim if self.arena is not None else 0
+        walls = np.vstack([np.eye(dim), -np.eye(dim)])[:n_w]
+        self._a_dense = np.vstack([np.zeros((k, dim)), walls, rows])
+        self._l = np.concatenate([np.full(k + n_w, -np.inf), lo])
+        self._u = np.concatenate([np.full(k + n_w, np.inf), hi])
         m = self._a_dense.shape[0]
         # Every entry is structural (explicit zeros kept) so later Ax updates keep the pattern.
         indptr = np.arange(0, m * dim + 1, m)
@@ -136,6 +148,20 @@ class CbfMethod(BaselineBase):
         if self.kind == "second_order":
             return self.params.k_v_per_s * (v_des - velocity_mps)
         return v_des
+
+    def _wall_bounds(
+        self, position_m: FloatArray, velocity_mps: FloatArray, arena: Arena
+    ) -> FloatArray:
+        """Lower bounds of the 2n wall rows n·u ≥ ... (−∞ for faces beyond ``range_m``)."""
+        p = self.params
+        h, normals = wall_geometry(position_m, arena, self.vehicle_radius_m + p.margin_m)
+        if self.kind == "second_order":
+            h_dot = normals @ velocity_mps
+            rhs = -(p.alpha1_per_s + p.alpha2_per_s) * h_dot - p.alpha1_per_s * p.alpha2_per_s * h
+        else:
+            rhs = -p.alpha_first_order_per_s * h
+        out: FloatArray = np.where(h <= p.range_m, rhs, -np.inf)
+        return out
 
     def step(
         self,
@@ -176,6 +202,8 @@ class CbfMethod(BaselineBase):
                 )
             a_dense[: idx.shape[0]] = n_j
             lower[: idx.shape[0]] = rhs
+        if self.arena is not None:
+            lower[k : k + 2 * self._dim] = self._wall_bounds(position_m, velocity_mps, self.arena)
         self._solver.update(q=-u_nom, l=lower, Ax=a_dense.T.reshape(-1))
         res = self._solver.solve(raise_error=False)
         if res.info.status_val != osqp.SolverStatus.OSQP_SOLVED or res.x is None:

@@ -5,6 +5,12 @@ Every baseline sees exactly what the STT sees (the task, the measured state and 
 produce a finite command inside the same vehicle limits. Keeping these helpers in one place is
 what makes the comparison fair: the same cruise speed, the same saturation, the same fallback.
 
+The arena: ``make_baseline(..., arena=(lo_m, hi_m))`` gives every baseline the workspace box
+[lo, hi]ⁿ (same bounds on every axis, the generator's ``Scenario.arena_lo_m/arena_hi_m``); each
+one keeps the vehicle's body inside it in the way natural to the method (see its module
+docstring). ``arena=None`` is the old, unbounded behaviour. ``wall_geometry`` is the shared
+description of the 2n wall planes.
+
 Frames: whatever the task uses (PX4 local NED in flight: index 2 is "down", so "up" is
 negative z and the asymmetric vertical limits of ``VehicleLimits`` apply to it).
 """
@@ -123,20 +129,62 @@ class MethodStats:
         self.infeasible_times_s.append(t_s)
 
 
+Arena = tuple[float, float]  # (lo_m, hi_m): the box [lo, hi]^n, same bounds on every axis
+
+
+def check_arena(arena: object) -> Arena | None:
+    """``arena`` as a finite (lo, hi) pair with lo < hi, or None; a ValueError naming it."""
+    if arena is None:
+        return None
+    try:
+        lo, hi = (float(v) for v in arena)  # type: ignore[attr-defined]
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"arena must be (lo_m, hi_m) or None, got {arena!r}") from exc
+    if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
+        raise ValueError(f"arena must be finite with lo < hi, got {arena!r}")
+    return lo, hi
+
+
+def wall_geometry(
+    position_m: FloatArray, arena: Arena, inflation_m: float
+) -> tuple[FloatArray, FloatArray]:
+    """Gaps and inward unit normals of the 2n arena walls: lower faces first, then upper.
+
+    Gap of the lower face on axis i: x_i − lo − inflation; of the upper face: hi − x_i −
+    inflation (negative: the inflated body is through that wall). The normal points into the
+    arena (+e_i, −e_i), i.e. it is the gradient of the gap, like ``obstacle_geometry``'s.
+    """
+    lo, hi = arena
+    x = np.asarray(position_m, dtype=np.float64)
+    gaps = np.concatenate([x - lo, hi - x]) - inflation_m
+    eye = np.eye(x.shape[0])
+    normals = np.vstack([eye, -eye])
+    return gaps, normals
+
+
 class BaselineBase:
-    """What every baseline holds: its name, vehicle kind, limits, body radius and run counters.
+    """What every baseline holds: its name, vehicle kind, limits, body radius, arena and run
+    counters.
 
     The benchmark reads ``stats`` after each run; ``limits`` are the scenario's, the same the
-    STT's funnel saturates to.
+    STT's funnel saturates to; ``arena`` is (lo_m, hi_m) or None (unbounded).
     """
 
     def __init__(
-        self, name: str, kind: str, limits: VehicleLimits | None, vehicle_radius_m: float
+        self,
+        name: str,
+        kind: str,
+        limits: VehicleLimits | None,
+        vehicle_radius_m: float,
+        arena: Arena | None = None,
     ) -> None:
         self.name = name
         self.kind = check_kind(kind)
         self.limits = limits or VehicleLimits()
         self.vehicle_radius_m = vehicle_radius_m
+        self.arena = check_arena(arena)
+        if self.arena is not None and 2.0 * vehicle_radius_m >= self.arena[1] - self.arena[0]:
+            raise ValueError(f"vehicle radius {vehicle_radius_m} m does not fit arena {arena}")
         self.stats = MethodStats()
 
 

@@ -11,6 +11,14 @@ are scored by
 (goal progress, heading, clearance, speed toward the goal) and the best one is commanded as
 the acceleration (v* − v)/window_s (second order) or the velocity v* (first order). With no
 admissible candidate the vehicle brakes at the limit (counted as infeasible).
+
+Arena walls are treated exactly like obstacles: a face's gap is the distance to its plane
+minus the vehicle radius and the same inflation, a rollout that brings any face's gap to ≤ 0
+is inadmissible, and the smallest wall gap enters the clearance term g_min with the obstacle
+gaps. One addition, because walls never move away: if the vehicle is already inside a face's
+inflation band (gap ≤ 0 now, e.g. pushed there by a disturbance), a rollout is admissible for
+that face when it goes no deeper than now (gap stays > the current gap), so the vehicle can
+steer back out instead of braking forever.
 """
 
 from __future__ import annotations
@@ -21,6 +29,7 @@ import numpy as np
 
 from stt_offboard.core.types import FloatArray, ObstacleSet, ReachAvoidTask, VehicleLimits
 from tools.baselines.common import (
+    Arena,
     BaselineBase,
     MethodStats,
     as_vector,
@@ -29,6 +38,7 @@ from tools.baselines.common import (
     finite_command,
     saturate_accel,
     saturate_velocity,
+    wall_geometry,
 )
 
 
@@ -77,8 +87,9 @@ class DwaMethod(BaselineBase):
         limits: VehicleLimits | None = None,
         params: DwaParams | None = None,
         vehicle_radius_m: float = 0.0,
+        arena: Arena | None = None,
     ) -> None:
-        super().__init__("dwa", kind, limits, vehicle_radius_m)
+        super().__init__("dwa", kind, limits, vehicle_radius_m, arena)
         self.params = params or DwaParams()
         self._target = np.zeros(3)
         self._cap = 1.0
@@ -139,6 +150,22 @@ class DwaMethod(BaselineBase):
         traj: FloatArray = p_acc + v_star[:, None, :] * np.maximum(t - tw, 0.0)
         return traj
 
+    def _wall_check(
+        self, position_m: FloatArray, traj: FloatArray, arena: Arena
+    ) -> tuple[FloatArray, FloatArray]:
+        """Per candidate: the smallest wall gap along its rollout and whether it is admissible.
+
+        Gap of a face = distance to its plane − vehicle radius − inflation (``wall_geometry``).
+        Admissible: every face's gap stays > min(0, that face's gap now) at every sample.
+        """
+        lo, hi = arena
+        inset = self.vehicle_radius_m + self.params.inflation_m
+        gaps = np.concatenate([traj - lo, hi - traj], axis=2) - inset  # (S, T, 2n)
+        now, _ = wall_geometry(position_m, arena, inset)
+        ok = np.all(gaps > np.minimum(now, 0.0)[None, None, :], axis=(1, 2))
+        smallest: FloatArray = gaps.min(axis=(1, 2))
+        return smallest, ok
+
     def step(
         self,
         t_s: float,
@@ -171,6 +198,10 @@ class DwaMethod(BaselineBase):
                 )
                 min_gap = d.min(axis=(1, 2))
         admissible = min_gap > 0.0
+        if self.arena is not None:
+            wall_gap, wall_ok = self._wall_check(position_m, traj, self.arena)
+            admissible &= wall_ok
+            min_gap = np.minimum(min_gap, wall_gap)
         if not np.any(admissible):
             self.stats.mark_infeasible(t_s)
             return brake_command(velocity_mps, self.kind, self.limits)

@@ -8,6 +8,12 @@ N inputs plus one slack per considered obstacle. Problem, re-solved at every 50 
     min  Σ_k w_goal ‖p_k − η‖² / d₀² + w_u ‖u_k‖² + w_T ‖p_N − η‖² / d₀²  + w_s Σ_j (s_j + s_j²)
     s.t. ‖p_k − (o_j + k·dt·v_o,j)‖² ≥ R_j² − s_j,   s_j ≥ 0          (k = 1..N, j = 1..K)
          ‖v_k‖² ≤ v_cap², horizontal ‖u_k‖ ≤ a_xy, vertical u_k within the NED limits.
+Arena (when given): path constraints on every predicted position, per axis,
+    lo + r_v + margin − s_a ≤ p_k,i ≤ hi − r_v − margin + s_a,   s_a ≥ 0   (k = 1..N),
+i.e. state bounds on the positions (single shooting makes them general constraints), with one
+more slack s_a penalised like the obstacle slacks (w_s (s_a + s_a²)), so a vehicle already in
+the margin band (or pushed out by a disturbance) still has a feasible problem. ``margin`` is
+the obstacles' margin. Without an arena the problem is built exactly as before (no s_a).
 Obstacles: the K nearest ones in range at their current position and velocity (no future
 knowledge); absent ones are padded far away. The solver is built once per (dim, model) and
 reused as a CasADi function; warm start from the previous solution (primal and dual);
@@ -26,6 +32,7 @@ import numpy as np
 
 from stt_offboard.core.types import FloatArray, ObstacleSet, ReachAvoidTask, VehicleLimits
 from tools.baselines.common import (
+    Arena,
     BaselineBase,
     MethodStats,
     as_vector,
@@ -57,16 +64,18 @@ class NmpcParams:
     feasibility_tol_m2: float = 1e-3  # an unconverged iterate is accepted below this violation
 
 
-_SOLVER_CACHE: dict[tuple[int, str, NmpcParams], Any] = {}
+_SOLVER_CACHE: dict[tuple[int, str, NmpcParams, bool], Any] = {}
 
 
-def _build_solver(dim: int, kind: str, p: NmpcParams) -> Any:
-    key = (dim, kind, p)
+def _build_solver(dim: int, kind: str, p: NmpcParams, arena: bool = False) -> Any:
+    """(solver, (n_obs_g, n_speed_g, n_acc_g, n_arena_g)); decision vector (vec(u), s[, s_a])."""
+    key = (dim, kind, p, arena)
     if key in _SOLVER_CACHE:
         return _SOLVER_CACHE[key]
     n, k_obs, dt = p.horizon, p.max_obstacles, p.dt_s
     u = ca.SX.sym("u", dim, n)
     s = ca.SX.sym("s", k_obs)
+    s_a = ca.SX.sym("s_a", 1 if arena else 0)
     # parameters: x0 (pos, vel), goal, 1/d0², v_cap², a_xy², obstacles (pos, vel, radius)
     par = ca.SX.sym("par", 2 * dim + dim + 3 + k_obs * (2 * dim + 1))
     pos = par[0:dim]
@@ -84,7 +93,7 @@ def _build_solver(dim: int, kind: str, p: NmpcParams) -> Any:
     obs_r = [par[o_base + j * (2 * dim + 1) + 2 * dim] for j in range(k_obs)]
 
     cost: Any = ca.SX(0)
-    g_obs, g_speed, g_acc = [], [], []
+    g_obs, g_speed, g_acc, g_lo, g_hi = [], [], [], [], []
     for k in range(n):
         uk = u[:, k]
         if kind == "second_order":
@@ -95,6 +104,9 @@ def _build_solver(dim: int, kind: str, p: NmpcParams) -> Any:
         else:
             pos = pos + uk * dt
             g_speed.append(ca.sumsqr(uk) - v_cap_sq)
+        if arena:  # lbg = lo', ubg = hi' per axis (numbers given at solve time)
+            g_lo.append(pos + s_a)
+            g_hi.append(pos - s_a)
         w = p.w_terminal if k == n - 1 else p.w_goal
         cost += w * ca.sumsqr(pos - goal) * inv_d0_sq + p.w_u * ca.sumsqr(uk)
         t_k = (k + 1) * dt
@@ -102,8 +114,10 @@ def _build_solver(dim: int, kind: str, p: NmpcParams) -> Any:
             o_k = obs_p[j] + t_k * obs_v[j]
             g_obs.append(ca.sumsqr(pos - o_k) - obs_r[j] ** 2 + s[j])
     cost += p.w_slack * (ca.sum1(s) + ca.sumsqr(s))
-    g = ca.vertcat(*g_obs, *g_speed, *g_acc)
-    nlp: dict[str, Any] = {"x": ca.vertcat(ca.vec(u), s), "p": par, "f": cost, "g": g}
+    if arena:
+        cost += p.w_slack * (ca.sum1(s_a) + ca.sumsqr(s_a))
+    g = ca.vertcat(*g_obs, *g_speed, *g_acc, *g_lo, *g_hi)
+    nlp: dict[str, Any] = {"x": ca.vertcat(ca.vec(u), s, s_a), "p": par, "f": cost, "g": g}
     opts: dict[str, Any] = {
         "ipopt.print_level": 0,
         "ipopt.sb": "yes",
@@ -117,7 +131,7 @@ def _build_solver(dim: int, kind: str, p: NmpcParams) -> Any:
         "error_on_fail": False,
     }
     solver = ca.nlpsol("nmpc", "ipopt", nlp, opts)
-    n_g = (len(g_obs), len(g_speed), len(g_acc))
+    n_g = (len(g_obs), len(g_speed), len(g_acc), dim * (len(g_lo) + len(g_hi)))
     _SOLVER_CACHE[key] = (solver, n_g)
     return _SOLVER_CACHE[key]
 
@@ -131,8 +145,9 @@ class NmpcMethod(BaselineBase):
         limits: VehicleLimits | None = None,
         params: NmpcParams | None = None,
         vehicle_radius_m: float = 0.0,
+        arena: Arena | None = None,
     ) -> None:
-        super().__init__("nmpc", kind, limits, vehicle_radius_m)
+        super().__init__("nmpc", kind, limits, vehicle_radius_m, arena)
         self.params = params or NmpcParams()
         self.solver_failures = 0
         self._dim = 0
@@ -140,7 +155,9 @@ class NmpcMethod(BaselineBase):
         self._cap = 1.0
         self._inv_d0_sq = 1.0
         self._solver: Any = None
-        self._n_g = (0, 0, 0)
+        self._n_g = (0, 0, 0, 0)
+        self._lbg = np.zeros(0)
+        self._ubg = np.zeros(0)
         self._lbx = np.zeros(0)
         self._ubx = np.zeros(0)
         self._x0 = np.zeros(0)
@@ -157,7 +174,18 @@ class NmpcMethod(BaselineBase):
         self._cap = p.speed_factor * cruise_speed_mps(task, self.limits)
         d0 = max(float(np.linalg.norm(self._target - position_m)), 1.0)
         self._inv_d0_sq = 1.0 / d0**2
-        self._solver, self._n_g = _build_solver(dim, self.kind, p)
+        has_arena = self.arena is not None
+        self._solver, self._n_g = _build_solver(dim, self.kind, p, has_arena)
+        n_obs_g, n_speed_g, n_acc_g, n_arena_g = self._n_g
+        self._lbg = np.concatenate([np.zeros(n_obs_g), np.full(n_speed_g + n_acc_g, -np.inf)])
+        self._ubg = np.concatenate([np.full(n_obs_g, np.inf), np.zeros(n_speed_g + n_acc_g)])
+        if self.arena is not None:
+            half = n_arena_g // 2
+            inset = self.vehicle_radius_m + p.margin_m
+            lo, hi = self.arena[0] + inset, self.arena[1] - inset
+            self._lbg = np.concatenate([self._lbg, np.full(half, lo), np.full(half, -np.inf)])
+            self._ubg = np.concatenate([self._ubg, np.full(half, np.inf), np.full(half, hi)])
+        n_slack = p.max_obstacles + int(has_arena)
         n_u = dim * p.horizon
         lim = self.limits
         lb_u = np.full((p.horizon, dim), -np.inf)
@@ -166,9 +194,9 @@ class NmpcMethod(BaselineBase):
             lb_u[:, 2], ub_u[:, 2] = -lim.accel_max_up_mps2, lim.accel_max_down_mps2
         if dim == 3 and self.kind == "first_order":
             lb_u[:, 2], ub_u[:, 2] = -lim.speed_max_z_mps, lim.speed_max_z_mps
-        self._lbx = np.concatenate([lb_u.reshape(-1), np.zeros(p.max_obstacles)])
-        self._ubx = np.concatenate([ub_u.reshape(-1), np.full(p.max_obstacles, np.inf)])
-        self._x0 = np.zeros(n_u + p.max_obstacles)
+        self._lbx = np.concatenate([lb_u.reshape(-1), np.zeros(n_slack)])
+        self._ubx = np.concatenate([ub_u.reshape(-1), np.full(n_slack, np.inf)])
+        self._x0 = np.zeros(n_u + n_slack)
         self._lam_x = np.zeros_like(self._x0)
         self._lam_g = np.zeros(sum(self._n_g))
         self._plan = None
@@ -224,9 +252,7 @@ class NmpcMethod(BaselineBase):
         dim = self._dim
         self.stats.ticks += 1
         par = self._params_vector(position_m, velocity_mps, obstacles)
-        n_obs_g, n_speed_g, n_acc_g = self._n_g
-        ubg = np.concatenate([np.full(n_obs_g, np.inf), np.zeros(n_speed_g + n_acc_g)])
-        lbg = np.concatenate([np.zeros(n_obs_g), np.full(n_speed_g + n_acc_g, -np.inf)])
+        lbg, ubg = self._lbg, self._ubg
         sol = self._solver(
             x0=self._x0,
             p=par,
