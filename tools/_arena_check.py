@@ -1,14 +1,18 @@
 #!/usr/bin/env python3
-"""How often the STT leaves the arena [0, 9]ⁿ in the benchmark scenes (a check, not a test).
+"""How often a method leaves the arena [0, 9]ⁿ in the benchmark scenes (a check, not a test).
 
     python3 tools/_arena_check.py [--methods stt apf dwa cbf] [--no-table3]
 
-The generator's obstacles bounce inside the arena, but nothing keeps a *method* inside it: the
-arena is not a constraint of the tube (the paper's workspace X) nor of the runner's success
-rule. This flies the STT on the Table-2 scenes (2D quad, seeds 0-99, nominal + disturbed) and
-the 2D Table-3 cells (first-order robot, n_o 10/50/100/500, 50 trials), and prints per batch
-how many runs went more than 0.1 m outside the arena, how many of those counted as successes,
-and the largest excursion. Found 2026-12-15 while inspecting the n_o = 500 cell (docs/benchmark.md).
+Found 2026-12-15 while inspecting the n_o = 500 cell (docs/benchmark.md): nothing kept a
+method inside the arena and nothing counted leaving it. Since then the baselines get the arena
+as a constraint (``make_baseline(..., arena=...)``) and ``tools/benchmark.py`` reports it
+itself (per run ``max_outside_m`` / ``left_arena``, failure cause ``left_arena``); this check
+uses the same measure (``benchmark.max_outside_m``: vehicle radius included) and the same
+methods as the benchmark (``make_method``). It flies the Table-2 scenes (2D quad, seeds 0-99,
+nominal + disturbed) and the 2D Table-3 cells (first-order robot, n_o 10/50/100/500, 50
+trials, STT), and prints per batch how many runs left the arena at all (> ARENA_TOLERANCE_M),
+how many by more than 0.1 m (the threshold of the first count), how many counted as successes
+(0 since leaving is a failure) and the largest excursion.
 """
 
 from __future__ import annotations
@@ -24,13 +28,14 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from stt_offboard.sim.runner import simulate  # noqa: E402
-from stt_offboard.sim.scenarios import ARENA_HI_M, ARENA_LO_M  # noqa: E402
 from tools.benchmark import (  # noqa: E402
+    ARENA_TOLERANCE_M,
     Job,
     config_for,
     env_obstacle_count,
     failure_cause,
     make_method,
+    max_outside_m,
     scenario_for,
 )
 
@@ -39,10 +44,10 @@ OUT_M = 0.1
 
 def _run(job: Job) -> tuple[str, int, str, float]:
     sc = scenario_for(job)
-    res = simulate(sc, make_method(job.method, sc), config_for(sc, job.disturbed))
-    x = res.position_m
-    out = float(max(0.0, (ARENA_LO_M - x).max(), (x - ARENA_HI_M).max()))
-    return f"{job.method} {job.table}", job.n_obstacles, failure_cause(res, sc, None), out
+    method = make_method(job.method, sc)
+    res = simulate(sc, method, config_for(sc, job.disturbed))
+    cause = failure_cause(res, sc, getattr(method, "stats", None))
+    return f"{job.method} {job.table}", job.n_obstacles, cause, max_outside_m(res, sc)
 
 
 def main() -> None:
@@ -57,15 +62,16 @@ def main() -> None:
                  for n in (10, 50, 100, 500) for k in range(50)]
     with ProcessPoolExecutor(2) as ex:
         rows = list(ex.map(_run, jobs))
-    agg: dict[str, list[float]] = defaultdict(lambda: [0, 0, 0, 0.0])
+    agg: dict[str, list[float]] = defaultdict(lambda: [0, 0, 0, 0, 0.0])
     for table, n_o, failure, out in rows:
         a = agg[f"{table} n_o={n_o}" if table.endswith("table3") else f"{table} (all)"]
         a[0] += 1
-        a[1] += out > OUT_M
-        a[2] += out > OUT_M and failure == ""
-        a[3] = max(a[3], out)
-    for key, (runs, left, ok, worst) in agg.items():
-        print(f"{key:24s} runs {runs:3.0f}  left arena > {OUT_M} m: {left:3.0f}  "
+        a[1] += out > ARENA_TOLERANCE_M
+        a[2] += out > OUT_M
+        a[3] += out > ARENA_TOLERANCE_M and failure == ""
+        a[4] = max(a[4], out)
+    for key, (runs, left, far, ok, worst) in agg.items():
+        print(f"{key:24s} runs {runs:3.0f}  left arena: {left:3.0f}  by > {OUT_M} m: {far:3.0f}  "
               f"of them successes: {ok:3.0f}  max excursion {worst:.2f} m")
 
 

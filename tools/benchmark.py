@@ -19,8 +19,9 @@ vehicle and present in both.
 Table 3: STT only, n_o ∈ counts in 2D (first-order robot) and 3D (second-order quad), T
 trials each, disturbed conditions.
 Every run goes through ``stt_offboard.sim.runner.simulate``: same vehicle, 50 Hz hold,
-disturbance and obstacle information for every method. Definitions of every metric:
-docs/benchmark.md. ``--json``: the last stdout line is one JSON object
+disturbance and obstacle information for every method, and the same workspace: every method
+gets the scenario's arena [lo, hi]ⁿ, and a run whose vehicle leaves it fails (``left_arena``).
+Definitions of every metric: docs/benchmark.md. ``--json``: the last stdout line is one JSON object
 {"table2": {method: {...}}, "table3": [...], "meta": {...}}.
 """
 
@@ -56,6 +57,10 @@ FIGURE_SEED = 4242  # the static scene of the trajectory figure (like the paper'
 FIGURE_OBSTACLES = 15
 CURVATURE_MIN_SPEED_MPS = 0.25  # κ is not evaluated below this speed (heading undefined)
 INFEASIBLE_BLAME_WINDOW_S = 1.0  # a collision this soon after an infeasible tick is blamed on it
+# A run fails with ``left_arena`` if the vehicle's body got further than this outside the arena.
+ARENA_TOLERANCE_M = 0.0
+# Failure causes in the order they are checked (the first that applies is reported).
+FAILURE_CAUSES = ("error", "infeasible", "collision", "left_arena", "timeout")
 # Expected relative cost, to start the slow jobs first (better load balance).
 _COST = {"nmpc": 50.0, "dwa": 8.0, "cbf": 3.0, "stt": 2.0, "apf": 1.0}
 
@@ -86,7 +91,7 @@ class Job:
 
 
 def make_method(name: str, scenario: Scenario) -> Method:
-    """A fresh method for ``scenario`` (its vehicle kind and limits)."""
+    """A fresh method for ``scenario`` (its vehicle kind, limits, body radius and arena)."""
     vehicle = scenario.sim_config.vehicle
     radius = scenario.sim_config.vehicle_radius_m
     if name == "stt":
@@ -95,7 +100,13 @@ def make_method(name: str, scenario: Scenario) -> Method:
         return stt_for(scenario)
     from tools.baselines import make_baseline
 
-    return make_baseline(name, vehicle, scenario.limits, vehicle_radius_m=radius)
+    return make_baseline(
+        name,
+        vehicle,
+        scenario.limits,
+        vehicle_radius_m=radius,
+        arena=(scenario.arena_lo_m, scenario.arena_hi_m),
+    )
 
 
 def scenario_for(job: Job) -> Scenario:
@@ -163,15 +174,40 @@ def mean_curvature_per_m(res: SimResult, end: int, dt_s: float) -> float:
     return float(np.mean(np.sqrt(cross_sq) / speed[ok] ** 3))
 
 
-def failure_cause(res: SimResult, scenario: Scenario, stats: Any) -> str:
-    """'' for success, else collision / infeasible / timeout / error (docs/benchmark.md).
+def max_outside_m(res: SimResult, scenario: Scenario) -> float:
+    """How far the vehicle's body got outside the arena: max over samples and axes, 0 if never.
 
-    Success: no collision, no error, and the vehicle entered T by the end of the run (t_c + 2
-    s). (Until 2026-12-15 success also required being inside T at the very end; that counted
-    a vehicle that reached T and then left it to let an obstacle pass as failed, although the
-    generator keeps T clear only at t_c. ``in_target_at_end`` still reports the old rule.) A
-    collision within INFEASIBLE_BLAME_WINDOW_S after the method reported an infeasible tick
-    (no QP/NLP solution, no admissible DWA sample) is blamed on the infeasibility.
+    The body is the ball of the vehicle radius r_v around the true position; it is inside the
+    arena [lo, hi]ⁿ when lo ≤ x_i − r_v and x_i + r_v ≤ hi on every axis i.
+    """
+    x = res.position_m
+    if x.size == 0:
+        return 0.0
+    r_v = scenario.sim_config.vehicle_radius_m
+    below = float((scenario.arena_lo_m - (x - r_v)).max())
+    above = float(((x + r_v) - scenario.arena_hi_m).max())
+    return max(0.0, below, above)
+
+
+def left_arena(res: SimResult, scenario: Scenario) -> bool:
+    """The vehicle's body went more than ARENA_TOLERANCE_M outside the arena at some sample."""
+    return max_outside_m(res, scenario) > ARENA_TOLERANCE_M
+
+
+def failure_cause(res: SimResult, scenario: Scenario, stats: Any) -> str:
+    """'' for success, else error / infeasible / collision / left_arena / timeout.
+
+    Checked in that order (FAILURE_CAUSES; the first that applies is the cause; definitions in
+    docs/benchmark.md). Success: no error, no collision, the vehicle's body never outside the
+    arena (``left_arena``: more than ARENA_TOLERANCE_M = 0 m outside it at any sample, vehicle
+    radius included, see ``max_outside_m``), and the vehicle entered T by the end of the run
+    (t_c + 2 s). Leaving the arena is a failure since 2026-12-15 (issue #4); before, nothing
+    kept a method inside it. (Until 2026-12-15 success also required being inside T at the
+    very end; that counted a vehicle that reached T and then left it to let an obstacle pass
+    as failed, although the generator keeps T clear only at t_c. ``in_target_at_end`` still
+    reports the old rule.) A collision within INFEASIBLE_BLAME_WINDOW_S after the method
+    reported an infeasible tick (no QP/NLP solution, no admissible DWA sample) is blamed on
+    the infeasibility; a run that collided and also left the arena counts as a collision.
     """
     if res.failure in ("error", "infeasible"):
         return res.failure
@@ -182,6 +218,8 @@ def failure_cause(res: SimResult, scenario: Scenario, stats: Any) -> str:
             if any(t_hit - INFEASIBLE_BLAME_WINDOW_S <= t <= t_hit for t in times):
                 return "infeasible"
         return "collision"
+    if left_arena(res, scenario):
+        return "left_arena"
     if not entered_target(res, scenario):
         return "timeout"
     return ""
@@ -237,6 +275,8 @@ def run_job(job: Job) -> dict[str, Any]:
             "on_time": False,
             "collided": False,
             "min_clearance_m": math.inf,
+            "max_outside_m": math.nan,
+            "left_arena": False,
             "path_m": math.nan,
             "curvature_per_m": math.nan,
             "ticks": 0,
@@ -270,6 +310,8 @@ def _run_job(job: Job) -> dict[str, Any]:
         "on_time": bool(res.reached_on_time),
         "collided": bool(res.collided),
         "min_clearance_m": float(res.min_clearance_m),
+        "max_outside_m": max_outside_m(res, scenario),
+        "left_arena": left_arena(res, scenario),
         "path_m": path_length_m(res, end),
         "curvature_per_m": mean_curvature_per_m(res, end, cfg.control_dt_s),
         "ticks": int(comp.shape[0]),
@@ -315,6 +357,17 @@ def _step_quantile_ms(rows: Sequence[dict[str, Any]], q: float) -> float:
     return 1e3 * float(np.percentile(np.concatenate(arrays), q))
 
 
+def _max_finite(values: Sequence[float]) -> float:
+    """Max of the finite values (error rows carry NaN), NaN if none."""
+    v = [x for x in values if math.isfinite(x)]
+    return max(v) if v else math.nan
+
+
+def _cause_counts(rows: Sequence[dict[str, Any]]) -> dict[str, int]:
+    """Runs per failure cause (every cause present, 0 if none)."""
+    return {c: sum(r["failure"] == c for r in rows) for c in FAILURE_CAUSES}
+
+
 def _mean_sd(values: Sequence[float]) -> tuple[float, float]:
     v = np.asarray([x for x in values if math.isfinite(x)], float)
     if v.size == 0:
@@ -333,10 +386,7 @@ def aggregate_table2(rows: Sequence[dict[str, Any]], methods: Sequence[str]) -> 
         step_mean, step_sd = _step_stats_ms(mine)
         path_mean, path_sd = _mean_sd([r["path_m"] for r in mine])
         curv_mean, curv_sd = _mean_sd([r["curvature_per_m"] for r in mine])
-        causes = {
-            c: sum(r["failure"] == c for r in mine)
-            for c in ("collision", "timeout", "infeasible", "error")
-        }
+        causes = _cause_counts(mine)
         table[m] = {
             "runs": len(mine),
             "success_nominal": sum(r["failure"] == "" for r in nom) / max(len(nom), 1),
@@ -356,6 +406,8 @@ def aggregate_table2(rows: Sequence[dict[str, Any]], methods: Sequence[str]) -> 
             "curvature_sd": curv_sd,
             "min_clearance_m": min(r["min_clearance_m"] for r in mine),
             "min_clearance_m_mean": float(np.mean([r["min_clearance_m"] for r in mine])),
+            "left_arena": sum(r["left_arena"] for r in mine),
+            "max_outside_m": _max_finite([r["max_outside_m"] for r in mine]),
             "failures": causes,
             "infeasible_ticks": sum(r["infeasible_ticks"] for r in mine),
         }
@@ -395,10 +447,9 @@ def aggregate_table3(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
                 "step_ms_median": _step_quantile_ms(mine, 50.0),
                 "step_ms_p99_max": 1e3 * float(np.nanmax([r["step_s_p99"] for r in mine] + [0.0])),
                 "run_compute_s_mean": float(np.mean([r["step_s_sum"] for r in mine])),
-                "failures": {
-                    c: sum(r["failure"] == c for r in mine)
-                    for c in ("collision", "timeout", "infeasible", "error")
-                },
+                "left_arena": sum(r["left_arena"] for r in mine),
+                "max_outside_m": _max_finite([r["max_outside_m"] for r in mine]),
+                "failures": _cause_counts(mine),
             }
         )
     return out
@@ -439,8 +490,9 @@ def markdown_table2(table2: dict[str, Any]) -> str:
         "| Method | step ms mean | step ms SD | step ms median | path m mean | path m SD "
         "| curvature mean (1/m) | curvature SD | success nominal % | success disturbed % "
         "| on time % | in T at end % "
-        "| min clearance m | collision | timeout | infeasible | error |",
-        "|---|" + "---|" * 16,
+        "| min clearance m | runs left arena | max outside m "
+        "| collision | left_arena | timeout | infeasible | error |",
+        "|---|" + "---|" * 19,
     ]
     for m, r in table2.items():
         f = r["failures"]
@@ -451,7 +503,8 @@ def markdown_table2(table2: dict[str, Any]) -> str:
             f"| {_num(r['curvature_mean'])} | {_num(r['curvature_sd'])} "
             f"| {_pct(r['success_nominal'])} | {_pct(r['success_disturbed'])} "
             f"| {_pct(r['on_time'])} | {_pct(r['in_target_at_end'])} "
-            f"| {_num(r['min_clearance_m'])} | {f['collision']} "
+            f"| {_num(r['min_clearance_m'])} | {r['left_arena']} "
+            f"| {_num(r['max_outside_m'])} | {f['collision']} | {f['left_arena']} "
             f"| {f['timeout']} | {f['infeasible']} | {f['error']} |"
         )
     return "\n".join(lines)
@@ -460,17 +513,17 @@ def markdown_table2(table2: dict[str, Any]) -> str:
 def markdown_table3(table3: Sequence[dict[str, Any]]) -> str:
     lines = [
         "| method | dim | n_o | trials | success % | on time % | in T at end % "
-        "| collisions | min clearance m "
+        "| collisions | runs left arena | min clearance m "
         "| mean min clearance m | step ms mean | step ms SD | step ms median "
         "| step p99 ms (worst run) "
         "| compute per run s |",
-        "|---|" + "---|" * 14,
+        "|---|" + "---|" * 15,
     ]
     for r in table3:
         lines.append(
             f"| {r['method']} | {r['dim']} | {r['n_obstacles']} | {r['trials']} "
             f"| {_pct(r['success'])} | {_pct(r['on_time'])} | {_pct(r['in_target_at_end'])} "
-            f"| {r['collisions']} | {_num(r['min_clearance_m'])} "
+            f"| {r['collisions']} | {r['left_arena']} | {_num(r['min_clearance_m'])} "
             f"| {_num(r['min_clearance_m_mean'])} | {_num(r['step_ms_mean'])} "
             f"| {_num(r['step_ms_sd'])} | {_num(r['step_ms_median'])} "
             f"| {_num(r['step_ms_p99_max'])} "

@@ -91,16 +91,24 @@ def test_tiny_benchmark_json(tmp_path: Path) -> None:
         "min_clearance_m",
         "on_time",
         "failures",
+        "left_arena",
+        "max_outside_m",
     }
+    causes = {"collision", "left_arena", "timeout", "infeasible", "error"}
     for row in doc["table2"].values():
         assert keys <= set(row)
         assert row["runs"] == 4  # 2 environments x (nominal, disturbed)
         assert 0.0 <= row["success_nominal"] <= 1.0
-        assert set(row["failures"]) == {"collision", "timeout", "infeasible", "error"}
+        assert set(row["failures"]) == causes
+        assert 0 <= row["failures"]["left_arena"] <= row["left_arena"] <= row["runs"]
+        assert row["max_outside_m"] >= 0.0
         assert row["step_ms_mean"] > 0.0
     t3 = doc["table3"]
     assert {(r["dim"], r["n_obstacles"]) for r in t3} == {(2, 1), (2, 10), (3, 1), (3, 10)}
     assert all(r["method"] == TABLE3_METHOD and r["trials"] == 1 for r in t3)
+    assert all(set(r["failures"]) == causes and 0 <= r["left_arena"] <= 1 for r in t3)
+    md = (tmp_path / "results.md").read_text()
+    assert "runs left arena" in md and "max outside m" in md
     for name in ("results.md", "results.json", "trajectories.png", "scaling.png"):
         assert (tmp_path / name).stat().st_size > 0
 
@@ -127,10 +135,42 @@ def test_success_needs_entering_target_not_being_in_it_at_the_end() -> None:
     sc = random_scenario(0, 2, 5)
     eta = np.asarray(sc.task.target_m)
     approach = np.linspace([1.0, 1.0], eta, 50)
-    leave = np.linspace(eta, eta + np.array([1.5, 0.0]), 20)
+    leave = np.linspace(eta, eta - np.array([1.5, 0.0]), 20)  # back out of T, in the arena
     went_and_left = np.vstack([approach, leave])
     res = replace(_result(went_and_left, np.zeros_like(went_and_left), 0.02), reached=False)
     assert entered_target(res, sc) and failure_cause(res, sc, None) == ""
     short = np.linspace([1.0, 1.0], eta - np.array([1.5, 1.5]), 60)
     res = replace(_result(short, np.zeros_like(short), 0.02), reached=True)
     assert not entered_target(res, sc) and failure_cause(res, sc, None) == "timeout"
+
+
+def test_leaving_the_arena_is_a_failure_and_the_body_counts() -> None:
+    """left_arena: the vehicle's body (radius included) outside [lo, hi]^n at any sample;
+    after a collision in precedence, before a timeout; max_outside_m measures how far."""
+    from dataclasses import replace
+
+    from stt_offboard.sim.scenarios import random_scenario
+    from tools.benchmark import failure_cause, max_outside_m
+
+    sc = random_scenario(0, 2, 5)
+    lo, hi = sc.arena_lo_m, sc.arena_hi_m
+    eta = np.asarray(sc.task.target_m)
+    # to T via the point (hi - 0.2, 1): inside the box for a point, 0.1 m out for a 0.3 m body
+    path = np.vstack(
+        [np.linspace([1.0, 1.0], [hi - 0.2, 1.0], 40), np.linspace([hi - 0.2, 1.0], eta, 40)]
+    )
+    res = _result(path, np.zeros_like(path), 0.02)
+    assert max_outside_m(res, sc) == 0.0 and failure_cause(res, sc, None) == ""
+    fat = replace(sc, sim_config=replace(sc.sim_config, vehicle_radius_m=0.3))
+    assert max_outside_m(res, fat) == pytest.approx(0.1)
+    assert failure_cause(res, fat, None) == "left_arena"
+    # one sample below the lower wall on the second axis, then on to T: left_arena
+    out = path.copy()
+    out[10, 1] = lo - 0.05
+    res_out = _result(out, np.zeros_like(out), 0.02)
+    assert max_outside_m(res_out, sc) == pytest.approx(0.05)
+    assert failure_cause(res_out, sc, None) == "left_arena"
+    # a collision outranks it; leaving outranks never arriving
+    assert failure_cause(replace(res_out, collided=True), sc, None) == "collision"
+    short = out[:20]
+    assert failure_cause(_result(short, np.zeros_like(short), 0.02), sc, None) == "left_arena"

@@ -152,7 +152,7 @@ class DwaMethod(BaselineBase):
 
     def _wall_check(
         self, position_m: FloatArray, traj: FloatArray, arena: Arena
-    ) -> tuple[FloatArray, FloatArray]:
+    ) -> tuple[FloatArray, np.ndarray]:
         """Per candidate: the smallest wall gap along its rollout and whether it is admissible.
 
         Gap of a face = distance to its plane − vehicle radius − inflation (``wall_geometry``).
