@@ -62,8 +62,10 @@ def check_mission_assumptions(
     obstacles0: ObstacleSet,
     speed_margin: float = 0.7,
 ) -> MissionAssumptions:
-    """Check k1·t_c > 1, ρ_max ≤ min(d_S, d_T), a clear start and (vehicle mode) that the
-    straight-line average speed ‖η − s‖/t_c fits ``speed_margin`` of the centre speed limit.
+    """Check k1·t_c > 1, ρ_max ≤ min(d_S, d_T), a clear start (inside the workspace too),
+    (vehicle mode) that the straight-line average speed ‖η − s‖/t_c fits ``speed_margin`` of
+    the centre speed limit, and with ``task.workspace`` that B(s, ρ_max) and B(η, ρ_max)
+    (grown by the vehicle radius) lie in X.
 
     ``obstacles0`` are the obstacles known at t = 0 (extrapolated to t = 0 if reported at
     another time). Raises ValueError for unusable inputs; returns the verdicts otherwise.
@@ -96,7 +98,8 @@ def check_mission_assumptions(
         messages.append(
             f"start not clear: centre margin {cert.centre_margin_m:.6g} m (must be > 0), "
             f"tube clearance {cert.clearance_m:.6g} m (must be >= 0), radius positive: "
-            f"{cert.radius_positive}"
+            f"{cert.radius_positive}, workspace clearance {cert.workspace_clearance_m:.6g} m "
+            "(must be >= 0)"
         )
 
     speed_ok = True
@@ -114,10 +117,28 @@ def check_mission_assumptions(
                 f"= {limit_mps:.6g} m/s"
             )
 
+    ws_ok = True
+    ws = task.workspace if params.mode == "vehicle" else None  # paper mode ignores X
+    if ws is not None:
+        # Γ(0), Γ(t_c) ⊂ X, and θ_face = 0 at s and η (d̂ > the faces' activation distance)
+        need = max(params.rho_max_m, params.wall_activation_distance_m) + params.vehicle_radius_m
+        for label, point in (("start s", task.start_m), ("target η", task.target_m)):
+            room = min(min(p - lo for p, lo in zip(point, ws.lo_m, strict=True)),
+                       min(hi - p for p, hi in zip(point, ws.hi_m, strict=True)))
+            if not room > need:
+                ws_ok = False
+                messages.append(
+                    f"{label} = {tuple(point)!r} is {room:.6g} m from the nearest face of "
+                    f"task.workspace [{tuple(ws.lo_m)!r}, {tuple(ws.hi_m)!r}]; needs > "
+                    "max(rho_max_m, wall_activation_distance_m) + vehicle_radius_m = "
+                    f"{need:.6g} m (Γ inside X, and no wall avoidance at {label.split()[-1]})"
+                )
+
     return MissionAssumptions(
         k1_tc_gt_1=k1_ok,
         rho_max_fits=rho_ok,
         start_clear=start_ok,
         speed_feasible=speed_ok,
         messages=tuple(messages),
+        workspace_fits=ws_ok,
     )

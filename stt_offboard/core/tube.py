@@ -50,6 +50,7 @@ from stt_offboard.core.types import (
     TubeParams,
     TubeSample,
 )
+from stt_offboard.core.workspace import Walls, validate_workspace
 
 __all__ = [
     "PAPER_PARAMS_2D",
@@ -167,10 +168,12 @@ def validate_params(params: TubeParams) -> None:
         "rho_max_m", "rho_min_m", "nu_per_m", "k1", "k2", "k3", "centre_speed_max_mps",
         "activation_distance_m", "vehicle_radius_m", "substep_gap_fraction",
         "stay_gain_per_s", "radius_cutoff_extra_m", "tangent_relative_weight",
+        "wall_virtual_radius_m", "wall_activation_distance_m",
     ):
         _finite(f"params.{name}", float(getattr(params, name)))
     positive = ("rho_min_m", "nu_per_m", "k1", "k2", "centre_speed_max_mps",
-                "activation_distance_m", "stay_gain_per_s")
+                "activation_distance_m", "stay_gain_per_s", "wall_virtual_radius_m",
+                "wall_activation_distance_m")
     for name in positive:
         if getattr(params, name) <= 0.0:
             raise ValueError(f"params.{name} must be > 0, got {getattr(params, name)!r}")
@@ -468,10 +471,12 @@ class SpatiotemporalTube:
     """
 
     __slots__ = (
-        "_amax", "_cvel", "_d_act", "_dim", "_eta", "_inflate", "_kernel", "_kmem_ids",
-        "_kmem_k", "_kmem_v", "_kres", "_kst", "_last_radius", "_mem_ids", "_mem_lazy", "_mem_v",
+        "_amax", "_cvel", "_d_act", "_d_act_o", "_d_act_w", "_dim", "_eta", "_inflate",
+        "_kernel", "_kmem_ids", "_kmem_k", "_kmem_v", "_kres", "_kst", "_last_radius",
+        "_mem_ids", "_mem_lazy", "_mem_v",
         "_near", "_p", "_params", "_radius_rate", "_relw", "_rho_min", "_sigma", "_t", "_t_c",
         "_task", "_tick_limited", "_tick_overridden", "_vehicle", "_velocity", "_vmax",
+        "_walls",
     )
 
     def __init__(
@@ -482,7 +487,12 @@ class SpatiotemporalTube:
         "auto" = numba when it is importable, else numpy. ``tube.kernel`` tells which."""
         validate_task(task)
         validate_params(params)
+        validate_workspace(task, params)
         self._kernel: str = resolve_kernel(kernel, "tube")
+        # The workspace X (T13): its faces join the obstacles as virtual balls (workspace.py)
+        # (vehicle mode; paper mode ignores it like every other vehicle-mode extension)
+        ws = task.workspace if params.mode == "vehicle" else None
+        self._walls = None if ws is None else Walls(ws, params, task.dim)
         self._task = task
         self._params = params
         self._dim = task.dim
@@ -493,7 +503,11 @@ class SpatiotemporalTube:
         self._p = params.k1 * self._t_c  # exponent of the exact goal-term solution
         self._rho_min = params.rho_min_m
         self._vehicle = params.mode == "vehicle"
-        self._d_act = _activation(params)
+        # Activation distances: obstacles d_act (paper: ρ_max), the workspace faces their own
+        # (T13); self._d_act = the larger, for the screens; per row: _Obs.act.
+        self._d_act_o = _activation(params)
+        self._d_act_w = params.wall_activation_distance_m if self._walls else self._d_act_o
+        self._d_act = max(self._d_act_o, self._d_act_w)
         self._inflate = _inflation(params)
         self._vmax = params.centre_speed_max_mps if self._vehicle else math.inf
         self._relw = params.tangent_relative_weight if self._vehicle else 0.0
@@ -524,8 +538,9 @@ class SpatiotemporalTube:
         self._kres = np.zeros(0)
         if self._kernel == "numba":
             self._kres = np.zeros(_tk().S_LEN)  # the kernel's scalar results (overwritten)
-            self._kst = _tk().state_vector(params, self._t_c, self._eta, self._sigma,
-                                           self._cvel, self._velocity)
+            self._kst = _tk().state_vector(
+                params, self._t_c, self._eta, self._sigma, self._cvel, self._velocity,
+                self._d_act_w if self._walls is not None else None)
 
     @staticmethod
     def _default_kernel() -> str:
@@ -630,7 +645,8 @@ class SpatiotemporalTube:
                 self._mem_v = ob.empty2
                 self._mem_lazy = None
             return None
-        idx = (dhat <= d_act).nonzero()[0]
+        act = ob.act
+        idx = (dhat <= act).nonzero()[0]
         p = self._params
         d = diff.take(idx, axis=0)
         dh = dhat.take(idx)
@@ -640,7 +656,7 @@ class SpatiotemporalTube:
             gap = np.maximum(gap, _GAP_FLOOR_M)
             dh = np.maximum(dh, _GAP_FLOOR_M)
             di = np.maximum(di, _DIST_FLOOR_M)
-        theta = 1.0 / dh - 1.0 / d_act
+        theta = 1.0 / dh - 1.0 / (act if ob.act_scalar else act.take(idx))
         g3 = gap * gap * gap
         ids_a = ob.ids.take(idx)
         gn = _norm(goal)  # goal = η − σ
@@ -729,12 +745,18 @@ class SpatiotemporalTube:
     # ---------------------------------------------------------------- public
     def sample(self, obstacles: ObstacleSet) -> TubeSample:
         """Γ at the current time (obstacles extrapolated to it), without advancing."""
+        walls = self._walls
+        if walls is None:
+            return self._sample_now(obstacles)
+        return walls.certify(self._sample_now(walls.augment(obstacles, self.centre_m, 0.0)))
+
+    def _sample_now(self, obstacles: ObstacleSet) -> TubeSample:
         if self._kst is not None:
             return self._sample_kernel(self._t, obstacles, False)
-        ob = _Obs(obstacles, self._dim, self._inflate)
+        ob = _Obs(obstacles, self._dim, self._inflate, self._d_act_o, self._d_act_w)
         geo = self._pass(self._sigma, self._t, ob)
         self._tick_limited = self._tick_overridden = False
-        active = 0 if not geo[3] <= self._d_act else int(np.count_nonzero(geo[2] <= self._d_act))
+        active = 0 if not geo[3] <= self._d_act else int(np.count_nonzero(geo[2] <= ob.act))
         rho, cert = self._certify(geo[2], geo[3], 0, False, False, False)
         if self._last_radius is None:
             self._last_radius = rho
@@ -757,12 +779,12 @@ class SpatiotemporalTube:
         from the acceleration limit), so the previous tick's rates are reported."""
         if self._kst is not None:
             return self._sample_kernel(t_s, obstacles, True)
-        ob = _Obs(obstacles, self._dim, self._inflate)
+        ob = _Obs(obstacles, self._dim, self._inflate, self._d_act_o, self._d_act_w)
         geo = self._pass(self._sigma, t_s, ob)
         self._tick_limited = self._tick_overridden = False
         rho, cert = self._certify(geo[2], geo[3], 0, False, False, False)
         d_act = self._d_act
-        active = int(np.count_nonzero(geo[2] <= d_act)) if geo[3] <= d_act else 0
+        active = int(np.count_nonzero(geo[2] <= ob.act)) if geo[3] <= d_act else 0
         self._near = geo[3] <= d_act + _FAST_PATH_SKIP_M
         self._last_radius = rho
         self._t = t_s
@@ -781,15 +803,23 @@ class SpatiotemporalTube:
         """Advance σ from the previous tick to ``t_s`` and return Γ(t_s) with its certificate.
 
         Obstacles are as reported at ``obstacles.t_s`` and extrapolated with their velocities
-        to every sub-step time (either direction).
+        to every sub-step time (either direction). With ``task.workspace`` set, the faces of X
+        near the centre are added to them (workspace.py) and Γ(t_s) ⊂ X is certified exactly.
         """
+        walls = self._walls
+        if walls is None:
+            return self._step(t_s, obstacles)
+        dt = t_s - self._t
+        return walls.certify(self._step(t_s, walls.augment(obstacles, self.centre_m, dt)))
+
+    def _step(self, t_s: float, obstacles: ObstacleSet) -> TubeSample:
         t0 = self._t
         dt = t_s - t0
         if not dt > 0.0:
             if not math.isfinite(t_s):
                 raise ValueError(f"t_s must be finite, got {t_s!r}")
             if dt == 0.0:
-                return self.sample(obstacles)
+                return self._sample_now(obstacles)
             raise ValueError(f"t_s must not go back in time: t_s={t_s!r} < tube time {t0!r}")
         if math.isinf(t_s):
             raise ValueError(f"t_s must be finite, got {t_s!r}")
@@ -798,7 +828,7 @@ class SpatiotemporalTube:
         if self._kst is not None:
             return self._step_kernel(float(t_s), obstacles)
         p = self._params
-        ob = _Obs(obstacles, self._dim, self._inflate)
+        ob = _Obs(obstacles, self._dim, self._inflate, self._d_act_o, self._d_act_w)
         rho_min = p.rho_min_m
         frac = p.substep_gap_fraction
         t_c = self._t_c
@@ -829,7 +859,7 @@ class SpatiotemporalTube:
             if ob.m == 0:
                 if amax is not None:
                     self._cvel = disp * (1.0 / dt)
-                return self._finish(t_s, dt, cand, geo, 1, False, clipped, False, disp)
+                return self._finish(t_s, dt, cand, geo, 1, False, clipped, False, ob, disp)
             crude = ob.crude_speed_bound()
             travel = disp_norm + crude * dt
             dmin_start_lb = geo[3] - travel
@@ -843,7 +873,7 @@ class SpatiotemporalTube:
                         self._mem_lazy = None
                     if amax is not None:
                         self._cvel = disp * (1.0 / dt)
-                    return self._finish(t_s, dt, cand, geo, 1, False, clipped, False, disp)
+                    return self._finish(t_s, dt, cand, geo, 1, False, clipped, False, ob, disp)
             self._tick_limited = False
         geo = self._pass(sigma0, t0, ob)
         h_floor = dt / p.max_substeps
@@ -966,7 +996,7 @@ class SpatiotemporalTube:
             geo = cgeo
             tau = seg_end if h >= seg else tau + h
             n_sub += 1
-        return self._finish(t_s, dt, sigma, geo, n_sub, exhausted, limited, fallback)
+        return self._finish(t_s, dt, sigma, geo, n_sub, exhausted, limited, fallback, ob)
 
     def _finish(
         self,
@@ -978,6 +1008,7 @@ class SpatiotemporalTube:
         exhausted: bool,
         limited: bool,
         fallback: bool,
+        ob: _Obs,
         disp: FloatArray | None = None,
     ) -> TubeSample:
         """Commit σ(t_s), certify Γ(t_s) with exact distances, build the sample.
@@ -989,7 +1020,7 @@ class SpatiotemporalTube:
             if not math.isfinite(_norm(disp)):
                 raise ValueError(f"tube centre became non-finite at t_s={t_s!r}: {sigma!r}")
         rho, cert = self._certify(geo[2], geo[3], n_sub, exhausted, limited, fallback)
-        active = int(np.count_nonzero(geo[2] <= self._d_act)) if geo[3] <= self._d_act else 0
+        active = int(np.count_nonzero(geo[2] <= ob.act)) if geo[3] <= self._d_act else 0
         # Near an obstacle the fast path would fail next tick: skip its wasted pass.
         self._near = geo[3] <= self._d_act + _FAST_PATH_SKIP_M
         t_c = self._t_c
@@ -1052,7 +1083,7 @@ class SpatiotemporalTube:
         std = _standard(obstacles)  # (not the hot path: convert unconditionally)
         status = tk.tube_sample(
             self._kst, float(t_s), std.t_s, std.centres_m, std.velocities_mps, std.radii_m,
-            std.radius_rates_mps, res,
+            std.radius_rates_mps, std.ids, res,
         )
         if status:
             self._kernel_error(status, res, obstacles, t_s, float(res[tk.S_TAU]))
@@ -1109,7 +1140,7 @@ class SpatiotemporalTube:
         # _certificate and _sample, inlined (this is the hot path)
         margin = dmin - self._rho_min
         cert = _NEW(TubeCertificate)
-        c0, c1, c2, c3, c4, c5, c6, c7, c8, c9, c10 = _CERT_SET
+        c0, c1, c2, c3, c4, c5, c6, c7, c8, c9, c10, c11, c12 = _CERT_SET
         f6, f7, f8, f9, f10 = _FLAG_BITS[flags]
         c0(cert, rho <= dmin)
         c1(cert, rho > 0.0)
@@ -1122,6 +1153,8 @@ class SpatiotemporalTube:
         c8(cert, f8)
         c9(cert, f9)
         c10(cert, f10)
+        c11(cert, True)  # the workspace fields: set by _Walls.certify when X is set
+        c12(cert, math.inf)
         out = _NEW(TubeSample)
         s0, s1, s2, s3, s4, s5, s6, s7 = _SAMPLE_SET
         s0(out, t_s)
@@ -1286,8 +1319,8 @@ class SpatiotemporalTube:
                 c = c + ob.rr
             gap = dhat - self._params.rho_min_m
             need = c * c * (0.5 / amax) + c * h
-            return not bool(_ANY((c > 0.0) & (gap <= need) & (dhat <= d_act)))
-        idx = (dhat <= d_act).nonzero()[0]
+            return not bool(_ANY((c > 0.0) & (gap <= need) & (dhat <= ob.act)))
+        idx = (dhat <= ob.act).nonzero()[0]
         rel = ob.v.take(idx, axis=0) - vel
         c = _rowdot(diff.take(idx, axis=0), rel) / np.maximum(
             dist.take(idx), _DIST_FLOOR_M)
@@ -1390,10 +1423,12 @@ class _Terms:
 class _Obs:
     """One tick's obstacle arrays, unpacked once (attribute access is the hot path)."""
 
-    __slots__ = ("_crude", "_rates", "_so", "c", "empty1", "empty2", "ids", "m", "no_ids",
-                 "ones", "r0", "r_static", "rr", "so_max", "src", "t_s", "v")
+    __slots__ = ("_crude", "_rates", "_so", "act", "act_scalar", "c", "empty1", "empty2",
+                 "ids", "m", "no_ids", "ones", "r0", "r_static", "rr", "so_max", "src", "t_s",
+                 "v")
 
-    def __init__(self, obstacles: ObstacleSet, dim: int, inflate: float) -> None:
+    def __init__(self, obstacles: ObstacleSet, dim: int, inflate: float, d_act_o: float,
+                 d_act_w: float) -> None:
         _check_obstacles(obstacles, dim)
         self.src = obstacles
         self.t_s = obstacles.t_s
@@ -1403,6 +1438,12 @@ class _Obs:
         self.rr = obstacles.radius_rates_mps
         self.ids = obstacles.ids
         self.m = int(self.ids.shape[0])
+        # Per-row activation distance: the workspace faces (ids < 0, T13) their own
+        self.act: Any = d_act_o
+        self.act_scalar = True
+        if d_act_w != d_act_o and self.m and int(self.ids.min()) < 0:
+            self.act = np.where(self.ids < 0, d_act_w, d_act_o)
+            self.act_scalar = False
         self._rates: bool | None = None  # any radius rate ≠ 0; evaluated on first need
         self.r_static: Any = self.r0 + inflate if inflate else self.r0
         self.empty1, self.empty2, self.ones = _empties(dim)
@@ -1492,7 +1533,7 @@ def _certificate(rho: float, dmin: float, rho_min: float, substeps: int, flags: 
     """numpy: SpatiotemporalTube._certify, from ρ, min d̂ and tube_kernel's F_* flag bits."""
     margin = dmin - rho_min
     c = _NEW(TubeCertificate)
-    s0, s1, s2, s3, s4, s5, s6, s7, s8, s9, s10 = _CERT_SET
+    s0, s1, s2, s3, s4, s5, s6, s7, s8, s9, s10, s11, s12 = _CERT_SET
     s0(c, rho <= dmin)
     s1(c, rho > 0.0)
     s2(c, margin > 0.0)
@@ -1505,6 +1546,8 @@ def _certificate(rho: float, dmin: float, rho_min: float, substeps: int, flags: 
     s8(c, f8)
     s9(c, f9)
     s10(c, f10)
+    s11(c, True)  # the workspace fields: set by _Walls.certify when X is set
+    s12(c, math.inf)
     return c
 
 

@@ -70,7 +70,9 @@ P_SKIP = 25
 P_RELW = 26  # tangent_relative_weight (0 in paper mode)
 P_REL_FULL = 27  # tube._REL_SPEED_FULL_MPS
 P_REL_MIN = 28  # tube._REL_MIN_NORM
-P_LEN = 29
+P_DACT_W = 29  # activation distance of the workspace faces (ids < 0; = P_DACT without X)
+P_DACT_MAX = 30  # max(P_DACT, P_DACT_W): the screens (numpy: self._d_act)
+P_LEN = 31
 # ---- state vector (state_vector): the parameters, then η, σ, σ̇ state, tick velocity, n
 # each: η at P_LEN, σ at P_LEN + n, σ̇ at P_LEN + 2n, tick velocity at P_LEN + 3n ----
 
@@ -99,9 +101,11 @@ F_ACCEL_LIMITED = 8
 F_OVERRIDDEN = 16
 
 
-def param_vector(params: object, t_c: float) -> np.ndarray:
+def param_vector(params: object, t_c: float, wall_activation: float | None = None
+                 ) -> np.ndarray:
     """The float64 parameter vector of the kernels, built once per tube (tube.py constants
-    included, see the module docstring)."""
+    included, see the module docstring). ``wall_activation``: the workspace faces'
+    activation distance when the tube has a workspace, else None."""
     from stt_offboard.core import tube as T  # (circular at import time)
 
     p = params
@@ -137,13 +141,24 @@ def param_vector(params: object, t_c: float) -> np.ndarray:
     out[P_RELW] = p.tangent_relative_weight if vehicle else 0.0  # type: ignore[attr-defined]
     out[P_REL_FULL] = T._REL_SPEED_FULL_MPS
     out[P_REL_MIN] = T._REL_MIN_NORM
+    out[P_DACT_W] = out[P_DACT] if wall_activation is None else wall_activation
+    out[P_DACT_MAX] = max(out[P_DACT], out[P_DACT_W])
     return out
 
 
 def state_vector(params: object, t_c: float, eta: np.ndarray, sigma: np.ndarray,
-                 cvel: np.ndarray, velocity: np.ndarray) -> np.ndarray:
+                 cvel: np.ndarray, velocity: np.ndarray, wall_activation: float | None = None
+                 ) -> np.ndarray:
     """The kernels' state vector: param_vector, η, σ, σ̇ state, tick velocity."""
-    return np.concatenate([param_vector(params, t_c), eta, sigma, cvel, velocity])
+    return np.concatenate([param_vector(params, t_c, wall_activation), eta, sigma, cvel,
+                           velocity])
+
+
+@kernel
+def _row_act(ids, j, prm):
+    """Activation distance of row j (numpy: _Obs.act): the workspace faces (ids < 0) have
+    their own (T13)."""
+    return prm[P_DACT_W] if ids[j] < 0 else prm[P_DACT]
 
 
 # --------------------------------------------------------------------------------------
@@ -456,7 +471,7 @@ def _active(sigma, goal, diff, dist, dhat, dmin, ids, ov, mem_ids, mem_v, prm):
     d = diff.take(idx), dh, di and gap are read in place (diff[idx[r]], floored as numpy
     floors them), not copied. ``ov``: obstacle velocities (the relative side choice)."""
     n = sigma.shape[0]
-    d_act = prm[P_DACT]
+    d_act = prm[P_DACT_MAX]
     velocity = np.zeros(n)
     if not dmin <= d_act:
         e1 = np.empty(0)
@@ -469,7 +484,7 @@ def _active(sigma, goal, diff, dist, dhat, dmin, ids, ov, mem_ids, mem_v, prm):
     m = dhat.shape[0]
     k = 0
     for j in range(m):
-        if dhat[j] <= d_act:
+        if dhat[j] <= _row_act(ids, j, prm):
             k += 1
     idx = np.empty(k, dtype=np.int64)
     ids_a = np.empty(k, dtype=np.int64)
@@ -481,7 +496,8 @@ def _active(sigma, goal, diff, dist, dhat, dmin, ids, ov, mem_ids, mem_v, prm):
     dfl = prm[P_DIST_FLOOR]
     r = 0
     for j in range(m):
-        if not dhat[j] <= d_act:
+        a_j = _row_act(ids, j, prm)
+        if not dhat[j] <= a_j:
             continue
         idx[r] = j
         ids_a[r] = ids[j]
@@ -496,7 +512,7 @@ def _active(sigma, goal, diff, dist, dhat, dmin, ids, ov, mem_ids, mem_v, prm):
             if dj < dfl:
                 dj = dfl
         di[r] = dj
-        theta[r] = 1.0 / dh - 1.0 / d_act
+        theta[r] = 1.0 / dh - 1.0 / a_j
         g3[r] = gap * gap * gap
         r += 1
     gn = _hypot(goal)
@@ -682,11 +698,11 @@ def _accel_limit(disp, h, amax, cvel):
 
 
 @kernel
-def _brakes(diff, dist, dhat, dmin, vel, h, amax, v, rr, rates, so_max, prm):
+def _brakes(diff, dist, dhat, dmin, vel, h, amax, v, rr, rates, so_max, ids, prm):
     """numpy: SpatiotemporalTube._brakes (screen, then every active obstacle). ``so_max``:
     the caller has run _closing_speeds."""
     m = dhat.shape[0]
-    d_act = prm[P_DACT]
+    d_act = prm[P_DACT_MAX]
     rho_min = prm[P_RHO_MIN]
     if m == 0 or not dmin <= d_act:
         return True
@@ -696,7 +712,7 @@ def _brakes(diff, dist, dhat, dmin, vel, h, amax, v, rr, rates, so_max, prm):
     n = vel.shape[0]
     dfl = prm[P_DIST_FLOOR]
     for j in range(m):
-        if not dhat[j] <= d_act:
+        if not dhat[j] <= _row_act(ids, j, prm):
             continue
         s = 0.0
         for i in range(n):
@@ -766,18 +782,19 @@ def _acceptable(g_diff, g_dist, g_dhat, g_dmin, c_dist, c_dhat, c_dmin, disp, di
 
 
 @kernel
-def _active_count(dhat, dmin, d_act):
-    if not dmin <= d_act:
+def _active_count(dhat, dmin, ids, prm):
+    if not dmin <= prm[P_DACT_MAX]:
         return 0
     k = 0
     for j in range(dhat.shape[0]):
-        if dhat[j] <= d_act:
+        if dhat[j] <= _row_act(ids, j, prm):
             k += 1
     return k
 
 
 @kernel
-def _finish_out(kst, res, centre, velocity, n, sigma, vel, cvel, dhat, dmin, n_sub, flags):
+def _finish_out(kst, res, centre, velocity, n, sigma, vel, cvel, dhat, dmin, n_sub, flags,
+                ids):
     """numpy: SpatiotemporalTube._finish / _certify: commit the state into ``kst``, the
     sample's vectors into ``centre`` / ``velocity``, the certificate numbers into ``res``."""
     ks = P_LEN + n
@@ -792,9 +809,8 @@ def _finish_out(kst, res, centre, velocity, n, sigma, vel, cvel, dhat, dmin, n_s
     res[S_DMIN] = dmin
     res[S_NSUB] = n_sub
     res[S_FLAGS] = flags
-    d_act = kst[P_DACT]
-    res[S_ACTIVE] = _active_count(dhat, dmin, d_act)
-    res[S_NEAR] = 1.0 if dmin <= d_act + kst[P_SKIP] else 0.0
+    res[S_ACTIVE] = _active_count(dhat, dmin, ids, kst)
+    res[S_NEAR] = 1.0 if dmin <= kst[P_DACT_MAX] + kst[P_SKIP] else 0.0
 
 
 @kernel
@@ -857,7 +873,7 @@ def _last_resort(sigma, g_diff, g_dist, g_dhat, has_terms, theta, g3, t_idx, tau
 
 
 @kernel
-def tube_sample(kst, tau, t_obs, c, v, r0, rr, out):
+def tube_sample(kst, tau, t_obs, c, v, r0, rr, ids, out):
     """numpy: sample / _negligible_tick (the pass and the certificate numbers at ``tau``,
     σ from ``kst``). out[0:S_LEN] gets rho, dmin, 0, 0, active, near, tau. Returns a status
     code."""
@@ -887,9 +903,8 @@ def tube_sample(kst, tau, t_obs, c, v, r0, rr, out):
     out[S_DMIN] = dmin
     out[S_NSUB] = 0.0
     out[S_FLAGS] = 0.0
-    d_act = prm[P_DACT]
-    out[S_ACTIVE] = _active_count(dhat, dmin, d_act)
-    out[S_NEAR] = 1.0 if dmin <= d_act + prm[P_SKIP] else 0.0
+    out[S_ACTIVE] = _active_count(dhat, dmin, ids, prm)
+    out[S_NEAR] = 1.0 if dmin <= prm[P_DACT_MAX] + prm[P_SKIP] else 0.0
     return OK
 
 
@@ -923,7 +938,7 @@ def tube_step(kst, t0, t_s, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem_
     rho_min = prm[P_RHO_MIN]
     frac = prm[P_FRAC]
     t_c = prm[P_TC]
-    d_act = prm[P_DACT]
+    d_act = prm[P_DACT_MAX]  # the screens (numpy: self._d_act); rows: _row_act
     vehicle = prm[P_VEHICLE] != 0.0
     vmax = prm[P_VMAX]
     amax = prm[P_AMAX]
@@ -993,7 +1008,7 @@ def tube_step(kst, t0, t_s, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem_
                 cvel = vel
             flags = (F_LIMITED if clipped else 0) + (F_ACCEL_LIMITED if tick_limited else 0)
             _finish_out(kst, res, centre, velocity, n, cand, vel, cvel, g_dhat, g_dmin, 1,
-                        flags)
+                        flags, ids)
             out[b + S_MEMK] = _store_memory(mids, mv, mem_ids, mem_v)
             return OK
         tick_limited = False
@@ -1106,7 +1121,7 @@ def tube_step(kst, t0, t_s, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem_
                             so_max = _closing_speeds(v, rr, rates, so)
                             so_done = True
                         ok_b = _brakes(l_diff, l_dist, l_dhat, l_dmin, lvel, h, amax, v,
-                                       rr, rates, so_max, prm)
+                                       rr, rates, so_max, ids, prm)
                     if ok_b:
                         ok_a = m == 0
                         if not ok_a:
@@ -1197,7 +1212,7 @@ def tube_step(kst, t0, t_s, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem_
              + (F_FALLBACK if fallback else 0) + (F_ACCEL_LIMITED if tick_limited else 0)
              + (F_OVERRIDDEN if tick_overridden else 0))
     _finish_out(kst, res, centre, velocity, n, sigma, vel, cvel, geo_dhat, geo_dmin, n_sub,
-                flags)
+                flags, ids)
     out[b + S_MEMK] = _store_memory(mids, mv, mem_ids, mem_v)
     return OK
 
@@ -1240,7 +1255,7 @@ def load() -> None:
     f64 = nbt.float64
     step_sig = (f1c, f64, f64, nbt.boolean, f64, f2a, f2a, f1a, f1a, i1a, i1c, f2c, nbt.int64,
                 f1c, f1c, f1c)
-    sample_sig = (f1c, f64, f64, f2a, f2a, f1a, f1a, f1c)
+    sample_sig = (f1c, f64, f64, f2a, f2a, f1a, f1a, i1a, f1c)
     step: Any = tube_step
     sample: Any = tube_sample
     step.compile(step_sig)

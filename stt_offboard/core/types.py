@@ -11,6 +11,7 @@ Paper: R. Das, S. Upadhyay, P. Jagtap, "Real-Time Spatiotemporal Tubes for Dynam
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -35,10 +36,27 @@ class ReachAvoidTask:
     target_m: tuple[float, ...]
     target_radius_m: float
     t_c_s: float
+    # The workspace X the tube must stay inside (a geofence box, same frame as s and η);
+    # None = unbounded output space (the paper). Vehicle mode only: paper mode ignores it
+    # (docs/tube.md, T13).
+    workspace: Workspace | None = None
 
     @property
     def dim(self) -> int:
         return len(self.start_m)
+
+
+@dataclass(frozen=True, slots=True)
+class Workspace:
+    """Axis-aligned box X = [lo_m, hi_m] the whole tube Γ(t) must stay inside (a geofence).
+
+    Not in the paper, whose output space is unbounded: a deviation (docs/deviations.md, T13).
+    The tube keeps Γ(t) ⊂ X shrunk by the vehicle radius, certified exactly every tick
+    (``TubeCertificate.in_workspace``).
+    """
+
+    lo_m: tuple[float, ...]
+    hi_m: tuple[float, ...]
 
 
 @dataclass(frozen=True, slots=True)
@@ -80,6 +98,15 @@ class TubeParams:
     # already moving to relative to it (behind it, not across its path), instead of reversing.
     # 0 = the goal projection alone (paper mode always uses that). docs/tube.md, T12.
     tangent_relative_weight: float = 0.0
+    # Workspace walls (vehicle mode, task.workspace set): each face of X near the centre is
+    # fed to the tube as a ball of this radius tangent to the face from outside, recentred
+    # at the centre's foot point every tick (docs/tube.md, T13). Its repulsion is that of an
+    # obstacle of this radius; the exact plane distance is certified separately.
+    wall_virtual_radius_m: float = 1.0
+    # θ of a workspace face switches on when its distance d̂ ≤ this (obstacles: activation_
+    # distance_m). At most the distance of s and η to X's faces, so that θ_face(t_c) = 0 as
+    # Theorem 3.1 (i) needs of every unsafe set (checked by check_mission_assumptions).
+    wall_activation_distance_m: float = 0.9
 
 
 @dataclass(frozen=True, slots=True)
@@ -152,10 +179,17 @@ class TubeCertificate:
     # the vehicle may fall behind the tube on this tick.
     accel_limited: bool = False
     accel_limit_overridden: bool = False
+    # Workspace (task.workspace set; T13): Γ(t) ⊂ X shrunk by the vehicle radius, from the
+    # exact plane distances: in_workspace ⇔ workspace_clearance_m ≥ 0, with
+    # workspace_clearance_m = min over the faces of (plane distance − vehicle radius) − ρ.
+    # +inf / True without a workspace.
+    in_workspace: bool = True
+    workspace_clearance_m: float = math.inf
 
     @property
     def ok(self) -> bool:
-        return self.tube_clear and self.radius_positive and self.centre_margin_ok
+        return (self.tube_clear and self.radius_positive and self.centre_margin_ok
+                and self.in_workspace)
 
 
 @dataclass(frozen=True, slots=True)
@@ -181,10 +215,13 @@ class MissionAssumptions:
     start_clear: bool  # Γ(0) = B(s, ρ(0)) clear of U(0) and centre margin positive
     speed_feasible: bool  # vehicle mode: ‖η − s‖ / t_c ≤ fraction · centre speed limit
     messages: tuple[str, ...] = field(default_factory=tuple)
+    # task.workspace set: B(s, ρ_max) and B(η, ρ_max), grown by the vehicle radius, lie in X
+    workspace_fits: bool = True
 
     @property
     def ok(self) -> bool:
-        return self.k1_tc_gt_1 and self.rho_max_fits and self.start_clear and self.speed_feasible
+        return (self.k1_tc_gt_1 and self.rho_max_fits and self.start_clear
+                and self.speed_feasible and self.workspace_fits)
 
 
 @dataclass(frozen=True, slots=True)

@@ -4,6 +4,8 @@ tests/core/_tube_reference.py is tube.py as it was before the active-tick perfor
 (numpy n-vectors throughout). The pass changed floating-point rounding only (Python floats
 for σ, σ̇, η; fused dot products; reused distances), never the math, so over recorded busy
 scenes the centre and radius must agree to 1e-9 m and every certificate flag must agree.
+The reference predates the workspace (T13): the scenes are flown without one (``_task``);
+the workspace's own tests are in test_workspace.py.
 """
 
 from __future__ import annotations
@@ -22,8 +24,8 @@ from stt_offboard.core.tube import (
     VEHICLE_PARAMS,
     SpatiotemporalTube,
 )
-from stt_offboard.core.types import ObstacleSet, TubeCertificate, TubeParams
-from stt_offboard.sim.scenarios import random_scenario
+from stt_offboard.core.types import ObstacleSet, ReachAvoidTask, TubeCertificate, TubeParams
+from stt_offboard.sim.scenarios import Scenario, random_scenario
 
 TOL_M = 1e-9
 TICKS = 200
@@ -43,6 +45,10 @@ def _recorded(dim: int, n_obstacles: int, seed: int, t_c_s: float) -> list[Obsta
         obs = sc.obstacles.at(t - 0.015 * ((k * 7) % 3) / 2.0)
         out.append(replace(obs, radius_rates_mps=obs.radius_rates_mps + rates))
     return out
+
+
+def _task(sc: Scenario) -> ReachAvoidTask:
+    return replace(sc.task, workspace=None)
 
 
 def _params(kind: str, dim: int) -> TubeParams:
@@ -80,8 +86,8 @@ def test_matches_the_reference_over_busy_scenes(
 ) -> None:
     sc = random_scenario(seed=seed, dim=dim, n_obstacles=n_obstacles, t_c_s=t_c_s)
     params = _params(kind, dim)
-    new = SpatiotemporalTube(sc.task, params)
-    ref = ReferenceTube(sc.task, params)
+    new = SpatiotemporalTube(_task(sc), params)
+    ref = ReferenceTube(_task(sc), params)
     active_ticks = 0
     multi_substep_ticks = 0
     for k, obs in enumerate(_recorded(dim, n_obstacles, seed, t_c_s), start=1):
@@ -116,9 +122,9 @@ def test_paper_table_gains_are_ill_conditioned(dim: int, seed: int) -> None:
     n_obstacles = 30
     sc = random_scenario(seed=seed, dim=dim, n_obstacles=n_obstacles, t_c_s=4.0)
     params = _params("paper", dim)
-    ref = ReferenceTube(sc.task, params)
-    ref_ulp = ReferenceTube(sc.task, params)
-    new = SpatiotemporalTube(sc.task, params)
+    ref = ReferenceTube(_task(sc), params)
+    ref_ulp = ReferenceTube(_task(sc), params)
+    new = SpatiotemporalTube(_task(sc), params)
     spread = 0.0
     for k, obs in enumerate(_recorded(dim, n_obstacles, seed, 4.0), start=1):
         t = k * DT_S

@@ -42,7 +42,7 @@ from stt_offboard.core.types import (
 pytestmark = pytest.mark.skipif(not HAVE_NUMBA, reason="numba is not importable")
 
 TOL = 1e-9
-_FLOATS = ("clearance_m", "centre_margin_m")
+_FLOATS = ("clearance_m", "centre_margin_m", "workspace_clearance_m")
 _EXACT = tuple(f.name for f in dataclasses.fields(TubeCertificate) if f.name not in _FLOATS)
 
 PARAMS: dict[str, TubeParams] = {
