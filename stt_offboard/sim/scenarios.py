@@ -18,6 +18,7 @@ from stt_offboard.core.types import (
     ReachAvoidTask,
     TubeParams,
     VehicleLimits,
+    Workspace,
 )
 from stt_offboard.sim.obstacles import (
     Bouncing,
@@ -31,6 +32,12 @@ from stt_offboard.sim.types import SimConfig, VehicleKind
 
 ARENA_LO_M = 0.0
 ARENA_HI_M = 9.0
+
+
+def arena(dim: int) -> Workspace:
+    """The arena [0, 9]^n as the tube's workspace X (every scenario here flies in it)."""
+    return Workspace(lo_m=(ARENA_LO_M,) * dim, hi_m=(ARENA_HI_M,) * dim)
+
 
 # --- Project defaults (tuned; the reasoning is in docs/funnel.md) ---------------------------
 QUAD_LIMITS = VehicleLimits(
@@ -101,7 +108,7 @@ def paper_case_2d(vehicle: VehicleKind = "first_order") -> Scenario:
     angles, one orbits a point on it, one pulsates next to it, one random-walks across it.
     """
     task = ReachAvoidTask(start_m=(1.0, 1.0), start_radius_m=1.0, target_m=(8.0, 8.0),
-                          target_radius_m=1.0, t_c_s=18.0)
+                          target_radius_m=1.0, t_c_s=18.0, workspace=arena(2))
     box_lo, box_hi = (ARENA_LO_M,) * 2, (ARENA_HI_M,) * 2
     specs = [
         # Head-on along the diagonal, slightly off it: meets the nominal centre at t ≈ 5 s.
@@ -129,7 +136,8 @@ def paper_case_3d(vehicle: VehicleKind = "second_order") -> Scenario:
     z grows downward, so this mission descends; the simulator has no ground).
     """
     task = ReachAvoidTask(start_m=(1.0, 1.0, 1.0), start_radius_m=1.0,
-                          target_m=(8.0, 8.0, 8.0), target_radius_m=1.0, t_c_s=16.0)
+                          target_m=(8.0, 8.0, 8.0), target_radius_m=1.0, t_c_s=16.0,
+                          workspace=arena(3))
     box_lo, box_hi = (ARENA_LO_M,) * 3, (ARENA_HI_M,) * 3
     s2 = 1.0 / math.sqrt(2.0)
     s6 = 1.0 / math.sqrt(6.0)
@@ -182,7 +190,7 @@ def random_scenario(
         raise ValueError(f"radius_range_m must satisfy 0 < lo ≤ hi, got {radius_range_m}")
     tc = (18.0 if dim == 2 else 16.0) if t_c_s is None else t_c_s
     task = ReachAvoidTask(start_m=(1.0,) * dim, start_radius_m=1.0, target_m=(8.0,) * dim,
-                          target_radius_m=1.0, t_c_s=tc)
+                          target_radius_m=1.0, t_c_s=tc, workspace=arena(dim))
     rho_max = TUBE_DEFAULTS.rho_max_m
     rng = np.random.default_rng(seed)
     s = np.asarray(task.start_m)
