@@ -540,7 +540,7 @@ class SpatiotemporalTube:
             self._kres = np.zeros(_tk().S_LEN)  # the kernel's scalar results (overwritten)
             self._kst = _tk().state_vector(
                 params, self._t_c, self._eta, self._sigma, self._cvel, self._velocity,
-                self._d_act_w if self._walls is not None else None)
+                self._walls)
 
     @staticmethod
     def _default_kernel() -> str:
@@ -647,6 +647,12 @@ class SpatiotemporalTube:
             return None
         act = ob.act
         idx = (dhat <= act).nonzero()[0]
+        if not ob.act_scalar and not idx.shape[0]:  # within d_act of a face only: inactive
+            if self._mem_ids.shape[0]:
+                self._mem_ids = ob.no_ids
+                self._mem_v = ob.empty2
+                self._mem_lazy = None
+            return None
         p = self._params
         d = diff.take(idx, axis=0)
         dh = dhat.take(idx)
@@ -748,7 +754,9 @@ class SpatiotemporalTube:
         walls = self._walls
         if walls is None:
             return self._sample_now(obstacles)
-        return walls.certify(self._sample_now(walls.augment(obstacles, self.centre_m, 0.0)))
+        if self._kst is not None:  # the kernel adds the faces itself (tube_kernel._augment)
+            return walls.certify(self._sample_now(obstacles))
+        return walls.certify(self._sample_now(walls.augment(obstacles, self._sigma, 0.0)))
 
     def _sample_now(self, obstacles: ObstacleSet) -> TubeSample:
         if self._kst is not None:
@@ -785,7 +793,7 @@ class SpatiotemporalTube:
         rho, cert = self._certify(geo[2], geo[3], 0, False, False, False)
         d_act = self._d_act
         active = int(np.count_nonzero(geo[2] <= ob.act)) if geo[3] <= d_act else 0
-        self._near = geo[3] <= d_act + _FAST_PATH_SKIP_M
+        self._near = ob.near(geo[2], geo[3])
         self._last_radius = rho
         self._t = t_s
         return TubeSample(
@@ -809,8 +817,10 @@ class SpatiotemporalTube:
         walls = self._walls
         if walls is None:
             return self._step(t_s, obstacles)
+        if self._kst is not None:  # the kernel adds the faces itself (tube_kernel._augment)
+            return walls.certify(self._step(t_s, obstacles))
         dt = t_s - self._t
-        return walls.certify(self._step(t_s, walls.augment(obstacles, self.centre_m, dt)))
+        return walls.certify(self._step(t_s, walls.augment(obstacles, self._sigma, dt)))
 
     def _step(self, t_s: float, obstacles: ObstacleSet) -> TubeSample:
         t0 = self._t
@@ -863,7 +873,9 @@ class SpatiotemporalTube:
             crude = ob.crude_speed_bound()
             travel = disp_norm + crude * dt
             dmin_start_lb = geo[3] - travel
-            if dmin_start_lb > self._d_act:
+            # nothing active at t0: d̂_j(t0) ≥ d̂_j(t_s) − travel > act_j for every row j
+            if (dmin_start_lb > ob.act) if ob.act_scalar else (
+                    ob.slack(geo[2]) - travel > 0.0):
                 vb = self._vmax if self._vehicle else self._speed_bound(goal, None, t0, reach)
                 gmin_lb = dmin_start_lb - rho_min
                 if frac * gmin_lb >= (vb + crude) * dt and travel < gmin_lb:
@@ -1022,7 +1034,7 @@ class SpatiotemporalTube:
         rho, cert = self._certify(geo[2], geo[3], n_sub, exhausted, limited, fallback)
         active = int(np.count_nonzero(geo[2] <= ob.act)) if geo[3] <= self._d_act else 0
         # Near an obstacle the fast path would fail next tick: skip its wasted pass.
-        self._near = geo[3] <= self._d_act + _FAST_PATH_SKIP_M
+        self._near = ob.near(geo[2], geo[3])
         t_c = self._t_c
         self._velocity = disp * (1.0 / dt)
         self._radius_rate = 0.0 if self._last_radius is None else (rho - self._last_radius) / dt
@@ -1047,7 +1059,7 @@ class SpatiotemporalTube:
         _check_obstacles(obstacles, self._dim)
         if not math.isfinite(obstacles.t_s):
             raise ValueError(f"obstacles.t_s must be finite, got {obstacles.t_s!r}")
-        m = obstacles.ids.shape[0]
+        m = obstacles.ids.shape[0] + (0 if self._walls is None else 2 * self._dim)
         if m > self._kmem_ids.shape[0]:
             cap = max(m, 16)
             k = self._kmem_k
@@ -1070,6 +1082,9 @@ class SpatiotemporalTube:
             _check_obstacle_values(obstacles)
         elif status == tk.ERR_DIST:
             _raise_non_finite(obstacles, tau)
+        elif status == tk.ERR_IDS:
+            assert self._walls is not None
+            self._walls.augment(obstacles, self.centre_m, 0.0)  # raises its error
         elif status == tk.ERR_CENTRE:
             cand = centre[: self._dim].copy()
             raise ValueError(f"tube centre became non-finite at t_s={t_s!r}: {cand!r}")
@@ -1083,7 +1098,7 @@ class SpatiotemporalTube:
         std = _standard(obstacles)  # (not the hot path: convert unconditionally)
         status = tk.tube_sample(
             self._kst, float(t_s), std.t_s, std.centres_m, std.velocities_mps, std.radii_m,
-            std.radius_rates_mps, std.ids, res,
+            std.radius_rates_mps, std.ids, float(t_s) - self._t if advance else 0.0, res,
         )
         if status:
             self._kernel_error(status, res, obstacles, t_s, float(res[tk.S_TAU]))
@@ -1453,6 +1468,16 @@ class _Obs:
         self._crude = -1.0
         # Values: the fast path needs the crude speed bound anyway, so it doubles as a screen.
         _check_obstacle_values(obstacles, self.crude_speed_bound() if self.m else 0.0)
+
+    def slack(self, dhat: FloatArray) -> float:
+        """min_j (d̂_j − act_j): > 0 ⇔ no row is active (rows with their own activation)."""
+        return float(_MIN_REDUCE(dhat - self.act))
+
+    def near(self, dhat: FloatArray, dmin: float) -> bool:
+        """Within act_j + _FAST_PATH_SKIP_M of some row: the fast path would fail next tick."""
+        if self.act_scalar:
+            return bool(dmin <= self.act + _FAST_PATH_SKIP_M)
+        return self.slack(dhat) <= _FAST_PATH_SKIP_M
 
     @property
     def rates(self) -> bool:

@@ -72,9 +72,15 @@ P_REL_FULL = 27  # tube._REL_SPEED_FULL_MPS
 P_REL_MIN = 28  # tube._REL_MIN_NORM
 P_DACT_W = 29  # activation distance of the workspace faces (ids < 0; = P_DACT without X)
 P_DACT_MAX = 30  # max(P_DACT, P_DACT_W): the screens (numpy: self._d_act)
-P_LEN = 31
-# ---- state vector (state_vector): the parameters, then η, σ, σ̇ state, tick velocity, n
-# each: η at P_LEN, σ at P_LEN + n, σ̇ at P_LEN + 2n, tick velocity at P_LEN + 3n ----
+P_WS = 31  # 1: the tube has a workspace X (workspace.Walls; faces added in _augment)
+P_WALL_R = 32  # wall_virtual_radius_m
+P_WALL_REACH = 33  # Walls._reach
+P_WALL_EPS_CAP = 34  # workspace._EPS_CAP_M
+P_LEN = 35
+# ---- state vector (state_vector): the parameters, then η, σ, σ̇ state, tick velocity, X's
+# lo and hi, n each: η at P_LEN, σ at P_LEN + n, σ̇ at P_LEN + 2n, tick velocity at
+# P_LEN + 3n, lo at P_LEN + 4n, hi at P_LEN + 5n (0 without a workspace) ----
+_NVEC = 6
 
 # ---- status codes ----
 OK = 0
@@ -83,6 +89,7 @@ ERR_DIST = 2  # non-finite distances at out[S_TAU]: tube.py calls _raise_non_fin
 ERR_CENTRE = 3  # centre became non-finite: the candidate is in `centre`
 ERR_SHAPE = 4  # obstacle array shapes: tube.py calls _check_obstacles (raises)
 ERR_CAPACITY = 5  # the v_j memory buffers are smaller than the obstacle count: grow, retry
+ERR_IDS = 6  # a negative obstacle id with a workspace: tube.py raises workspace.py's error
 
 # ---- out vector layout: 5 n-vectors, then scalars at 5n + S_* ----
 S_RHO = 0
@@ -101,11 +108,9 @@ F_ACCEL_LIMITED = 8
 F_OVERRIDDEN = 16
 
 
-def param_vector(params: object, t_c: float, wall_activation: float | None = None
-                 ) -> np.ndarray:
+def param_vector(params: object, t_c: float, walls: object | None = None) -> np.ndarray:
     """The float64 parameter vector of the kernels, built once per tube (tube.py constants
-    included, see the module docstring). ``wall_activation``: the workspace faces'
-    activation distance when the tube has a workspace, else None."""
+    included, see the module docstring). ``walls``: the tube's workspace.Walls, or None."""
     from stt_offboard.core import tube as T  # (circular at import time)
 
     p = params
@@ -141,17 +146,121 @@ def param_vector(params: object, t_c: float, wall_activation: float | None = Non
     out[P_RELW] = p.tangent_relative_weight if vehicle else 0.0  # type: ignore[attr-defined]
     out[P_REL_FULL] = T._REL_SPEED_FULL_MPS
     out[P_REL_MIN] = T._REL_MIN_NORM
-    out[P_DACT_W] = out[P_DACT] if wall_activation is None else wall_activation
+    out[P_DACT_W] = out[P_DACT] if walls is None else p.wall_activation_distance_m  # type: ignore[attr-defined]
     out[P_DACT_MAX] = max(out[P_DACT], out[P_DACT_W])
+    if walls is not None:
+        from stt_offboard.core import workspace as W
+
+        out[P_WS] = 1.0
+        out[P_WALL_R] = walls._r  # type: ignore[attr-defined]
+        out[P_WALL_REACH] = walls._reach  # type: ignore[attr-defined]
+        out[P_WALL_EPS_CAP] = W._EPS_CAP_M
     return out
 
 
 def state_vector(params: object, t_c: float, eta: np.ndarray, sigma: np.ndarray,
-                 cvel: np.ndarray, velocity: np.ndarray, wall_activation: float | None = None
+                 cvel: np.ndarray, velocity: np.ndarray, walls: object | None = None
                  ) -> np.ndarray:
-    """The kernels' state vector: param_vector, η, σ, σ̇ state, tick velocity."""
-    return np.concatenate([param_vector(params, t_c, wall_activation), eta, sigma, cvel,
-                           velocity])
+    """The kernels' state vector: param_vector, η, σ, σ̇ state, tick velocity, X's lo, hi."""
+    n = eta.shape[0]
+    lo = np.zeros(n) if walls is None else walls._lo  # type: ignore[attr-defined]
+    hi = np.zeros(n) if walls is None else walls._hi  # type: ignore[attr-defined]
+    return np.concatenate([param_vector(params, t_c, walls), eta, sigma, cvel, velocity,
+                           lo, hi])
+
+
+@kernel
+def _ids_ok(ids):
+    """numpy: Walls.augment's check, every obstacle id ≥ 0."""
+    for j in range(ids.shape[0]):  # noqa: SIM110 (numba: no generator expressions)
+        if ids[j] < 0:
+            return False
+    return True
+
+
+@kernel
+def _augment(c, v, r0, rr, ids, kst, n, dt):
+    """numpy: workspace.Walls.augment (same rows, same order, same arithmetic): the
+    obstacles plus the virtual balls of the faces of X within reach of σ(t0) over ``dt``."""
+    sigma = kst[P_LEN + n:P_LEN + 2 * n]
+    lo = kst[P_LEN + 4 * n:P_LEN + 5 * n]
+    hi = kst[P_LEN + 5 * n:P_LEN + 6 * n]
+    travel = kst[P_VMAX] * dt if dt > 0.0 and math.isfinite(dt) else 0.0
+    r = kst[P_WALL_R]
+    eps = travel * travel / (2.0 * r)
+    if eps > kst[P_WALL_EPS_CAP]:
+        eps = kst[P_WALL_EPS_CAP]
+    reach = kst[P_WALL_REACH] + travel + kst[P_INFLATE] + eps
+    shift = eps - r
+    k = 0
+    for i in range(n):
+        if sigma[i] - lo[i] <= reach:
+            k += 1
+        if hi[i] - sigma[i] <= reach:
+            k += 1
+    m = ids.shape[0]
+    c2 = np.empty((m + k, n))
+    v2 = np.zeros((m + k, n))
+    r2 = np.empty(m + k)
+    rr2 = np.zeros(m + k)
+    ids2 = np.empty(m + k, dtype=np.int64)
+    for j in range(m):
+        for i in range(n):
+            c2[j, i] = c[j, i]
+            v2[j, i] = v[j, i]
+        r2[j] = r0[j]
+        rr2[j] = rr[j]
+        ids2[j] = ids[j]
+    row = m
+    for i in range(n):
+        for face in range(2):
+            if face == 0:
+                if not sigma[i] - lo[i] <= reach:
+                    continue
+                coord = lo[i] + shift
+                fid = -2 * i - 1
+            else:
+                if not hi[i] - sigma[i] <= reach:
+                    continue
+                coord = hi[i] - shift
+                fid = -2 * i - 2
+            for q in range(n):
+                c2[row, q] = sigma[q]
+            c2[row, i] = coord
+            r2[row] = r
+            ids2[row] = fid
+            row += 1
+    return c2, v2, r2, rr2, ids2
+
+
+@kernel
+def _has_walls(ids, prm):
+    """numpy: not _Obs.act_scalar (rows with their own activation distance present)."""
+    if prm[P_DACT_W] == prm[P_DACT]:
+        return False
+    for j in range(ids.shape[0]):  # noqa: SIM110 (numba: no generator expressions)
+        if ids[j] < 0:
+            return True
+    return False
+
+
+@kernel
+def _slack(dhat, ids, prm):
+    """numpy: _Obs.slack, min_j (d̂_j − act_j)."""
+    s = math.inf
+    for j in range(dhat.shape[0]):
+        x = dhat[j] - _row_act(ids, j, prm)
+        if x < s or x != x:
+            s = x
+    return s
+
+
+@kernel
+def _near(dhat, dmin, ids, prm):
+    """numpy: _Obs.near."""
+    if not _has_walls(ids, prm):
+        return dmin <= prm[P_DACT] + prm[P_SKIP]
+    return _slack(dhat, ids, prm) <= prm[P_SKIP]
 
 
 @kernel
@@ -810,7 +919,7 @@ def _finish_out(kst, res, centre, velocity, n, sigma, vel, cvel, dhat, dmin, n_s
     res[S_NSUB] = n_sub
     res[S_FLAGS] = flags
     res[S_ACTIVE] = _active_count(dhat, dmin, ids, kst)
-    res[S_NEAR] = 1.0 if dmin <= kst[P_DACT_MAX] + kst[P_SKIP] else 0.0
+    res[S_NEAR] = 1.0 if _near(dhat, dmin, ids, kst) else 0.0
 
 
 @kernel
@@ -873,12 +982,26 @@ def _last_resort(sigma, g_diff, g_dist, g_dhat, has_terms, theta, g3, t_idx, tau
 
 
 @kernel
-def tube_sample(kst, tau, t_obs, c, v, r0, rr, ids, out):
+def tube_sample(kst, tau, t_obs, c, v, r0, rr, ids, dt_w, out):
     """numpy: sample / _negligible_tick (the pass and the certificate numbers at ``tau``,
     σ from ``kst``). out[0:S_LEN] gets rho, dmin, 0, 0, active, near, tau. Returns a status
-    code."""
+    code. With a workspace the faces are added first (``dt_w``: the tick length they are
+    sized for, 0 for a sample)."""
+    if kst[P_WS] != 0.0:
+        n = (kst.shape[0] - P_LEN) // _NVEC
+        if not _shapes_ok(n, c, v, r0, rr, ids):
+            return ERR_SHAPE
+        if not _ids_ok(ids):
+            return ERR_IDS
+        c2, v2, r2, rr2, ids2 = _augment(c, v, r0, rr, ids, kst, n, dt_w)
+        return _tube_sample(kst, tau, t_obs, c2, v2, r2, rr2, ids2, out)
+    return _tube_sample(kst, tau, t_obs, c, v, r0, rr, ids, out)
+
+
+@kernel
+def _tube_sample(kst, tau, t_obs, c, v, r0, rr, ids, out):
     prm = kst
-    n = (kst.shape[0] - P_LEN) // 4
+    n = (kst.shape[0] - P_LEN) // _NVEC
     sigma = kst[P_LEN + n:P_LEN + 2 * n]
     m = r0.shape[0]
     if not math.isfinite(t_obs):
@@ -904,13 +1027,31 @@ def tube_sample(kst, tau, t_obs, c, v, r0, rr, ids, out):
     out[S_NSUB] = 0.0
     out[S_FLAGS] = 0.0
     out[S_ACTIVE] = _active_count(dhat, dmin, ids, prm)
-    out[S_NEAR] = 1.0 if dmin <= prm[P_DACT_MAX] + prm[P_SKIP] else 0.0
+    out[S_NEAR] = 1.0 if _near(dhat, dmin, ids, prm) else 0.0
     return OK
 
 
 @kernel
 def tube_step(kst, t0, t_s, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem_k, res,
               centre, velocity):
+    """The compiled tick: with a workspace the faces of X are added to the obstacles first
+    (_augment), then _tube_step (below)."""
+    if kst[P_WS] != 0.0:
+        n = (kst.shape[0] - P_LEN) // _NVEC
+        if not _shapes_ok(n, c, v, r0, rr, ids):
+            return ERR_SHAPE
+        if not _ids_ok(ids):
+            return ERR_IDS
+        c2, v2, r2, rr2, ids2 = _augment(c, v, r0, rr, ids, kst, n, t_s - t0)
+        return _tube_step(kst, t0, t_s, near, t_obs, c2, v2, r2, rr2, ids2, mem_ids, mem_v,
+                          mem_k, res, centre, velocity)
+    return _tube_step(kst, t0, t_s, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem_k,
+                      res, centre, velocity)
+
+
+@kernel
+def _tube_step(kst, t0, t_s, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem_k, res,
+               centre, velocity):
     """numpy: SpatiotemporalTube.step after its time checks (dt > 0 and not negligible).
 
     ``kst``: parameter vector, then η, σ(t0), σ̇ state, tick velocity (n each; see
@@ -921,7 +1062,7 @@ def tube_step(kst, t0, t_s, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem_
     ``centre`` and ``velocity`` (n each: the sample's; the candidate centre on ERR_CENTRE).
     Returns a status code (OK / ERR_*); on an error nothing is committed."""
     prm = kst
-    n = (kst.shape[0] - P_LEN) // 4
+    n = (kst.shape[0] - P_LEN) // _NVEC
     eta = kst[P_LEN:P_LEN + n]
     sigma0 = kst[P_LEN + n:P_LEN + 2 * n].copy()
     cvel0 = kst[P_LEN + 2 * n:P_LEN + 3 * n]
@@ -992,7 +1133,11 @@ def tube_step(kst, t0, t_s, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem_
         if not take:
             travel = disp_norm + crude * dt
             dmin_start_lb = g_dmin - travel
-            if dmin_start_lb > d_act:
+            if not _has_walls(ids, prm):
+                nothing_active = dmin_start_lb > prm[P_DACT]
+            else:
+                nothing_active = _slack(g_dhat, ids, prm) - travel > 0.0
+            if nothing_active:
                 vb = vmax if vehicle else _speed_bound(goal, goal, False, t0, reach, prm)
                 gmin_lb = dmin_start_lb - rho_min
                 if frac * gmin_lb >= (vb + crude) * dt and travel < gmin_lb:
@@ -1255,7 +1400,7 @@ def load() -> None:
     f64 = nbt.float64
     step_sig = (f1c, f64, f64, nbt.boolean, f64, f2a, f2a, f1a, f1a, i1a, i1c, f2c, nbt.int64,
                 f1c, f1c, f1c)
-    sample_sig = (f1c, f64, f64, f2a, f2a, f1a, f1a, i1a, f1c)
+    sample_sig = (f1c, f64, f64, f2a, f2a, f1a, f1a, i1a, f64, f1c)
     step: Any = tube_step
     sample: Any = tube_sample
     step.compile(step_sig)

@@ -91,72 +91,108 @@ def workspace_clearance_m(
 
 
 class Walls:
-    """The faces of X as virtual ball obstacles for one tube (see the module docstring)."""
+    """The faces of X as virtual ball obstacles for one tube (see the module docstring).
 
-    __slots__ = ("_dim", "_hi", "_ids_hi", "_ids_lo", "_inflate", "_lo", "_r", "_reach",
-                 "_vmax")
+    Hot path (every tick): the faces are chosen on Python floats (n ≤ 3) and the augmented
+    arrays live in buffers reused from tick to tick, so ``augment``'s result is valid until
+    its next call (the tube uses it within the step it was made for, and keeps copies only).
+    """
+
+    __slots__ = ("_buf_c", "_buf_ids", "_buf_r", "_buf_rr", "_buf_v", "_dim", "_hi", "_hi_l",
+                 "_inflate", "_last_m", "_lo", "_lo_l", "_r", "_reach", "_vmax")
 
     def __init__(self, workspace: Workspace, params: TubeParams, dim: int) -> None:
         self._dim = dim
         self._lo = np.asarray(workspace.lo_m, dtype=np.float64)
         self._hi = np.asarray(workspace.hi_m, dtype=np.float64)
+        self._lo_l = [float(x) for x in workspace.lo_m]
+        self._hi_l = [float(x) for x in workspace.hi_m]
         self._r = float(params.wall_virtual_radius_m)
         self._inflate = float(params.vehicle_radius_m)
         self._vmax = float(params.centre_speed_max_mps)
         self._reach = max(params.wall_activation_distance_m,
                           params.rho_max_m + params.radius_cutoff_extra_m)
-        axes = np.arange(dim, dtype=np.int64)
-        self._ids_lo = -(2 * axes + 1)
-        self._ids_hi = -(2 * axes + 2)
+        self._grow(0)
+
+    def _grow(self, m: int) -> None:
+        cap = max(m + 2 * self._dim, 16)
+        self._buf_ids = np.zeros(cap, dtype=np.int64)
+        self._buf_c = np.zeros((cap, self._dim))
+        self._buf_v = np.zeros((cap, self._dim))
+        self._buf_r = np.zeros(cap)
+        self._buf_rr = np.zeros(cap)
+        self._last_m = -1  # rows [m, m + 2n) hold the faces' v = 0, ρ̇ = 0, R while m is unchanged
 
     def augment(self, obstacles: ObstacleSet, centre_m: FloatArray, dt_s: float) -> ObstacleSet:
         """``obstacles`` plus the virtual balls of the faces within reach of σ(t0) =
         ``centre_m`` over a tick of ``dt_s`` (0 for a sample)."""
         ids = obstacles.ids
-        if ids.shape[0] and int(ids.min()) < 0:
+        m = ids.shape[0]
+        if m and int(_MIN_REDUCE(ids)) < 0:
             raise ValueError(
                 f"obstacle ids must be >= 0 when task.workspace is set (negative ids name "
                 f"the workspace faces), got {ids!r}"
             )
         travel = self._vmax * dt_s if dt_s > 0.0 and math.isfinite(dt_s) else 0.0
-        eps = min(_EPS_CAP_M, travel * travel / (2.0 * self._r))
-        d_lo = centre_m - self._lo  # distance of σ(t0) to each lo face
-        d_hi = self._hi - centre_m
+        r = self._r
+        eps = travel * travel / (2.0 * r)
+        if eps > _EPS_CAP_M:
+            eps = _EPS_CAP_M
         reach = self._reach + travel + self._inflate + eps
-        near_lo = (d_lo <= reach).nonzero()[0]
-        near_hi = (d_hi <= reach).nonzero()[0]
-        k = near_lo.shape[0] + near_hi.shape[0]
+        shift = eps - r  # ball centre: the foot point on the face moved inward by ε, then R out
+        faces = []  # (axis, id, ball-centre coordinate on that axis)
+        for i, (x, lo, hi) in enumerate(zip(centre_m.tolist(), self._lo_l, self._hi_l)):  # noqa: B905
+            if x - lo <= reach:
+                faces.append((i, -2 * i - 1, lo + shift))
+            if hi - x <= reach:
+                faces.append((i, -2 * i - 2, hi - shift))
+        k = len(faces)
         if k == 0:
             return obstacles
-        n = self._dim
-        walls = np.empty((k, n))
-        walls[:] = centre_m
-        rows = np.arange(k)
-        nl = near_lo.shape[0]
-        # ball centre: the foot point on the face moved inward by ε, then R outward
-        walls[rows[:nl], near_lo] = self._lo[near_lo] + (eps - self._r)
-        walls[rows[nl:], near_hi] = self._hi[near_hi] - (eps - self._r)
-        wall_ids = np.concatenate([self._ids_lo[near_lo], self._ids_hi[near_hi]])
-        m = ids.shape[0]
-        return ObstacleSet(
-            t_s=obstacles.t_s,
-            ids=np.concatenate([ids, wall_ids]) if m else wall_ids,
-            centres_m=np.concatenate([obstacles.centres_m, walls]) if m else walls,
-            velocities_mps=(np.concatenate([obstacles.velocities_mps, np.zeros((k, n))])
-                            if m else np.zeros((k, n))),
-            radii_m=np.concatenate([obstacles.radii_m, np.full(k, self._r)]) if m
-            else np.full(k, self._r),
-            radius_rates_mps=np.concatenate([obstacles.radius_rates_mps, np.zeros(k)]) if m
-            else np.zeros(k),
-        )
+        if m + k > self._buf_ids.shape[0]:
+            self._grow(m + k)
+        b_ids, b_c, b_v, b_r, b_rr = (self._buf_ids, self._buf_c, self._buf_v, self._buf_r,
+                                      self._buf_rr)
+        if m:
+            b_ids[:m] = ids
+            b_c[:m] = obstacles.centres_m
+            b_v[:m] = obstacles.velocities_mps
+            b_r[:m] = obstacles.radii_m
+            b_rr[:m] = obstacles.radius_rates_mps
+        end = m + k
+        if m != self._last_m:  # (else rows m.. still hold the faces' constants)
+            top = m + 2 * self._dim
+            b_v[m:top] = 0.0
+            b_r[m:top] = r
+            b_rr[m:top] = 0.0
+            self._last_m = m
+        b_c[m:end] = centre_m
+        for row, (axis, face_id, coord) in enumerate(faces, start=m):
+            b_ids[row] = face_id
+            b_c[row, axis] = coord
+        out = _NEW(ObstacleSet)  # = ObstacleSet(t_s, ids, c, v, r, ρ̇), without __init__'s
+        s0, s1, s2, s3, s4, s5 = _OBS_SET  # per-field object.__setattr__
+        s0(out, obstacles.t_s)
+        s1(out, b_ids[:end])
+        s2(out, b_c[:end])
+        s3(out, b_v[:end])
+        s4(out, b_r[:end])
+        s5(out, b_rr[:end])
+        return out
 
     def certify(self, sample: TubeSample) -> TubeSample:
         """Set the exact workspace facts on ``sample``'s certificate (a fresh object the tube
         just built and nobody holds yet, so its slots are filled in place)."""
-        c = sample.centre_m
-        plane = min(float((c - self._lo).min()), float((self._hi - c).min()))
+        plane = math.inf
+        for x, lo, hi in zip(sample.centre_m.tolist(), self._lo_l, self._hi_l, strict=True):
+            plane = min(plane, x - lo, hi - x)
         clearance = plane - self._inflate - sample.radius_m
         cert = sample.certificate
         _IN_WS_SET(cert, clearance >= 0.0)
         _WS_CL_SET(cert, clearance)
         return sample
+
+
+_MIN_REDUCE = np.minimum.reduce
+_NEW = object.__new__
+_OBS_SET = tuple(getattr(ObstacleSet, f).__set__ for f in ObstacleSet.__slots__)
