@@ -13,7 +13,8 @@ without active obstacles are both sampled; missions with consecutive seeds are f
 Only ``tube.step(t, obstacles)`` + ``funnel.update(t, x, v, Γ)`` are timed, with
 ``time.perf_counter_ns`` around each tick; the obstacle sets are computed before timing.
 The APF step (``tools.baselines.apf.apf_step``) is timed on exactly the same recorded
-inputs (state and obstacle set of each tick).
+inputs (state and obstacle set of each tick). Both know the scenario's arena [0, 9]^n: the
+tube as its workspace X (T13, the faces as virtual obstacles), the APF as wall repulsion.
 
 ``--kernel``: the tube implementation (``SpatiotemporalTube(..., kernel=...)``; default
 auto = numba when importable); every row carries the one in use as "kernel". The untimed
@@ -122,13 +123,17 @@ def _apf_ns(sc: Scenario, inputs: Inputs) -> list[tuple[int, int]]:
     cap = cruise_speed_mps(sc.task, sc.limits)
     target = np.asarray(sc.task.target_m, float)
     second = sc.sim_config.vehicle == "second_order"
+    # the same workspace as the STT's tube (the scenario's arena; body radius 0 here)
+    r_v = sc.sim_config.vehicle_radius_m
+    arena = (sc.arena_lo_m + r_v, sc.arena_hi_m - r_v)
     clock = time.perf_counter_ns
     cpu = time.thread_time_ns
     out: list[tuple[int, int]] = []
     for _t, x, v, obs in inputs:
         c0 = cpu()
         t0 = clock()
-        apf_step(x, v, target, obs.centres_m, obs.radii_m, params, cap, second_order=second)
+        apf_step(x, v, target, obs.centres_m, obs.radii_m, params, cap, second_order=second,
+                 arena=arena)
         t1 = clock()
         out.append((t1 - t0, cpu() - c0))
     return out
