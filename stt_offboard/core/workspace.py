@@ -128,6 +128,12 @@ class Walls:
         ``centre_m`` over a tick of ``dt_s`` (0 for a sample)."""
         ids = obstacles.ids
         m = ids.shape[0]
+        n = self._dim
+        if (obstacles.centres_m.shape != (m, n) or obstacles.velocities_mps.shape != (m, n)
+                or obstacles.radii_m.shape != (m,) or obstacles.radius_rates_mps.shape != (m,)):
+            from stt_offboard.core.tube import _check_obstacles  # (circular at import time)
+
+            _check_obstacles(obstacles, n)  # the tube's own shape error
         if m and int(_MIN_REDUCE(ids)) < 0:
             raise ValueError(
                 f"obstacle ids must be >= 0 when task.workspace is set (negative ids name "

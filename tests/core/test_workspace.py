@@ -100,6 +100,13 @@ def test_negative_obstacle_ids_are_refused_with_a_workspace() -> None:
         tube.step(0.02, bad)
 
 
+def test_bad_obstacle_shapes_get_the_tubes_error_with_a_workspace() -> None:
+    tube = SpatiotemporalTube(TASK, TUBE_DEFAULTS)
+    bad = replace(_wall_obstacle(0.02), centres_m=np.zeros((2, 2)))
+    with pytest.raises(ValueError, match=r"obstacles.centres_m must have shape \(1, 2\)"):
+        tube.step(0.02, bad)
+
+
 @pytest.mark.parametrize(
     ("workspace", "match"),
     [
