@@ -18,9 +18,10 @@ to earn it again, so this module:
 * reports a per-tick TubeCertificate with exact distances, so the supervisor acts on facts.
 
 ``mode="vehicle"`` adds what a real vehicle needs (centre speed limit, separate activation
-distance, inflation by the vehicle radius, and optionally a centre acceleration limit that a
-braking-envelope check lifts whenever safety needs it); ``mode="paper"`` is eqs. (6)-(9)
-literally.
+distance, inflation by the vehicle radius, optionally a centre acceleration limit that a
+braking-envelope check lifts whenever safety needs it, and optionally a workspace box X the
+whole tube stays in, ``ReachAvoidTask.workspace``, workspace.py); ``mode="paper"`` is eqs.
+(6)-(9) literally.
 
 Two implementations of one algorithm: this module's numpy code is the reference
 (``SpatiotemporalTube(..., kernel="numpy")``); ``tube_kernel.py`` is its compiled (numba)

@@ -202,7 +202,7 @@ class TubeSample:
     radius_m: float  # ρ, closed form eq. (15)
     radius_rate_mps: float  # ρ̇ over the last tick
     phase: Literal["reach", "stay"]  # stay: t ≥ t_c, σ held at η
-    active_obstacles: int  # obstacles with θ_j ≠ 0
+    active_obstacles: int  # rows with θ_j ≠ 0 (workspace faces included, T13)
     certificate: TubeCertificate
 
 
