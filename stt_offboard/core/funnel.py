@@ -103,6 +103,10 @@ _new_output = object.__new__
     (lambda o, v: None,) * 7)
 _empty = np.empty
 _kernel_update = _fk.funnel_update
+# TubeSample copy with a filtered σ̇ (C6), through its slot descriptors like FunnelOutput
+_SAMPLE_SETTERS = tuple((n, vars(TubeSample)[n].__set__) for n in TubeSample.__slots__
+                        if n != "centre_velocity_mps")
+_set_sample_velocity = vars(TubeSample)["centre_velocity_mps"].__set__
 
 
 def warm_up() -> None:
@@ -152,6 +156,9 @@ class FunnelController:
             raise ValueError(f"funnel gamma_mu_per_s must be ≥ 0, got {params.gamma_mu_per_s}")
         if not (0.0 < params.boundary_eps < 0.5):
             raise ValueError(f"funnel boundary_eps must be in (0, 0.5), got {params.boundary_eps}")
+        alpha = params.feedforward_smoothing
+        if not (math.isfinite(alpha) and 0.0 < alpha <= 1.0):
+            raise ValueError(f"funnel feedforward_smoothing must be in (0, 1], got {alpha}")
         for name in ("accel_max_xy_mps2", "accel_max_up_mps2", "accel_max_down_mps2",
                      "speed_max_xy_mps", "speed_max_z_mps"):
             value = getattr(limits, name)
@@ -175,6 +182,9 @@ class FunnelController:
         self._last_reference: FloatArray | tuple[float, ...] = np.zeros(dim)
         self._last_gamma_mps: float = params.gamma_p_mps
         self._numba = use_numba
+        # feedforward low-pass (C6): α and the filtered σ̇ (None until the first update)
+        self._ff_alpha = float(params.feedforward_smoothing)
+        self._ff_prev: FloatArray | None = None
         # the numba kernel's constants and state (layout: funnel_kernel.py); the float path
         # keeps its state in the attributes above
         buf = np.zeros(_fk.BUF_SIZE)
@@ -237,7 +247,9 @@ class FunnelController:
         return float(self._buf[_fk.LAST_GAMMA]) if self._numba else self._last_gamma_mps
 
     def reset(self) -> None:
-        """Forget the velocity funnel's origin: the next update starts γ at p."""
+        """Forget the velocity funnel's origin (the next update starts γ at p) and the
+        feedforward filter's state."""
+        self._ff_prev = None
         self._t0_s = None
         self._p_eff = self._params.gamma_p_mps
         self._last_reference = np.zeros(self._dim)
@@ -303,7 +315,38 @@ class FunnelController:
         """One tick of eq. (18): command for the measured state and the current tube sample.
 
         Non-finite or malformed input raises ``ValueError`` naming it (both kernels alike).
+        With ``feedforward_smoothing`` α < 1 the tube's σ̇ is low-passed first (C6; the
+        filter state advances only on a successful update).
         """
+        if self._ff_alpha < 1.0:
+            smoothed = self._smoothed(tube)
+            if smoothed is not None:
+                out = self._update(t_s, position_m, velocity_mps, smoothed)
+                self._ff_prev = smoothed.centre_velocity_mps
+                return out
+        return self._update(t_s, position_m, velocity_mps, tube)
+
+    def _smoothed(self, tube: TubeSample) -> TubeSample | None:
+        """``tube`` with σ̇ replaced by α σ̇ + (1 − α) σ̇_ff,prev (σ̇ itself on the first
+        update); None when σ̇ is not a finite float64 (dim,) array (the update then raises
+        on it, or converts it, as without the filter)."""
+        cv = tube.centre_velocity_mps
+        if not (type(cv) is _ND and cv.dtype is _F64 and cv.shape == self._shape):
+            return None
+        prev = self._ff_prev
+        alpha = self._ff_alpha
+        new = cv.copy() if prev is None else alpha * cv + (1.0 - alpha) * prev
+        if not np.isfinite(new).all():
+            return None
+        out = _new_output(TubeSample)
+        for name, setter in _SAMPLE_SETTERS:
+            setter(out, getattr(tube, name))
+        _set_sample_velocity(out, new)
+        return out
+
+    def _update(
+        self, t_s: float, position_m: FloatArray, velocity_mps: FloatArray, tube: TubeSample
+    ) -> FunnelOutput:
         if not self._numba:
             return self._update_float(t_s, position_m, velocity_mps, tube)
         command = _empty(self._dim)

@@ -258,6 +258,11 @@ class FunnelParams:
     feedforward: bool = True
     # e is clamped to 1 − this before the log transforms; reaching it is reported.
     boundary_eps: float = 1e-3
+    # Low-pass of the feedforward σ̇ (deviation C6): σ̇_ff ← α σ̇ + (1 − α) σ̇_ff per update,
+    # α = this; 1 = the tube's σ̇ as it is. Among many close obstacles the tube's explicit
+    # sub-steps can leave σ̇ alternating tick to tick (a period-2 chatter of a few cm); fed
+    # forward raw it saturates the quad (docs/funnel.md).
+    feedforward_smoothing: float = 1.0
 
 
 @dataclass(frozen=True, slots=True)

@@ -51,8 +51,9 @@ TUBE_DEFAULTS = TubeParams(
     tangent_relative_weight=1.0,
 )
 FUNNEL_ORDER2 = FunnelParams(order=2, kappa1=1.0, kappa2=4.0, gamma_p_mps=2.5,
-                             gamma_q_mps=2.0, gamma_mu_per_s=0.5, feedforward=True)
-FUNNEL_ORDER1 = FunnelParams(order=1, kappa1=1.0, feedforward=True)
+                             gamma_q_mps=2.0, gamma_mu_per_s=0.5, feedforward=True,
+                             feedforward_smoothing=0.5)
+FUNNEL_ORDER1 = FunnelParams(order=1, kappa1=1.0, feedforward=True, feedforward_smoothing=0.5)
 # The case-study conditions: 50 ms lag, z bias, bounded disturbance and sensor noise.
 QUAD_CONDITIONS = SimConfig(
     vehicle="second_order", disturbed=True, disturbance_max_mps2=0.5,

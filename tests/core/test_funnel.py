@@ -8,6 +8,7 @@ numba is not available). ``test_funnel_kernel.py`` compares the two directly.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -74,6 +75,36 @@ def test_feedforward_adds_centre_velocity(kernel: str) -> None:
                          kernel=kernel)
     out = f.update(0.0, np.zeros(3), np.zeros(3), tube([0, 0, 0], 0.5, [0.3, -0.2, 0.1]))
     assert out.command == pytest.approx([0.3, -0.2, 0.1]) and out.e1 == 0.0
+
+
+def test_feedforward_smoothing_low_passes_a_chattering_centre_velocity(kernel: str) -> None:
+    """C6: σ̇_ff ← α σ̇ + (1 − α) σ̇_ff; a period-2 chatter ±1 m/s is fed forward damped."""
+    f = FunnelController(FunnelParams(order=1, kappa1=2.0, feedforward=True,
+                                      feedforward_smoothing=0.5), BIG, 2, kernel=kernel)
+    x = np.zeros(2)
+    seen = []
+    for k in range(5):
+        cv = [1.0 if k % 2 == 0 else -1.0, 0.0]
+        seen.append(f.update(0.02 * k, x, np.zeros(2), tube([0, 0], 0.5, cv)).command[0])
+    assert seen == [1.0, 0.0, 0.5, -0.25, 0.375]  # exact: halving is exact in binary
+    # a failed update does not advance the filter
+    with pytest.raises(ValueError):
+        f.update(0.1, np.array([math.nan, 0.0]), np.zeros(2), tube([0, 0], 0.5, [1.0, 0.0]))
+    assert f.update(0.12, x, np.zeros(2), tube([0, 0], 0.5, [1.0, 0.0])).command[0] == 0.6875
+    f.reset()  # forgets the filter: raw σ̇ first
+    assert f.update(0.14, x, np.zeros(2), tube([0, 0], 0.5, [-1.0, 0.0])).command[0] == -1.0
+    # α = 1 (the default) feeds σ̇ through as it is
+    g = FunnelController(FunnelParams(order=1, kappa1=2.0, feedforward=True), BIG, 2,
+                         kernel=kernel)
+    for k in range(3):
+        cv = [1.0 if k % 2 == 0 else -1.0, 0.0]
+        assert g.update(0.02 * k, x, np.zeros(2), tube([0, 0], 0.5, cv)).command[0] == cv[0]
+
+
+@pytest.mark.parametrize("alpha", [0.0, -0.5, 1.5, math.nan])
+def test_feedforward_smoothing_is_validated(alpha: float) -> None:
+    with pytest.raises(ValueError, match="feedforward_smoothing must be in"):
+        FunnelController(FunnelParams(feedforward_smoothing=alpha), QUAD, 3)
 
 
 def test_stage2_matches_hand_computation(kernel: str) -> None:
@@ -428,8 +459,9 @@ def test_matches_the_reference_on_the_case_study_closed_loop(kernel: str) -> Non
     """Defaults, 3D, lag + bias loop of the stability tests: same command on every tick."""
     from stt_offboard.sim.scenarios import FUNNEL_ORDER2
 
-    f = FunnelController(FUNNEL_ORDER2, QUAD, 3, kernel=kernel)
-    ref = ReferenceFunnelController(FUNNEL_ORDER2, QUAD, 3)
+    params = replace(FUNNEL_ORDER2, feedforward_smoothing=1.0)  # the reference predates C6
+    f = FunnelController(params, QUAD, 3, kernel=kernel)
+    ref = ReferenceFunnelController(params, QUAD, 3)
     x, v = np.array([0.5, -0.3, 0.4]), np.zeros(3)
     for k in range(300):
         t = k * 0.02
