@@ -104,9 +104,9 @@ _new_output = object.__new__
 _empty = np.empty
 _kernel_update = _fk.funnel_update
 # TubeSample copy with a filtered σ̇ (C6), through its slot descriptors like FunnelOutput
-_SAMPLE_SETTERS = tuple((n, vars(TubeSample)[n].__set__) for n in TubeSample.__slots__
-                        if n != "centre_velocity_mps")
-_set_sample_velocity = vars(TubeSample)["centre_velocity_mps"].__set__
+_SAMPLE_SET = tuple(vars(TubeSample)[n].__set__ for n in TubeSample.__slots__)
+assert TubeSample.__slots__ == ("t_s", "centre_m", "centre_velocity_mps", "radius_m",
+                                "radius_rate_mps", "phase", "active_obstacles", "certificate")
 
 
 def warm_up() -> None:
@@ -334,14 +334,23 @@ class FunnelController:
         if not (type(cv) is _ND and cv.dtype is _F64 and cv.shape == self._shape):
             return None
         prev = self._ff_prev
-        alpha = self._ff_alpha
-        new = cv.copy() if prev is None else alpha * cv + (1.0 - alpha) * prev
-        if not np.isfinite(new).all():
+        cl = cv.tolist()  # Python floats: n = 2-3, where numpy's per-call overhead dominates
+        if prev is not None:
+            alpha = self._ff_alpha
+            beta = 1.0 - alpha
+            cl = [alpha * a + beta * b for a, b in zip(cl, prev.tolist(), strict=True)]
+        if not isfinite(sum(cl)):
             return None
         out = _new_output(TubeSample)
-        for name, setter in _SAMPLE_SETTERS:
-            setter(out, getattr(tube, name))
-        _set_sample_velocity(out, new)
+        s0, s1, s2, s3, s4, s5, s6, s7 = _SAMPLE_SET
+        s0(out, tube.t_s)
+        s1(out, tube.centre_m)
+        s2(out, np.array(cl))  # the filtered σ̇
+        s3(out, tube.radius_m)
+        s4(out, tube.radius_rate_mps)
+        s5(out, tube.phase)
+        s6(out, tube.active_obstacles)
+        s7(out, tube.certificate)
         return out
 
     def _update(
