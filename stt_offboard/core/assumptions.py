@@ -12,6 +12,7 @@ import numpy as np
 
 from stt_offboard.core.tube import SpatiotemporalTube, validate_params, validate_task
 from stt_offboard.core.types import MissionAssumptions, ObstacleSet, ReachAvoidTask, TubeParams
+from stt_offboard.core.workspace import face_distance_m
 
 __all__ = ["check_accel_envelope", "check_mission_assumptions", "stopping_distance_m"]
 
@@ -123,8 +124,7 @@ def check_mission_assumptions(
         # Γ(0), Γ(t_c) ⊂ X, and θ_face = 0 at s and η (d̂ > the faces' activation distance)
         need = max(params.rho_max_m, params.wall_activation_distance_m) + params.vehicle_radius_m
         for label, point in (("start s", task.start_m), ("target η", task.target_m)):
-            room = min(min(p - lo for p, lo in zip(point, ws.lo_m, strict=True)),
-                       min(hi - p for p, hi in zip(point, ws.hi_m, strict=True)))
+            room = face_distance_m(point, ws.lo_m, ws.hi_m)
             if not room > need:
                 ws_ok = False
                 messages.append(

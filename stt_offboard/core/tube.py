@@ -639,20 +639,11 @@ class SpatiotemporalTube:
         avoidance_terms.
         """
         diff, dist, dhat, dmin = geo
-        d_act = self._d_act
-        if not dmin <= d_act:
-            if self._mem_ids.shape[0]:
-                self._mem_ids = ob.no_ids
-                self._mem_v = ob.empty2
-                self._mem_lazy = None
-            return None
         act = ob.act
-        idx = (dhat <= act).nonzero()[0]
-        if not ob.act_scalar and not idx.shape[0]:  # within d_act of a face only: inactive
-            if self._mem_ids.shape[0]:
-                self._mem_ids = ob.no_ids
-                self._mem_v = ob.empty2
-                self._mem_lazy = None
+        # (with faces, rows can be within the screen's d_act and still all inactive)
+        idx = (dhat <= act).nonzero()[0] if dmin <= self._d_act else ob.no_ids
+        if not idx.shape[0]:
+            self._forget_sides(ob)
             return None
         p = self._params
         d = diff.take(idx, axis=0)
@@ -698,6 +689,13 @@ class SpatiotemporalTube:
         velocity = theta @ (p.k2 * m + p.k3 * v)
         self._remember(ids_a, v)
         return _Terms(theta, g3, d, velocity)
+
+    def _forget_sides(self, ob: _Obs) -> None:
+        """Nothing is active: drop the v_j memory (the hysteresis starts afresh)."""
+        if self._mem_ids.shape[0]:
+            self._mem_ids = ob.no_ids
+            self._mem_v = ob.empty2
+            self._mem_lazy = None
 
     def _relative_tangents(
         self, ghat: FloatArray, mhat: FloatArray, ids_a: IntArray, idx: IntArray, ob: _Obs,
@@ -880,10 +878,7 @@ class SpatiotemporalTube:
                 vb = self._vmax if self._vehicle else self._speed_bound(goal, None, t0, reach)
                 gmin_lb = dmin_start_lb - rho_min
                 if frac * gmin_lb >= (vb + crude) * dt and travel < gmin_lb:
-                    if self._mem_ids.shape[0]:
-                        self._mem_ids = ob.no_ids
-                        self._mem_v = ob.empty2
-                        self._mem_lazy = None
+                    self._forget_sides(ob)
                     if amax is not None:
                         self._cvel = disp * (1.0 / dt)
                     return self._finish(t_s, dt, cand, geo, 1, False, clipped, False, ob, disp)

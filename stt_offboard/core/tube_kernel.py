@@ -179,6 +179,17 @@ def _ids_ok(ids):
 
 
 @kernel
+def _faces_inputs_ok(n, c, v, r0, rr, ids):
+    """What _augment needs of the obstacle arrays (numpy: Walls.augment's checks): OK,
+    ERR_SHAPE or ERR_IDS."""
+    if not _shapes_ok(n, c, v, r0, rr, ids):
+        return ERR_SHAPE
+    if not _ids_ok(ids):
+        return ERR_IDS
+    return OK
+
+
+@kernel
 def _augment(c, v, r0, rr, ids, kst, n, dt):
     """numpy: workspace.Walls.augment (same rows, same order, same arithmetic): the
     obstacles plus the virtual balls of the faces of X within reach of σ(t0) over ``dt``."""
@@ -989,10 +1000,9 @@ def tube_sample(kst, tau, t_obs, c, v, r0, rr, ids, dt_w, out):
     sized for, 0 for a sample)."""
     if kst[P_WS] != 0.0:
         n = (kst.shape[0] - P_LEN) // _NVEC
-        if not _shapes_ok(n, c, v, r0, rr, ids):
-            return ERR_SHAPE
-        if not _ids_ok(ids):
-            return ERR_IDS
+        status = _faces_inputs_ok(n, c, v, r0, rr, ids)
+        if status != OK:
+            return status
         c2, v2, r2, rr2, ids2 = _augment(c, v, r0, rr, ids, kst, n, dt_w)
         return _tube_sample(kst, tau, t_obs, c2, v2, r2, rr2, ids2, out)
     return _tube_sample(kst, tau, t_obs, c, v, r0, rr, ids, out)
@@ -1038,10 +1048,9 @@ def tube_step(kst, t0, t_s, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem_
     (_augment), then _tube_step (below)."""
     if kst[P_WS] != 0.0:
         n = (kst.shape[0] - P_LEN) // _NVEC
-        if not _shapes_ok(n, c, v, r0, rr, ids):
-            return ERR_SHAPE
-        if not _ids_ok(ids):
-            return ERR_IDS
+        status = _faces_inputs_ok(n, c, v, r0, rr, ids)
+        if status != OK:
+            return status
         c2, v2, r2, rr2, ids2 = _augment(c, v, r0, rr, ids, kst, n, t_s - t0)
         return _tube_step(kst, t0, t_s, near, t_obs, c2, v2, r2, rr2, ids2, mem_ids, mem_v,
                           mem_k, res, centre, velocity)

@@ -32,6 +32,7 @@ obstacles must have ids ≥ 0 when a workspace is set.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -45,7 +46,7 @@ from stt_offboard.core.types import (
     Workspace,
 )
 
-__all__ = ["validate_workspace", "workspace_clearance_m"]
+__all__ = ["face_distance_m", "validate_workspace", "workspace_clearance_m"]
 
 _EPS_CAP_M = 0.05  # inward shift of a virtual wall ball at most this (ticks up to ~0.2 s)
 _IN_WS_SET = getattr(TubeCertificate, "in_workspace").__set__  # noqa: B009 (slot descriptor)
@@ -79,15 +80,22 @@ def validate_workspace(task: ReachAvoidTask, params: TubeParams) -> None:
         raise ValueError(f"params.wall_virtual_radius_m must be finite and > 0, got {r!r}")
 
 
+def face_distance_m(
+    point_m: Sequence[float], lo_m: Sequence[float], hi_m: Sequence[float]
+) -> float:
+    """Distance of ``point_m`` to the nearest face of the box [lo_m, hi_m] (< 0 outside)."""
+    d = math.inf
+    for x, lo, hi in zip(point_m, lo_m, hi_m, strict=True):
+        d = min(d, x - lo, hi - x)
+    return d
+
+
 def workspace_clearance_m(
     workspace: Workspace, centre_m: FloatArray, radius_m: float, vehicle_radius_m: float = 0.0
 ) -> float:
     """min over the faces of (plane distance − vehicle radius) − ρ: ≥ 0 ⇔ Γ ⊂ X ⊖ r_v."""
-    c = np.asarray(centre_m, dtype=np.float64)
-    lo = np.asarray(workspace.lo_m, dtype=np.float64)
-    hi = np.asarray(workspace.hi_m, dtype=np.float64)
-    plane = min(float((c - lo).min()), float((hi - c).min()))
-    return plane - vehicle_radius_m - radius_m
+    c = np.asarray(centre_m, dtype=np.float64).tolist()
+    return face_distance_m(c, workspace.lo_m, workspace.hi_m) - vehicle_radius_m - radius_m
 
 
 class Walls:
@@ -189,9 +197,7 @@ class Walls:
     def certify(self, sample: TubeSample) -> TubeSample:
         """Set the exact workspace facts on ``sample``'s certificate (a fresh object the tube
         just built and nobody holds yet, so its slots are filled in place)."""
-        plane = math.inf
-        for x, lo, hi in zip(sample.centre_m.tolist(), self._lo_l, self._hi_l, strict=True):
-            plane = min(plane, x - lo, hi - x)
+        plane = face_distance_m(sample.centre_m.tolist(), self._lo_l, self._hi_l)
         clearance = plane - self._inflate - sample.radius_m
         cert = sample.certificate
         _IN_WS_SET(cert, clearance >= 0.0)
