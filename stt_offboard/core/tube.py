@@ -62,6 +62,7 @@ __all__ = [
     "SpatiotemporalTube",
     "avoidance_terms",
     "centre_velocity_mps",
+    "side_direction",
     "tube_radius_m",
     "validate_params",
     "validate_task",
@@ -347,6 +348,24 @@ def _tangents(
     return v
 
 
+def side_direction(ghat: FloatArray, label: int) -> FloatArray:
+    """Unit e_L ⟂ ĝ of side label L ≥ 1 (look-ahead, T14). 2D: L = 1/2 → ±R90 ĝ (left /
+    right of the way to the goal); 3D: L = 1/2 → ±e1, 3/4 → ±e2, e1 the first least-aligned
+    world axis projected ⟂ ĝ, e2 = ĝ × e1."""
+    if ghat.shape[0] == 2:
+        sign = 1.0 if label == 1 else -1.0
+        return np.array([-sign * ghat[1], sign * ghat[0]])
+    ax = int(np.argmin(np.abs(ghat)))
+    e1 = -ghat[ax] * ghat
+    e1[ax] += 1.0
+    e1 = e1 / math.sqrt(float(e1 @ e1))
+    if label <= 2:
+        out: FloatArray = e1 if label == 1 else -e1
+        return out
+    e2: FloatArray = np.cross(ghat, e1)
+    return e2 if label == 3 else -e2
+
+
 def _avoidance(
     sigma: FloatArray,
     eta: FloatArray,
@@ -475,7 +494,8 @@ class SpatiotemporalTube:
         "_amax", "_cvel", "_d_act", "_d_act_o", "_d_act_w", "_dim", "_eta", "_inflate",
         "_kernel", "_kmem_ids", "_kmem_k", "_kmem_v", "_kres", "_kst", "_last_radius",
         "_mem_ids", "_mem_lazy", "_mem_v",
-        "_near", "_p", "_params", "_radius_rate", "_relw", "_rho_min", "_sigma", "_t", "_t_c",
+        "_near", "_p", "_params", "_radius_rate", "_relw", "_rho_min", "_rollout_tube",
+        "_side_bias", "_side_label", "_sigma", "_t", "_t_c",
         "_task", "_tick_limited", "_tick_overridden", "_vehicle", "_velocity", "_vmax",
         "_walls",
     )
@@ -519,6 +539,11 @@ class SpatiotemporalTube:
         self._mem_lazy = None
         self._last_radius: float | None = None
         self._velocity = np.zeros(self._dim)
+        # Side label L and weight λ of the look-ahead (T14, lookahead.py; 0 = none): every
+        # tangent preference of the relative side choice gets + λ e_L (side_direction)
+        self._side_label = 0
+        self._side_bias = 0.0
+        self._rollout_tube: SpatiotemporalTube | None = None  # numpy path's rollout copy
         self._radius_rate = 0.0
         self._near = False
         # Centre acceleration limit (vehicle mode only) and the centre velocity state σ̇
@@ -563,6 +588,71 @@ class SpatiotemporalTube:
         if self._kst is not None:
             return self._kvec(1).copy()
         return self._sigma.copy()
+
+    @property
+    def side_label(self) -> int:
+        """The look-ahead's side label L (0 = none; deviation T14, lookahead.py)."""
+        return self._side_label
+
+    def side_labels(self) -> tuple[int, ...]:
+        """The valid side labels: 0 (none), then 1-2 in 2D, 1-4 in 3D (side_direction)."""
+        return tuple(range(3 if self._dim == 2 else 5))
+
+    def set_side(self, label: int, bias: float) -> None:
+        """Pass every obstacle on side L from now on: the relative side choice's preference
+        gets + λ·e_L, e_L ⟂ ĝ (side_direction), λ = ``bias``. Any unit v_j ⟂ m_j keeps the
+        paper's guarantees (its proofs use only v_j·m_j = 0), so this chooses a side and
+        nothing else. Vehicle mode with tangent_relative_weight > 0 only (elsewhere it has
+        no effect, like the relative side choice itself)."""
+        if label not in self.side_labels():
+            raise ValueError(f"side label must be one of {self.side_labels()}, got {label!r}")
+        if not (math.isfinite(bias) and bias >= 0.0):
+            raise ValueError(f"side bias must be finite and >= 0, got {bias!r}")
+        self._side_label = int(label)
+        self._side_bias = float(bias)
+        if self._kst is not None:
+            tk = _tk()
+            self._kst[tk.P_SIDE_LABEL] = float(label)
+            self._kst[tk.P_SIDE_BIAS] = float(bias)
+
+    def rollout(
+        self, obstacles: ObstacleSet, label: int, bias: float, horizon_steps: int,
+        step_s: float,
+    ) -> tuple[float, float]:
+        """Predict: fly a copy of the tube ``horizon_steps`` steps of ``step_s`` from its
+        last tick with side label ``label`` (weight ``bias``) against ``obstacles`` at
+        constant velocity (the workspace faces included). Returns (min ρ over the steps, or
+        −inf as soon as a step's certificate (ρ ≤ min d̂, ρ > 0, centre margin > 0) fails;
+        ‖σ − η‖ at the end). The tube itself is unchanged. Used by lookahead.SideSelector."""
+        if label not in self.side_labels():
+            raise ValueError(f"side label must be one of {self.side_labels()}, got {label!r}")
+        if self._kst is not None:
+            tk = _tk()
+            self._kernel_inputs(obstacles)
+            std = _standard(obstacles)
+            out = np.empty(2)
+            status = tk.tube_rollout(
+                self._kst, self._t, self._near, std.t_s, std.centres_m, std.velocities_mps,
+                std.radii_m, std.radius_rates_mps, std.ids, self._kmem_ids, self._kmem_v,
+                self._kmem_k, int(label), float(bias), int(horizon_steps), float(step_s), out)
+            if status:
+                self._kernel_error(status, out, obstacles, self._t, self._t)
+            return float(out[0]), float(out[1])
+        clone = self._rollout_tube
+        if clone is None:
+            clone = self._rollout_tube = SpatiotemporalTube(self._task, self._params, "numpy")
+        clone._import_state(self._export_state())
+        clone.set_side(label, bias)
+        rmin = math.inf
+        t0 = self._t
+        for k in range(1, int(horizon_steps) + 1):
+            cert = clone.step(t0 + k * step_s, obstacles).certificate
+            if not (cert.tube_clear and cert.radius_positive and cert.centre_margin_ok):
+                rmin = -math.inf
+                break
+            assert clone._last_radius is not None
+            rmin = min(rmin, clone._last_radius)
+        return rmin, _norm(clone._sigma - self._eta)
 
     def _kvec(self, j: int) -> FloatArray:
         """Compiled path: η (0), σ (1), σ̇ state (2), tick velocity (3), views into _kst."""
@@ -715,6 +805,8 @@ class SpatiotemporalTube:
         scale = (self._relw / _REL_SPEED_FULL_MPS) * np.minimum(
             1.0, _REL_SPEED_FULL_MPS / np.maximum(rn, 1e-300))  # w·s_j/‖r_j‖
         pref = ghat + scale[:, None] * rel
+        if self._side_label:
+            pref = pref + self._side_bias * side_direction(ghat, self._side_label)
         pp = pref - _rowdot(pref, mhat)[:, None] * mhat
         ppn = np.sqrt(_rowdot(pp, pp))
         strong = ppn >= _REL_MIN_NORM

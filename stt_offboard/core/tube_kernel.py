@@ -38,7 +38,8 @@ import numpy as np
 
 from stt_offboard.core._jit import HAVE_NUMBA, kernel
 
-__all__ = ["HAVE_NUMBA", "param_vector", "state_vector", "tube_sample", "tube_step"]
+__all__ = ["HAVE_NUMBA", "param_vector", "state_vector", "tube_rollout", "tube_sample",
+           "tube_step"]
 
 # ---- parameter vector layout (param_vector) ----
 P_RHO_MIN = 0
@@ -76,7 +77,9 @@ P_WS = 31  # 1: the tube has a workspace X (workspace.Walls; faces added in _aug
 P_WALL_R = 32  # wall_virtual_radius_m
 P_WALL_REACH = 33  # Walls._reach
 P_WALL_EPS_CAP = 34  # workspace._EPS_CAP_M
-P_LEN = 35
+P_SIDE_LABEL = 35  # side label of the look-ahead (T14; 0 = none), set by set_side / rollout
+P_SIDE_BIAS = 36  # its weight λ
+P_LEN = 37
 # ---- state vector (state_vector): the parameters, then η, σ, σ̇ state, tick velocity, X's
 # lo and hi, n each: η at P_LEN, σ at P_LEN + n, σ̇ at P_LEN + 2n, tick velocity at
 # P_LEN + 3n, lo at P_LEN + 4n, hi at P_LEN + 5n (0 without a workspace) ----
@@ -696,15 +699,24 @@ def _active(sigma, goal, diff, dist, dhat, dmin, ids, ov, mem_ids, mem_v, prm):
 @kernel
 def _relative_tangents(ghat, mhat, idx, ids_a, ov, mem_ids, mem_v, prm, c):
     """numpy: SpatiotemporalTube._relative_tangents (docs/tube.md T12).
-    v_j = P⊥m_j(ĝ + w s_j r̂_j) normalised, r_j = σ̇_prev − ȯ_j (σ̇_prev: the tick velocity in
-    the state vector, the last tick's), s_j = min(‖r_j‖/full, 1); the goal/hysteresis tangent
-    where that projection is shorter than P_REL_MIN. The caller forms the avoidance sum."""
+    v_j = P⊥m_j(ĝ + w s_j r̂_j + λ e_L) normalised, r_j = σ̇_prev − ȯ_j (σ̇_prev: the tick
+    velocity in the state vector, the last tick's), s_j = min(‖r_j‖/full, 1), e_L the side
+    direction of the look-ahead's label L (_side_direction; nothing for L = 0); the
+    goal/hysteresis tangent where that projection is shorter than P_REL_MIN. The caller
+    forms the avoidance sum."""
     k = idx.shape[0]
     n = ghat.shape[0]
     relw = prm[P_RELW]
     full = prm[P_REL_FULL]
     pmin = prm[P_REL_MIN]
     vt0 = P_LEN + 3 * n  # tick velocity
+    label = int(prm[P_SIDE_LABEL])
+    side = np.zeros(n)
+    if label != 0:
+        _side_direction(ghat, label, side)
+        lam = prm[P_SIDE_BIAS]
+        for i in range(n):
+            side[i] *= lam
     v = np.empty((k, n))
     strong = np.empty(k, dtype=np.bool_)
     all_strong = True
@@ -720,7 +732,7 @@ def _relative_tangents(ghat, mhat, idx, ids_a, ov, mem_ids, mem_v, prm, c):
         scale = (relw / full) * (q if q < 1.0 else 1.0)
         dot = 0.0
         for i in range(n):
-            pref[i] = ghat[i] + scale * (prm[vt0 + i] - ov[j, i])
+            pref[i] = ghat[i] + scale * (prm[vt0 + i] - ov[j, i]) + side[i]
             dot += pref[i] * mhat[r, i]
         pn2 = 0.0
         for i in range(n):
@@ -742,6 +754,87 @@ def _relative_tangents(ghat, mhat, idx, ids_a, ov, mem_ids, mem_v, prm, c):
                 for i in range(n):
                     v[r, i] = vt[r, i]
     return v
+
+
+@kernel
+def _side_direction(ghat, label, out):
+    """numpy: tube.side_direction. Unit e_L ⟂ ĝ of side label L (look-ahead, T14): 2D
+    L = 1/2: ±R90 ĝ; 3D L = 1/2: ±e1, 3/4: ±e2 with e1 the first least-aligned world axis
+    projected ⟂ ĝ, e2 = ĝ × e1."""
+    n = ghat.shape[0]
+    if n == 2:
+        sign = 1.0 if label == 1 else -1.0
+        out[0] = -sign * ghat[1]
+        out[1] = sign * ghat[0]
+        return
+    ax = 0
+    best = abs(ghat[0])
+    for i in range(1, n):
+        a = abs(ghat[i])
+        if a < best:
+            best = a
+            ax = i
+    e1 = np.empty(3)
+    for i in range(3):
+        e1[i] = -ghat[ax] * ghat[i]
+    e1[ax] += 1.0
+    en = math.sqrt(e1[0] * e1[0] + e1[1] * e1[1] + e1[2] * e1[2])
+    for i in range(3):
+        e1[i] /= en
+    if label <= 2:
+        sign = 1.0 if label == 1 else -1.0
+        for i in range(3):
+            out[i] = sign * e1[i]
+        return
+    sign = 1.0 if label == 3 else -1.0
+    out[0] = sign * (ghat[1] * e1[2] - ghat[2] * e1[1])
+    out[1] = sign * (ghat[2] * e1[0] - ghat[0] * e1[2])
+    out[2] = sign * (ghat[0] * e1[1] - ghat[1] * e1[0])
+
+
+@kernel
+def tube_rollout(kst, t0, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem_k, label,
+                 bias, horizon, step_s, out):
+    """numpy: SpatiotemporalTube.rollout. The tube flown ``horizon`` steps of ``step_s``
+    from t0 on copies of its state with side label ``label`` (weight ``bias``), obstacles
+    as reported (constant velocity). out = (min ρ, or −inf if a step's certificate fails;
+    final ‖σ − η‖). Returns a status code (the step's)."""
+    n = (kst.shape[0] - P_LEN) // _NVEC
+    ks = kst.copy()
+    ks[P_SIDE_LABEL] = label
+    ks[P_SIDE_BIAS] = bias
+    mi = mem_ids.copy()
+    mv = mem_v.copy()
+    mk = mem_k
+    res = np.empty(S_LEN)
+    centre = np.empty(n)
+    velocity = np.empty(n)
+    rmin = math.inf
+    t = t0
+    nr = near
+    for k in range(1, horizon + 1):
+        t1 = t0 + k * step_s
+        status = tube_step(ks, t, t1, nr, t_obs, c, v, r0, rr, ids, mi, mv, mk, res, centre,
+                           velocity)
+        if status != OK:
+            return status
+        rho = res[S_RHO]
+        dmin = res[S_DMIN]
+        if not (rho <= dmin and rho > 0.0 and dmin - kst[P_RHO_MIN] > 0.0):
+            rmin = -math.inf
+            break
+        if rho < rmin:
+            rmin = rho
+        mk = int(res[S_MEMK])
+        nr = res[S_NEAR] != 0.0
+        t = t1
+    d2 = 0.0
+    for i in range(n):
+        e = ks[P_LEN + n + i] - ks[P_LEN + i]
+        d2 += e * e
+    out[0] = rmin
+    out[1] = math.sqrt(d2)
+    return OK
 
 
 # --------------------------------------------------------------------------------------
@@ -1387,7 +1480,7 @@ STEP_ENTRY: Any = None  # tube_step's compiled entry point (load), for tube.py's
 
 def load() -> None:
     """Compile (first use in an environment, ~17-26 s) or load from numba's on-disk cache
-    (~1 s) the two entry points, then lock them (no further specialisation is compiled: a
+    (~1 s) the three entry points, then lock them (no further specialisation is compiled: a
     call with other dtypes raises TypeError, tube.py converts the inputs and retries).
 
     The obstacle arrays are typed with any memory layout ("A": views work, at the cost of
@@ -1410,10 +1503,15 @@ def load() -> None:
     step_sig = (f1c, f64, f64, nbt.boolean, f64, f2a, f2a, f1a, f1a, i1a, i1c, f2c, nbt.int64,
                 f1c, f1c, f1c)
     sample_sig = (f1c, f64, f64, f2a, f2a, f1a, f1a, i1a, f64, f1c)
+    rollout_sig = (f1c, f64, nbt.boolean, f64, f2a, f2a, f1a, f1a, i1a, i1c, f2c, nbt.int64,
+                   nbt.int64, f64, nbt.int64, f64, f1c)
     step: Any = tube_step
     sample: Any = tube_sample
+    rollout: Any = tube_rollout
     step.compile(step_sig)
     sample.compile(sample_sig)
+    rollout.compile(rollout_sig)
     step.disable_compile()
     sample.disable_compile()
+    rollout.disable_compile()
     STEP_ENTRY = step.overloads[step_sig].entry_point

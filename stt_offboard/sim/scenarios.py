@@ -13,6 +13,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from stt_offboard.core.lookahead import LookaheadParams
 from stt_offboard.core.types import (
     FunnelParams,
     ReachAvoidTask,
@@ -50,6 +51,8 @@ TUBE_DEFAULTS = TubeParams(
     centre_speed_max_mps=1.5, activation_distance_m=2.0, vehicle_radius_m=0.0,
     tangent_relative_weight=1.0,
 )
+# The look-ahead side selection (T14): on in every simulator scenario (docs/tube.md)
+LOOKAHEAD_DEFAULTS = LookaheadParams()
 FUNNEL_ORDER2 = FunnelParams(order=2, kappa1=1.0, kappa2=4.0, gamma_p_mps=2.5,
                              gamma_q_mps=2.0, gamma_mu_per_s=0.5, feedforward=True,
                              feedforward_smoothing=0.5)
@@ -75,6 +78,8 @@ class Scenario:
     sim_config: SimConfig
     arena_lo_m: float = ARENA_LO_M
     arena_hi_m: float = ARENA_HI_M
+    # The tube's look-ahead side selection (T14, core/lookahead.py); None = reactive only
+    lookahead: LookaheadParams | None = LOOKAHEAD_DEFAULTS
 
     def with_vehicle(self, vehicle: VehicleKind) -> Scenario:
         """The same scene for the other vehicle kind (funnel order, limits, conditions)."""

@@ -20,6 +20,7 @@ import numpy as np
 
 from stt_offboard.core.assumptions import check_mission_assumptions
 from stt_offboard.core.funnel import FunnelController
+from stt_offboard.core.lookahead import LookaheadParams, SideSelector
 from stt_offboard.core.tube import SpatiotemporalTube
 from stt_offboard.core.types import (
     FloatArray,
@@ -36,7 +37,7 @@ from stt_offboard.sim.runner import InfeasibleMission
 
 _SCALARS = ("t_s", "radius_m", "e1", "e2_max", "certificate_ok", "clearance_m", "substeps",
             "outside_tube", "velocity_funnel_violated", "command_saturated", "speed_limited",
-            "fallback_step", "active_obstacles")
+            "fallback_step", "active_obstacles", "side_label")
 _VECTORS = ("centre_m", "centre_velocity_mps", "reference_mps")
 
 
@@ -51,8 +52,13 @@ class SttMethod:
         *,
         check_assumptions: bool = True,
         name: str = "stt",
+        lookahead: LookaheadParams | None = None,
     ) -> None:
+        """``lookahead``: the tube's look-ahead side selection (deviation T14,
+        core/lookahead.py); None = the reactive tube alone."""
         self.name = name
+        self.lookahead = lookahead
+        self.selector: SideSelector | None = None
         self.tube_params = tube_params
         self.funnel_params = funnel_params
         self.limits = limits
@@ -70,6 +76,8 @@ class SttMethod:
     def reset(self, task: ReachAvoidTask, position_m: FloatArray, velocity_mps: FloatArray) -> None:
         self._task = task
         self._tube = SpatiotemporalTube(task, self.tube_params)
+        self.selector = (None if self.lookahead is None
+                         else SideSelector(self.lookahead, self.tube_params.rho_max_m))
         self._funnel = FunnelController(self.funnel_params, self.limits, task.dim)
         self._first = True
         self.assumptions = None
@@ -90,6 +98,10 @@ class SttMethod:
             self.assumptions = check_mission_assumptions(self._task, self.tube_params, obstacles)
             if self.check_assumptions and not self.assumptions.ok:
                 raise InfeasibleMission("; ".join(self.assumptions.messages) or "assumptions")
+        if self.selector is not None:
+            last = self.last_sample
+            self.selector.before_step(self._tube, obstacles,
+                                      None if last is None else last.radius_m)
         sample = self._tube.step(t_s, obstacles)
         out = self._funnel.update(t_s, position_m, velocity_mps, sample)
         self.last_sample, self.last_output = sample, out
@@ -108,6 +120,7 @@ class SttMethod:
         r["speed_limited"].append(float(cert.speed_limited))
         r["fallback_step"].append(float(cert.fallback_step))
         r["active_obstacles"].append(float(sample.active_obstacles))
+        r["side_label"].append(float(self._tube.side_label))
         vr = self._vec_rows
         vr["centre_m"].append(sample.centre_m)
         vr["centre_velocity_mps"].append(sample.centre_velocity_mps)
@@ -130,4 +143,5 @@ def stt_for(scenario: object) -> SttMethod:
 
     if not isinstance(scenario, Scenario):
         raise TypeError(f"stt_for needs a Scenario, got {type(scenario).__name__}")
-    return SttMethod(scenario.tube_params, scenario.funnel_params, scenario.limits)
+    return SttMethod(scenario.tube_params, scenario.funnel_params, scenario.limits,
+                     lookahead=scenario.lookahead)

@@ -1,0 +1,109 @@
+"""Look-ahead side selection for the tube (vehicle mode; deviation T14, docs/tube.md).
+
+The tube of paper §3 is reactive: each obstacle's tangential term v_j (eq. (6)) steers the
+centre round it on the side the goal (and, T12, the relative velocity) prefers *now*. In a
+crowd that choice can be wrong a second later: an obstacle that chases the centre into a
+corner of the workspace, two obstacles closing from both sides, a head-on pass that makes
+the centre reverse. The paper's guarantees do not depend on the side: its proofs use only
+v_j ⟂ m_j, so any unit tangent keeps them. This module chooses the side by prediction:
+
+every ``period_ticks`` ticks (while the tube is narrower than ``trigger_radius_fraction``·ρ_max
+or a side is already chosen) the tube is flown ahead ``horizon_steps`` steps of ``step_s``
+once per side label L (0 = the plain reactive choice, then left/right of the way to the goal
+in 2D, four sides in 3D; ``SpatiotemporalTube.side_direction``) against the obstacles as
+reported, at constant velocity (``SpatiotemporalTube.rollout``: no future knowledge). Each
+label scores  min_k ρ_k − ``progress_weight`` · ‖σ_H − η‖  (−∞ if a predicted step's
+certificate fails). The best label replaces the current one only if it scores more than
+``switch_margin_m`` higher (hysteresis: no side flipping on noise). The chosen label adds
+λ·e_L (λ = ``bias``) to every tangent preference of the real tube (``set_side``).
+
+Pure: no clock, no I/O; the caller passes ticks and obstacles. The per-tick cost is the
+label's bias (nothing while L = 0); a decision costs one rollout per label (~36 µs for 10
+steps on the compiled kernel, 2D, 30 obstacles).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from stt_offboard.core.tube import SpatiotemporalTube
+from stt_offboard.core.types import ObstacleSet
+
+__all__ = ["LookaheadParams", "SideSelector", "validate_lookahead"]
+
+
+@dataclass(frozen=True, slots=True)
+class LookaheadParams:
+    """Tuning of the side selection (values: docs/tube.md T14; tuned on the benchmark's
+    tuning seeds 1000-1099, not on its evaluation seeds)."""
+
+    period_ticks: int = 5  # a decision every this many ticks (10 Hz at 50 Hz)
+    horizon_steps: int = 10  # predicted steps per label
+    step_s: float = 0.1  # their length: horizon 1 s
+    bias: float = 1.0  # λ: weight of e_L in the tangent preference (ĝ has weight 1)
+    progress_weight: float = 0.5  # score: min ρ − this · final ‖σ − η‖ (m per m)
+    switch_margin_m: float = 0.02  # a new label must score this much higher
+    trigger_radius_fraction: float = 0.85  # decide only while ρ < this · ρ_max (or L ≠ 0)
+
+
+def validate_lookahead(params: LookaheadParams) -> None:
+    """ValueError naming the field and value of anything out of range."""
+    ints = {"period_ticks": params.period_ticks, "horizon_steps": params.horizon_steps}
+    for name, value in ints.items():
+        if not isinstance(value, int) or value < 1:
+            raise ValueError(f"LookaheadParams.{name} must be an integer >= 1, got {value!r}")
+    floats = {
+        "step_s": params.step_s, "bias": params.bias,
+        "progress_weight": params.progress_weight, "switch_margin_m": params.switch_margin_m,
+        "trigger_radius_fraction": params.trigger_radius_fraction,
+    }
+    for name, x in floats.items():
+        if not (isinstance(x, int | float) and math.isfinite(x) and x >= 0.0):
+            raise ValueError(f"LookaheadParams.{name} must be finite and >= 0, got {x!r}")
+    if params.step_s <= 0.0 or params.step_s > 0.2:
+        # the workspace faces' discrete-time construction covers steps up to ~0.2 s
+        raise ValueError(f"LookaheadParams.step_s must be in (0, 0.2] s, got {params.step_s!r}")
+
+
+class SideSelector:
+    """Chooses the tube's side label by look-ahead; call ``before_step`` once per tick,
+    before ``tube.step``."""
+
+    __slots__ = ("_label", "_params", "_rho_max", "_tick", "decisions", "last_scores")
+
+    def __init__(self, params: LookaheadParams, rho_max_m: float) -> None:
+        validate_lookahead(params)
+        self._params = params
+        self._rho_max = float(rho_max_m)
+        self._label = 0
+        self._tick = 0
+        self.decisions = 0  # how many times the labels were scored
+        self.last_scores: dict[int, float] = {}
+
+    @property
+    def label(self) -> int:
+        return self._label
+
+    def before_step(
+        self, tube: SpatiotemporalTube, obstacles: ObstacleSet, last_radius_m: float | None
+    ) -> int:
+        """Decide (on decision ticks) and set the tube's side; returns the label in force.
+        ``last_radius_m``: ρ of the previous tick (None before the first)."""
+        p = self._params
+        due = self._tick % p.period_ticks == 0
+        self._tick += 1
+        narrow = last_radius_m is None or last_radius_m < p.trigger_radius_fraction * self._rho_max
+        if due and (narrow or self._label != 0):
+            scores = {}
+            for label in tube.side_labels():
+                rmin, dist = tube.rollout(obstacles, label, p.bias, p.horizon_steps, p.step_s)
+                scores[label] = rmin - p.progress_weight * dist
+            best = max(scores, key=lambda k: scores[k])  # ties: the lowest label
+            if scores[best] > scores[self._label] + p.switch_margin_m:
+                self._label = best
+            self.decisions += 1
+            self.last_scores = scores
+        if tube.side_label != self._label:
+            tube.set_side(self._label, p.bias)
+        return self._label

@@ -1,0 +1,180 @@
+"""Look-ahead side selection (core/lookahead.py, docs/tube.md T14), on both tube kernels.
+
+The side of each tangential term v_j is free in the paper's theory (its proofs use only
+v_j ⟂ m_j); the look-ahead chooses it by flying the tube ahead per side label. Tested: the
+side label really moves the tube to that side, a rollout predicts without touching the tube,
+the selector picks the open side of a blocked scene and stays put in free space, and both
+kernels agree tick for tick with the selector on.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from _tube_kernels import tube_kernel  # noqa: F401
+
+from stt_offboard.core._jit import HAVE_NUMBA
+from stt_offboard.core.lookahead import LookaheadParams, SideSelector, validate_lookahead
+from stt_offboard.core.tube import VEHICLE_PARAMS, SpatiotemporalTube, side_direction
+from stt_offboard.core.types import ObstacleSet, ReachAvoidTask
+from stt_offboard.sim.scenarios import random_scenario
+
+DT = 0.02
+TASK = ReachAvoidTask(start_m=(1.0, 1.0), start_radius_m=1.0, target_m=(8.0, 1.0),
+                      target_radius_m=1.0, t_c_s=12.0)
+PARAMS = replace(VEHICLE_PARAMS, centre_accel_max_mps2=None)
+
+
+def _obstacles(t_s: float, centres: list[tuple[float, ...]], radius: float = 0.4,
+               velocities: list[tuple[float, ...]] | None = None) -> ObstacleSet:
+    c = np.array(centres, dtype=np.float64)
+    v = np.zeros_like(c) if velocities is None else np.array(velocities, dtype=np.float64)
+    return ObstacleSet(t_s=t_s, ids=np.arange(c.shape[0], dtype=np.int64), centres_m=c,
+                       velocities_mps=v, radii_m=np.full(c.shape[0], radius),
+                       radius_rates_mps=np.zeros(c.shape[0]))
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_side_directions_are_unit_orthogonal_to_the_goal_and_distinct(dim: int) -> None:
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        g = rng.normal(size=dim)
+        g /= np.linalg.norm(g)
+        labels = range(1, 3 if dim == 2 else 5)
+        dirs = np.array([side_direction(g, k) for k in labels])
+        assert np.allclose(np.linalg.norm(dirs, axis=1), 1.0)
+        assert np.allclose(dirs @ g, 0.0, atol=1e-12)
+        assert np.allclose(dirs[0], -dirs[1])
+        if dim == 3:
+            assert np.allclose(dirs[2], -dirs[3])
+            assert abs(float(dirs[0] @ dirs[2])) < 1e-12
+
+
+def _fly_past_one_obstacle(label: int) -> float:
+    """A static obstacle straight on the way to η; the most lateral y the centre reaches."""
+    tube = SpatiotemporalTube(TASK, PARAMS)
+    tube.set_side(label, 1.0)
+    t, ys = 0.0, []
+    for _ in range(400):
+        t += DT
+        tube.step(t, _obstacles(t, [(4.5, 1.0)]))
+        ys.append(tube.centre_m[1] - 1.0)
+    return max(ys, key=abs)
+
+
+def test_the_side_label_chooses_the_side_the_tube_passes_on() -> None:
+    left, right = _fly_past_one_obstacle(1), _fly_past_one_obstacle(2)
+    # label 1 = +R90 ĝ = +y for a goal along +x; label 2 the other side
+    assert left > 0.3
+    assert right < -0.3
+
+
+def test_rollout_predicts_without_changing_the_tube() -> None:
+    tube = SpatiotemporalTube(TASK, PARAMS)
+    t = 0.0
+    for _ in range(60):
+        t += DT
+        tube.step(t, _obstacles(t, [(4.0, 1.2)]))
+    before = tube._export_state()
+    scores = [tube.rollout(_obstacles(t, [(4.0, 1.2)]), k, 1.0, 10, 0.1)
+              for k in tube.side_labels()]
+    after = tube._export_state()
+    for key in ("sigma", "cvel", "velocity", "mem_ids", "mem_v"):
+        assert np.array_equal(before[key], after[key]), key
+    assert tube.side_label == 0
+    assert all(np.isfinite(r) and 0.0 < r <= PARAMS.rho_max_m and d > 0 for r, d in scores)
+
+
+def test_a_rollout_into_an_unescapable_obstacle_scores_minus_infinity() -> None:
+    tube = SpatiotemporalTube(TASK, PARAMS)
+    t = DT
+    tube.step(t, _obstacles(t, [(6.0, 1.0)], radius=0.3))
+    # a big obstacle at 6 m/s head-on: a centre limited to 2 m/s cannot get out of its way
+    rmin, _ = tube.rollout(_obstacles(t, [(4.0, 1.0)], radius=1.5, velocities=[(-6.0, 0.0)]),
+                           0, 1.0, 10, 0.1)
+    assert rmin == -np.inf
+
+
+def test_the_selector_switches_to_the_best_label_only_by_more_than_the_margin() -> None:
+    """In a dense random scene: at every decision the label in force afterwards is the
+    old one unless the best-scoring label beats it by more than switch_margin_m."""
+    sc = random_scenario(46, 2, 40)
+    params = LookaheadParams()
+    sel = SideSelector(params, sc.tube_params.rho_max_m)
+    tube = SpatiotemporalTube(sc.task, sc.tube_params)
+    last, switches, decisions = None, 0, 0
+    for k in range(1, 800):
+        t = k * DT
+        ob = sc.obstacles.at(t)
+        old, n_before = sel.label, sel.decisions
+        sel.before_step(tube, ob, last)
+        if sel.decisions > n_before:
+            decisions += 1
+            sc_ = sel.last_scores
+            best = max(sc_, key=lambda j: sc_[j])
+            if sc_[best] > sc_[old] + params.switch_margin_m:
+                assert sel.label == best
+                switches += sel.label != old
+            else:
+                assert sel.label == old
+        assert tube.side_label == sel.label
+        last = tube.step(t, ob).radius_m
+    assert decisions > 20
+    assert switches >= 1  # the scene makes it choose
+
+
+def test_the_selector_does_not_decide_in_free_space() -> None:
+    sel = SideSelector(LookaheadParams(), PARAMS.rho_max_m)
+    tube = SpatiotemporalTube(TASK, PARAMS)
+    t, last = 0.0, None
+    far = [(8.0, 7.0)]
+    for _ in range(100):
+        t += DT
+        ob = _obstacles(t, far)
+        sel.before_step(tube, ob, last)
+        last = tube.step(t, ob).radius_m
+    assert sel.decisions == 1  # only the first tick (no radius yet)
+    assert sel.label == 0 and tube.side_label == 0
+
+
+@pytest.mark.parametrize(
+    ("change", "match"),
+    [({"period_ticks": 0}, "period_ticks"), ({"horizon_steps": 1.5}, "horizon_steps"),
+     ({"step_s": 0.5}, "step_s"), ({"bias": -1.0}, "bias"),
+     ({"progress_weight": float("nan")}, "progress_weight")],
+)
+def test_bad_lookahead_parameters_name_the_field(change: dict, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        validate_lookahead(replace(LookaheadParams(), **change))
+
+
+def test_bad_side_labels_are_refused() -> None:
+    tube = SpatiotemporalTube(TASK, PARAMS)
+    with pytest.raises(ValueError, match="side label"):
+        tube.set_side(3, 1.0)  # 2D has 0-2
+    with pytest.raises(ValueError, match="side bias"):
+        tube.set_side(1, -0.5)
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="needs numba")
+@pytest.mark.parametrize(("dim", "n_obstacles"), [(2, 30), (3, 150)])
+def test_both_kernels_agree_tick_for_tick_with_the_selector(dim: int, n_obstacles: int) -> None:
+    sc = random_scenario(46, dim, n_obstacles)
+    tubes = [SpatiotemporalTube(sc.task, sc.tube_params, k) for k in ("numpy", "numba")]
+    sels = [SideSelector(LookaheadParams(), sc.tube_params.rho_max_m) for _ in tubes]
+    last: list[float | None] = [None, None]
+    labels = set()
+    for k in range(1, 500):
+        t = k * DT
+        ob = sc.obstacles.at(t)
+        for i, (tube, sel) in enumerate(zip(tubes, sels, strict=True)):
+            sel.before_step(tube, ob, last[i])
+            last[i] = tube.step(t, ob).radius_m
+        assert sels[0].label == sels[1].label, k
+        labels.add(sels[0].label)
+        np.testing.assert_allclose(tubes[0].centre_m, tubes[1].centre_m, atol=1e-9)
+    assert sels[0].decisions > 5
+    for key in sels[0].last_scores:
+        assert sels[0].last_scores[key] == pytest.approx(sels[1].last_scores[key], abs=1e-9)
