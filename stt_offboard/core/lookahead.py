@@ -41,7 +41,7 @@ class LookaheadParams:
     period_ticks: int = 5  # a decision every this many ticks (10 Hz at 50 Hz)
     horizon_steps: int = 10  # predicted steps per label
     step_s: float = 0.1  # their length: horizon 1 s
-    bias: float = 1.0  # λ: weight of e_L in the tangent preference (ĝ has weight 1)
+    bias: float = 2.0  # λ: weight of e_L in the tangent preference (ĝ has weight 1)
     progress_weight: float = 0.5  # score: min ρ − this · final ‖σ − η‖ (m per m)
     switch_margin_m: float = 0.02  # a new label must score this much higher
     trigger_radius_fraction: float = 0.85  # decide only while ρ < this · ρ_max (or L ≠ 0)
