@@ -7,8 +7,8 @@ corner of the workspace, two obstacles closing from both sides, a head-on pass t
 the centre reverse. The paper's guarantees do not depend on the side: its proofs use only
 v_j ⟂ m_j, so any unit tangent keeps them. This module chooses the side by prediction:
 
-every ``period_ticks`` ticks (while the tube is narrower than ``trigger_radius_fraction``·ρ_max
-or a side is already chosen) the tube is flown ahead ``horizon_steps`` steps of ``step_s``
+every ``period_ticks`` ticks (while the tube is narrower than ``trigger_radius_fraction``·ρ_max,
+i.e. by default whenever anything bounds its radius, or a side is already chosen) the tube is flown ahead ``horizon_steps`` steps of ``step_s``
 once per side label L (0 = the plain reactive choice, then left/right of the way to the goal
 in 2D, four sides in 3D; ``SpatiotemporalTube.side_direction``) against the obstacles as
 reported, at constant velocity (``SpatiotemporalTube.rollout``: no future knowledge). Each
@@ -17,9 +17,9 @@ certificate fails). The best label replaces the current one only if it scores mo
 ``switch_margin_m`` higher (hysteresis: no side flipping on noise). The chosen label adds
 λ·e_L (λ = ``bias``) to every tangent preference of the real tube (``set_side``).
 
-Pure: no clock, no I/O; the caller passes ticks and obstacles. The per-tick cost is the
-label's bias (nothing while L = 0); a decision costs one rollout per label (~36 µs for 10
-steps on the compiled kernel, 2D, 30 obstacles).
+Pure: no clock, no I/O; the caller passes ticks and obstacles. A decision costs one rollout
+per label on the compiled kernel (~95 µs for the three 2D labels, 5 steps each, 40 obstacles;
+~20 µs a tick on average at one decision every 5 ticks).
 """
 
 from __future__ import annotations
@@ -39,12 +39,12 @@ class LookaheadParams:
     tuning seeds 1000-1099, not on its evaluation seeds)."""
 
     period_ticks: int = 5  # a decision every this many ticks (10 Hz at 50 Hz)
-    horizon_steps: int = 10  # predicted steps per label
-    step_s: float = 0.1  # their length: horizon 1 s
+    horizon_steps: int = 5  # predicted steps per label
+    step_s: float = 0.2  # their length: horizon 1 s
     bias: float = 2.0  # λ: weight of e_L in the tangent preference (ĝ has weight 1)
     progress_weight: float = 0.5  # score: min ρ − this · final ‖σ − η‖ (m per m)
     switch_margin_m: float = 0.02  # a new label must score this much higher
-    trigger_radius_fraction: float = 0.85  # decide only while ρ < this · ρ_max (or L ≠ 0)
+    trigger_radius_fraction: float = 1.0  # decide only while ρ < this · ρ_max (or L ≠ 0)
 
 
 def validate_lookahead(params: LookaheadParams) -> None:
