@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Per-tick cost of the STT (tube.step + funnel.update) against a simple APF step.
+"""Per-tick cost of the STT (look-ahead + tube.step + funnel.update) against a simple APF step.
 
     python3 tools/bench_tick.py [--json] [--ticks N] [--counts 1 10 50 100 1000] [--dims 2 3]
                                 [--kernel {auto,numba,numpy}] [--profile DIM:N_O]
@@ -10,7 +10,9 @@ shared generator (``random_scenario``, speeds up to 1 m/s). The STT flies the ve
 closed loop (``PointMassQuad`` / ``FirstOrderRobot``, nominal conditions), so ticks with and
 without active obstacles are both sampled; missions with consecutive seeds are flown until
 ``--ticks`` ticks are timed, after one untimed warm-up mission (~900 ticks).
-Only ``tube.step(t, obstacles)`` + ``funnel.update(t, x, v, Γ)`` are timed, with
+Only the look-ahead side selection (``SideSelector.before_step``, T14, counted in the tube's
+share and reported alone as ``lookahead_mean_us``), ``tube.step(t, obstacles)`` and
+``funnel.update(t, x, v, Γ)`` are timed, with
 ``time.perf_counter_ns`` around each tick; the obstacle sets are computed before timing.
 The APF step (``tools.baselines.apf.apf_step``) is timed on exactly the same recorded
 inputs (state and obstacle set of each tick). Both know the scenario's arena [0, 9]^n: the
@@ -46,6 +48,7 @@ if str(ROOT) not in sys.path:
 import numpy as np  # noqa: E402
 
 from stt_offboard.core.funnel import FunnelController  # noqa: E402
+from stt_offboard.core.lookahead import SideSelector  # noqa: E402
 from stt_offboard.core.tube import KernelChoice, SpatiotemporalTube  # noqa: E402
 from stt_offboard.core.types import FloatArray, ObstacleSet  # noqa: E402
 from stt_offboard.sim.runner import build_vehicle  # noqa: E402
@@ -69,10 +72,11 @@ Inputs = list[tuple[float, FloatArray, FloatArray, ObstacleSet]]
 def _fly(
     sc: Scenario, timed: bool, profiler: cProfile.Profile | None = None,
     kernel: KernelChoice = "auto",
-) -> tuple[list[tuple[int, int, int]], Inputs, list[bool]]:
+) -> tuple[list[tuple[int, int, int, int]], Inputs, list[bool]]:
     """One closed-loop STT mission.
 
-    Returns per-tick (tube ns, funnel ns, thread CPU ns of both), the recorded inputs and
+    Returns per-tick (tube ns incl. the look-ahead, funnel ns, thread CPU ns of both,
+    look-ahead ns), the recorded inputs and
     "obstacle active" flags.
     With ``profiler``, only the timed region (tube + funnel) is profiled.
     """
@@ -90,9 +94,13 @@ def _fly(
     vehicle.reset(np.asarray(sc.task.start_m, float), np.zeros(sc.task.dim))
     tube = SpatiotemporalTube(sc.task, sc.tube_params, kernel=kernel)
     funnel = FunnelController(sc.funnel_params, sc.limits, sc.task.dim)
+    # the look-ahead side selection (T14) is part of the STT tick in every scenario
+    selector = (None if sc.lookahead is None
+                else SideSelector(sc.lookahead, sc.tube_params.rho_max_m))
+    last_radius: float | None = None
     clock = time.perf_counter_ns
     cpu = time.thread_time_ns
-    ns: list[tuple[int, int, int]] = []
+    ns: list[tuple[int, int, int, int]] = []
     inputs: Inputs = []
     active: list[bool] = []
     for k in range(n):
@@ -102,15 +110,19 @@ def _fly(
             profiler.enable()
         c0 = cpu()
         t0 = clock()
+        if selector is not None:
+            selector.before_step(tube, obs, last_radius)
+        ta = clock()
         sample = tube.step(t, obs)
         t1 = clock()
+        last_radius = sample.radius_m
         out = funnel.update(t, x, v, sample)
         t2 = clock()
         c1 = cpu()
         if profiler is not None:
             profiler.disable()
         if timed:
-            ns.append((t1 - t0, t2 - t1, c1 - c0))
+            ns.append((t1 - t0, t2 - t1, c1 - c0, ta - t0))
             inputs.append((t, x, v, obs))
             active.append(sample.active_obstacles > 0)
         vehicle.step(out.command, dt)
@@ -174,7 +186,7 @@ def bench_case(
     _fly(sc0, timed=False, kernel=kernel)
     used = SpatiotemporalTube(sc0.task, sc0.tube_params, kernel=kernel).kernel
     gc.collect()
-    stt_ns: list[tuple[int, int, int]] = []
+    stt_ns: list[tuple[int, int, int, int]] = []
     apf_ns: list[tuple[int, int]] = []
     active: list[bool] = []
     seed = SEED0
@@ -195,10 +207,11 @@ def bench_case(
         "funnel_mean_us": float(parts[:, 1].mean()),
         "tube_median_us": float(np.median(parts[:, 0])),
         "funnel_median_us": float(np.median(parts[:, 1])),
+        "lookahead_mean_us": float(parts[:, 3].mean()),
     }
-    total = [a + b for a, b, _ in stt_ns]
+    total = [a + b for a, b, _, _ in stt_ns]
     return [
-        _row("stt", dim, n_o, total, [c for _, _, c in stt_ns], stt_extra),
+        _row("stt", dim, n_o, total, [c for _, _, c, _ in stt_ns], stt_extra),
         _row("apf", dim, n_o, [w for w, _ in apf_ns], [c for _, c in apf_ns], extra),
     ]
 
@@ -243,7 +256,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     print(
         f"{'method':6} {'dim':>3} {'n_o':>5} {'ticks':>6} {'mean µs':>9} {'p99 µs':>9} "
-        f"{'median µs':>10} {'max µs':>9} {'tube µs':>8} {'funnel µs':>9} {'cpu µs':>7} "
+        f"{'median µs':>10} {'max µs':>9} {'tube µs':>8} {'(look µs)':>9} {'funnel µs':>9} "
+        f"{'cpu µs':>7} "
         f"{'active':>6} {'kernel':>6}"
     )
     for r in rows:
@@ -251,6 +265,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"{r['method']:6} {r['dim']:>3} {r['n_obstacles']:>5} {r['ticks']:>6} "
             f"{r['mean_us']:>9.1f} {r['p99_us']:>9.1f} {r['median_us']:>10.1f} {r['max_us']:>9.1f}"
             f" {r.get('tube_mean_us', float('nan')):>8.1f}"
+            f" {r.get('lookahead_mean_us', float('nan')):>9.1f}"
             f" {r.get('funnel_mean_us', float('nan')):>9.1f} {r['cpu_mean_us']:>7.1f}"
             f" {r['active_tick_fraction']:>6.2f} {r['kernel']:>6}"
         )

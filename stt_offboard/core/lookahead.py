@@ -8,18 +8,21 @@ the centre reverse. The paper's guarantees do not depend on the side: its proofs
 v_j ⟂ m_j, so any unit tangent keeps them. This module chooses the side by prediction:
 
 every ``period_ticks`` ticks (while the tube is narrower than ``trigger_radius_fraction``·ρ_max,
-i.e. by default whenever anything bounds its radius, or a side is already chosen) the tube is flown ahead ``horizon_steps`` steps of ``step_s``
-once per side label L (0 = the plain reactive choice, then left/right of the way to the goal
-in 2D, four sides in 3D; ``SpatiotemporalTube.side_direction``) against the obstacles as
-reported, at constant velocity (``SpatiotemporalTube.rollout``: no future knowledge). Each
-label scores  min_k ρ_k − ``progress_weight`` · ‖σ_H − η‖  (−∞ if a predicted step's
-certificate fails). The best label replaces the current one only if it scores more than
-``switch_margin_m`` higher (hysteresis: no side flipping on noise). The chosen label adds
-λ·e_L (λ = ``bias``) to every tangent preference of the real tube (``set_side``).
+i.e. by default whenever anything bounds its radius, or a side is already chosen) the tube is
+flown ahead ``horizon_steps`` steps of ``step_s`` once per side label L (0 = the plain reactive
+choice, then left/right of the way to the goal in 2D, four sides in 3D;
+``SpatiotemporalTube.side_direction``) against the obstacles as reported, at constant velocity
+(``SpatiotemporalTube.rollout``: no future knowledge). Each label scores min_k ρ_k −
+``progress_weight`` · ‖σ_H − η‖ (−∞ if a predicted step's certificate fails). The best label
+replaces the current one only if it scores more than ``switch_margin_m`` higher (hysteresis: no
+side flipping on noise). The chosen label adds λ·e_L (λ = ``bias``) to every tangent preference
+of the real tube (``set_side``).
 
 Pure: no clock, no I/O; the caller passes ticks and obstacles. A decision costs one rollout
 per label on the compiled kernel (~95 µs for the three 2D labels, 5 steps each, 40 obstacles;
-~20 µs a tick on average at one decision every 5 ticks).
+~20 µs a tick on average at one decision every 5 ticks); obstacles that cannot reach the
+activation distance within the horizon are left out of the prediction
+(``SpatiotemporalTube.rollouts``).
 """
 
 from __future__ import annotations
@@ -95,10 +98,10 @@ class SideSelector:
         self._tick += 1
         narrow = last_radius_m is None or last_radius_m < p.trigger_radius_fraction * self._rho_max
         if due and (narrow or self._label != 0):
-            scores = {}
-            for label in tube.side_labels():
-                rmin, dist = tube.rollout(obstacles, label, p.bias, p.horizon_steps, p.step_s)
-                scores[label] = rmin - p.progress_weight * dist
+            labels = tube.side_labels()
+            predicted = tube.rollouts(obstacles, labels, p.bias, p.horizon_steps, p.step_s)
+            scores = {label: rmin - p.progress_weight * dist
+                      for label, (rmin, dist) in zip(labels, predicted, strict=True)}
             best = max(scores, key=lambda k: scores[k])  # ties: the lowest label
             if scores[best] > scores[self._label] + p.switch_margin_m:
                 self._label = best

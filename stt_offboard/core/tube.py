@@ -624,35 +624,79 @@ class SpatiotemporalTube:
         constant velocity (the workspace faces included). Returns (min ρ over the steps, or
         −inf as soon as a step's certificate (ρ ≤ min d̂, ρ > 0, centre margin > 0) fails;
         ‖σ − η‖ at the end). The tube itself is unchanged. Used by lookahead.SideSelector."""
-        if label not in self.side_labels():
-            raise ValueError(f"side label must be one of {self.side_labels()}, got {label!r}")
+        return self.rollouts(obstacles, (label,), bias, horizon_steps, step_s)[0]
+
+    def rollouts(
+        self, obstacles: ObstacleSet, labels: tuple[int, ...], bias: float,
+        horizon_steps: int, step_s: float,
+    ) -> list[tuple[float, float]]:
+        """``rollout`` for each of ``labels``, the inputs prepared once. In vehicle mode
+        obstacles that cannot come within the activation distance of the predicted centre
+        (d̂_j now > d_act + (v_max + ‖ȯ_j‖ + max(ρ̇_j, 0))·(horizon + report age)) are left
+        out of the prediction: they would have θ_j = 0 on every predicted step (their share
+        of the smooth-minimum radius (15) is below e^{−ν(d_act − ρ_max)} relative)."""
+        for label in labels:
+            if label not in self.side_labels():
+                raise ValueError(
+                    f"side label must be one of {self.side_labels()}, got {label!r}")
+        obs = self._reachable(obstacles, horizon_steps * step_s)
+        results: list[tuple[float, float]] = []
         if self._kst is not None:
             tk = _tk()
-            self._kernel_inputs(obstacles)
-            std = _standard(obstacles)
+            self._kernel_inputs(obs)
+            std = _standard(obs)
             out = np.empty(2)
-            status = tk.tube_rollout(
-                self._kst, self._t, self._near, std.t_s, std.centres_m, std.velocities_mps,
-                std.radii_m, std.radius_rates_mps, std.ids, self._kmem_ids, self._kmem_v,
-                self._kmem_k, int(label), float(bias), int(horizon_steps), float(step_s), out)
-            if status:
-                self._kernel_error(status, out, obstacles, self._t, self._t)
-            return float(out[0]), float(out[1])
+            for label in labels:
+                status = tk.tube_rollout(
+                    self._kst, self._t, self._near, std.t_s, std.centres_m,
+                    std.velocities_mps, std.radii_m, std.radius_rates_mps, std.ids,
+                    self._kmem_ids, self._kmem_v, self._kmem_k, int(label), float(bias),
+                    int(horizon_steps), float(step_s), out)
+                if status:
+                    self._kernel_error(status, out, obs, self._t, self._t)
+                results.append((float(out[0]), float(out[1])))
+            return results
         clone = self._rollout_tube
         if clone is None:
             clone = self._rollout_tube = SpatiotemporalTube(self._task, self._params, "numpy")
-        clone._import_state(self._export_state())
-        clone.set_side(label, bias)
-        rmin = math.inf
+        state = self._export_state()
         t0 = self._t
-        for k in range(1, int(horizon_steps) + 1):
-            cert = clone.step(t0 + k * step_s, obstacles).certificate
-            if not (cert.tube_clear and cert.radius_positive and cert.centre_margin_ok):
-                rmin = -math.inf
-                break
-            assert clone._last_radius is not None
-            rmin = min(rmin, clone._last_radius)
-        return rmin, _norm(clone._sigma - self._eta)
+        for label in labels:
+            clone._import_state(state)
+            clone.set_side(label, bias)
+            rmin = math.inf
+            for k in range(1, int(horizon_steps) + 1):
+                cert = clone.step(t0 + k * step_s, obs).certificate
+                if not (cert.tube_clear and cert.radius_positive and cert.centre_margin_ok):
+                    rmin = -math.inf
+                    break
+                assert clone._last_radius is not None
+                rmin = min(rmin, clone._last_radius)
+            results.append((rmin, _norm(clone._sigma - self._eta)))
+        return results
+
+    def _reachable(self, obstacles: ObstacleSet, horizon_s: float) -> ObstacleSet:
+        """The obstacles a prediction over ``horizon_s`` must see (rollouts)."""
+        if not self._vehicle or obstacles.ids.shape[0] == 0:
+            return obstacles
+        _check_obstacles(obstacles, self._dim)
+        span = horizon_s + abs(self._t - obstacles.t_s)
+        c = obstacles.centres_m
+        diff = c - self.centre_m
+        dist = np.sqrt(_rowdot(diff, diff))
+        dhat = dist - obstacles.radii_m - self._inflate
+        v = obstacles.velocities_mps
+        speed = np.sqrt(_rowdot(v, v))
+        reach = self._d_act_o + self._vmax * span + (
+            speed + np.maximum(obstacles.radius_rates_mps, 0.0)) * span
+        keep = ~(dhat > reach)  # NaN rows are kept: the step reports them
+        if bool(_ALL(keep)):
+            return obstacles
+        idx = keep.nonzero()[0]
+        return ObstacleSet(
+            t_s=obstacles.t_s, ids=obstacles.ids[idx], centres_m=c[idx],
+            velocities_mps=v[idx], radii_m=obstacles.radii_m[idx],
+            radius_rates_mps=obstacles.radius_rates_mps[idx])
 
     def _kvec(self, j: int) -> FloatArray:
         """Compiled path: η (0), σ (1), σ̇ state (2), tick velocity (3), views into _kst."""

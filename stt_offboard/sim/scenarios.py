@@ -51,8 +51,11 @@ TUBE_DEFAULTS = TubeParams(
     centre_speed_max_mps=1.5, activation_distance_m=2.0, vehicle_radius_m=0.0,
     tangent_relative_weight=1.0,
 )
-# The look-ahead side selection (T14): on in every simulator scenario (docs/tube.md)
+# The look-ahead side selection (T14): on in every simulator scenario (docs/tube.md). 2D:
+# a decision every 5 ticks whenever anything bounds the radius; 3D: only while ρ < 0.85 ρ_max
+# (the same successes on every 3D table at ~1/40 of the decisions: 3D scenes are sparser)
 LOOKAHEAD_DEFAULTS = LookaheadParams()
+LOOKAHEAD_3D = LookaheadParams(trigger_radius_fraction=0.85)
 FUNNEL_ORDER2 = FunnelParams(order=2, kappa1=1.0, kappa2=4.0, gamma_p_mps=2.5,
                              gamma_q_mps=2.0, gamma_mu_per_s=0.5, feedforward=True,
                              feedforward_smoothing=0.5)
@@ -102,6 +105,7 @@ def _base(name: str, task: ReachAvoidTask, specs: list[ObstacleSpec], vehicle: V
         name=name, task=task, obstacles=ObstacleField(specs, task.dim),
         tube_params=TUBE_DEFAULTS, funnel_params=FUNNEL_ORDER2, limits=QUAD_LIMITS,
         sim_config=replace(QUAD_CONDITIONS, seed=seed),
+        lookahead=LOOKAHEAD_DEFAULTS if task.dim == 2 else LOOKAHEAD_3D,
     )
     return sc.with_vehicle(vehicle)
 

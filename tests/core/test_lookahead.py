@@ -178,3 +178,21 @@ def test_both_kernels_agree_tick_for_tick_with_the_selector(dim: int, n_obstacle
     assert sels[0].decisions > 5
     for key in sels[0].last_scores:
         assert sels[0].last_scores[key] == pytest.approx(sels[1].last_scores[key], abs=1e-9)
+
+
+def test_leaving_out_unreachable_obstacles_does_not_change_the_prediction(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    sc = random_scenario(5, 2, 200)  # dense: many obstacles far from the centre too
+    tube = SpatiotemporalTube(sc.task, sc.tube_params)
+    for k in range(1, 200):
+        tube.step(k * DT, sc.obstacles.at(k * DT))
+    ob = sc.obstacles.at(199 * DT)
+    kept = tube._reachable(ob, 1.0)
+    assert 0 < kept.ids.shape[0] < ob.ids.shape[0]
+    filtered = tube.rollouts(ob, tube.side_labels(), 2.0, 5, 0.2)
+    monkeypatch.setattr(SpatiotemporalTube, "_reachable", lambda self, obs, h: obs)
+    whole = tube.rollouts(ob, tube.side_labels(), 2.0, 5, 0.2)
+    for (r1, d1), (r2, d2) in zip(filtered, whole, strict=True):
+        assert r1 == pytest.approx(r2, abs=1e-9)
+        assert d1 == pytest.approx(d2, abs=1e-9)

@@ -41,6 +41,8 @@ def test_bench_tick_json_reduced() -> None:
         assert r["p99_us"] >= r["median_us"] * 0.999
     stt = [r for r in rows if r["method"] == "stt"]
     assert all(r["tube_mean_us"] > 0 and r["funnel_mean_us"] > 0 for r in stt)
+    # the look-ahead is inside the tube's share (it may be 0 in a scene that never narrows)
+    assert all(0.0 <= r["lookahead_mean_us"] <= r["tube_mean_us"] for r in stt)
 
 
 def test_bench_tick_rejects_bad_ticks() -> None:
