@@ -94,6 +94,9 @@ class SideSelector:
         """Decide (on decision ticks) and set the tube's side; returns the label in force.
         ``last_radius_m``: ρ of the previous tick (None before the first)."""
         p = self._params
+        tp = tube.params
+        if tp.mode != "vehicle" or tp.tangent_relative_weight <= 0.0:
+            return 0  # no relative side choice: a label would change nothing, predict nothing
         due = self._tick % p.period_ticks == 0
         self._tick += 1
         narrow = last_radius_m is None or last_radius_m < p.trigger_radius_fraction * self._rho_max

@@ -652,8 +652,9 @@ class SpatiotemporalTube:
                     std.velocities_mps, std.radii_m, std.radius_rates_mps, std.ids,
                     self._kmem_ids, self._kmem_v, self._kmem_k, int(label), float(bias),
                     int(horizon_steps), float(step_s), out)
-                if status:
-                    self._kernel_error(status, out, obs, self._t, self._t)
+                if status:  # (the kernel does not return a predicted centre: NaN)
+                    self._kernel_error(status, np.full(self._dim, math.nan), obs, self._t,
+                                       self._t)
                 results.append((float(out[0]), float(out[1])))
             return results
         clone = self._rollout_tube

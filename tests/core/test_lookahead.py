@@ -17,7 +17,12 @@ from _tube_kernels import tube_kernel  # noqa: F401
 
 from stt_offboard.core._jit import HAVE_NUMBA
 from stt_offboard.core.lookahead import LookaheadParams, SideSelector, validate_lookahead
-from stt_offboard.core.tube import VEHICLE_PARAMS, SpatiotemporalTube, side_direction
+from stt_offboard.core.tube import (
+    PAPER_PARAMS_2D,
+    VEHICLE_PARAMS,
+    SpatiotemporalTube,
+    side_direction,
+)
 from stt_offboard.core.types import ObstacleSet, ReachAvoidTask
 from stt_offboard.sim.scenarios import random_scenario
 
@@ -196,3 +201,16 @@ def test_leaving_out_unreachable_obstacles_does_not_change_the_prediction(
     for (r1, d1), (r2, d2) in zip(filtered, whole, strict=True):
         assert r1 == pytest.approx(r2, abs=1e-9)
         assert d1 == pytest.approx(d2, abs=1e-9)
+
+
+@pytest.mark.parametrize("params", [PAPER_PARAMS_2D, replace(PARAMS, tangent_relative_weight=0.0)])
+def test_the_selector_predicts_nothing_without_a_relative_side_choice(params: object) -> None:
+    sel = SideSelector(LookaheadParams(), PARAMS.rho_max_m)
+    tube = SpatiotemporalTube(TASK, params)  # type: ignore[arg-type]
+    t, last = 0.0, None
+    for _ in range(100):
+        t += DT
+        ob = _obstacles(t, [(2.5, 1.2)])
+        assert sel.before_step(tube, ob, last) == 0
+        last = tube.step(t, ob).radius_m
+    assert sel.decisions == 0 and tube.side_label == 0
