@@ -95,9 +95,7 @@ def _fly(
     tube = SpatiotemporalTube(sc.task, sc.tube_params, kernel=kernel)
     funnel = FunnelController(sc.funnel_params, sc.limits, sc.task.dim)
     # the look-ahead side selection (T14) is part of the STT tick in every scenario
-    selector = (None if sc.lookahead is None
-                else SideSelector(sc.lookahead, sc.tube_params.rho_max_m))
-    last_radius: float | None = None
+    selector = None if sc.lookahead is None else SideSelector(sc.lookahead)
     clock = time.perf_counter_ns
     cpu = time.thread_time_ns
     ns: list[tuple[int, int, int, int]] = []
@@ -111,11 +109,10 @@ def _fly(
         c0 = cpu()
         t0 = clock()
         if selector is not None:
-            selector.before_step(tube, obs, last_radius)
+            selector.before_step(tube, obs)
         ta = clock()
         sample = tube.step(t, obs)
         t1 = clock()
-        last_radius = sample.radius_m
         out = funnel.update(t, x, v, sample)
         t2 = clock()
         c1 = cpu()

@@ -39,7 +39,7 @@ __all__ = ["LookaheadParams", "SideSelector", "validate_lookahead"]
 @dataclass(frozen=True, slots=True)
 class LookaheadParams:
     """Tuning of the side selection (values: docs/tube.md T14; tuned on the benchmark's
-    tuning seeds 1000-1099, not on its evaluation seeds)."""
+    tuning seeds 1000-1199, not on its evaluation seeds)."""
 
     period_ticks: int = 5  # a decision every this many ticks (10 Hz at 50 Hz)
     horizon_steps: int = 5  # predicted steps per label
@@ -73,12 +73,11 @@ class SideSelector:
     """Chooses the tube's side label by look-ahead; call ``before_step`` once per tick,
     before ``tube.step``."""
 
-    __slots__ = ("_label", "_params", "_rho_max", "_tick", "decisions", "last_scores")
+    __slots__ = ("_label", "_params", "_tick", "decisions", "last_scores")
 
-    def __init__(self, params: LookaheadParams, rho_max_m: float) -> None:
+    def __init__(self, params: LookaheadParams) -> None:
         validate_lookahead(params)
         self._params = params
-        self._rho_max = float(rho_max_m)
         self._label = 0
         self._tick = 0
         self.decisions = 0  # how many times the labels were scored
@@ -88,18 +87,17 @@ class SideSelector:
     def label(self) -> int:
         return self._label
 
-    def before_step(
-        self, tube: SpatiotemporalTube, obstacles: ObstacleSet, last_radius_m: float | None
-    ) -> int:
-        """Decide (on decision ticks) and set the tube's side; returns the label in force.
-        ``last_radius_m``: ρ of the previous tick (None before the first)."""
+    def before_step(self, tube: SpatiotemporalTube, obstacles: ObstacleSet) -> int:
+        """Decide (on decision ticks, from the tube's last radius) and set the tube's side;
+        returns the label in force."""
         p = self._params
         tp = tube.params
         if tp.mode != "vehicle" or tp.tangent_relative_weight <= 0.0:
             return 0  # no relative side choice: a label would change nothing, predict nothing
         due = self._tick % p.period_ticks == 0
         self._tick += 1
-        narrow = last_radius_m is None or last_radius_m < p.trigger_radius_fraction * self._rho_max
+        last = tube.last_radius_m
+        narrow = last is None or last < p.trigger_radius_fraction * tp.rho_max_m
         if due and (narrow or self._label != 0):
             labels = tube.side_labels()
             predicted = tube.rollouts(obstacles, labels, p.bias, p.horizon_steps, p.step_s)

@@ -590,6 +590,11 @@ class SpatiotemporalTube:
         return self._sigma.copy()
 
     @property
+    def last_radius_m(self) -> float | None:
+        """ρ of the last tick (None before the first)."""
+        return self._last_radius
+
+    @property
     def side_label(self) -> int:
         """The look-ahead's side label L (0 = none; deviation T14, lookahead.py)."""
         return self._side_label
@@ -604,8 +609,7 @@ class SpatiotemporalTube:
         paper's guarantees (its proofs use only v_j·m_j = 0), so this chooses a side and
         nothing else. Vehicle mode with tangent_relative_weight > 0 only (elsewhere it has
         no effect, like the relative side choice itself)."""
-        if label not in self.side_labels():
-            raise ValueError(f"side label must be one of {self.side_labels()}, got {label!r}")
+        self._check_side_label(label)
         if not (math.isfinite(bias) and bias >= 0.0):
             raise ValueError(f"side bias must be finite and >= 0, got {bias!r}")
         self._side_label = int(label)
@@ -614,6 +618,10 @@ class SpatiotemporalTube:
             tk = _tk()
             self._kst[tk.P_SIDE_LABEL] = float(label)
             self._kst[tk.P_SIDE_BIAS] = float(bias)
+
+    def _check_side_label(self, label: int) -> None:
+        if label not in self.side_labels():
+            raise ValueError(f"side label must be one of {self.side_labels()}, got {label!r}")
 
     def rollout(
         self, obstacles: ObstacleSet, label: int, bias: float, horizon_steps: int,
@@ -636,9 +644,7 @@ class SpatiotemporalTube:
         out of the prediction: they would have θ_j = 0 on every predicted step (their share
         of the smooth-minimum radius (15) is below e^{−ν(d_act − ρ_max)} relative)."""
         for label in labels:
-            if label not in self.side_labels():
-                raise ValueError(
-                    f"side label must be one of {self.side_labels()}, got {label!r}")
+            self._check_side_label(label)
         obs = self._reachable(obstacles, horizon_steps * step_s)
         results: list[tuple[float, float]] = []
         if self._kst is not None:
@@ -667,12 +673,12 @@ class SpatiotemporalTube:
             clone.set_side(label, bias)
             rmin = math.inf
             for k in range(1, int(horizon_steps) + 1):
-                cert = clone.step(t0 + k * step_s, obs).certificate
+                sample = clone.step(t0 + k * step_s, obs)
+                cert = sample.certificate
                 if not (cert.tube_clear and cert.radius_positive and cert.centre_margin_ok):
                     rmin = -math.inf
                     break
-                assert clone._last_radius is not None
-                rmin = min(rmin, clone._last_radius)
+                rmin = min(rmin, sample.radius_m)
             results.append((rmin, _norm(clone._sigma - self._eta)))
         return results
 

@@ -76,8 +76,7 @@ class SttMethod:
     def reset(self, task: ReachAvoidTask, position_m: FloatArray, velocity_mps: FloatArray) -> None:
         self._task = task
         self._tube = SpatiotemporalTube(task, self.tube_params)
-        self.selector = (None if self.lookahead is None
-                         else SideSelector(self.lookahead, self.tube_params.rho_max_m))
+        self.selector = None if self.lookahead is None else SideSelector(self.lookahead)
         self._funnel = FunnelController(self.funnel_params, self.limits, task.dim)
         self._first = True
         self.assumptions = None
@@ -99,9 +98,7 @@ class SttMethod:
             if self.check_assumptions and not self.assumptions.ok:
                 raise InfeasibleMission("; ".join(self.assumptions.messages) or "assumptions")
         if self.selector is not None:
-            last = self.last_sample
-            self.selector.before_step(self._tube, obstacles,
-                                      None if last is None else last.radius_m)
+            self.selector.before_step(self._tube, obstacles)
         sample = self._tube.step(t_s, obstacles)
         out = self._funnel.update(t_s, position_m, velocity_mps, sample)
         self.last_sample, self.last_output = sample, out

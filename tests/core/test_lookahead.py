@@ -107,14 +107,14 @@ def test_the_selector_switches_to_the_best_label_only_by_more_than_the_margin() 
     old one unless the best-scoring label beats it by more than switch_margin_m."""
     sc = random_scenario(46, 2, 40)
     params = LookaheadParams()
-    sel = SideSelector(params, sc.tube_params.rho_max_m)
+    sel = SideSelector(params)
     tube = SpatiotemporalTube(sc.task, sc.tube_params)
-    last, switches, decisions = None, 0, 0
+    switches, decisions = 0, 0
     for k in range(1, 800):
         t = k * DT
         ob = sc.obstacles.at(t)
         old, n_before = sel.label, sel.decisions
-        sel.before_step(tube, ob, last)
+        sel.before_step(tube, ob)
         if sel.decisions > n_before:
             decisions += 1
             sc_ = sel.last_scores
@@ -125,21 +125,21 @@ def test_the_selector_switches_to_the_best_label_only_by_more_than_the_margin() 
             else:
                 assert sel.label == old
         assert tube.side_label == sel.label
-        last = tube.step(t, ob).radius_m
+        tube.step(t, ob)
     assert decisions > 20
     assert switches >= 1  # the scene makes it choose
 
 
 def test_the_selector_does_not_decide_in_free_space() -> None:
-    sel = SideSelector(LookaheadParams(), PARAMS.rho_max_m)
+    sel = SideSelector(LookaheadParams())
     tube = SpatiotemporalTube(TASK, PARAMS)
-    t, last = 0.0, None
+    t = 0.0
     far = [(8.0, 7.0)]
     for _ in range(100):
         t += DT
         ob = _obstacles(t, far)
-        sel.before_step(tube, ob, last)
-        last = tube.step(t, ob).radius_m
+        sel.before_step(tube, ob)
+        tube.step(t, ob)
     assert sel.decisions == 1  # only the first tick (no radius yet)
     assert sel.label == 0 and tube.side_label == 0
 
@@ -161,6 +161,27 @@ def test_bad_side_labels_are_refused() -> None:
         tube.set_side(3, 1.0)  # 2D has 0-2
     with pytest.raises(ValueError, match="side bias"):
         tube.set_side(1, -0.5)
+    with pytest.raises(ValueError, match="side label"):
+        tube.rollouts(_obstacles(0.0, [(4.0, 1.0)]), (0, 5), 1.0, 5, 0.2)
+
+
+def test_a_rollout_reports_bad_obstacles_like_the_step() -> None:
+    task = replace(TASK, workspace=random_scenario(0, 2, 1).task.workspace)
+    tube = SpatiotemporalTube(task, PARAMS)
+    tube.step(DT, _obstacles(DT, [(4.0, 1.0)]))
+    bad = _obstacles(DT, [(4.0, float("nan"))])
+    with pytest.raises(ValueError) as from_step:
+        SpatiotemporalTube(task, PARAMS).step(DT, bad)
+    with pytest.raises(ValueError) as from_rollout:
+        tube.rollouts(bad, tube.side_labels(), 1.0, 5, 0.2)
+    # the same located error (the numpy path's message also lists the faces' virtual rows,
+    # which sit where each tube's centre is)
+    head = "obstacles.centres_m contains non-finite values"
+    assert str(from_step.value).startswith(head)
+    assert str(from_rollout.value).startswith(head)
+    negative = replace(_obstacles(DT, [(4.0, 1.0)]), ids=np.array([-3], dtype=np.int64))
+    with pytest.raises(ValueError, match="id"):
+        tube.rollouts(negative, (0,), 1.0, 5, 0.2)
 
 
 @pytest.mark.skipif(not HAVE_NUMBA, reason="needs numba")
@@ -168,15 +189,14 @@ def test_bad_side_labels_are_refused() -> None:
 def test_both_kernels_agree_tick_for_tick_with_the_selector(dim: int, n_obstacles: int) -> None:
     sc = random_scenario(46, dim, n_obstacles)
     tubes = [SpatiotemporalTube(sc.task, sc.tube_params, k) for k in ("numpy", "numba")]
-    sels = [SideSelector(LookaheadParams(), sc.tube_params.rho_max_m) for _ in tubes]
-    last: list[float | None] = [None, None]
+    sels = [SideSelector(LookaheadParams()) for _ in tubes]
     labels = set()
     for k in range(1, 500):
         t = k * DT
         ob = sc.obstacles.at(t)
-        for i, (tube, sel) in enumerate(zip(tubes, sels, strict=True)):
-            sel.before_step(tube, ob, last[i])
-            last[i] = tube.step(t, ob).radius_m
+        for tube, sel in zip(tubes, sels, strict=True):
+            sel.before_step(tube, ob)
+            tube.step(t, ob)
         assert sels[0].label == sels[1].label, k
         labels.add(sels[0].label)
         np.testing.assert_allclose(tubes[0].centre_m, tubes[1].centre_m, atol=1e-9)
@@ -205,12 +225,12 @@ def test_leaving_out_unreachable_obstacles_does_not_change_the_prediction(
 
 @pytest.mark.parametrize("params", [PAPER_PARAMS_2D, replace(PARAMS, tangent_relative_weight=0.0)])
 def test_the_selector_predicts_nothing_without_a_relative_side_choice(params: object) -> None:
-    sel = SideSelector(LookaheadParams(), PARAMS.rho_max_m)
+    sel = SideSelector(LookaheadParams())
     tube = SpatiotemporalTube(TASK, params)  # type: ignore[arg-type]
-    t, last = 0.0, None
+    t = 0.0
     for _ in range(100):
         t += DT
         ob = _obstacles(t, [(2.5, 1.2)])
-        assert sel.before_step(tube, ob, last) == 0
-        last = tube.step(t, ob).radius_m
+        assert sel.before_step(tube, ob) == 0
+        tube.step(t, ob)
     assert sel.decisions == 0 and tube.side_label == 0
