@@ -89,6 +89,7 @@ VEHICLE_PARAMS = TubeParams(
     vehicle_radius_m=0.0,
     centre_accel_max_mps2=2.0,
     tangent_relative_weight=1.0,
+    stiffness_step_factor=1.0,
 )
 # Table I of the paper, literal (paper mode). Only meaningful with the authors' speed
 # normalisation; integrated literally the centre jumps to η within the first tick.
@@ -170,7 +171,7 @@ def validate_params(params: TubeParams) -> None:
         "rho_max_m", "rho_min_m", "nu_per_m", "k1", "k2", "k3", "centre_speed_max_mps",
         "activation_distance_m", "vehicle_radius_m", "substep_gap_fraction",
         "stay_gain_per_s", "radius_cutoff_extra_m", "tangent_relative_weight",
-        "wall_virtual_radius_m", "wall_activation_distance_m",
+        "wall_virtual_radius_m", "wall_activation_distance_m", "stiffness_step_factor",
     ):
         _finite(f"params.{name}", float(getattr(params, name)))
     positive = ("rho_min_m", "nu_per_m", "k1", "k2", "centre_speed_max_mps",
@@ -179,7 +180,8 @@ def validate_params(params: TubeParams) -> None:
     for name in positive:
         if getattr(params, name) <= 0.0:
             raise ValueError(f"params.{name} must be > 0, got {getattr(params, name)!r}")
-    for name in ("k3", "vehicle_radius_m", "radius_cutoff_extra_m", "tangent_relative_weight"):
+    for name in ("k3", "vehicle_radius_m", "radius_cutoff_extra_m", "tangent_relative_weight",
+                 "stiffness_step_factor"):
         if getattr(params, name) < 0.0:
             raise ValueError(f"params.{name} must be >= 0, got {getattr(params, name)!r}")
     if params.rho_min_m >= params.rho_max_m:
@@ -398,6 +400,19 @@ def _avoidance(
     v = _tangents(ghat, mhat, ids.take(idx), mem_ids, mem_v, has_goal)
     velocity = theta @ (params.k2 * m + params.k3 * v)
     return AvoidanceTerms(idx, theta, m, v, velocity)
+
+
+def _stiffness(theta: FloatArray, gap: FloatArray, g3: FloatArray, dh: FloatArray,
+               di: FloatArray, p: TubeParams) -> float:
+    """L ≥ ‖∂/∂σ Σ_j θ_j (k2 m_j + k3 v_j)‖ (row by row, triangle inequality; T15).
+
+    With m_j = (σ − o_j)/gap_j³ and θ_j = 1/d̂_j − 1/d_act: ‖∂(θ m)/∂σ‖ ≤ θ 3‖σ − o‖/gap⁴
+    + ‖σ − o‖/(gap³ d̂²); ‖∂(θ v)/∂σ‖ ≤ θ/‖σ − o‖ + 1/d̂² (v_j turns with m̂_j). Explicit
+    Euler on eq. (6) is stable for h·L < 2 and monotone for h·L ≤ 1.
+    """
+    lj = p.k2 * (theta * 3.0 * di / (g3 * gap) + di / (g3 * dh * dh)) + p.k3 * (
+        theta / di + 1.0 / (dh * dh))
+    return float(_ADD_REDUCE(lj))
 
 
 def _inflation(params: TubeParams) -> float:
@@ -816,7 +831,7 @@ class SpatiotemporalTube:
                 self._mem_ids = ids_a  # sorted when (if ever) materialised
                 self._mem_v = None
                 self._mem_lazy = (ghat, d, di, c, s_)
-                return _Terms(theta, g3, d, velocity)
+                return _Terms(theta, g3, d, velocity, _stiffness(theta, gap, g3, dh, di, p))
             c_known = c
         else:
             ghat = np.zeros_like(goal)
@@ -829,7 +844,7 @@ class SpatiotemporalTube:
             v = _tangents(ghat, mhat, ids_a, mem_ids, mem_v, has_goal, c_known)
         velocity = theta @ (p.k2 * m + p.k3 * v)
         self._remember(ids_a, v)
-        return _Terms(theta, g3, d, velocity)
+        return _Terms(theta, g3, d, velocity, _stiffness(theta, gap, g3, dh, di, p))
 
     def _forget_sides(self, ob: _Obs) -> None:
         """Nothing is active: drop the v_j memory (the hysteresis starts afresh)."""
@@ -983,6 +998,7 @@ class SpatiotemporalTube:
         ob = _Obs(obstacles, self._dim, self._inflate, self._d_act_o, self._d_act_w)
         rho_min = p.rho_min_m
         frac = p.substep_gap_fraction
+        stiff_c = p.stiffness_step_factor
         t_c = self._t_c
         sigma0 = self._sigma
         reach = t0 < t_c
@@ -1070,6 +1086,14 @@ class SpatiotemporalTube:
                     else:
                         gaps = geo[2] - rho_min
                         h = frac * float(_MIN_REDUCE(gaps / np.maximum(vb + so, 1e-300)))
+            # Stiffness (T15): h ≤ c/L keeps explicit Euler on eq. (6) from overshooting
+            # the balance of goal and repulsion (the tick-rate chatter of σ̇ the vehicle
+            # cannot follow). At most half the sub-step budget goes to it (h ≥ 2 h_floor),
+            # the rest stays for the gap rule and the halvings; never flagged as exhausted.
+            if stiff_c > 0.0 and terms is not None and terms.stiffness > 0.0:
+                h_cap = max(stiff_c / terms.stiffness, 2.0 * h_floor)
+                if h_cap < h:
+                    h = h_cap
             h_rule = h
             if last:
                 if h < seg:
@@ -1096,7 +1120,14 @@ class SpatiotemporalTube:
                     cap = frac * gmin - h * ob.so_max
                     if cap > 0.0:
                         max_disp = cap
-                cand, clipped, disp, dn = self._propose(sigma, goal, a, tau, h, reach, max_disp)
+                a_h = a
+                if a is not None and terms is not None and stiff_c > 0.0 and (
+                        h * terms.stiffness > stiff_c):
+                    # the budget (or the last sub-step) left h·L > c: scale the avoidance
+                    # velocity so that h·L_eff = c (T15), stable where Euler is not
+                    a_h = a * (stiff_c / (h * terms.stiffness))
+                cand, clipped, disp, dn = self._propose(sigma, goal, a_h, tau, h, reach,
+                                                        max_disp)
                 t_end = tau + h if h < seg else seg_end
                 if amax is not None:
                     # Centre acceleration limit with a safety override: the limited σ̇ is
@@ -1563,11 +1594,13 @@ class SpatiotemporalTube:
 class _Terms:
     """The avoidance term of one sub-step (hot path): θ_j, gap_j³, σ − o_j, Σ (6)."""
 
-    __slots__ = ("d", "g3", "theta", "velocity_mps")
+    __slots__ = ("d", "g3", "stiffness", "theta", "velocity_mps")
 
     def __init__(
-        self, theta: FloatArray, g3: FloatArray, d: FloatArray, velocity_mps: FloatArray
+        self, theta: FloatArray, g3: FloatArray, d: FloatArray, velocity_mps: FloatArray,
+        stiffness: float = 0.0,
     ) -> None:
+        self.stiffness = stiffness
         self.theta = theta
         self.g3 = g3
         self.d = d

@@ -79,7 +79,8 @@ P_WALL_REACH = 33  # Walls._reach
 P_WALL_EPS_CAP = 34  # workspace._EPS_CAP_M
 P_SIDE_LABEL = 35  # side label of the look-ahead (T14; 0 = none), set by set_side / rollout
 P_SIDE_BIAS = 36  # its weight λ
-P_LEN = 37
+P_STIFF = 37  # stiffness_step_factor (T15; 0 = off)
+P_LEN = 38
 # ---- state vector (state_vector): the parameters, then η, σ, σ̇ state, tick velocity, X's
 # lo and hi, n each: η at P_LEN, σ at P_LEN + n, σ̇ at P_LEN + 2n, tick velocity at
 # P_LEN + 3n, lo at P_LEN + 4n, hi at P_LEN + 5n (0 without a workspace) ----
@@ -147,6 +148,7 @@ def param_vector(params: object, t_c: float, walls: object | None = None) -> np.
     out[P_PRUNE_MIN] = T._PRUNE_MIN
     out[P_SKIP] = T._FAST_PATH_SKIP_M
     out[P_RELW] = p.tangent_relative_weight if vehicle else 0.0  # type: ignore[attr-defined]
+    out[P_STIFF] = p.stiffness_step_factor  # type: ignore[attr-defined]
     out[P_REL_FULL] = T._REL_SPEED_FULL_MPS
     out[P_REL_MIN] = T._REL_MIN_NORM
     out[P_DACT_W] = out[P_DACT] if walls is None else p.wall_activation_distance_m  # type: ignore[attr-defined]
@@ -599,7 +601,7 @@ def _active(sigma, goal, diff, dist, dhat, dmin, ids, ov, mem_ids, mem_v, prm):
     if not dmin <= d_act:
         e1 = np.empty(0)
         return (0, np.empty(0, dtype=np.int64), e1, e1, velocity,
-                np.empty(0, dtype=np.int64), np.empty((0, n)))
+                np.empty(0, dtype=np.int64), np.empty((0, n)), 0.0)
     rho_min = prm[P_RHO_MIN]
     k2 = prm[P_K2]
     k3 = prm[P_K3]
@@ -617,6 +619,7 @@ def _active(sigma, goal, diff, dist, dhat, dmin, ids, ov, mem_ids, mem_v, prm):
     floor = dmin - rho_min <= prm[P_GAP_FLOOR]  # = min_j gap_j: at/inside a margin
     gfl = prm[P_GAP_FLOOR]
     dfl = prm[P_DIST_FLOOR]
+    stiff = 0.0
     r = 0
     for j in range(m):
         a_j = _row_act(ids, j, prm)
@@ -635,8 +638,13 @@ def _active(sigma, goal, diff, dist, dhat, dmin, ids, ov, mem_ids, mem_v, prm):
             if dj < dfl:
                 dj = dfl
         di[r] = dj
-        theta[r] = 1.0 / dh - 1.0 / a_j
-        g3[r] = gap * gap * gap
+        th = 1.0 / dh - 1.0 / a_j
+        theta[r] = th
+        g3_r = gap * gap * gap
+        g3[r] = g3_r
+        # numpy: tube._stiffness (the same terms, summed in row order)
+        stiff += k2 * (th * 3.0 * dj / (g3_r * gap) + dj / (g3_r * dh * dh)) + k3 * (
+            th / dj + 1.0 / (dh * dh))
         r += 1
     gn = _hypot(goal)
     has_goal = gn > prm[P_GOAL_FLOOR]
@@ -677,7 +685,7 @@ def _active(sigma, goal, diff, dist, dhat, dmin, ids, ov, mem_ids, mem_v, prm):
             for i in range(n):
                 velocity[i] += alpha * ghat[i]
             mi, mv = _remember(ids_a, v)
-            return k, idx, theta, g3, velocity, mi, mv
+            return k, idx, theta, g3, velocity, mi, mv, stiff
     mhat = np.empty((k, n))
     for r in range(k):
         j = idx[r]
@@ -693,7 +701,7 @@ def _active(sigma, goal, diff, dist, dhat, dmin, ids, ov, mem_ids, mem_v, prm):
         for i in range(n):
             velocity[i] += theta[r] * (k2 * (diff[j, i] / g3[r]) + k3 * v[r, i])
     mi, mv = _remember(ids_a, v)
-    return k, idx, theta, g3, velocity, mi, mv
+    return k, idx, theta, g3, velocity, mi, mv, stiff
 
 
 @kernel
@@ -1285,8 +1293,8 @@ def _tube_step(kst, t0, t_s, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem
             break
         for i in range(n):
             goal[i] = eta[i] - sigma[i]
-        k_act, t_idx, theta, g3, a, mids, mv = _active(sigma, goal, geo_diff, geo_dist, geo_dhat,
-                                                     geo_dmin, ids, v, mids, mv, prm)
+        k_act, t_idx, theta, g3, a, mids, mv, stiff = _active(
+            sigma, goal, geo_diff, geo_dist, geo_dhat, geo_dmin, ids, v, mids, mv, prm)
         has_a = k_act > 0
         last = n_sub >= max_sub - (2 if split else 1)
         gmin = geo_dmin - rho_min
@@ -1322,6 +1330,13 @@ def _tube_step(kst, t0, t_s, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem
                         if x < mn:
                             mn = x
                     h = frac * mn
+        # numpy: the stiffness cap (T15)
+        if prm[P_STIFF] > 0.0 and k_act > 0 and stiff > 0.0:
+            h_cap = prm[P_STIFF] / stiff
+            if h_cap < 2.0 * h_floor:
+                h_cap = 2.0 * h_floor
+            if h_cap < h:
+                h = h_cap
         h_rule = h
         if last:
             if h < seg:
@@ -1343,8 +1358,15 @@ def _tube_step(kst, t0, t_s, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem
                 cap = frac * gmin - h * so_max  # (so_max = 0.0 until computed, as numpy's)
                 if cap > 0.0:
                     max_disp = cap
-            cand, clipped, disp, dn = _propose(sigma, goal, a, has_a, tau, h, reach, max_disp,
-                                               prm)
+            a_h = a
+            if prm[P_STIFF] > 0.0 and k_act > 0 and h * stiff > prm[P_STIFF]:
+                # numpy: the avoidance velocity scaled to h·L_eff = c (T15)
+                kk = prm[P_STIFF] / (h * stiff)
+                a_h = np.empty(n)
+                for i in range(n):
+                    a_h[i] = a[i] * kk
+            cand, clipped, disp, dn = _propose(sigma, goal, a_h, has_a, tau, h, reach,
+                                               max_disp, prm)
             t_end = tau + h if h < seg else seg_end
             binds = False
             if has_amax:

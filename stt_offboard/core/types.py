@@ -87,6 +87,11 @@ class TubeParams:
     # Far obstacles (d̂ > ρ_max + this) are left out of the smooth minimum: they cannot bind
     # because ρ ≤ ρ_max always, and their e^{-ν d̂} weight is below ~1e-12.
     radius_cutoff_extra_m: float = 3.5
+    # Sub-step length h ≤ this / L, L a bound on the Jacobian norm of the avoidance sum of
+    # eq. (6) (tube._stiffness): near an obstacle m_j ~ 1/gap³ makes eq. (6) stiff, and one
+    # explicit Euler step per tick overshoots the balance of goal and repulsion, so σ̇
+    # reverses every tick at the speed limit. 0 = off (the gap rule alone). docs/tube.md T15.
+    stiffness_step_factor: float = 0.0
     # --- vehicle mode only (added by the tube helper, v2) ---
     # Bound on the centre's acceleration ‖σ̈‖ (m/s²); None = unbounded (eq. (6) as written).
     # A safety override lifts it for a sub-step when braking at this rate could not keep the

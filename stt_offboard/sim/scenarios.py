@@ -49,7 +49,7 @@ ROBOT_LIMITS = VehicleLimits(speed_max_xy_mps=2.0, speed_max_z_mps=1.5)
 TUBE_DEFAULTS = TubeParams(
     rho_max_m=0.9, rho_min_m=0.1, nu_per_m=16.0, k1=0.125, k2=1.0, k3=1.5, mode="vehicle",
     centre_speed_max_mps=1.5, activation_distance_m=2.0, vehicle_radius_m=0.0,
-    tangent_relative_weight=1.0,
+    tangent_relative_weight=1.0, stiffness_step_factor=1.0,
 )
 # The look-ahead side selection (T14): on in every simulator scenario (docs/tube.md). 2D:
 # a decision every 5 ticks whenever anything bounds the radius; 3D: only while ρ < 0.85 ρ_max

@@ -5,7 +5,9 @@ tests/core/_tube_reference.py is tube.py as it was before the active-tick perfor
 for σ, σ̇, η; fused dot products; reused distances), never the math, so over recorded busy
 scenes the centre and radius must agree to 1e-9 m and every certificate flag must agree.
 The reference predates the workspace (T13): the scenes are flown without one (``_task``);
-the workspace's own tests are in test_workspace.py.
+the workspace's own tests are in test_workspace.py. It also predates the stiffness cap on
+the sub-step (T15), which changes the integration on purpose: these scenes run with it off
+(``_params``); test_tube_stiffness.py tests the cap.
 """
 
 from __future__ import annotations
@@ -52,6 +54,10 @@ def _task(sc: Scenario) -> ReachAvoidTask:
 
 
 def _params(kind: str, dim: int) -> TubeParams:
+    return replace(_params_t15(kind, dim), stiffness_step_factor=0.0)
+
+
+def _params_t15(kind: str, dim: int) -> TubeParams:
     if kind == "vehicle":
         return VEHICLE_PARAMS
     if kind == "vehicle_unlimited":

@@ -317,6 +317,15 @@ MISSION_TOL = 1e-6  # floor of the mission tolerance
 # 7000, 2D, 50 obstacles: numpy vs its one-ulp twin 1.6e-6 m, numba vs numpy 1.3e-6 m; seed
 # 3: 1.1e-4 m vs 1e-12 m. Flags must still agree at every tick.
 SPREAD_FACTOR = 10.0
+# Once the one-ulp twin has drifted this far from the numpy path, the mission is chaotic
+# there and the two kernels' discrete choices (sub-step counts, flags) may part like the
+# twin's do: the comparison stops (at least MIN_COMPARED_TICKS must have been compared).
+# One mission gets there: seed 7000, 2D, 50 obstacles, VEHICLE_PARAMS (with the stiffness
+# cap of T15) drifts past 1e-4 m at tick ~840 of 1000 (compared to that tick); every other
+# mission here stays below 1e-13 m over all its ticks. The per-tick equality from
+# identical states (section 1) covers the same code paths without any drift.
+DIVERGED_M = 1e-4
+MIN_COMPARED_TICKS = 250
 
 
 def _fly_both(task: ReachAvoidTask, params: TubeParams, field: Any, duration_s: float,
@@ -337,6 +346,8 @@ def _fly_both(task: ReachAvoidTask, params: TubeParams, field: Any, duration_s: 
         c = twin.step(t, dataclasses.replace(obs, centres_m=np.nextafter(obs.centres_m, np.inf)))
         spread = max(spread, float(np.max(np.abs(c.centre_m - b.centre_m))),
                      abs(c.radius_m - b.radius_m))
+        if spread > DIVERGED_M:
+            break
         tol = max(MISSION_TOL, SPREAD_FACTOR * spread)
         assert_samples_equal(a, b, f"tick {k}", tol=tol, rate_tol=tol / dt)
         worst["centre"] = max(worst["centre"], float(np.max(np.abs(a.centre_m - b.centre_m))))
@@ -360,6 +371,7 @@ def test_random_missions_tick_by_tick(dim: int, n_obstacles: int, seed: int,
     sc = random_scenario(seed=seed, dim=dim, n_obstacles=n_obstacles, vehicle="second_order")
     params = sc.tube_params if pname == "scenario" else VEHICLE_PARAMS
     worst = _fly_both(sc.task, params, sc.obstacles, sc.task.t_c_s + 2.0)
+    assert worst["ticks"] >= min(MIN_COMPARED_TICKS, round((sc.task.t_c_s + 2.0) / 0.02))
     assert worst["active"] > 0 or n_obstacles < 10  # the avoidance path was exercised
     assert worst["centre"] <= worst["tol"] and worst["radius"] <= worst["tol"]
 
