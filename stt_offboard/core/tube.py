@@ -680,7 +680,11 @@ class SpatiotemporalTube:
             return results
         clone = self._rollout_tube
         if clone is None:
-            clone = self._rollout_tube = SpatiotemporalTube(self._task, self._params, "numpy")
+            # predictions integrate without the stiffness cap (T15): it would cost up to
+            # a quarter of the sub-step budget per 0.2 s step in dense scenes, for a
+            # chatter that only the vehicle, not a prediction of ρ, suffers from
+            clone = self._rollout_tube = SpatiotemporalTube(
+                self._task, replace(self._params, stiffness_step_factor=0.0), "numpy")
         state = self._export_state()
         t0 = self._t
         for label in labels:
@@ -1088,10 +1092,11 @@ class SpatiotemporalTube:
                         h = frac * float(_MIN_REDUCE(gaps / np.maximum(vb + so, 1e-300)))
             # Stiffness (T15): h ≤ c/L keeps explicit Euler on eq. (6) from overshooting
             # the balance of goal and repulsion (the tick-rate chatter of σ̇ the vehicle
-            # cannot follow). At most half the sub-step budget goes to it (h ≥ 2 h_floor),
-            # the rest stays for the gap rule and the halvings; never flagged as exhausted.
+            # cannot follow). At most a quarter of the sub-step budget goes to it
+            # (h ≥ 4 h_floor: the cost in dense scenes), the rest stays for the gap rule
+            # and the halvings; never flagged as exhausted. Below c/L: see _propose's caller.
             if stiff_c > 0.0 and terms is not None and terms.stiffness > 0.0:
-                h_cap = max(stiff_c / terms.stiffness, 2.0 * h_floor)
+                h_cap = max(stiff_c / terms.stiffness, 4.0 * h_floor)
                 if h_cap < h:
                     h = h_cap
             h_rule = h

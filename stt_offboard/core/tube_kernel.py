@@ -811,6 +811,7 @@ def tube_rollout(kst, t0, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem_k,
     ks = kst.copy()
     ks[P_SIDE_LABEL] = label
     ks[P_SIDE_BIAS] = bias
+    ks[P_STIFF] = 0.0  # numpy: the rollout clone's params (no stiffness cap, T15)
     mi = mem_ids.copy()
     mv = mem_v.copy()
     mk = mem_k
@@ -1333,8 +1334,8 @@ def _tube_step(kst, t0, t_s, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem
         # numpy: the stiffness cap (T15)
         if prm[P_STIFF] > 0.0 and k_act > 0 and stiff > 0.0:
             h_cap = prm[P_STIFF] / stiff
-            if h_cap < 2.0 * h_floor:
-                h_cap = 2.0 * h_floor
+            if h_cap < 4.0 * h_floor:
+                h_cap = 4.0 * h_floor
             if h_cap < h:
                 h = h_cap
         h_rule = h

@@ -73,7 +73,7 @@ def test_the_cap_settles_the_centre_on_the_balance_without_reversals() -> None:
     assert np.all(np.diff(np.abs(y)) <= 1e-12)
     assert abs(y[-1]) < 1e-6
     assert max(subs) > 1  # it did sub-step
-    assert max(subs) <= VEHICLE_PARAMS.max_substeps // 2  # at most half the budget
+    assert max(subs) <= VEHICLE_PARAMS.max_substeps // 4  # at most a quarter of the budget
 
 
 def test_both_reach_the_same_place_along_the_channel() -> None:
@@ -145,3 +145,19 @@ def test_paper_mode_and_flight_defaults() -> None:
     assert TubeParams().stiffness_step_factor == 0.0
     assert VEHICLE_PARAMS.stiffness_step_factor == 1.0
     assert TUBE_DEFAULTS.stiffness_step_factor == 1.0
+
+
+def test_predictions_integrate_without_the_cap() -> None:
+    """The look-ahead's rollouts (T14) leave the cap out (its cost per 0.2 s prediction
+    step): from the same state, a tube with and one without the cap predict the same."""
+    with_cap = SpatiotemporalTube(TASK, VEHICLE_PARAMS)  # relative side choice on (T12)
+    without = SpatiotemporalTube(TASK, replace(VEHICLE_PARAMS, stiffness_step_factor=0.0))
+    obs = replace(CHANNEL, t_s=0.0)
+    labels = with_cap.side_labels()
+    assert len(labels) == 3
+    assert with_cap.rollouts(obs, labels, 2.0, 5, 0.2) == without.rollouts(
+        obs, labels, 2.0, 5, 0.2)
+    # while the tubes themselves, stepped once, differ (the cap is on in one)
+    a = with_cap.step(DT_S, replace(CHANNEL, t_s=DT_S))
+    b = without.step(DT_S, replace(CHANNEL, t_s=DT_S))
+    assert a.certificate.substeps > b.certificate.substeps
