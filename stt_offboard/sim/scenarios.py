@@ -51,6 +51,14 @@ TUBE_DEFAULTS = TubeParams(
     centre_speed_max_mps=1.5, activation_distance_m=2.0, vehicle_radius_m=0.0,
     tangent_relative_weight=1.0, stiffness_step_factor=1.0,
 )
+# The first-order robot (velocity commands) follows its tube closely, so its tube can pass
+# obstacles closer: a weaker repulsion gain k_{2,j} (a gain of eq. (6), not a deviation).
+# Chosen on Table-3 tuning seeds (300000+ / 400000+, not the benchmark's 100000+): 2D robot,
+# 50 trials per cell, n_o = 50 / 100 successes k2 = 1.0: 45 / 7 and 45 / 11; 0.5: 50 / 23 and
+# 49 / 28; 0.3: 49 / 42 and 50 / 36; 0.1: 49 / 47 and 50 / 45; 0.05: 47 / 47. Not for the
+# quad: it lags its tube, and a tube hugging obstacles leaves it no room (Table-2 tuning seeds,
+# k2 = 0.5: 747 of 800 vs 764).
+TUBE_ROBOT = replace(TUBE_DEFAULTS, k2=0.1)
 # The look-ahead side selection (T14): on in every simulator scenario (docs/tube.md). 2D:
 # a decision every 5 ticks whenever anything bounds the radius; 3D: only while ρ < 0.85 ρ_max
 # (the same successes on every 3D table at ~1/40 of the decisions: 3D scenes are sparser)
@@ -85,15 +93,21 @@ class Scenario:
     lookahead: LookaheadParams | None = LOOKAHEAD_DEFAULTS
 
     def with_vehicle(self, vehicle: VehicleKind) -> Scenario:
-        """The same scene for the other vehicle kind (funnel order, limits, conditions)."""
+        """The same scene for the other vehicle kind (funnel order, limits, conditions; the
+        tube preset of that kind if the scene has one of the presets)."""
         dim = self.task.dim
+        tube = self.tube_params
+        if tube in (TUBE_DEFAULTS, TUBE_ROBOT):
+            tube = TUBE_ROBOT if vehicle == "first_order" else TUBE_DEFAULTS
         if vehicle == "second_order":
             bias = (0.0,) * (dim - 1) + (0.3,) if dim == 3 else None
             cfg = replace(QUAD_CONDITIONS, accel_bias_mps2=bias, seed=self.sim_config.seed)
-            return replace(self, funnel_params=FUNNEL_ORDER2, limits=QUAD_LIMITS, sim_config=cfg)
+            return replace(self, funnel_params=FUNNEL_ORDER2, limits=QUAD_LIMITS, sim_config=cfg,
+                           tube_params=tube)
         cfg = replace(QUAD_CONDITIONS, vehicle="first_order", accel_bias_mps2=None,
                       disturbance_max_mps2=0.2, seed=self.sim_config.seed)
-        return replace(self, funnel_params=FUNNEL_ORDER1, limits=ROBOT_LIMITS, sim_config=cfg)
+        return replace(self, funnel_params=FUNNEL_ORDER1, limits=ROBOT_LIMITS, sim_config=cfg,
+                       tube_params=tube)
 
     def with_tube(self, **changes: object) -> Scenario:
         return replace(self, tube_params=replace(self.tube_params, **changes))  # type: ignore[arg-type]

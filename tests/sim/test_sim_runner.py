@@ -136,3 +136,20 @@ def test_random_scenario_is_seeded_and_respects_assumption_3_1(dim: int) -> None
     assert speeds.max() <= 1.0 and o0.radii_m.min() >= 0.1 and o0.radii_m.max() <= 0.4
     with pytest.raises(ValueError, match="dim"):
         random_scenario(0, 4, 3)
+
+
+def test_each_vehicle_kind_gets_its_tube_preset() -> None:
+    """The first-order robot flies the weaker-repulsion preset (TUBE_ROBOT, k2 = 0.1), the
+    quad the default one, switching both ways; a scene's own tube parameters are kept."""
+    from stt_offboard.sim.scenarios import TUBE_DEFAULTS, TUBE_ROBOT
+
+    assert TUBE_ROBOT.k2 == 0.1 and TUBE_DEFAULTS.k2 == 1.0
+    assert replace(TUBE_ROBOT, k2=TUBE_DEFAULTS.k2) == TUBE_DEFAULTS  # only k2 differs
+    robot = random_scenario(seed=3, dim=2, n_obstacles=10, vehicle="first_order")
+    quad = random_scenario(seed=3, dim=2, n_obstacles=10, vehicle="second_order")
+    assert robot.tube_params == TUBE_ROBOT and quad.tube_params == TUBE_DEFAULTS
+    assert robot.with_vehicle("second_order").tube_params == TUBE_DEFAULTS
+    assert quad.with_vehicle("first_order").tube_params == TUBE_ROBOT
+    assert paper_case_2d("first_order").tube_params == TUBE_ROBOT
+    custom = quad.with_tube(k2=0.7)
+    assert custom.with_vehicle("first_order").tube_params.k2 == 0.7
