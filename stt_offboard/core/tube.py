@@ -835,7 +835,7 @@ class SpatiotemporalTube:
                 self._mem_ids = ids_a  # sorted when (if ever) materialised
                 self._mem_v = None
                 self._mem_lazy = (ghat, d, di, c, s_)
-                return _Terms(theta, g3, d, velocity, _stiffness(theta, gap, g3, dh, di, p))
+                return _Terms(theta, g3, d, velocity, self._stiffness_of(theta, gap, g3, dh, di))
             c_known = c
         else:
             ghat = np.zeros_like(goal)
@@ -848,7 +848,14 @@ class SpatiotemporalTube:
             v = _tangents(ghat, mhat, ids_a, mem_ids, mem_v, has_goal, c_known)
         velocity = theta @ (p.k2 * m + p.k3 * v)
         self._remember(ids_a, v)
-        return _Terms(theta, g3, d, velocity, _stiffness(theta, gap, g3, dh, di, p))
+        return _Terms(theta, g3, d, velocity, self._stiffness_of(theta, gap, g3, dh, di))
+
+    def _stiffness_of(self, theta: FloatArray, gap: FloatArray, g3: FloatArray,
+                      dh: FloatArray, di: FloatArray) -> float:
+        """L of the sub-step (T15), or 0 where the cap is off (stiffness_step_factor 0:
+        TubeParams' default, the look-ahead's prediction clone): nothing to compute."""
+        p = self._params
+        return _stiffness(theta, gap, g3, dh, di, p) if p.stiffness_step_factor > 0.0 else 0.0
 
     def _forget_sides(self, ob: _Obs) -> None:
         """Nothing is active: drop the v_j memory (the hysteresis starts afresh)."""
@@ -1603,7 +1610,7 @@ class _Terms:
 
     def __init__(
         self, theta: FloatArray, g3: FloatArray, d: FloatArray, velocity_mps: FloatArray,
-        stiffness: float = 0.0,
+        stiffness: float,
     ) -> None:
         self.stiffness = stiffness
         self.theta = theta

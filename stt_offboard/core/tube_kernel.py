@@ -619,7 +619,8 @@ def _active(sigma, goal, diff, dist, dhat, dmin, ids, ov, mem_ids, mem_v, prm):
     floor = dmin - rho_min <= prm[P_GAP_FLOOR]  # = min_j gap_j: at/inside a margin
     gfl = prm[P_GAP_FLOOR]
     dfl = prm[P_DIST_FLOOR]
-    stiff = 0.0
+    stiff = 0.0  # 0 where the cap is off (numpy: _stiffness_of), e.g. in tube_rollout
+    use_stiff = prm[P_STIFF] > 0.0
     r = 0
     for j in range(m):
         a_j = _row_act(ids, j, prm)
@@ -642,9 +643,9 @@ def _active(sigma, goal, diff, dist, dhat, dmin, ids, ov, mem_ids, mem_v, prm):
         theta[r] = th
         g3_r = gap * gap * gap
         g3[r] = g3_r
-        # numpy: tube._stiffness (the same terms, summed in row order)
-        stiff += k2 * (th * 3.0 * dj / (g3_r * gap) + dj / (g3_r * dh * dh)) + k3 * (
-            th / dj + 1.0 / (dh * dh))
+        if use_stiff:  # numpy: tube._stiffness (the same terms, summed in row order)
+            stiff += k2 * (th * 3.0 * dj / (g3_r * gap) + dj / (g3_r * dh * dh)) + k3 * (
+                th / dj + 1.0 / (dh * dh))
         r += 1
     gn = _hypot(goal)
     has_goal = gn > prm[P_GOAL_FLOOR]
