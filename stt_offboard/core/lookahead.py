@@ -100,9 +100,14 @@ class SideSelector:
         narrow = last is None or last < p.trigger_radius_fraction * tp.rho_max_m
         if due and (narrow or self._label != 0):
             labels = tube.side_labels()
-            predicted = tube.rollouts(obstacles, labels, p.bias, p.horizon_steps, p.step_s)
-            scores = {label: rmin - p.progress_weight * dist
-                      for label, (rmin, dist) in zip(labels, predicted, strict=True)}
+            # the label in force first: later labels are pruned against it (branch and
+            # bound, exact: tube.rollouts); scores in label order for the tie rule below
+            order = (self._label, *(k for k in labels if k != self._label))
+            predicted = dict(zip(order, tube.rollouts(
+                obstacles, order, p.bias, p.horizon_steps, p.step_s,
+                prune=(p.progress_weight, p.switch_margin_m)), strict=True))
+            scores = {label: predicted[label][0] - p.progress_weight * predicted[label][1]
+                      for label in labels}
             best = max(scores, key=lambda k: scores[k])  # ties: the lowest label
             if scores[best] > scores[self._label] + p.switch_margin_m:
                 self._label = best

@@ -652,32 +652,50 @@ class SpatiotemporalTube:
     def rollouts(
         self, obstacles: ObstacleSet, labels: tuple[int, ...], bias: float,
         horizon_steps: int, step_s: float,
+        prune: tuple[float, float] | None = None,
     ) -> list[tuple[float, float]]:
         """``rollout`` for each of ``labels``, the inputs prepared once. In vehicle mode
         obstacles that cannot come within the activation distance of the predicted centre
         (d̂_j now > d_act + (v_max + ‖ȯ_j‖ + max(ρ̇_j, 0))·(horizon + report age)) are left
         out of the prediction: they would have θ_j = 0 on every predicted step (their share
-        of the smooth-minimum radius (15) is below e^{−ν(d_act − ρ_max)} relative)."""
+        of the smooth-minimum radius (15) is below e^{−ν(d_act − ρ_max)} relative).
+
+        ``prune = (w, margin)`` (vehicle mode; lookahead.SideSelector): branch and bound
+        for the score min ρ − w·‖σ_end − η‖. ``labels[0]`` is the incumbent and is always
+        flown to the end; a later label stops as soon as its score cannot exceed
+        max(incumbent score + margin, best score so far) and reports min ρ = −inf (its
+        score is then below both, so a selector that switches only to the best label and
+        only past the margin decides exactly as without pruning; tested)."""
         for label in labels:
             self._check_side_label(label)
+        if prune is not None and not (
+                self._vehicle and float(prune[0]) >= 0.0 and float(prune[1]) >= 0.0):
+            raise ValueError("rollouts(prune=(w, margin)) needs vehicle mode, w and "
+                             f"margin ≥ 0, got {prune!r}")
+        w_p, margin_p = (0.0, 0.0) if prune is None else (float(prune[0]), float(prune[1]))
+        if self._kst is not None:  # the kernel filters the obstacles itself (_reachable_rows)
+            tk = _tk()
+            self._kernel_inputs(obstacles)
+            std = _standard(obstacles)
+            out = np.empty((len(labels), 2))
+            status = tk.tube_rollouts(
+                self._kst, self._t, self._near, std.t_s, std.centres_m, std.velocities_mps,
+                std.radii_m, std.radius_rates_mps, std.ids, self._kmem_ids, self._kmem_v,
+                self._kmem_k, np.array(labels, dtype=np.int64), float(bias),
+                int(horizon_steps), float(step_s), prune is not None, w_p, margin_p, out)
+            if status:  # (the kernel does not return a predicted centre: NaN)
+                self._kernel_error(status, np.full(self._dim, math.nan), obstacles, self._t,
+                                   self._t)
+            return [(float(r), float(d)) for r, d in out.tolist()]
         obs = self._reachable(obstacles, horizon_steps * step_s)
         results: list[tuple[float, float]] = []
-        if self._kst is not None:
-            tk = _tk()
-            self._kernel_inputs(obs)
-            std = _standard(obs)
-            out = np.empty(2)
-            for label in labels:
-                status = tk.tube_rollout(
-                    self._kst, self._t, self._near, std.t_s, std.centres_m,
-                    std.velocities_mps, std.radii_m, std.radius_rates_mps, std.ids,
-                    self._kmem_ids, self._kmem_v, self._kmem_k, int(label), float(bias),
-                    int(horizon_steps), float(step_s), out)
-                if status:  # (the kernel does not return a predicted centre: NaN)
-                    self._kernel_error(status, np.full(self._dim, math.nan), obs, self._t,
-                                       self._t)
-                results.append((float(out[0]), float(out[1])))
-            return results
+
+        def cutoff() -> float:
+            """The score a label must still be able to reach (−inf: no pruning)."""
+            if prune is None or not results:
+                return -math.inf
+            scores = [r - w_p * d for r, d in results]
+            return max(scores[0] + margin_p, max(scores))
         clone = self._rollout_tube
         if clone is None:
             # predictions integrate without the stiffness cap (T15): it would cost up to
@@ -687,17 +705,25 @@ class SpatiotemporalTube:
                 self._task, replace(self._params, stiffness_step_factor=0.0), "numpy")
         state = self._export_state()
         t0 = self._t
+        horizon = int(horizon_steps)
         for label in labels:
             clone._import_state(state)
             clone.set_side(label, bias)
             rmin = math.inf
-            for k in range(1, int(horizon_steps) + 1):
+            bound = cutoff()
+            for k in range(1, horizon + 1):
                 sample = clone.step(t0 + k * step_s, obs)
                 cert = sample.certificate
                 if not (cert.tube_clear and cert.radius_positive and cert.centre_margin_ok):
                     rmin = -math.inf
                     break
                 rmin = min(rmin, sample.radius_m)
+                if bound > -math.inf and k < horizon:  # as tube_kernel._rollout_one
+                    lb = _norm(clone._sigma - self._eta) - self._vmax * (
+                        horizon - k) * step_s * (1.0 + 1e-9)
+                    if rmin - w_p * (lb if lb > 0.0 else 0.0) < bound:
+                        rmin = -math.inf
+                        break
             results.append((rmin, _norm(clone._sigma - self._eta)))
         return results
 

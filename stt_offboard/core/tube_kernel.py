@@ -38,7 +38,7 @@ import numpy as np
 
 from stt_offboard.core._jit import HAVE_NUMBA, kernel
 
-__all__ = ["HAVE_NUMBA", "param_vector", "state_vector", "tube_rollout", "tube_sample",
+__all__ = ["HAVE_NUMBA", "param_vector", "state_vector", "tube_rollouts", "tube_sample",
            "tube_step"]
 
 # ---- parameter vector layout (param_vector) ----
@@ -619,7 +619,7 @@ def _active(sigma, goal, diff, dist, dhat, dmin, ids, ov, mem_ids, mem_v, prm):
     floor = dmin - rho_min <= prm[P_GAP_FLOOR]  # = min_j gap_j: at/inside a margin
     gfl = prm[P_GAP_FLOOR]
     dfl = prm[P_DIST_FLOOR]
-    stiff = 0.0  # 0 where the cap is off (numpy: _stiffness_of), e.g. in tube_rollout
+    stiff = 0.0  # 0 where the cap is off (numpy: _stiffness_of), e.g. in tube_rollouts
     use_stiff = prm[P_STIFF] > 0.0
     r = 0
     for j in range(m):
@@ -802,12 +802,34 @@ def _side_direction(ghat, label, out):
 
 
 @kernel
-def tube_rollout(kst, t0, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem_k, label,
-                 bias, horizon, step_s, out):
-    """numpy: SpatiotemporalTube.rollout. The tube flown ``horizon`` steps of ``step_s``
-    from t0 on copies of its state with side label ``label`` (weight ``bias``), obstacles
-    as reported (constant velocity). out = (min ρ, or −inf if a step's certificate fails;
-    final ‖σ − η‖). Returns a status code (the step's)."""
+def _reachable_rows(kst, n, t0, t_obs, c, v, r0, rr, horizon_s):
+    """numpy: SpatiotemporalTube._reachable (vehicle mode): the rows that can come within
+    the activation distance of the predicted centre within the horizon."""
+    m = c.shape[0]
+    keep = np.empty(m, dtype=np.int64)
+    k = 0
+    span = horizon_s + abs(t0 - t_obs)
+    vmax = kst[P_VMAX]
+    for j in range(m):
+        s = 0.0
+        w = 0.0
+        for i in range(n):
+            d = c[j, i] - kst[P_LEN + n + i]
+            s += d * d
+            w += v[j, i] * v[j, i]
+        dhat = math.sqrt(s) - r0[j] - kst[P_INFLATE]
+        g = rr[j] if rr[j] > 0.0 else 0.0
+        reach = kst[P_DACT] + vmax * span + (math.sqrt(w) + g) * span
+        if not dhat > reach:  # NaN rows are kept: the step reports them
+            keep[k] = j
+            k += 1
+    return keep[:k]
+
+
+@kernel
+def _rollout_one(kst, t0, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem_k, label,
+                 bias, horizon, step_s, out, q, cutoff, weight):
+    """One label of tube_rollouts into out[q] (min ρ, or −inf; ‖σ − η‖ at the end)."""
     n = (kst.shape[0] - P_LEN) // _NVEC
     ks = kst.copy()
     ks[P_SIDE_LABEL] = label
@@ -838,12 +860,56 @@ def tube_rollout(kst, t0, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem_k,
         mk = int(res[S_MEMK])
         nr = res[S_NEAR] != 0.0
         t = t1
+        if cutoff > -math.inf and k < horizon:
+            d2 = 0.0
+            for i in range(n):
+                e = ks[P_LEN + n + i] - ks[P_LEN + i]
+                d2 += e * e
+            lb = math.sqrt(d2) - ks[P_VMAX] * (horizon - k) * step_s * (1.0 + 1e-9)
+            if rmin - weight * (lb if lb > 0.0 else 0.0) < cutoff:
+                rmin = -math.inf
+                break
     d2 = 0.0
     for i in range(n):
         e = ks[P_LEN + n + i] - ks[P_LEN + i]
         d2 += e * e
-    out[0] = rmin
-    out[1] = math.sqrt(d2)
+    out[q, 0] = rmin
+    out[q, 1] = math.sqrt(d2)
+    return OK
+
+
+@kernel
+def tube_rollouts(kst, t0, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem_k, labels,
+                  bias, horizon, step_s, prune, weight, margin, out):
+    """numpy: SpatiotemporalTube.rollouts. For each of ``labels`` the tube flown
+    ``horizon`` steps of ``step_s`` from t0 on copies of its state with that side label
+    (weight ``bias``), obstacles as reported (constant velocity; in vehicle mode only those
+    that can come within the activation distance within the horizon, _reachable_rows).
+    out[q] = (min ρ, or −inf if a step's certificate fails; final ‖σ − η‖).
+
+    ``prune`` (vehicle mode): branch and bound for the score min ρ − ``weight``·‖σ − η‖;
+    labels[0] is flown to the end, a later label stops (min ρ = −inf, ‖σ − η‖ where it
+    stopped) once its score bound — min ρ so far − weight · max(0, ‖σ_k − η‖ −
+    v_max·(horizon − k)·step_s); min ρ cannot grow and the centre moves at most v_max —
+    falls below max(score of labels[0] + ``margin``, best score so far). Returns a status
+    code (the first failing step's)."""
+    n = (kst.shape[0] - P_LEN) // _NVEC
+    if kst[P_VEHICLE] != 0.0 and c.shape[0] > 0:
+        idx = _reachable_rows(kst, n, t0, t_obs, c, v, r0, rr, horizon * step_s)
+        if idx.shape[0] < c.shape[0]:
+            c, v, r0, rr, ids = c[idx], v[idx], r0[idx], rr[idx], ids[idx]
+    for q in range(labels.shape[0]):
+        cutoff = -math.inf
+        if prune and q > 0:
+            cutoff = out[0, 0] - weight * out[0, 1] + margin
+            for p in range(q):
+                sp = out[p, 0] - weight * out[p, 1]
+                if sp > cutoff:
+                    cutoff = sp
+        status = _rollout_one(kst, t0, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem_k,
+                              labels[q], bias, horizon, step_s, out, q, cutoff, weight)
+        if status != OK:
+            return status
     return OK
 
 
@@ -1528,10 +1594,10 @@ def load() -> None:
                 f1c, f1c, f1c)
     sample_sig = (f1c, f64, f64, f2a, f2a, f1a, f1a, i1a, f64, f1c)
     rollout_sig = (f1c, f64, nbt.boolean, f64, f2a, f2a, f1a, f1a, i1a, i1c, f2c, nbt.int64,
-                   nbt.int64, f64, nbt.int64, f64, f1c)
+                   i1c, f64, nbt.int64, f64, nbt.boolean, f64, f64, f2c)
     step: Any = tube_step
     sample: Any = tube_sample
-    rollout: Any = tube_rollout
+    rollout: Any = tube_rollouts
     step.compile(step_sig)
     sample.compile(sample_sig)
     rollout.compile(rollout_sig)

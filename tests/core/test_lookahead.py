@@ -208,6 +208,9 @@ def test_both_kernels_agree_tick_for_tick_with_the_selector(dim: int, n_obstacle
 def test_leaving_out_unreachable_obstacles_does_not_change_the_prediction(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
+    """numpy: the prediction with the filter (_reachable) equals the one without. Compiled
+    (the filter runs inside tube_rollouts): the full report gives bit for bit the prediction
+    of the rows numpy's filter keeps, so the kernel leaves out what numpy leaves out."""
     sc = random_scenario(5, 2, 200)  # dense: many obstacles far from the centre too
     tube = SpatiotemporalTube(sc.task, sc.tube_params)
     for k in range(1, 200):
@@ -216,11 +219,70 @@ def test_leaving_out_unreachable_obstacles_does_not_change_the_prediction(
     kept = tube._reachable(ob, 1.0)
     assert 0 < kept.ids.shape[0] < ob.ids.shape[0]
     filtered = tube.rollouts(ob, tube.side_labels(), 2.0, 5, 0.2)
+    if tube.kernel == "numba":
+        assert filtered == tube.rollouts(kept, tube.side_labels(), 2.0, 5, 0.2)
+        return
     monkeypatch.setattr(SpatiotemporalTube, "_reachable", lambda self, obs, h: obs)
     whole = tube.rollouts(ob, tube.side_labels(), 2.0, 5, 0.2)
     for (r1, d1), (r2, d2) in zip(filtered, whole, strict=True):
         assert r1 == pytest.approx(r2, abs=1e-9)
         assert d1 == pytest.approx(d2, abs=1e-9)
+
+
+def _decide(scores: dict[int, float], current: int, margin: float) -> int:
+    """SideSelector's rule: the best label (ties: the lowest), only past the margin."""
+    best = max(sorted(scores), key=lambda k: scores[k])
+    return best if scores[best] > scores[current] + margin else current
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_pruned_rollouts_decide_exactly_as_the_full_ones(dim: int) -> None:
+    """Branch and bound (rollouts(prune=...)): the incumbent is flown in full, a pruned label
+    really could not win, every other label is predicted exactly as without pruning, and the
+    selector's decision is the same at every decision of a dense run."""
+    p = LookaheadParams(horizon_steps=20)
+    w, margin = p.progress_weight, p.switch_margin_m
+    sc = random_scenario(46, dim, 30 if dim == 2 else 150)
+    tube = SpatiotemporalTube(sc.task, sc.tube_params)
+    current, pruned_labels, checked = 0, 0, 0
+    for k in range(1, 400):
+        t = k * DT
+        ob = sc.obstacles.at(t)
+        if k % 10 == 0:
+            order = (current, *(x for x in tube.side_labels() if x != current))
+            full = tube.rollouts(ob, order, p.bias, p.horizon_steps, p.step_s)
+            cut = tube.rollouts(ob, order, p.bias, p.horizon_steps, p.step_s,
+                                prune=(w, margin))
+            assert cut[0] == full[0]
+            s_full = [r - w * d for r, d in full]
+            s_cut = [r - w * d for r, d in cut]
+            for q in range(1, len(order)):
+                if cut[q] == full[q]:
+                    continue
+                assert cut[q][0] == -np.inf  # pruned: its full score could not win
+                bound = max(s_cut[0] + margin, *s_cut[:q])
+                assert s_full[q] < bound
+                pruned_labels += 1
+            decided = _decide(dict(zip(order, s_full, strict=True)), current, margin)
+            assert _decide(dict(zip(order, s_cut, strict=True)), current, margin) == decided
+            current = decided
+            tube.set_side(current, p.bias)
+            checked += 1
+        tube.step(t, ob)
+    assert checked == 39
+    assert pruned_labels > 0  # the pruning did happen in this dense scene
+
+
+def test_pruning_needs_vehicle_mode_and_non_negative_weights() -> None:
+    paper = SpatiotemporalTube(TASK, PAPER_PARAMS_2D)
+    paper.step(DT, _obstacles(DT, [(4.0, 1.0)]))
+    with pytest.raises(ValueError, match="prune"):
+        paper.rollouts(_obstacles(DT, [(4.0, 1.0)]), (0, 1), 1.0, 5, 0.2, prune=(0.5, 0.0))
+    tube = SpatiotemporalTube(TASK, PARAMS)
+    tube.step(DT, _obstacles(DT, [(4.0, 1.0)]))
+    for bad in [(-0.5, 0.0), (0.5, -0.1), (float("nan"), 0.0)]:
+        with pytest.raises(ValueError, match="prune"):
+            tube.rollouts(_obstacles(DT, [(4.0, 1.0)]), (0, 1), 1.0, 5, 0.2, prune=bad)
 
 
 @pytest.mark.parametrize("params", [PAPER_PARAMS_2D, replace(PARAMS, tangent_relative_weight=0.0)])
