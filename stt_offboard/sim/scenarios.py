@@ -60,9 +60,15 @@ TUBE_DEFAULTS = TubeParams(
 # k2 = 0.5: 747 of 800 vs 764).
 TUBE_ROBOT = replace(TUBE_DEFAULTS, k2=0.1)
 # The look-ahead side selection (T14): on in every simulator scenario (docs/tube.md). 2D:
-# a decision every 5 ticks whenever anything bounds the radius; 3D: only while ρ < 0.85 ρ_max
-# (the same successes on every 3D table at ~1/40 of the decisions: 3D scenes are sparser)
-LOOKAHEAD_DEFAULTS = LookaheadParams()
+# a decision every 5 ticks while ρ < 0.95 ρ_max, each label flown 4 s ahead (20 steps of
+# 0.2 s). Chosen on Table-2 tuning seeds 1000-1199 / 1200-1399 (successes of 400 each,
+# collisions in brackets): 1 s horizon 382 (16) / 382 (16); 2 s 390 / 387; 3 s 386 / 391;
+# 4 s 395 (5) / 392 (6); 6 s 391 / 387; 4 s with trigger 0.95: 394 (6) / 388 (10) at ~57 % of
+# the decisions (the per-step time budget); 0.9: 390 / 388; 0.75: 385 / 385. Table-3 tuning
+# seeds (2D robot, 300000+ / 400000+): n_o = 50 / 100: 49 / 46 → 49 / 49 of 50. 3D: only
+# while ρ < 0.85 ρ_max, 1 s ahead (the same successes on every 3D table at ~1/40 of the
+# decisions: 3D scenes are sparser)
+LOOKAHEAD_DEFAULTS = LookaheadParams(horizon_steps=20, trigger_radius_fraction=0.95)
 LOOKAHEAD_3D = LookaheadParams(trigger_radius_fraction=0.85)
 FUNNEL_ORDER2 = FunnelParams(order=2, kappa1=1.0, kappa2=4.0, gamma_p_mps=2.5,
                              gamma_q_mps=2.0, gamma_mu_per_s=0.5, feedforward=True,
