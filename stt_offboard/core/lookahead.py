@@ -18,11 +18,14 @@ replaces the current one only if it scores more than ``switch_margin_m`` higher 
 side flipping on noise). The chosen label adds λ·e_L (λ = ``bias``) to every tangent preference
 of the real tube (``set_side``).
 
-Pure: no clock, no I/O; the caller passes ticks and obstacles. A decision costs one rollout
-per label on the compiled kernel (~95 µs for the three 2D labels, 5 steps each, 40 obstacles;
-~20 µs a tick on average at one decision every 5 ticks); obstacles that cannot reach the
-activation distance within the horizon are left out of the prediction
-(``SpatiotemporalTube.rollouts``).
+Pure: no clock, no I/O; the caller passes ticks and obstacles. A decision is one call of
+``SpatiotemporalTube.rollouts`` (one compiled call for all labels): the label in force is
+flown in full, the others under an exact branch and bound (a label stops once its score can
+no longer beat the incumbent by the margin nor the best so far: the decision is the same as
+with every label flown in full, tested), and obstacles that cannot reach the activation
+distance within the horizon are left out. Cost: ~95 µs for the three 2D labels, 5 steps
+each, 40 obstacles; ~220 µs with 20 steps and ~25 obstacles (the simulator's 2D preset,
+``sim.scenarios.LOOKAHEAD_DEFAULTS``).
 """
 
 from __future__ import annotations
@@ -43,7 +46,7 @@ class LookaheadParams:
 
     period_ticks: int = 5  # a decision every this many ticks (10 Hz at 50 Hz)
     horizon_steps: int = 5  # predicted steps per label
-    step_s: float = 0.2  # their length: horizon 1 s
+    step_s: float = 0.2  # their length: horizon 1 s (2D simulator preset: 20 steps, 4 s)
     bias: float = 2.0  # λ: weight of e_L in the tangent preference (ĝ has weight 1)
     progress_weight: float = 0.5  # score: min ρ − this · final ‖σ − η‖ (m per m)
     switch_margin_m: float = 0.02  # a new label must score this much higher
