@@ -46,8 +46,13 @@ QUAD_LIMITS = VehicleLimits(
     speed_max_xy_mps=2.5, speed_max_z_mps=2.0,
 )
 ROBOT_LIMITS = VehicleLimits(speed_max_xy_mps=2.0, speed_max_z_mps=1.5)
+# k1·t_c = 3.6 at t_c = 18 s (the goal term's schedule, eq. (6)): the tube keeps a time reserve
+# for the detours the 4 s look-ahead chooses. Table-2 tuning seeds 1000-1199 / 1200-1399 with
+# that look-ahead, successes on time (all successes) of 400: k1 = 0.125: 378 (394) / 371 (388);
+# 0.16: 383 (391) / 381 (389); 0.2: 387 (395) / 387 (391); 0.25: 384 (392) / 383 (387); 0.3:
+# 381 (387) / 386 (393). 3D tuning seeds 1000-1099: 200 / 200 either way.
 TUBE_DEFAULTS = TubeParams(
-    rho_max_m=0.9, rho_min_m=0.1, nu_per_m=16.0, k1=0.125, k2=1.0, k3=1.5, mode="vehicle",
+    rho_max_m=0.9, rho_min_m=0.1, nu_per_m=16.0, k1=0.2, k2=1.0, k3=1.5, mode="vehicle",
     centre_speed_max_mps=1.5, activation_distance_m=2.0, vehicle_radius_m=0.0,
     tangent_relative_weight=1.0, stiffness_step_factor=1.0,
 )
