@@ -827,6 +827,16 @@ def _reachable_rows(kst, n, t0, t_obs, c, v, r0, rr, horizon_s):
 
 
 @kernel
+def _target_distance(ks, n):
+    """‖σ − η‖ of a state vector (numpy: _norm(σ − η), same summation order)."""
+    d2 = 0.0
+    for i in range(n):
+        e = ks[P_LEN + n + i] - ks[P_LEN + i]
+        d2 += e * e
+    return math.sqrt(d2)
+
+
+@kernel
 def _rollout_one(kst, t0, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem_k, label,
                  bias, horizon, step_s, out, q, cutoff, weight):
     """One label of tube_rollouts into out[q] (min ρ, or −inf; ‖σ − η‖ at the end)."""
@@ -861,20 +871,12 @@ def _rollout_one(kst, t0, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem_k,
         nr = res[S_NEAR] != 0.0
         t = t1
         if cutoff > -math.inf and k < horizon:
-            d2 = 0.0
-            for i in range(n):
-                e = ks[P_LEN + n + i] - ks[P_LEN + i]
-                d2 += e * e
-            lb = math.sqrt(d2) - ks[P_VMAX] * (horizon - k) * step_s * (1.0 + 1e-9)
+            lb = _target_distance(ks, n) - ks[P_VMAX] * (horizon - k) * step_s * (1.0 + 1e-9)
             if rmin - weight * (lb if lb > 0.0 else 0.0) < cutoff:
                 rmin = -math.inf
                 break
-    d2 = 0.0
-    for i in range(n):
-        e = ks[P_LEN + n + i] - ks[P_LEN + i]
-        d2 += e * e
     out[q, 0] = rmin
-    out[q, 1] = math.sqrt(d2)
+    out[q, 1] = _target_distance(ks, n)
     return OK
 
 
