@@ -281,3 +281,42 @@ class FunnelOutput:
     velocity_funnel_violated: bool  # e2_max ≥ 1 − boundary_eps
     reference_saturated: bool  # r_2 was clipped to the speed limits
     command_saturated: bool  # the command was clipped to the vehicle limits
+
+
+@dataclass(frozen=True, slots=True)
+class GuardParams:
+    """The vehicle-level collision guard (deviation C7, ``core/guard.py``).
+
+    Not in the paper, whose funnel keeps an ideal vehicle inside a certified tube and needs no
+    obstacle information. A real quad under acceleration saturation and actuator lag can leave
+    a tube that turns faster than it can follow; the guard then bounds the vehicle's own
+    closing speed toward every obstacle and workspace face (a braking envelope, the idea of
+    PX4's collision prevention). It acts only where the envelope is about to be violated.
+
+    Order 2 (acceleration command): for constraint j with gap g_j (vehicle to obstacle
+    surface, less ``margin_m``), closing speed s_j and the command's acceleration toward it c_j
+    ≥ 0, the deceleration that stops the approach after a lag τ = ``lag_s`` is a_j =
+    (s_j + c_j τ)² / (2 max(g_j − s_j τ − c_j τ²/2, 1 mm)). Where a_j >
+    ``trigger_fraction`` · ``brake_accel_mps2`` the command's component along the constraint's
+    normal is raised to min(a_j, ``brake_accel_mps2``) (most urgent applied last), then the
+    vehicle limits are re-applied. Order 1 (velocity command): the commanded closing speed
+    toward constraint j is capped at max(g_j, 0) / ``contact_time_s``.
+    """
+
+    brake_accel_mps2: float = 5.0
+    lag_s: float = 0.07  # 50 ms actuator lag + one 20 ms tick
+    trigger_fraction: float = 0.6
+    margin_m: float = 0.05
+    contact_time_s: float = 0.12  # order 1 only
+    range_m: float = 3.0  # constraints with a larger gap are not looked at (cost only)
+    include_workspace: bool = True  # the faces of ReachAvoidTask.workspace are constraints
+
+
+@dataclass(frozen=True, slots=True)
+class GuardOutput:
+    """The guarded command and what the guard did on this tick."""
+
+    command: FloatArray
+    active_constraints: int  # constraints that changed the command (0: passed through)
+    min_gap_m: float  # smallest gap over the constraints looked at (inf if none)
+    max_required_mps2: float  # order 2: largest a_j (0 if none closing); order 1: 0

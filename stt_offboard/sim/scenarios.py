@@ -16,6 +16,7 @@ import numpy as np
 from stt_offboard.core.lookahead import LookaheadParams
 from stt_offboard.core.types import (
     FunnelParams,
+    GuardParams,
     ReachAvoidTask,
     TubeParams,
     VehicleLimits,
@@ -78,6 +79,16 @@ LOOKAHEAD_3D = LookaheadParams(trigger_radius_fraction=0.85)
 FUNNEL_ORDER2 = FunnelParams(order=2, kappa1=1.0, kappa2=4.0, gamma_p_mps=2.5,
                              gamma_q_mps=2.0, gamma_mu_per_s=0.5, feedforward=True,
                              feedforward_smoothing=0.5)
+# The vehicle-level collision guard (C7, core/guard.py) in every simulator scenario: a braking
+# envelope on the vehicle for when it has lost its tube (the funnel knows no obstacles). Chosen
+# on Table-2 tuning seeds 1000-1199 / 1200-1399 (400 runs each, both conditions; successes,
+# collisions in brackets): no guard 395 (5) / 391 (9); trigger 0.6, lag 0.07 s, margin 0.05 m
+# (the defaults) 398 (2) / 397 (2, + 1 left the arena); trigger 0.3: 396 (4) / 394 (5); lag
+# 0.1 s: 397 (3) / 398 (0, + 2 left the arena); margin 0.1 m: 396 (4) on 1000-1199. The late
+# runs are the same with and without it (8 / 8 of 400). 3D tuning seeds 1000-1099: 200 / 200;
+# Table-3 tuning seeds (2D robot, n_o = 100, 300000+): 47 / 50 with and without (tubes crushed
+# among 100 obstacles: nothing left to guard); 3D n_o = 100: 50 / 50.
+GUARD_DEFAULTS = GuardParams()
 FUNNEL_ORDER1 = FunnelParams(order=1, kappa1=1.0, feedforward=True, feedforward_smoothing=0.5)
 # The case-study conditions: 50 ms lag, z bias, bounded disturbance and sensor noise.
 QUAD_CONDITIONS = SimConfig(
@@ -102,6 +113,8 @@ class Scenario:
     arena_hi_m: float = ARENA_HI_M
     # The tube's look-ahead side selection (T14, core/lookahead.py); None = reactive only
     lookahead: LookaheadParams | None = LOOKAHEAD_DEFAULTS
+    # The vehicle-level collision guard (C7, core/guard.py); None = the funnel alone
+    guard: GuardParams | None = None
 
     def with_vehicle(self, vehicle: VehicleKind) -> Scenario:
         """The same scene for the other vehicle kind (funnel order, limits, conditions; the
@@ -131,6 +144,7 @@ def _base(name: str, task: ReachAvoidTask, specs: list[ObstacleSpec], vehicle: V
         tube_params=TUBE_DEFAULTS, funnel_params=FUNNEL_ORDER2, limits=QUAD_LIMITS,
         sim_config=replace(QUAD_CONDITIONS, seed=seed),
         lookahead=LOOKAHEAD_DEFAULTS if task.dim == 2 else LOOKAHEAD_3D,
+        guard=GUARD_DEFAULTS,
     )
     return sc.with_vehicle(vehicle)
 

@@ -20,12 +20,14 @@ import numpy as np
 
 from stt_offboard.core.assumptions import check_mission_assumptions
 from stt_offboard.core.funnel import FunnelController
+from stt_offboard.core.guard import CollisionGuard
 from stt_offboard.core.lookahead import LookaheadParams, SideSelector
 from stt_offboard.core.tube import SpatiotemporalTube
 from stt_offboard.core.types import (
     FloatArray,
     FunnelOutput,
     FunnelParams,
+    GuardParams,
     MissionAssumptions,
     ObstacleSet,
     ReachAvoidTask,
@@ -37,7 +39,8 @@ from stt_offboard.sim.runner import InfeasibleMission
 
 _SCALARS = ("t_s", "radius_m", "e1", "e2_max", "certificate_ok", "clearance_m", "substeps",
             "outside_tube", "velocity_funnel_violated", "command_saturated", "speed_limited",
-            "fallback_step", "active_obstacles", "side_label")
+            "fallback_step", "active_obstacles", "side_label", "guard_active",
+            "guard_min_gap_m")
 _VECTORS = ("centre_m", "centre_velocity_mps", "reference_mps")
 
 
@@ -53,11 +56,16 @@ class SttMethod:
         check_assumptions: bool = True,
         name: str = "stt",
         lookahead: LookaheadParams | None = None,
+        guard: GuardParams | None = None,
     ) -> None:
         """``lookahead``: the tube's look-ahead side selection (deviation T14,
-        core/lookahead.py); None = the reactive tube alone."""
+        core/lookahead.py); None = the reactive tube alone. ``guard``: the vehicle-level
+        collision guard on the funnel's command (deviation C7, core/guard.py); None = the
+        funnel's command as it is (the paper)."""
         self.name = name
         self.lookahead = lookahead
+        self.guard_params = guard
+        self._guard: CollisionGuard | None = None
         self.selector: SideSelector | None = None
         self.tube_params = tube_params
         self.funnel_params = funnel_params
@@ -78,6 +86,9 @@ class SttMethod:
         self._tube = SpatiotemporalTube(task, self.tube_params)
         self.selector = None if self.lookahead is None else SideSelector(self.lookahead)
         self._funnel = FunnelController(self.funnel_params, self.limits, task.dim)
+        self._guard = None if self.guard_params is None else CollisionGuard(
+            self.guard_params, self.limits, task.dim, self.funnel_params.order,
+            vehicle_radius_m=self.tube_params.vehicle_radius_m, workspace=task.workspace)
         self._first = True
         self.assumptions = None
         self._rows = {k: [] for k in _SCALARS}
@@ -102,6 +113,13 @@ class SttMethod:
         sample = self._tube.step(t_s, obstacles)
         out = self._funnel.update(t_s, position_m, velocity_mps, sample)
         self.last_sample, self.last_output = sample, out
+        command = out.command
+        if self._guard is not None:
+            guarded = self._guard.filter(command, position_m, velocity_mps, obstacles)
+            command = guarded.command
+            guard_active, guard_gap = float(guarded.active_constraints), guarded.min_gap_m
+        else:
+            guard_active, guard_gap = 0.0, float("nan")
         cert = sample.certificate
         r = self._rows
         r["t_s"].append(t_s)
@@ -118,11 +136,13 @@ class SttMethod:
         r["fallback_step"].append(float(cert.fallback_step))
         r["active_obstacles"].append(float(sample.active_obstacles))
         r["side_label"].append(float(self._tube.side_label))
+        r["guard_active"].append(guard_active)
+        r["guard_min_gap_m"].append(guard_gap)
         vr = self._vec_rows
         vr["centre_m"].append(sample.centre_m)
         vr["centre_velocity_mps"].append(sample.centre_velocity_mps)
         vr["reference_mps"].append(self._funnel.last_reference_mps)
-        return out.command
+        return command
 
     def traces(self) -> dict[str, FloatArray]:
         """Per-tick traces of the last run as arrays (see the module docstring)."""
@@ -141,4 +161,4 @@ def stt_for(scenario: object) -> SttMethod:
     if not isinstance(scenario, Scenario):
         raise TypeError(f"stt_for needs a Scenario, got {type(scenario).__name__}")
     return SttMethod(scenario.tube_params, scenario.funnel_params, scenario.limits,
-                     lookahead=scenario.lookahead)
+                     lookahead=scenario.lookahead, guard=scenario.guard)

@@ -141,3 +141,26 @@ def test_random_batch_2d_mobile_robot_never_collides() -> None:
         outcomes[r.failure] = outcomes.get(r.failure, 0) + 1
     print(f"2D robot batch: outcomes {outcomes}")
     assert outcomes.get("", 0) >= 18  # measured 20/20 here, 56/60 on seeds 0-59 (docs/funnel.md)
+
+
+def test_guard_stays_out_of_tracked_tubes_and_catches_a_lost_one() -> None:
+    """The collision guard (C7) never acts in the case studies (the vehicle stays inside its
+    tube); in a dense Table-2 tuning scene where the quad leaves a certified tube that turns
+    faster than it can follow (seed 1040, 50 obstacles, disturbed: docs/funnel.md, C7) the
+    funnel alone collides and the guarded STT does not."""
+    for sc in (paper_case_2d(), paper_case_3d()):
+        tr = simulate(sc, stt_for(sc)).traces
+        assert sc.guard is not None
+        assert not np.any(tr["guard_active"]) and np.nanmin(tr["guard_min_gap_m"]) > 0.2
+    sc = random_scenario(seed=1040, dim=2, n_obstacles=50, max_speed_mps=1.0,
+                         vehicle="second_order")
+    cfg = replace(sc.sim_config, disturbed=True)
+    unguarded = SttMethod(sc.tube_params, sc.funnel_params, sc.limits,
+                          lookahead=sc.lookahead, guard=None)
+    r = simulate(sc, unguarded, cfg)
+    assert r.collided
+    assert np.all(unguarded.traces()["guard_active"] == 0.0)
+    assert np.all(np.isnan(unguarded.traces()["guard_min_gap_m"]))
+    r = simulate(sc, stt_for(sc), cfg)
+    assert not r.collided and r.failure == "" and r.reached_on_time
+    assert np.any(r.traces["guard_active"] > 0)
