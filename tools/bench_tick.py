@@ -11,8 +11,9 @@ closed loop (``PointMassQuad`` / ``FirstOrderRobot``, nominal conditions), so ti
 without active obstacles are both sampled; missions with consecutive seeds are flown until
 ``--ticks`` ticks are timed, after one untimed warm-up mission (~900 ticks).
 Only the look-ahead side selection (``SideSelector.before_step``, T14, counted in the tube's
-share and reported alone as ``lookahead_mean_us``), ``tube.step(t, obstacles)`` and
-``funnel.update(t, x, v, Γ)`` are timed, with
+share and reported alone as ``lookahead_mean_us``), ``tube.step(t, obstacles)``,
+``funnel.update(t, x, v, Γ)`` and the collision guard on its command (C7,
+``CollisionGuard.filter``, reported alone as ``guard_mean_us``) are timed, with
 ``time.perf_counter_ns`` around each tick; the obstacle sets are computed before timing.
 The APF step (``tools.baselines.apf.apf_step``) is timed on exactly the same recorded
 inputs (state and obstacle set of each tick). Both know the scenario's arena [0, 9]^n: the
@@ -48,6 +49,7 @@ if str(ROOT) not in sys.path:
 import numpy as np  # noqa: E402
 
 from stt_offboard.core.funnel import FunnelController  # noqa: E402
+from stt_offboard.core.guard import CollisionGuard  # noqa: E402
 from stt_offboard.core.lookahead import SideSelector  # noqa: E402
 from stt_offboard.core.tube import KernelChoice, SpatiotemporalTube  # noqa: E402
 from stt_offboard.core.types import FloatArray, ObstacleSet  # noqa: E402
@@ -94,11 +96,15 @@ def _fly(
     vehicle.reset(np.asarray(sc.task.start_m, float), np.zeros(sc.task.dim))
     tube = SpatiotemporalTube(sc.task, sc.tube_params, kernel=kernel)
     funnel = FunnelController(sc.funnel_params, sc.limits, sc.task.dim)
+    # the collision guard (C7) on the funnel's command, as in every scenario's SttMethod
+    guard = None if sc.guard is None else CollisionGuard(
+        sc.guard, sc.limits, sc.task.dim, sc.funnel_params.order,
+        vehicle_radius_m=sc.tube_params.vehicle_radius_m, workspace=sc.task.workspace)
     # the look-ahead side selection (T14) is part of the STT tick in every scenario
     selector = None if sc.lookahead is None else SideSelector(sc.lookahead)
     clock = time.perf_counter_ns
     cpu = time.thread_time_ns
-    ns: list[tuple[int, int, int, int]] = []
+    ns: list[tuple[int, int, int, int, int]] = []
     inputs: Inputs = []
     active: list[bool] = []
     for k in range(n):
@@ -115,14 +121,16 @@ def _fly(
         t1 = clock()
         out = funnel.update(t, x, v, sample)
         t2 = clock()
+        command = out.command if guard is None else guard.filter(out.command, x, v, obs).command
+        t3 = clock()
         c1 = cpu()
         if profiler is not None:
             profiler.disable()
         if timed:
-            ns.append((t1 - t0, t2 - t1, c1 - c0, ta - t0))
+            ns.append((t1 - t0, t2 - t1, c1 - c0, ta - t0, t3 - t2))
             inputs.append((t, x, v, obs))
             active.append(sample.active_obstacles > 0)
-        vehicle.step(out.command, dt)
+        vehicle.step(command, dt)
     return ns, inputs, active
 
 
@@ -183,7 +191,7 @@ def bench_case(
     _fly(sc0, timed=False, kernel=kernel)
     used = SpatiotemporalTube(sc0.task, sc0.tube_params, kernel=kernel).kernel
     gc.collect()
-    stt_ns: list[tuple[int, int, int, int]] = []
+    stt_ns: list[tuple[int, int, int, int, int]] = []
     apf_ns: list[tuple[int, int]] = []
     active: list[bool] = []
     seed = SEED0
@@ -205,10 +213,11 @@ def bench_case(
         "tube_median_us": float(np.median(parts[:, 0])),
         "funnel_median_us": float(np.median(parts[:, 1])),
         "lookahead_mean_us": float(parts[:, 3].mean()),
+        "guard_mean_us": float(parts[:, 4].mean()),
     }
-    total = [a + b for a, b, _, _ in stt_ns]
+    total = [a + b + g for a, b, _, _, g in stt_ns]
     return [
-        _row("stt", dim, n_o, total, [c for _, _, c, _ in stt_ns], stt_extra),
+        _row("stt", dim, n_o, total, [c for _, _, c, _, _ in stt_ns], stt_extra),
         _row("apf", dim, n_o, [w for w, _ in apf_ns], [c for _, c in apf_ns], extra),
     ]
 
@@ -254,7 +263,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(
         f"{'method':6} {'dim':>3} {'n_o':>5} {'ticks':>6} {'mean µs':>9} {'p99 µs':>9} "
         f"{'median µs':>10} {'max µs':>9} {'tube µs':>8} {'(look µs)':>9} {'funnel µs':>9} "
-        f"{'cpu µs':>7} "
+        f"{'guard µs':>8} {'cpu µs':>7} "
         f"{'active':>6} {'kernel':>6}"
     )
     for r in rows:
@@ -263,7 +272,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"{r['mean_us']:>9.1f} {r['p99_us']:>9.1f} {r['median_us']:>10.1f} {r['max_us']:>9.1f}"
             f" {r.get('tube_mean_us', float('nan')):>8.1f}"
             f" {r.get('lookahead_mean_us', float('nan')):>9.1f}"
-            f" {r.get('funnel_mean_us', float('nan')):>9.1f} {r['cpu_mean_us']:>7.1f}"
+            f" {r.get('funnel_mean_us', float('nan')):>9.1f}"
+            f" {r.get('guard_mean_us', float('nan')):>8.1f} {r['cpu_mean_us']:>7.1f}"
             f" {r['active_tick_fraction']:>6.2f} {r['kernel']:>6}"
         )
     return 0

@@ -411,6 +411,8 @@ class CollisionGuard:
         self._kernel = resolve_kernel(kernel, "CollisionGuard")
         self._shape = (dim,)
         self._c = _constants(params, limits, dim, order, vehicle_radius_m, workspace)
+        if self._kernel == "numba" and not _warm:
+            warm_up()  # compiled (or loaded from the disk cache) here, not on the first tick
 
     @property
     def params(self) -> GuardParams:
@@ -476,15 +478,22 @@ class CollisionGuard:
         return centres.reshape(m, dim), vels, radii, rates
 
 
+_warm = False
+
+
 def warm_up() -> None:
-    """Compile the kernel (2D and 3D, both orders) before arming, not on the first tick."""
-    if not HAVE_NUMBA:
+    """Compile the kernel (one specialisation serves 2D and 3D, both orders) before arming,
+    not on the first tick. Idempotent; a no-op without numba."""
+    global _warm
+    if _warm or not HAVE_NUMBA:
         return
+    _warm = True
     lim = VehicleLimits()
     for dim in (2, 3):
         for order in (1, 2):
             g = CollisionGuard(GuardParams(), lim, dim, order,
-                               workspace=Workspace(lo_m=(0.0,) * dim, hi_m=(9.0,) * dim))
+                               workspace=Workspace(lo_m=(0.0,) * dim, hi_m=(9.0,) * dim),
+                               kernel="numba")
             obs = ObstacleSet(t_s=0.0, ids=np.zeros(1, dtype=np.int64),
                               centres_m=np.full((1, dim), 1.0), velocities_mps=np.zeros((1, dim)),
                               radii_m=np.full(1, 0.3), radius_rates_mps=np.zeros(1))

@@ -317,6 +317,6 @@ class GuardOutput:
     """The guarded command and what the guard did on this tick."""
 
     command: FloatArray
-    active_constraints: int  # constraints that changed the command (0: passed through)
+    active_constraints: int  # constraints over the trigger, acted on (0: passed through as is)
     min_gap_m: float  # smallest gap over the constraints looked at (inf if none)
     max_required_mps2: float  # order 2: largest a_j (0 if none closing); order 1: 0

@@ -11,7 +11,12 @@ Traces (for plots and tests), one row per tick: ``t_s``, ``centre_m`` (k, n),
 ``centre_velocity_mps`` (k, n), ``radius_m``, ``e1``, ``e2_max``, ``certificate_ok``,
 ``clearance_m`` (tube clearance from the certificate), ``substeps``, ``outside_tube``,
 ``velocity_funnel_violated``, ``command_saturated``, ``speed_limited``, ``fallback_step``,
-``active_obstacles``, ``reference_mps`` (k, n) (the velocity reference r₂).
+``active_obstacles``, ``reference_mps`` (k, n) (the velocity reference r₂), ``guard_active``
+(constraints over the collision guard's trigger, 0 = the funnel's command went out as is) and
+``guard_min_gap_m`` (NaN without a guard).
+
+With a ``guard`` (deviation C7, core/guard.py) the command returned is the funnel's command
+through the vehicle-level collision guard.
 """
 
 from __future__ import annotations

@@ -43,6 +43,10 @@ def test_bench_tick_json_reduced() -> None:
     assert all(r["tube_mean_us"] > 0 and r["funnel_mean_us"] > 0 for r in stt)
     # the look-ahead is inside the tube's share (it may be 0 in a scene that never narrows)
     assert all(0.0 <= r["lookahead_mean_us"] <= r["tube_mean_us"] for r in stt)
+    # the collision guard (C7) is timed on every tick and counted in the total
+    assert all(r["guard_mean_us"] > 0 for r in stt)
+    assert all(r["mean_us"] >= r["tube_mean_us"] + r["funnel_mean_us"] + r["guard_mean_us"]
+               - 1e-6 for r in stt)
 
 
 def test_bench_tick_rejects_bad_ticks() -> None:
