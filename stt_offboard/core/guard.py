@@ -55,6 +55,7 @@ from stt_offboard.core.types import (
     Workspace,
 )
 
+_STATUS_BAD_SHAPE = 1
 _GAP_FLOOR_M = 1e-3  # the lag-reduced gap is floored here (a_j finite but huge near contact)
 # Braking at the limit (within rounding: a_b is often the limit itself) leaves no tangential
 # part; without the band, √(lim² − along²) of a rounding error would decide it.
@@ -65,8 +66,6 @@ _C_ORDER, _C_DIM, _C_BRAKE, _C_LAG, _C_TRIGGER, _C_MARGIN, _C_CONTACT, _C_RANGE 
 _C_RV, _C_AXY, _C_AUP, _C_ADOWN, _C_VXY, _C_VZ, _C_HAS_WS = range(8, 15)
 _C_LO = 15  # workspace lower corner (dim values), then the upper corner (dim values)
 _N_CONST = _C_LO  # + 2·dim
-_ND = np.ndarray
-_F64 = np.dtype(np.float64)
 _empty = np.empty
 
 
@@ -225,10 +224,17 @@ def _guard_kernel(
     command: FloatArray, x: FloatArray, v: FloatArray, centres: FloatArray,
     velocities: FloatArray, radii: FloatArray, rates: FloatArray, c: FloatArray,
     out: FloatArray,
-) -> tuple[int, float, float]:  # pragma: no cover - compiled; tested against the reference
-    """``guard_reference`` in one compiled pass: writes the command into ``out``."""
-    dim = x.shape[0]
+) -> tuple[int, int, float, float]:  # pragma: no cover - compiled; tested vs the reference
+    """``guard_reference`` in one compiled pass: writes the command into ``out``. Returns
+    (status, active, min gap, max a_j); status ≠ 0 (nothing computed): the shapes disagree
+    with the guard's dimension (the caller's converting path names them)."""
+    dim = int(c[_C_DIM])
     m = centres.shape[0]
+    if (x.shape[0] != dim or command.shape[0] != dim or v.shape[0] != dim
+            or out.shape[0] != dim or (m > 0 and centres.shape[1] != dim)
+            or velocities.shape[0] != m or (m > 0 and velocities.shape[1] != dim)
+            or radii.shape[0] != m or rates.shape[0] != m):
+        return _STATUS_BAD_SHAPE, 0, math.inf, 0.0
     order = int(c[_C_ORDER])
     margin = c[_C_MARGIN]
     r_v = c[_C_RV]
@@ -276,7 +282,7 @@ def _guard_kernel(
     for i in range(dim):
         out[i] = command[i]
     if k == 0:
-        return 0, min_gap, 0.0
+        return 0, 0, min_gap, 0.0
     max_need = 0.0
     n_act = 0
     act = np.empty(k, dtype=np.int64)
@@ -319,7 +325,7 @@ def _guard_kernel(
                 act[n_act] = q
                 n_act += 1
     if n_act == 0:
-        return 0, min_gap, max_need
+        return 0, 0, min_gap, max_need
     # stable insertion sort of the active constraints by urgency (ascending)
     for p in range(1, n_act):
         q = act[p]
@@ -377,7 +383,7 @@ def _guard_kernel(
             out[2] = zlo
         elif out[2] > zhi:
             out[2] = zhi
-    return n_act, min_gap, max_need
+    return 0, n_act, min_gap, max_need
 
 
 class CollisionGuard:
@@ -409,7 +415,6 @@ class CollisionGuard:
         self._dim = dim
         self._order = order
         self._kernel = resolve_kernel(kernel, "CollisionGuard")
-        self._shape = (dim,)
         self._c = _constants(params, limits, dim, order, vehicle_radius_m, workspace)
         if self._kernel == "numba" and not _warm:
             warm_up()  # compiled (or loaded from the disk cache) here, not on the first tick
@@ -427,35 +432,36 @@ class CollisionGuard:
         """The command with the braking envelope applied (module docstring). ``command`` is the
         controller's output (order 2: acceleration, order 1: velocity); x, v measured, same
         frame as the obstacles."""
-        u, x, v = command, position_m, velocity_mps
-        shape = self._shape
-        # float64 ndarrays of the right shape go as they are (~1 µs of conversions saved a tick)
-        if not (type(u) is _ND and type(x) is _ND and type(v) is _ND and u.dtype is _F64
-                and x.dtype is _F64 and v.dtype is _F64 and u.shape == shape
-                and x.shape == shape and v.shape == shape):
-            u, x, v = self._vectors(u, x, v)
-        centres, vels = obstacles.centres_m, obstacles.velocities_mps
-        radii, rates = obstacles.radii_m, obstacles.radius_rates_mps
-        if not (type(centres) is _ND and type(vels) is _ND and type(radii) is _ND
-                and type(rates) is _ND and centres.dtype is _F64 and vels.dtype is _F64
-                and radii.dtype is _F64 and rates.dtype is _F64 and centres.ndim == 2
-                and centres.shape[1] == shape[0] and vels.shape == centres.shape
-                and radii.shape == rates.shape == centres.shape[:1]
-                and centres.flags.c_contiguous and vels.flags.c_contiguous
-                and radii.flags.c_contiguous and rates.flags.c_contiguous):
-            centres, vels, radii, rates = self._obstacle_arrays(obstacles)
         if self._kernel == "numba":
-            out = _empty(shape[0])
-            n_act, min_gap, max_need = _guard_kernel(u, x, v, centres, vels, radii, rates,
-                                                     self._c, out)
+            out = _empty(self._dim)
+            # float64 C-contiguous arrays go straight to the compiled specialisation, which
+            # checks their shapes itself (~2 µs of Python checks saved a tick); anything else
+            # (lists, other dtypes or layouts: the dispatcher is frozen after warm_up, so it
+            # raises instead of compiling) or a shape it rejects takes the converting path.
+            try:
+                status, n_act, min_gap, max_need = _guard_kernel(
+                    command, position_m, velocity_mps, obstacles.centres_m,
+                    obstacles.velocities_mps, obstacles.radii_m, obstacles.radius_rates_mps,
+                    self._c, out)
+            except Exception:  # not a type the specialisation takes: converted below
+                status = _STATUS_BAD_SHAPE
+            if status != 0:
+                u, x, v = self._vectors(command, position_m, velocity_mps)
+                centres, vels, radii, rates = self._obstacle_arrays(obstacles)
+                status, n_act, min_gap, max_need = _guard_kernel(
+                    u, x, v, centres, vels, radii, rates, self._c, out)
+                if status != 0:  # pragma: no cover - the conversions above check the shapes
+                    raise AssertionError("guard kernel rejected converted inputs")
             return GuardOutput(out, n_act, min_gap, max_need)
+        u, x, v = self._vectors(command, position_m, velocity_mps)
+        centres, vels, radii, rates = self._obstacle_arrays(obstacles)
         cmd, n_act, min_gap, max_need = guard_reference(u, x, v, centres, vels, radii, rates,
                                                         self._c)
         return GuardOutput(cmd, n_act, min_gap, max_need)
 
     def _vectors(self, *vectors: object) -> tuple[FloatArray, ...]:
         dim = self._dim
-        out = tuple(np.asarray(a, dtype=np.float64) for a in vectors)
+        out = tuple(np.ascontiguousarray(a, dtype=np.float64) for a in vectors)
         if any(a.shape != (dim,) for a in out):
             raise ValueError(f"CollisionGuard.filter needs ({dim},) command, position and "
                              f"velocity, got {', '.join(str(a.shape) for a in out)}")
@@ -482,19 +488,26 @@ _warm = False
 
 
 def warm_up() -> None:
-    """Compile the kernel (one specialisation serves 2D and 3D, both orders) before arming,
-    not on the first tick. Idempotent; a no-op without numba."""
+    """Compile (or load from numba's disk cache) the one specialisation ``CollisionGuard`` uses
+    (2D and 3D, both orders), then freeze the dispatcher: from then on an argument of another
+    type raises TypeError and ``filter`` takes its converting path, instead of compiling in the
+    control loop. The specialisation takes every input as a read-only float64 array of any
+    stride (writable, read-only, contiguous and strided arrays all fit it). Idempotent; a
+    no-op without numba."""
     global _warm
     if _warm or not HAVE_NUMBA:
         return
     _warm = True
-    lim = VehicleLimits()
-    for dim in (2, 3):
-        for order in (1, 2):
-            g = CollisionGuard(GuardParams(), lim, dim, order,
-                               workspace=Workspace(lo_m=(0.0,) * dim, hi_m=(9.0,) * dim),
-                               kernel="numba")
-            obs = ObstacleSet(t_s=0.0, ids=np.zeros(1, dtype=np.int64),
-                              centres_m=np.full((1, dim), 1.0), velocities_mps=np.zeros((1, dim)),
-                              radii_m=np.full(1, 0.3), radius_rates_mps=np.zeros(1))
-            g.filter(np.zeros(dim), np.full(dim, 0.5), np.ones(dim), obs)
+
+    def loose(a: FloatArray) -> FloatArray:  # read-only and strided: the widest array type
+        wide = np.zeros((*a.shape[:-1], 2 * a.shape[-1]))[..., ::2]
+        wide[...] = a
+        wide.flags.writeable = False
+        return wide
+
+    c = _constants(GuardParams(), VehicleLimits(), 3, 2, 0.0,
+                   Workspace(lo_m=(0.0,) * 3, hi_m=(9.0,) * 3))
+    _guard_kernel(loose(np.zeros(3)), loose(np.full(3, 0.5)), loose(np.ones(3)),
+                  loose(np.ones((1, 3))), loose(np.zeros((1, 3))), loose(np.full(1, 0.3)),
+                  loose(np.zeros(1)), loose(c), np.empty(3))
+    getattr(_guard_kernel, "disable_compile")()  # noqa: B009 - numba Dispatcher, not typed

@@ -258,3 +258,28 @@ def test_bad_shapes_are_rejected() -> None:
 
 def test_warm_up_runs() -> None:
     warm_up()  # compiles (or loads from the cache) every signature the simulator uses
+
+
+@pytest.mark.parametrize("kernel", KERNELS)
+def test_other_input_types_are_converted_not_compiled(kernel: str) -> None:
+    """Lists, float32, strided and read-only arrays give the float64 result (on the compiled
+    path through the converting branch: the dispatcher is frozen after warm-up)."""
+    g = CollisionGuard(GuardParams(), QUAD_LIMITS, 2, 2, kernel=kernel,  # type: ignore[arg-type]
+                       workspace=Workspace((0.0, 0.0), (9.0, 9.0)))
+    obs = _obstacles([(5.0, 4.5), (3.0, 3.0)], [0.5, 0.4], velocities=[(-0.5, 0.0), (0.2, 0.1)])
+    x, v, u = np.array([4.0, 4.5]), np.array([1.5, 0.0]), np.array([0.5, 1.0])
+    want = g.filter(u, x, v, obs)
+    assert want.active_constraints == 1
+    wide = np.zeros((2, 4))
+    wide[:, ::2] = obs.centres_m
+    ro = obs.radii_m.copy()
+    ro.flags.writeable = False
+    odd = ObstacleSet(0.0, obs.ids, wide[:, ::2], obs.velocities_mps.astype(np.float32), ro,
+                      obs.radius_rates_mps)
+    for args in ((list(u), list(x), list(v), obs), (u.astype(np.float32), x, v, obs),
+                 (u, x, v, odd)):
+        got = g.filter(*args)
+        np.testing.assert_allclose(got.command, want.command, rtol=1e-6)
+        assert got.active_constraints == want.active_constraints
+    with pytest.raises(ValueError, match="obstacle"):
+        g.filter(u, x, v, replace(obs, radii_m=np.ones(3)))
