@@ -84,10 +84,12 @@ FUNNEL_ORDER2 = FunnelParams(order=2, kappa1=1.0, kappa2=4.0, gamma_p_mps=2.5,
 # on Table-2 tuning seeds 1000-1199 / 1200-1399 (400 runs each, both conditions; successes,
 # collisions in brackets): no guard 395 (5) / 391 (9); trigger 0.6, lag 0.07 s, margin 0.05 m
 # (the defaults) 398 (2) / 397 (2, + 1 left the arena); trigger 0.3: 396 (4) / 394 (5); lag
-# 0.1 s: 397 (3) / 398 (0, + 2 left the arena); margin 0.1 m: 396 (4) / 398 (2). The late
+# 0.1 s: 397 (3) / 398 (0, + 2 left the arena); margin 0.1 m: 396 (4) / 398 (2); brake
+# acceleration 4 / 3 m/s² (below the 5 m/s² limit): 399 (1) / 398 (2) and 399 (1) / 397 (3),
+# within the spread of these scenes, so the limit itself stays. The late
 # runs are the same with and without it (8 / 8 of 400). 3D tuning seeds 1000-1099: 200 / 200;
-# Table-3 tuning seeds (2D robot, n_o = 100, 300000+): 47 / 50 with and without (tubes crushed
-# among 100 obstacles: nothing left to guard); 3D n_o = 100: 50 / 50.
+# Table-3 tuning seeds (2D robot, n_o = 100, 300000+ / 400000+): 47 / 48 of 50 with and
+# without (tubes crushed among 100 obstacles: nothing left to guard); 3D n_o = 100: 50 of 50.
 GUARD_DEFAULTS = GuardParams()
 FUNNEL_ORDER1 = FunnelParams(order=1, kappa1=1.0, feedforward=True, feedforward_smoothing=0.5)
 # The case-study conditions: 50 ms lag, z bias, bounded disturbance and sensor noise.
