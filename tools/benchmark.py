@@ -368,6 +368,18 @@ def _cause_counts(rows: Sequence[dict[str, Any]]) -> dict[str, int]:
     return {c: sum(r["failure"] == c for r in rows) for c in FAILURE_CAUSES}
 
 
+def _run_lists(rows: Sequence[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:
+    """Which runs failed (seed, condition, cause) and which succeeded late (seed, condition):
+    the next reader can re-fly exactly those instead of re-running the table to find them."""
+    key = sorted(rows, key=lambda r: (r["seed"], r["disturbed"]))
+    return {
+        "failed_runs": [{"seed": r["seed"], "disturbed": r["disturbed"], "cause": r["failure"]}
+                        for r in key if r["failure"]],
+        "late_runs": [{"seed": r["seed"], "disturbed": r["disturbed"]}
+                      for r in key if not r["failure"] and not r["on_time"]],
+    }
+
+
 def _mean_sd(values: Sequence[float]) -> tuple[float, float]:
     v = np.asarray([x for x in values if math.isfinite(x)], float)
     if v.size == 0:
@@ -410,6 +422,7 @@ def aggregate_table2(rows: Sequence[dict[str, Any]], methods: Sequence[str]) -> 
             "max_outside_m": _max_finite([r["max_outside_m"] for r in mine]),
             "failures": causes,
             "infeasible_ticks": sum(r["infeasible_ticks"] for r in mine),
+            **_run_lists(mine),
         }
     return table
 
@@ -450,6 +463,7 @@ def aggregate_table3(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
                 "left_arena": sum(r["left_arena"] for r in mine),
                 "max_outside_m": _max_finite([r["max_outside_m"] for r in mine]),
                 "failures": _cause_counts(mine),
+                **_run_lists(mine),
             }
         )
     return out
@@ -508,6 +522,18 @@ def markdown_table2(table2: dict[str, Any]) -> str:
             f"| {f['timeout']} | {f['infeasible']} | {f['error']} |"
         )
     return "\n".join(lines)
+
+
+def _markdown_run_lists(table2: dict[str, Any]) -> list[str]:
+    """One line per method with its failing runs (seed:n|d cause) and its late successes."""
+    lines = []
+    for method, row in table2.items():
+        failed = ", ".join(f"{f['seed']}:{'d' if f['disturbed'] else 'n'} {f['cause']}"
+                           for f in row["failed_runs"]) or "none"
+        late = ", ".join(f"{f['seed']}:{'d' if f['disturbed'] else 'n'}"
+                         for f in row["late_runs"]) or "none"
+        lines.append(f"- {method}: failed {failed}; late {late}")
+    return [*lines, ""] if lines else []
 
 
 def markdown_table3(table3: Sequence[dict[str, Any]]) -> str:
@@ -786,6 +812,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "",
         markdown_table2(table2),
         "",
+        *_markdown_run_lists(table2),
     ]
     if table3:
         md += [

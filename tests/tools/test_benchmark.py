@@ -103,10 +103,16 @@ def test_tiny_benchmark_json(tmp_path: Path) -> None:
         assert 0 <= row["failures"]["left_arena"] <= row["left_arena"] <= row["runs"]
         assert row["max_outside_m"] >= 0.0
         assert row["step_ms_mean"] > 0.0
+        # the failing and the late runs by name, consistent with the counts
+        assert len(row["failed_runs"]) == sum(row["failures"].values())
+        assert all(f["cause"] in causes and f["seed"] in (0, 1) for f in row["failed_runs"])
+        successes = row["runs"] - len(row["failed_runs"])
+        assert 0 <= len(row["late_runs"]) <= successes
     t3 = doc["table3"]
     assert {(r["dim"], r["n_obstacles"]) for r in t3} == {(2, 1), (2, 10), (3, 1), (3, 10)}
     assert all(r["method"] == TABLE3_METHOD and r["trials"] == 1 for r in t3)
     assert all(set(r["failures"]) == causes and 0 <= r["left_arena"] <= 1 for r in t3)
+    assert all(len(r["failed_runs"]) == sum(r["failures"].values()) for r in t3)
     md = (tmp_path / "results.md").read_text()
     assert "runs left arena" in md and "max outside m" in md
     for name in ("results.md", "results.json", "trajectories.png", "scaling.png"):
