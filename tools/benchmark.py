@@ -371,12 +371,12 @@ def _cause_counts(rows: Sequence[dict[str, Any]]) -> dict[str, int]:
 def _run_lists(rows: Sequence[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:
     """Which runs failed (seed, condition, cause) and which succeeded late (seed, condition):
     the next reader can re-fly exactly those instead of re-running the table to find them."""
-    key = sorted(rows, key=lambda r: (r["seed"], r["disturbed"]))
+    ordered = sorted(rows, key=lambda r: (r["seed"], r["disturbed"]))
     return {
         "failed_runs": [{"seed": r["seed"], "disturbed": r["disturbed"], "cause": r["failure"]}
-                        for r in key if r["failure"]],
+                        for r in ordered if r["failure"]],
         "late_runs": [{"seed": r["seed"], "disturbed": r["disturbed"]}
-                      for r in key if not r["failure"] and not r["on_time"]],
+                      for r in ordered if not r["failure"] and not r["on_time"]],
     }
 
 

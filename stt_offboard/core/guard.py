@@ -413,7 +413,6 @@ class CollisionGuard:
                              f"vehicle {dim}")
         self._params = params
         self._dim = dim
-        self._order = order
         self._kernel = resolve_kernel(kernel, "CollisionGuard")
         self._c = _constants(params, limits, dim, order, vehicle_radius_m, workspace)
         if self._kernel == "numba" and not _warm:
@@ -434,10 +433,11 @@ class CollisionGuard:
         frame as the obstacles."""
         if self._kernel == "numba":
             out = _empty(self._dim)
-            # float64 C-contiguous arrays go straight to the compiled specialisation, which
-            # checks their shapes itself (~2 µs of Python checks saved a tick); anything else
-            # (lists, other dtypes or layouts: the dispatcher is frozen after warm_up, so it
-            # raises instead of compiling) or a shape it rejects takes the converting path.
+            # float64 ndarrays (any stride, writable or not: the specialisation warm_up
+            # compiles) go straight to the kernel, which checks their shapes itself (~2 µs of
+            # Python checks saved a tick); anything else (lists, other dtypes: the dispatcher
+            # is frozen after warm_up, so it raises instead of compiling) or a shape it
+            # rejects takes the converting path.
             try:
                 status, n_act, min_gap, max_need = _guard_kernel(
                     command, position_m, velocity_mps, obstacles.centres_m,

@@ -248,6 +248,11 @@ def test_bad_parameters_name_the_field(field: str, value: float) -> None:
 def test_bad_shapes_are_rejected() -> None:
     with pytest.raises(ValueError, match="dim"):
         CollisionGuard(GuardParams(), QUAD_LIMITS, 4, 2)
+    with pytest.raises(ValueError, match="order"):
+        CollisionGuard(GuardParams(), QUAD_LIMITS, 2, 3)  # type: ignore[arg-type]
+    for bad_radius in (-0.1, math.nan):
+        with pytest.raises(ValueError, match="vehicle_radius_m"):
+            CollisionGuard(GuardParams(), QUAD_LIMITS, 2, 2, vehicle_radius_m=bad_radius)
     with pytest.raises(ValueError, match="workspace"):
         CollisionGuard(GuardParams(), QUAD_LIMITS, 2, 2,
                        workspace=Workspace((0.0,) * 3, (1.0,) * 3))
