@@ -33,8 +33,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from stt_offboard.core.tube import SpatiotemporalTube
-from stt_offboard.core.types import ObstacleSet
+from stt_offboard.core.types import FloatArray, ObstacleSet
 
 __all__ = ["LookaheadParams", "SideSelector", "validate_lookahead"]
 
@@ -51,6 +53,11 @@ class LookaheadParams:
     progress_weight: float = 0.5  # score: min ρ − this · final ‖σ − η‖ (m per m)
     switch_margin_m: float = 0.02  # a new label must score this much higher
     trigger_radius_fraction: float = 1.0  # decide only while ρ < this · ρ_max (or L ≠ 0)
+    # Detours (T16): when the best side label's predicted min ρ is below detour_trigger_m
+    # (or a detour is in force), also predict the tube pulled toward points this far from
+    # the centre (SpatiotemporalTube.detour_points); 0 = off (the side labels alone)
+    detour_distance_m: float = 0.0
+    detour_trigger_m: float = 0.3
 
 
 def validate_lookahead(params: LookaheadParams) -> None:
@@ -63,6 +70,8 @@ def validate_lookahead(params: LookaheadParams) -> None:
         "step_s": params.step_s, "bias": params.bias,
         "progress_weight": params.progress_weight, "switch_margin_m": params.switch_margin_m,
         "trigger_radius_fraction": params.trigger_radius_fraction,
+        "detour_distance_m": params.detour_distance_m,
+        "detour_trigger_m": params.detour_trigger_m,
     }
     for name, x in floats.items():
         if not (isinstance(x, int | float) and math.isfinite(x) and x >= 0.0):
@@ -76,19 +85,27 @@ class SideSelector:
     """Chooses the tube's side label by look-ahead; call ``before_step`` once per tick,
     before ``tube.step``."""
 
-    __slots__ = ("_label", "_params", "_tick", "decisions", "last_scores")
+    __slots__ = ("_detour", "_label", "_params", "_tick", "decisions", "detours",
+                 "last_scores")
 
     def __init__(self, params: LookaheadParams) -> None:
         validate_lookahead(params)
         self._params = params
         self._label = 0
+        self._detour: FloatArray | None = None
         self._tick = 0
         self.decisions = 0  # how many times the labels were scored
+        self.detours = 0  # how many times a detour was chosen
         self.last_scores: dict[int, float] = {}
 
     @property
     def label(self) -> int:
         return self._label
+
+    @property
+    def detour_m(self) -> FloatArray | None:
+        """The detour goal in force (T16), or None (the tube pulls toward η)."""
+        return None if self._detour is None else self._detour.copy()
 
     def before_step(self, tube: SpatiotemporalTube, obstacles: ObstacleSet) -> int:
         """Decide (on decision ticks, from the tube's last radius) and set the tube's side;
@@ -101,7 +118,12 @@ class SideSelector:
         self._tick += 1
         last = tube.last_radius_m
         narrow = last is None or last < p.trigger_radius_fraction * tp.rho_max_m
-        if due and (narrow or self._label != 0):
+        detours_on = p.detour_distance_m > 0.0 and tube.t_s < tube.task.t_c_s
+        if self._detour is not None and not detours_on:
+            self._set_detour(tube, None)  # at t_c the tube converges to η again
+        if due and self._detour is not None:
+            self._decide_in_detour(tube, obstacles)
+        elif due and (narrow or self._label != 0):
             labels = tube.side_labels()
             # the label in force first: later labels are pruned against it (branch and
             # bound, exact: tube.rollouts); scores in label order for the tie rule below
@@ -116,6 +138,50 @@ class SideSelector:
                 self._label = best
             self.decisions += 1
             self.last_scores = scores
+            if detours_on and predicted[best][0] < p.detour_trigger_m:
+                # every side is tight: try the detours against the best side (flown again,
+                # first, so that the branch and bound prunes against it); a detour must beat
+                # it by the switch margin
+                points = tube.detour_points(p.detour_distance_m)
+                goals = np.vstack([tube.task.target_m, points])
+                out = tube.rollouts(obstacles, (best,) + (0,) * points.shape[0], p.bias,
+                                    p.horizon_steps, p.step_s,
+                                    prune=(p.progress_weight, p.switch_margin_m), goals=goals)
+                dscores = [r - p.progress_weight * d for r, d in out]
+                k = max(range(1, len(dscores)), key=lambda q: dscores[q])
+                if dscores[k] > dscores[0] + p.switch_margin_m:
+                    self._label = 0
+                    self._set_detour(tube, points[k - 1])
         if tube.side_label != self._label:
             tube.set_side(self._label, p.bias)
         return self._label
+
+    def _decide_in_detour(self, tube: SpatiotemporalTube, obstacles: ObstacleSet) -> None:
+        """A detour is in force (label 0): predict it first (the incumbent), then every side
+        label toward η, then fresh detours from the current centre; the best replaces it if
+        it scores more than the switch margin higher."""
+        p = self._params
+        assert self._detour is not None
+        labels = tube.side_labels()
+        points = tube.detour_points(p.detour_distance_m)
+        eta = np.asarray(tube.task.target_m, dtype=np.float64)
+        goals = np.vstack([self._detour[None, :], np.tile(eta, (len(labels), 1)), points])
+        cand_labels = (0, *labels) + (0,) * points.shape[0]
+        out = tube.rollouts(obstacles, cand_labels, p.bias, p.horizon_steps, p.step_s,
+                            prune=(p.progress_weight, p.switch_margin_m), goals=goals)
+        scores = [r - p.progress_weight * d for r, d in out]
+        self.decisions += 1
+        self.last_scores = {label: scores[1 + i] for i, label in enumerate(labels)}
+        best = max(range(len(scores)), key=lambda q: scores[q])  # ties: the earliest
+        if scores[best] > scores[0] + p.switch_margin_m:
+            self._label = cand_labels[best]
+            if 1 <= best <= len(labels):
+                self._set_detour(tube, None)
+            else:
+                self._set_detour(tube, goals[best])
+
+    def _set_detour(self, tube: SpatiotemporalTube, point: FloatArray | None) -> None:
+        self._detour = None if point is None else np.array(point, dtype=np.float64)
+        if point is not None:
+            self.detours += 1
+        tube.set_goal(self._detour)

@@ -368,6 +368,23 @@ def side_direction(ghat: FloatArray, label: int) -> FloatArray:
     return e2 if label == 3 else -e2
 
 
+# Detour candidates (T16) stay this far inside every face of the workspace X
+_DETOUR_WALL_MARGIN_M = 0.3
+# their directions: ĝ turned toward each side direction e_L by these angles, and −ĝ
+_DETOUR_ANGLES_RAD = (math.pi / 4.0, math.pi / 2.0, 3.0 * math.pi / 4.0)
+
+
+def detour_directions(ghat: FloatArray) -> FloatArray:
+    """Unit directions of the detour candidates (T16) around the goal direction ĝ: cos a·ĝ
+    + sin a·e_L for every side direction e_L (side_direction: 2 in 2D, 4 in 3D) and a in
+    45°, 90°, 135°, then −ĝ. (7, 2) in 2D, (13, 3) in 3D."""
+    n = ghat.shape[0]
+    rows = [math.cos(a) * ghat + math.sin(a) * side_direction(ghat, label)
+            for label in range(1, 3 if n == 2 else 5) for a in _DETOUR_ANGLES_RAD]
+    rows.append(-ghat)
+    return np.array(rows)
+
+
 def _avoidance(
     sigma: FloatArray,
     eta: FloatArray,
@@ -506,7 +523,7 @@ class SpatiotemporalTube:
     """
 
     __slots__ = (
-        "_amax", "_cvel", "_d_act", "_d_act_o", "_d_act_w", "_dim", "_eta", "_inflate",
+        "_amax", "_cvel", "_d_act", "_d_act_o", "_d_act_w", "_dim", "_eta", "_goal", "_inflate",
         "_kernel", "_kmem_ids", "_kmem_k", "_kmem_v", "_kres", "_kst", "_last_radius",
         "_mem_ids", "_mem_lazy", "_mem_v",
         "_near", "_p", "_params", "_radius_rate", "_relw", "_rho_min", "_rollout_tube",
@@ -533,6 +550,8 @@ class SpatiotemporalTube:
         self._params = params
         self._dim = task.dim
         self._eta = np.array(task.target_m, dtype=np.float64)
+        # the point the centre dynamics pull toward: η, or a look-ahead detour (T16, set_goal)
+        self._goal = self._eta.copy()
         self._sigma = np.array(task.start_m, dtype=np.float64)
         self._t = 0.0
         self._t_c = float(task.t_c_s)
@@ -638,6 +657,48 @@ class SpatiotemporalTube:
         if label not in self.side_labels():
             raise ValueError(f"side label must be one of {self.side_labels()}, got {label!r}")
 
+    @property
+    def goal_m(self) -> FloatArray:
+        """The point the centre dynamics pull toward: η, or the detour in force (set_goal)."""
+        return self._goal.copy()
+
+    def set_goal(self, point_m: FloatArray | None) -> None:
+        """Pull the centre toward ``point_m`` instead of η from now on (None: η again).
+
+        A look-ahead detour (deviation T16, lookahead.py): the goal term of eq. (6) and the
+        goal direction ĝ of the tangent preference use this point; the radius (15), the
+        certificate, the phase (t_c) and every prediction's score keep the real target η.
+        While a detour is in force the tube does not converge to η by t_c (the caller drops
+        it at t_c: SideSelector)."""
+        if point_m is None:
+            goal = self._eta.copy()
+        else:
+            goal = np.array(point_m, dtype=np.float64).reshape(-1)
+            if goal.shape != (self._dim,) or not bool(np.isfinite(goal).all()):
+                raise ValueError(f"goal point must be {self._dim} finite values, got {point_m!r}")
+        self._goal = goal
+        if self._kst is not None:
+            self._kvec(0)[:] = goal  # the kernels' η slot is the dynamics' goal
+
+    def detour_points(self, distance_m: float) -> FloatArray:
+        """Candidate detour goals (T16): σ + ``distance_m``·d for each of
+        ``detour_directions(ĝ)`` (ĝ toward the real target η), kept inside the workspace X
+        shrunk by ``_DETOUR_WALL_MARGIN_M``. Shape (k, n): k = 7 in 2D, 13 in 3D."""
+        if not (math.isfinite(distance_m) and distance_m > 0.0):
+            raise ValueError(f"detour distance must be finite and > 0, got {distance_m!r}")
+        sigma = self.centre_m
+        to_eta = self._eta - sigma
+        dist = _norm(to_eta)
+        ghat = to_eta / dist if dist > 1e-9 else np.eye(self._dim)[0]
+        points: FloatArray = sigma + float(distance_m) * detour_directions(ghat)
+        if self._walls is not None:
+            ws = self._task.workspace
+            assert ws is not None
+            lo = np.asarray(ws.lo_m, dtype=np.float64) + _DETOUR_WALL_MARGIN_M
+            hi = np.asarray(ws.hi_m, dtype=np.float64) - _DETOUR_WALL_MARGIN_M
+            points = np.clip(points, lo, np.maximum(hi, lo))
+        return points
+
     def rollout(
         self, obstacles: ObstacleSet, label: int, bias: float, horizon_steps: int,
         step_s: float,
@@ -653,6 +714,7 @@ class SpatiotemporalTube:
         self, obstacles: ObstacleSet, labels: tuple[int, ...], bias: float,
         horizon_steps: int, step_s: float,
         prune: tuple[float, float] | None = None,
+        goals: FloatArray | None = None,
     ) -> list[tuple[float, float]]:
         """``rollout`` for each of ``labels``, the inputs prepared once. In vehicle mode
         obstacles that cannot come within the activation distance of the predicted centre
@@ -665,9 +727,20 @@ class SpatiotemporalTube:
         flown to the end; a later label stops as soon as its score cannot exceed
         max(incumbent score + margin, best score so far) and reports min ρ = −inf (its
         score is then below both, so a selector that switches only to the best label and
-        only past the margin decides exactly as without pruning; tested)."""
+        only past the margin decides exactly as without pruning; tested).
+
+        ``goals`` (k, n), one row per label: the goal each prediction's centre dynamics pull
+        toward (a detour, T16, set_goal); None = the goal in force for every label. The
+        distance scored is always to the real target η."""
         for label in labels:
             self._check_side_label(label)
+        if goals is not None:
+            goals = np.ascontiguousarray(goals, dtype=np.float64)
+            if goals.shape != (len(labels), self._dim) or not bool(np.isfinite(goals).all()):
+                raise ValueError(f"rollouts goals must be finite, shape ({len(labels)}, "
+                                 f"{self._dim}), got {goals!r}")
+        else:
+            goals = np.tile(self._goal, (len(labels), 1))
         if prune is not None and not (
                 self._vehicle and float(prune[0]) >= 0.0 and float(prune[1]) >= 0.0):
             raise ValueError("rollouts(prune=(w, margin)) needs vehicle mode, w and "
@@ -682,7 +755,8 @@ class SpatiotemporalTube:
                 self._kst, self._t, self._near, std.t_s, std.centres_m, std.velocities_mps,
                 std.radii_m, std.radius_rates_mps, std.ids, self._kmem_ids, self._kmem_v,
                 self._kmem_k, np.array(labels, dtype=np.int64), float(bias),
-                int(horizon_steps), float(step_s), prune is not None, w_p, margin_p, out)
+                int(horizon_steps), float(step_s), prune is not None, w_p, margin_p,
+                goals, self._eta, out)
             if status:  # (the kernel does not return a predicted centre: NaN)
                 self._kernel_error(status, np.full(self._dim, math.nan), obstacles, self._t,
                                    self._t)
@@ -706,9 +780,10 @@ class SpatiotemporalTube:
         state = self._export_state()
         t0 = self._t
         horizon = int(horizon_steps)
-        for label in labels:
+        for label, goal in zip(labels, goals, strict=True):
             clone._import_state(state)
             clone.set_side(label, bias)
+            clone.set_goal(goal)
             rmin = math.inf
             bound = cutoff()
             for k in range(1, horizon + 1):
@@ -1048,7 +1123,7 @@ class SpatiotemporalTube:
         # stepped over in one go, the goal-only step *is* the general path's step, and the
         # end pass is both its exact re-check and the certificate's input.
         if not self._near and not (reach and t_s > t_c):
-            goal = self._eta - sigma0
+            goal = self._goal - sigma0
             cand, clipped, disp, disp_norm = self._propose(sigma0, goal, None, t0, dt, reach)
             if not math.isfinite(disp_norm):
                 raise ValueError(f"tube centre became non-finite at t_s={t_s!r}: {cand!r}")
@@ -1095,7 +1170,7 @@ class SpatiotemporalTube:
                     tau = t_c
                     continue
                 break
-            goal = self._eta - sigma
+            goal = self._goal - sigma
             terms = self._active(sigma, goal, geo, ob)
             a = None if terms is None else terms.velocity_mps
             last = n_sub >= p.max_substeps - (2 if split else 1)

@@ -827,21 +827,24 @@ def _reachable_rows(kst, n, t0, t_obs, c, v, r0, rr, horizon_s):
 
 
 @kernel
-def _target_distance(ks, n):
-    """‖σ − η‖ of a state vector (numpy: _norm(σ − η), same summation order)."""
+def _target_distance(ks, n, target):
+    """‖σ − η‖ of a state vector's σ (numpy: _norm(σ − η), same summation order)."""
     d2 = 0.0
     for i in range(n):
-        e = ks[P_LEN + n + i] - ks[P_LEN + i]
+        e = ks[P_LEN + n + i] - target[i]
         d2 += e * e
     return math.sqrt(d2)
 
 
 @kernel
 def _rollout_one(kst, t0, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem_k, label,
-                 bias, horizon, step_s, out, q, cutoff, weight):
-    """One label of tube_rollouts into out[q] (min ρ, or −inf; ‖σ − η‖ at the end)."""
+                 bias, horizon, step_s, goal, target, out, q, cutoff, weight):
+    """One label of tube_rollouts into out[q] (min ρ, or −inf; ‖σ − η‖ at the end, η =
+    ``target``), the centre pulled toward ``goal`` (the η slot of the state vector)."""
     n = (kst.shape[0] - P_LEN) // _NVEC
     ks = kst.copy()
+    for i in range(n):
+        ks[P_LEN + i] = goal[i]
     ks[P_SIDE_LABEL] = label
     ks[P_SIDE_BIAS] = bias
     ks[P_STIFF] = 0.0  # numpy: the rollout clone's params (no stiffness cap, T15)
@@ -871,23 +874,25 @@ def _rollout_one(kst, t0, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem_k,
         nr = res[S_NEAR] != 0.0
         t = t1
         if cutoff > -math.inf and k < horizon:
-            lb = _target_distance(ks, n) - ks[P_VMAX] * (horizon - k) * step_s * (1.0 + 1e-9)
+            lb = _target_distance(ks, n, target) - ks[P_VMAX] * (horizon - k) * step_s * (
+                1.0 + 1e-9)
             if rmin - weight * (lb if lb > 0.0 else 0.0) < cutoff:
                 rmin = -math.inf
                 break
     out[q, 0] = rmin
-    out[q, 1] = _target_distance(ks, n)
+    out[q, 1] = _target_distance(ks, n, target)
     return OK
 
 
 @kernel
 def tube_rollouts(kst, t0, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem_k, labels,
-                  bias, horizon, step_s, prune, weight, margin, out):
+                  bias, horizon, step_s, prune, weight, margin, goals, target, out):
     """numpy: SpatiotemporalTube.rollouts. For each of ``labels`` the tube flown
     ``horizon`` steps of ``step_s`` from t0 on copies of its state with that side label
     (weight ``bias``), obstacles as reported (constant velocity; in vehicle mode only those
     that can come within the activation distance within the horizon, _reachable_rows).
-    out[q] = (min ρ, or −inf if a step's certificate fails; final ‖σ − η‖).
+    out[q] = (min ρ, or −inf if a step's certificate fails; final ‖σ − η‖, η = ``target``),
+    label q's centre pulled toward ``goals[q]`` (T16: a detour, or the goal in force).
 
     ``prune`` (vehicle mode): branch and bound for the score min ρ − ``weight``·‖σ − η‖;
     labels[0] is flown to the end, a later label stops (min ρ = −inf, ‖σ − η‖ where it
@@ -909,7 +914,8 @@ def tube_rollouts(kst, t0, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem_k
                 if sp > cutoff:
                     cutoff = sp
         status = _rollout_one(kst, t0, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem_k,
-                              labels[q], bias, horizon, step_s, out, q, cutoff, weight)
+                              labels[q], bias, horizon, step_s, goals[q], target, out, q,
+                              cutoff, weight)
         if status != OK:
             return status
     return OK
@@ -1596,7 +1602,7 @@ def load() -> None:
                 f1c, f1c, f1c)
     sample_sig = (f1c, f64, f64, f2a, f2a, f1a, f1a, i1a, f64, f1c)
     rollout_sig = (f1c, f64, nbt.boolean, f64, f2a, f2a, f1a, f1a, i1a, i1c, f2c, nbt.int64,
-                   i1c, f64, nbt.int64, f64, nbt.boolean, f64, f64, f2c)
+                   i1c, f64, nbt.int64, f64, nbt.boolean, f64, f64, f2c, f1c, f2c)
     step: Any = tube_step
     sample: Any = tube_sample
     rollout: Any = tube_rollouts

@@ -76,6 +76,16 @@ TUBE_ROBOT = replace(TUBE_DEFAULTS, k2=0.1)
 # decisions: 3D scenes are sparser)
 LOOKAHEAD_DEFAULTS = LookaheadParams(horizon_steps=20, trigger_radius_fraction=0.95)
 LOOKAHEAD_3D = LookaheadParams(trigger_radius_fraction=0.85)
+# The 2D first-order robot's look-ahead also predicts detours (T16, docs/tube.md): when every
+# side's predicted min ρ is below 0.3 m, the tube pulled toward points 3 m from its centre (7
+# directions round the way to η). Chosen on Table-3 tuning seeds (2D robot, disturbed,
+# n_o = 100, seeds 300000-300099 / 400000-400099; successes of 200): without 193; distance 3 m
+# 197; 4 m 197; on the first 50 of each block 2 m 99, 1.5 m 97 (of 100; 3 m: 99), trigger
+# 0.2 / 0.5 m (3 m): 98 / 99. With it n_o = 10 (300000+): 50 of 50; n_o = 50: 100 of 100.
+# Not for the quad: on the Table-2 tuning seeds 1000-1199 / 1200-1399 it gives 400 / 396 of
+# 400 (without 398 / 397, within the spread of these scenes) at +35 % per-step time; 3D
+# Table-3 cells are 50 / 50 without it.
+LOOKAHEAD_ROBOT = replace(LOOKAHEAD_DEFAULTS, detour_distance_m=3.0, detour_trigger_m=0.3)
 FUNNEL_ORDER2 = FunnelParams(order=2, kappa1=1.0, kappa2=4.0, gamma_p_mps=2.5,
                              gamma_q_mps=2.0, gamma_mu_per_s=0.5, feedforward=True,
                              feedforward_smoothing=0.5)
@@ -120,20 +130,23 @@ class Scenario:
 
     def with_vehicle(self, vehicle: VehicleKind) -> Scenario:
         """The same scene for the other vehicle kind (funnel order, limits, conditions; the
-        tube preset of that kind if the scene has one of the presets)."""
+        tube and 2D look-ahead presets of that kind if the scene has one of the presets)."""
         dim = self.task.dim
         tube = self.tube_params
         if tube in (TUBE_DEFAULTS, TUBE_ROBOT):
             tube = TUBE_ROBOT if vehicle == "first_order" else TUBE_DEFAULTS
+        lookahead = self.lookahead
+        if lookahead in (LOOKAHEAD_DEFAULTS, LOOKAHEAD_ROBOT) and dim == 2:
+            lookahead = LOOKAHEAD_ROBOT if vehicle == "first_order" else LOOKAHEAD_DEFAULTS
         if vehicle == "second_order":
             bias = (0.0,) * (dim - 1) + (0.3,) if dim == 3 else None
             cfg = replace(QUAD_CONDITIONS, accel_bias_mps2=bias, seed=self.sim_config.seed)
             return replace(self, funnel_params=FUNNEL_ORDER2, limits=QUAD_LIMITS, sim_config=cfg,
-                           tube_params=tube)
+                           tube_params=tube, lookahead=lookahead)
         cfg = replace(QUAD_CONDITIONS, vehicle="first_order", accel_bias_mps2=None,
                       disturbance_max_mps2=0.2, seed=self.sim_config.seed)
         return replace(self, funnel_params=FUNNEL_ORDER1, limits=ROBOT_LIMITS, sim_config=cfg,
-                       tube_params=tube)
+                       tube_params=tube, lookahead=lookahead)
 
     def with_tube(self, **changes: object) -> Scenario:
         return replace(self, tube_params=replace(self.tube_params, **changes))  # type: ignore[arg-type]

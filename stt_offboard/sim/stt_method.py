@@ -44,8 +44,8 @@ from stt_offboard.sim.runner import InfeasibleMission
 
 _SCALARS = ("t_s", "radius_m", "e1", "e2_max", "certificate_ok", "clearance_m", "substeps",
             "outside_tube", "velocity_funnel_violated", "command_saturated", "speed_limited",
-            "fallback_step", "active_obstacles", "side_label", "guard_active",
-            "guard_min_gap_m")
+            "fallback_step", "active_obstacles", "side_label", "detour_active",
+            "guard_active", "guard_min_gap_m")
 _VECTORS = ("centre_m", "centre_velocity_mps", "reference_mps")
 
 
@@ -141,6 +141,8 @@ class SttMethod:
         r["fallback_step"].append(float(cert.fallback_step))
         r["active_obstacles"].append(float(sample.active_obstacles))
         r["side_label"].append(float(self._tube.side_label))
+        r["detour_active"].append(float(
+            bool(np.any(self._tube.goal_m != np.asarray(self._tube.task.target_m)))))
         r["guard_active"].append(guard_active)
         r["guard_min_gap_m"].append(guard_gap)
         vr = self._vec_rows

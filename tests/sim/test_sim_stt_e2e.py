@@ -164,3 +164,24 @@ def test_guard_stays_out_of_tracked_tubes_and_catches_a_lost_one() -> None:
     r = simulate(sc, stt_for(sc), cfg)
     assert not r.collided and r.failure == "" and r.reached_on_time
     assert np.any(r.traces["guard_active"] > 0)
+
+
+def test_detours_get_the_robot_out_of_a_crowd_that_crushes_its_sides() -> None:
+    """Look-ahead detours (T16, the 2D robot preset LOOKAHEAD_ROBOT): in a Table-3 tuning
+    scene (seed 300008, 100 obstacles, disturbed) every side of the way to η is predicted to
+    crush the tube near the target; with the side labels alone it is crushed (ρ < 0) and the
+    robot collides, with detours the mission is met on time."""
+    sc = random_scenario(seed=300008, dim=2, n_obstacles=100, max_speed_mps=1.0,
+                         vehicle="first_order")
+    assert sc.lookahead is not None and sc.lookahead.detour_distance_m > 0.0
+    cfg = replace(sc.sim_config, disturbed=True)
+    sides_only = SttMethod(sc.tube_params, sc.funnel_params, sc.limits,
+                           lookahead=replace(sc.lookahead, detour_distance_m=0.0), guard=sc.guard)
+    r = simulate(sc, sides_only, cfg)
+    assert r.collided
+    assert not np.any(r.traces["detour_active"])
+    r = simulate(sc, stt_for(sc), cfg)
+    assert not r.collided and r.failure == "" and r.reached_on_time
+    assert np.any(r.traces["detour_active"])
+    after_t_c = r.traces["t_s"] >= sc.task.t_c_s
+    assert after_t_c.any() and not np.any(r.traces["detour_active"][after_t_c])
