@@ -18,6 +18,13 @@ replaces the current one only if it scores more than ``switch_margin_m`` higher 
 side flipping on noise). The chosen label adds λ·e_L (λ = ``bias``) to every tangent preference
 of the real tube (``set_side``).
 
+Detours (deviation T16, ``detour_distance_m`` > 0; off by default): when the best label's
+predicted min ρ is below ``detour_trigger_m`` (every side is tight) the tube is also flown
+toward points ``detour_distance_m`` from its centre (``SpatiotemporalTube.detour_points``),
+scored the same way (progress measured to η); a detour that beats the best label by the
+margin becomes the goal of the centre dynamics (``set_goal``) until a label toward η or a
+fresh detour beats it, or t reaches t_c (then η again).
+
 Pure: no clock, no I/O; the caller passes ticks and obstacles. A decision is one call of
 ``SpatiotemporalTube.rollouts`` (one compiled call for all labels): the label in force is
 flown in full, the others under an exact branch and bound (a label stops once its score can
