@@ -138,8 +138,7 @@ class SideSelector:
             predicted = dict(zip(order, tube.rollouts(
                 obstacles, order, p.bias, p.horizon_steps, p.step_s,
                 prune=(p.progress_weight, p.switch_margin_m)), strict=True))
-            scores = {label: predicted[label][0] - p.progress_weight * predicted[label][1]
-                      for label in labels}
+            scores = {label: self._score(predicted[label]) for label in labels}
             best = max(scores, key=lambda k: scores[k])  # ties: the lowest label
             if scores[best] > scores[self._label] + p.switch_margin_m:
                 self._label = best
@@ -154,7 +153,7 @@ class SideSelector:
                 out = tube.rollouts(obstacles, (best,) + (0,) * points.shape[0], p.bias,
                                     p.horizon_steps, p.step_s,
                                     prune=(p.progress_weight, p.switch_margin_m), goals=goals)
-                dscores = [r - p.progress_weight * d for r, d in out]
+                dscores = [self._score(x) for x in out]
                 k = max(range(1, len(dscores)), key=lambda q: dscores[q])
                 if dscores[k] > dscores[0] + p.switch_margin_m:
                     self._label = 0
@@ -176,7 +175,7 @@ class SideSelector:
         cand_labels = (0, *labels) + (0,) * points.shape[0]
         out = tube.rollouts(obstacles, cand_labels, p.bias, p.horizon_steps, p.step_s,
                             prune=(p.progress_weight, p.switch_margin_m), goals=goals)
-        scores = [r - p.progress_weight * d for r, d in out]
+        scores = [self._score(x) for x in out]
         self.decisions += 1
         self.last_scores = {label: scores[1 + i] for i, label in enumerate(labels)}
         best = max(range(len(scores)), key=lambda q: scores[q])  # ties: the earliest
@@ -186,6 +185,10 @@ class SideSelector:
                 self._set_detour(tube, None)
             else:
                 self._set_detour(tube, goals[best])
+
+    def _score(self, predicted: tuple[float, float]) -> float:
+        """A prediction's score: min ρ − progress_weight · ‖σ_H − η‖."""
+        return predicted[0] - self._params.progress_weight * predicted[1]
 
     def _set_detour(self, tube: SpatiotemporalTube, point: FloatArray | None) -> None:
         self._detour = None if point is None else np.array(point, dtype=np.float64)

@@ -142,7 +142,7 @@ class SttMethod:
         r["active_obstacles"].append(float(sample.active_obstacles))
         r["side_label"].append(float(self._tube.side_label))
         r["detour_active"].append(float(
-            bool(np.any(self._tube.goal_m != np.asarray(self._tube.task.target_m)))))
+            self.selector is not None and self.selector.detour_m is not None))
         r["guard_active"].append(guard_active)
         r["guard_min_gap_m"].append(guard_gap)
         vr = self._vec_rows

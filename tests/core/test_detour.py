@@ -26,7 +26,7 @@ from stt_offboard.core.tube import (
     side_direction,
 )
 from stt_offboard.core.types import ObstacleSet, ReachAvoidTask
-from stt_offboard.sim.scenarios import LOOKAHEAD_ROBOT, TUBE_ROBOT, random_scenario
+from stt_offboard.sim.scenarios import LOOKAHEAD_ROBOT, TUBE_ROBOT, Scenario, random_scenario
 
 DT = 0.02
 TASK = ReachAvoidTask(start_m=(1.0, 1.0), start_radius_m=1.0, target_m=(8.0, 1.0),
@@ -37,9 +37,9 @@ NO_OBSTACLES = ObstacleSet(t_s=0.0, ids=np.zeros(0, dtype=np.int64),
                            radii_m=np.zeros(0), radius_rates_mps=np.zeros(0))
 
 
-def _dense_scene(seed: int = 300008) -> tuple[object, list[ObstacleSet]]:
-    """A Table-3 tuning scene (2D, 100 obstacles ≤ 1 m/s) and its reports, 50 Hz."""
-    sc = random_scenario(seed, 2, 100, vehicle="first_order")
+def _dense_scene() -> tuple[Scenario, list[ObstacleSet]]:
+    """A Table-3 tuning scene (seed 300008: 2D, 100 obstacles ≤ 1 m/s) and its reports, 50 Hz."""
+    sc = random_scenario(300008, 2, 100, vehicle="first_order")
     return sc, [sc.obstacles.at(k * DT) for k in range(int(20.0 / DT) + 1)]
 
 
@@ -115,7 +115,7 @@ def test_rollouts_toward_a_goal_are_scored_against_eta() -> None:
 
 def test_detour_points_lie_on_the_circle_inside_the_shrunk_workspace() -> None:
     sc, reports = _dense_scene()
-    tube = SpatiotemporalTube(sc.task, sc.tube_params)  # type: ignore[attr-defined]
+    tube = SpatiotemporalTube(sc.task, sc.tube_params)
     pts = tube.detour_points(3.0)  # σ = s = (1, 1): most candidates hit the arena's corner
     assert pts.shape == (7, 2)
     assert np.all(pts >= 0.3 - 1e-12) and np.all(pts <= 9.0 - 0.3 + 1e-12)
@@ -131,18 +131,16 @@ def test_detour_points_lie_on_the_circle_inside_the_shrunk_workspace() -> None:
             tube.detour_points(bad)
 
 
-def _fly(params: LookaheadParams, kernel: str | None = None, seed: int = 300008
-         ) -> tuple[SpatiotemporalTube, SideSelector, list[bool]]:
-    sc, reports = _dense_scene(seed)
-    tube = (SpatiotemporalTube(sc.task, sc.tube_params) if kernel is None  # type: ignore[attr-defined]
-            else SpatiotemporalTube(sc.task, sc.tube_params, kernel))  # type: ignore[attr-defined]
+def _fly(params: LookaheadParams) -> tuple[SpatiotemporalTube, SideSelector, list[bool]]:
+    sc, reports = _dense_scene()
+    tube = SpatiotemporalTube(sc.task, sc.tube_params)
     sel = SideSelector(params)
     detoured = []
     for k in range(1, len(reports)):
         sel.before_step(tube, reports[k])
         tube.step(k * DT, reports[k])
         on = sel.detour_m is not None
-        assert on == bool(np.any(tube.goal_m != np.asarray(sc.task.target_m)))  # type: ignore[attr-defined]
+        assert on == bool(np.any(tube.goal_m != np.asarray(sc.task.target_m)))
         detoured.append(on)
     return tube, sel, detoured
 
@@ -166,8 +164,7 @@ def test_no_detour_when_off() -> None:
 @pytest.mark.skipif(not HAVE_NUMBA, reason="needs numba")
 def test_both_kernels_agree_tick_for_tick_with_detours() -> None:
     sc, reports = _dense_scene()
-    tubes = [SpatiotemporalTube(sc.task, TUBE_ROBOT, k)  # type: ignore[attr-defined]
-             for k in ("numpy", "numba")]
+    tubes = [SpatiotemporalTube(sc.task, TUBE_ROBOT, k) for k in ("numpy", "numba")]
     sels = [SideSelector(LOOKAHEAD_ROBOT) for _ in tubes]
     for k in range(1, 500):
         for tube, sel in zip(tubes, sels, strict=True):
