@@ -12,7 +12,8 @@ without active obstacles are both sampled; missions with consecutive seeds are f
 ``--ticks`` ticks are timed, after one untimed warm-up mission (~900 ticks).
 Only the look-ahead side selection (``SideSelector.before_step``, T14, counted in the tube's
 share and reported alone as ``lookahead_mean_us``), ``tube.step(t, obstacles)``,
-``funnel.update(t, x, v, Γ)`` and the collision guard on its command (C7,
+``funnel.update(t, x, v, Γ)`` (with the target approach's ``apply`` before it, C8) and the
+collision guard on its command (C7,
 ``CollisionGuard.filter``, reported alone as ``guard_mean_us``) are timed, with
 ``time.perf_counter_ns`` around each tick; the obstacle sets are computed before timing.
 The APF step (``tools.baselines.apf.apf_step``) is timed on exactly the same recorded
@@ -51,6 +52,7 @@ import numpy as np  # noqa: E402
 from stt_offboard.core.funnel import FunnelController  # noqa: E402
 from stt_offboard.core.guard import CollisionGuard  # noqa: E402
 from stt_offboard.core.lookahead import SideSelector  # noqa: E402
+from stt_offboard.core.target_approach import TargetApproach  # noqa: E402
 from stt_offboard.core.tube import KernelChoice, SpatiotemporalTube  # noqa: E402
 from stt_offboard.core.types import FloatArray, ObstacleSet  # noqa: E402
 from stt_offboard.sim.runner import build_vehicle  # noqa: E402
@@ -100,6 +102,9 @@ def _fly(
     guard = None if sc.guard is None else CollisionGuard(
         sc.guard, sc.limits, sc.task.dim, sc.funnel_params.order,
         vehicle_radius_m=sc.tube_params.vehicle_radius_m, workspace=sc.task.workspace)
+    # the target approach (C8) hands the funnel a sub-ball near t_c (timed with the funnel)
+    approach = None if sc.target_approach is None else TargetApproach(sc.target_approach,
+                                                                       sc.task)
     # the look-ahead side selection (T14) is part of the STT tick in every scenario
     selector = None if sc.lookahead is None else SideSelector(sc.lookahead)
     clock = time.perf_counter_ns
@@ -119,7 +124,8 @@ def _fly(
         ta = clock()
         sample = tube.step(t, obs)
         t1 = clock()
-        out = funnel.update(t, x, v, sample)
+        tracked = sample if approach is None else approach.apply(t, x, sample)
+        out = funnel.update(t, x, v, tracked)
         t2 = clock()
         command = out.command if guard is None else guard.filter(out.command, x, v, obs).command
         t3 = clock()

@@ -14,6 +14,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from stt_offboard.core.lookahead import LookaheadParams
+from stt_offboard.core.target_approach import TargetApproachParams
 from stt_offboard.core.types import (
     FunnelParams,
     GuardParams,
@@ -101,6 +102,13 @@ FUNNEL_ORDER2 = FunnelParams(order=2, kappa1=1.0, kappa2=4.0, gamma_p_mps=2.5,
 # Table-3 tuning seeds (2D robot, n_o = 100, 300000+ / 400000+): 47 / 48 of 50 with and
 # without (tubes crushed among 100 obstacles: nothing left to guard); 3D n_o = 100: 50 of 50.
 GUARD_DEFAULTS = GuardParams()
+# The target approach (C8, core/target_approach.py) in every simulator scenario: from 2 s
+# before t_c the funnel tracks the sub-ball of the tube nearest η (the tube is unchanged).
+# Table-2 tuning seeds, both conditions, successes (on time): 1000-1399 795 (779) with and
+# without; 1400-1999 1179 (1153) without, 1179 (1159) with; larger shifts (α 0.75, γ 0.9,
+# 2 m/s, 3 s) 1177 (1158). Table-3 tuning seeds (2D robot, n_o = 100, 300000+ / 400000+) and
+# 3D Table-2 tuning seeds 1000-1099: the same runs with and without (docs/funnel.md C8).
+TARGET_APPROACH_DEFAULTS = TargetApproachParams()
 FUNNEL_ORDER1 = FunnelParams(order=1, kappa1=1.0, feedforward=True, feedforward_smoothing=0.5)
 # The case-study conditions: 50 ms lag, z bias, bounded disturbance and sensor noise.
 QUAD_CONDITIONS = SimConfig(
@@ -127,6 +135,9 @@ class Scenario:
     lookahead: LookaheadParams | None = LOOKAHEAD_DEFAULTS
     # The vehicle-level collision guard (C7, core/guard.py); None = the funnel alone
     guard: GuardParams | None = None
+    # Near t_c the funnel tracks the sub-ball of Γ nearest η (C8, core/target_approach.py);
+    # None = Γ itself
+    target_approach: TargetApproachParams | None = None
 
     def with_vehicle(self, vehicle: VehicleKind) -> Scenario:
         """The same scene for the other vehicle kind (funnel order, limits, conditions; the
@@ -159,7 +170,7 @@ def _base(name: str, task: ReachAvoidTask, specs: list[ObstacleSpec], vehicle: V
         tube_params=TUBE_DEFAULTS, funnel_params=FUNNEL_ORDER2, limits=QUAD_LIMITS,
         sim_config=replace(QUAD_CONDITIONS, seed=seed),
         lookahead=LOOKAHEAD_DEFAULTS if task.dim == 2 else LOOKAHEAD_3D,
-        guard=GUARD_DEFAULTS,
+        guard=GUARD_DEFAULTS, target_approach=TARGET_APPROACH_DEFAULTS,
     )
     return sc.with_vehicle(vehicle)
 

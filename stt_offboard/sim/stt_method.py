@@ -13,10 +13,15 @@ Traces (for plots and tests), one row per tick: ``t_s``, ``centre_m`` (k, n),
 ``velocity_funnel_violated``, ``command_saturated``, ``speed_limited``, ``fallback_step``,
 ``active_obstacles``, ``reference_mps`` (k, n) (the velocity reference r₂), ``guard_active``
 (constraints over the collision guard's trigger, 0 = the funnel's command went out as is) and
-``guard_min_gap_m`` (NaN without a guard).
+``guard_min_gap_m`` (NaN without a guard), ``target_shift_m`` (‖δ‖ of the target approach, 0
+without one), ``tracked_centre_m`` (k, n) and ``tracked_radius_m`` (the ball the funnel
+tracked: Γ itself, or Γ' near t_c with a target approach; ``e1`` and the funnel flags are
+relative to it). ``last_sample`` is the tube's own sample Γ(t).
 
-With a ``guard`` (deviation C7, core/guard.py) the command returned is the funnel's command
-through the vehicle-level collision guard.
+With a ``target_approach`` (deviation C8, core/target_approach.py) the funnel tracks, from
+shortly before t_c, the sub-ball of Γ(t) nearest the target. With a ``guard`` (deviation C7,
+core/guard.py) the command returned is the funnel's command through the vehicle-level
+collision guard.
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ from stt_offboard.core.assumptions import check_mission_assumptions
 from stt_offboard.core.funnel import FunnelController
 from stt_offboard.core.guard import CollisionGuard
 from stt_offboard.core.lookahead import LookaheadParams, SideSelector
+from stt_offboard.core.target_approach import TargetApproach, TargetApproachParams
 from stt_offboard.core.tube import SpatiotemporalTube
 from stt_offboard.core.types import (
     FloatArray,
@@ -45,8 +51,8 @@ from stt_offboard.sim.runner import InfeasibleMission
 _SCALARS = ("t_s", "radius_m", "e1", "e2_max", "certificate_ok", "clearance_m", "substeps",
             "outside_tube", "velocity_funnel_violated", "command_saturated", "speed_limited",
             "fallback_step", "active_obstacles", "side_label", "detour_active",
-            "guard_active", "guard_min_gap_m")
-_VECTORS = ("centre_m", "centre_velocity_mps", "reference_mps")
+            "guard_active", "guard_min_gap_m", "target_shift_m", "tracked_radius_m")
+_VECTORS = ("centre_m", "centre_velocity_mps", "reference_mps", "tracked_centre_m")
 
 
 class SttMethod:
@@ -62,14 +68,19 @@ class SttMethod:
         name: str = "stt",
         lookahead: LookaheadParams | None = None,
         guard: GuardParams | None = None,
+        target_approach: TargetApproachParams | None = None,
     ) -> None:
         """``lookahead``: the tube's look-ahead side selection (deviation T14,
         core/lookahead.py); None = the reactive tube alone. ``guard``: the vehicle-level
         collision guard on the funnel's command (deviation C7, core/guard.py); None = the
-        funnel's command as it is (the paper)."""
+        funnel's command as it is (the paper). ``target_approach``: near t_c the funnel tracks
+        the sub-ball of Γ nearest the target (deviation C8, core/target_approach.py); None =
+        Γ itself (the paper)."""
         self.name = name
         self.lookahead = lookahead
         self.guard_params = guard
+        self.target_approach_params = target_approach
+        self._approach: TargetApproach | None = None
         self._guard: CollisionGuard | None = None
         self.selector: SideSelector | None = None
         self.tube_params = tube_params
@@ -91,6 +102,8 @@ class SttMethod:
         self._tube = SpatiotemporalTube(task, self.tube_params)
         self.selector = None if self.lookahead is None else SideSelector(self.lookahead)
         self._funnel = FunnelController(self.funnel_params, self.limits, task.dim)
+        self._approach = None if self.target_approach_params is None else TargetApproach(
+            self.target_approach_params, task)
         self._guard = None if self.guard_params is None else CollisionGuard(
             self.guard_params, self.limits, task.dim, self.funnel_params.order,
             vehicle_radius_m=self.tube_params.vehicle_radius_m, workspace=task.workspace)
@@ -116,7 +129,9 @@ class SttMethod:
         if self.selector is not None:
             self.selector.before_step(self._tube, obstacles)
         sample = self._tube.step(t_s, obstacles)
-        out = self._funnel.update(t_s, position_m, velocity_mps, sample)
+        tracked = sample if self._approach is None else self._approach.apply(
+            t_s, position_m, sample)
+        out = self._funnel.update(t_s, position_m, velocity_mps, tracked)
         self.last_sample, self.last_output = sample, out
         command = out.command
         if self._guard is not None:
@@ -145,10 +160,13 @@ class SttMethod:
             self.selector is not None and self.selector.detour_m is not None))
         r["guard_active"].append(guard_active)
         r["guard_min_gap_m"].append(guard_gap)
+        r["target_shift_m"].append(0.0 if self._approach is None else self._approach.shift_m)
+        r["tracked_radius_m"].append(tracked.radius_m)
         vr = self._vec_rows
         vr["centre_m"].append(sample.centre_m)
         vr["centre_velocity_mps"].append(sample.centre_velocity_mps)
         vr["reference_mps"].append(self._funnel.last_reference_mps)
+        vr["tracked_centre_m"].append(tracked.centre_m)
         return command
 
     def traces(self) -> dict[str, FloatArray]:
@@ -168,4 +186,5 @@ def stt_for(scenario: object) -> SttMethod:
     if not isinstance(scenario, Scenario):
         raise TypeError(f"stt_for needs a Scenario, got {type(scenario).__name__}")
     return SttMethod(scenario.tube_params, scenario.funnel_params, scenario.limits,
-                     lookahead=scenario.lookahead, guard=scenario.guard)
+                     lookahead=scenario.lookahead, guard=scenario.guard,
+                     target_approach=scenario.target_approach)

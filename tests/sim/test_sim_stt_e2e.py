@@ -75,8 +75,15 @@ def test_traces_are_consistent_with_the_run() -> None:
     cfg = replace(sc.sim_config, position_noise_std_m=0.0, velocity_noise_std_mps=0.0)
     r = simulate(sc, stt_for(sc), cfg)
     tr = r.traces
-    e1 = np.linalg.norm(r.position_m - tr["centre_m"], axis=1) / tr["radius_m"]
+    e1 = np.linalg.norm(r.position_m - tr["tracked_centre_m"], axis=1) / tr["tracked_radius_m"]
     np.testing.assert_allclose(tr["e1"], e1, rtol=1e-9)
+    # the funnel tracks Γ itself, or near t_c (target approach, C8) a ball inside it
+    shift = np.linalg.norm(tr["tracked_centre_m"] - tr["centre_m"], axis=1)
+    np.testing.assert_allclose(shift, tr["target_shift_m"], atol=1e-12)
+    assert np.all(shift + tr["tracked_radius_m"] <= tr["radius_m"] + 1e-12)
+    assert np.any(shift > 0.0)
+    before = tr["t_s"] < sc.task.t_c_s - 2.0
+    assert np.all(shift[before] == 0.0)
     np.testing.assert_array_equal(tr["t_s"], r.t_s)
     assert tr["centre_m"][0] == pytest.approx(sc.task.start_m)
     assert np.linalg.norm(tr["centre_m"][-1] - sc.task.target_m) < 0.05
