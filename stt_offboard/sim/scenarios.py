@@ -75,18 +75,22 @@ TUBE_ROBOT = replace(TUBE_DEFAULTS, k2=0.1)
 # seeds (2D robot, 300000+ / 400000+): n_o = 50 / 100: 49 / 46 → 49 / 49 of 50. 3D: only
 # while ρ < 0.85 ρ_max, 1 s ahead (the same successes on every 3D table at ~1/40 of the
 # decisions: 3D scenes are sparser)
-LOOKAHEAD_DEFAULTS = LookaheadParams(horizon_steps=20, trigger_radius_fraction=0.95)
 LOOKAHEAD_3D = LookaheadParams(trigger_radius_fraction=0.85)
-# The 2D first-order robot's look-ahead also predicts detours (T16, docs/tube.md): when every
-# side's predicted min ρ is below 0.3 m, the tube pulled toward points 3 m from its centre (7
-# directions round the way to η). Chosen on Table-3 tuning seeds (2D robot, disturbed,
+# The 2D look-ahead also predicts detours (T16, docs/tube.md): when every side's predicted
+# min ρ is below 0.3 m, the tube pulled toward points 3 m from its centre (7 directions round
+# the way to η). Chosen first for the robot on Table-3 tuning seeds (2D robot, disturbed,
 # n_o = 100, seeds 300000-300099 / 400000-400099; successes of 200): without 193; distance 3 m
 # 197; 4 m 197; on the first 50 of each block 2 m 99, 1.5 m 97 (of 100; 3 m: 99), trigger
 # 0.2 / 0.5 m (3 m): 98 / 99. With it n_o = 10 (300000+): 50 of 50; n_o = 50: 100 of 100.
-# Not for the quad: on the Table-2 tuning seeds 1000-1199 / 1200-1399 it gives 400 / 396 of
-# 400 (without 398 / 397, within the spread of these scenes) at +35 % per-step time; 3D
-# Table-3 cells are 50 / 50 without it.
-LOOKAHEAD_ROBOT = replace(LOOKAHEAD_DEFAULTS, detour_distance_m=3.0, detour_trigger_m=0.3)
+# For the quad since 2026-12-18 evening (Table-2 tuning seeds, both conditions, with the
+# target approach C8; successes, on time in brackets): 1000-1399 795 (779) without, 796 (782)
+# with; 1400-1999 1179 (1159) without, 1186 (1166) with (collisions 9 → 2); there 2 m 1186
+# (1168), 4 m 1188 (1170), trigger 0.5 m 1183 (1164). Step time within the noise of a
+# scratch timing (88-98 µs either way). 3D Table-3 cells are 50 / 50 without it.
+LOOKAHEAD_DEFAULTS = LookaheadParams(horizon_steps=20, trigger_radius_fraction=0.95,
+                                     detour_distance_m=3.0, detour_trigger_m=0.3)
+# The robot's look-ahead is the quad's (one name kept for the robot's tests and docs)
+LOOKAHEAD_ROBOT = LOOKAHEAD_DEFAULTS
 FUNNEL_ORDER2 = FunnelParams(order=2, kappa1=1.0, kappa2=4.0, gamma_p_mps=2.5,
                              gamma_q_mps=2.0, gamma_mu_per_s=0.5, feedforward=True,
                              feedforward_smoothing=0.5)
