@@ -107,8 +107,10 @@ class TargetApproach:
         prev = self._shift if self._shift is not None else [0.0] * dim
         ramp = 1.0 if p.ramp_s == 0.0 else (t_s - self._t_on_s) / p.ramp_s
         if ramp > 0.0 and dist > 1e-9 and rho > 0.0:
-            m = min(ramp * cap if ramp < 1.0 else cap, dist,
-                    self._vehicle_bound(position_m.tolist(), sigma, d, dist, rho))
+            bound = self._vehicle_bound(position_m.tolist(), sigma, d, dist, rho)
+            if not bound >= 0.0:  # a non-finite position: no growth (and no NaN kept in δ)
+                bound = 0.0
+            m = min(ramp * cap if ramp < 1.0 else cap, dist, bound)
             k = m / dist
             step = [k * d[i] - prev[i] for i in range(dim)]
         else:

@@ -135,6 +135,20 @@ def test_shift_stops_at_eta_and_shrinks_with_the_tube() -> None:
     assert a.shift_m == 0.0
 
 
+def test_a_non_finite_position_does_not_grow_or_poison_the_shift() -> None:
+    a = TargetApproach(PARAMS, TASK)
+    centre, rho = (7.0, 7.0), 0.8
+    for k in range(int(16.0 / 0.02), int(17.5 / 0.02)):
+        a.apply(k * 0.02, np.array(centre), _sample(k * 0.02, centre, rho))
+    before = a.shift_m
+    assert before > 0.0
+    out = a.apply(17.5, np.array([math.nan, 7.0]), _sample(17.5, centre, rho))
+    assert math.isfinite(a.shift_m) and a.shift_m <= before
+    assert np.all(np.isfinite(out.centre_m)) and math.isfinite(out.radius_m)
+    a.apply(17.52, np.array(centre), _sample(17.52, centre, rho))
+    assert math.isfinite(a.shift_m)
+
+
 @pytest.mark.parametrize(("field", "value"), [
     ("window_s", 0.0), ("window_s", -1.0), ("window_s", math.nan), ("ramp_s", -0.1),
     ("ramp_s", math.inf), ("max_shift_fraction", 0.0), ("max_shift_fraction", 1.0),
