@@ -59,7 +59,9 @@ def plot_result(scenario: Scenario, result: SimResult, path: str | Path,
     ax_c = fig.add_subplot(grid[2, 2])
     if "e1" in tr and tr["e1"].size:
         k = tr["e1"].shape[0]
-        ax_e.plot(tr["t_s"][:k], np.minimum(tr["e1"], 2.0), lw=1.0, label="e₁ = ‖x − σ‖/ρ")
+        # e₁ relative to the ball the funnel tracked: Γ, or near t_c Γ' ⊆ Γ (C8)
+        ax_e.plot(tr["t_s"][:k], np.minimum(tr["e1"], 2.0), lw=1.0,
+                  label="e₁ = ‖x − σ'‖/ρ' (tracked ball)")
         if "e2_max" in tr and np.any(tr["e2_max"] > 0):
             ax_e.plot(tr["t_s"][:k], np.minimum(tr["e2_max"], 2.0), lw=0.8, alpha=0.7,
                       label="max |e₂|")
