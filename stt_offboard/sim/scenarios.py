@@ -89,8 +89,6 @@ LOOKAHEAD_3D = LookaheadParams(trigger_radius_fraction=0.85)
 # scratch timing (88-98 µs either way). 3D Table-3 cells are 50 / 50 without it.
 LOOKAHEAD_DEFAULTS = LookaheadParams(horizon_steps=20, trigger_radius_fraction=0.95,
                                      detour_distance_m=3.0, detour_trigger_m=0.3)
-# The robot's look-ahead is the quad's (one name kept for the robot's tests and docs)
-LOOKAHEAD_ROBOT = LOOKAHEAD_DEFAULTS
 FUNNEL_ORDER2 = FunnelParams(order=2, kappa1=1.0, kappa2=4.0, gamma_p_mps=2.5,
                              gamma_q_mps=2.0, gamma_mu_per_s=0.5, feedforward=True,
                              feedforward_smoothing=0.5)
@@ -145,23 +143,21 @@ class Scenario:
 
     def with_vehicle(self, vehicle: VehicleKind) -> Scenario:
         """The same scene for the other vehicle kind (funnel order, limits, conditions; the
-        tube and 2D look-ahead presets of that kind if the scene has one of the presets)."""
+        tube preset of that kind if the scene has one of the presets; both kinds share the
+        look-ahead presets)."""
         dim = self.task.dim
         tube = self.tube_params
         if tube in (TUBE_DEFAULTS, TUBE_ROBOT):
             tube = TUBE_ROBOT if vehicle == "first_order" else TUBE_DEFAULTS
-        lookahead = self.lookahead
-        if lookahead in (LOOKAHEAD_DEFAULTS, LOOKAHEAD_ROBOT) and dim == 2:
-            lookahead = LOOKAHEAD_ROBOT if vehicle == "first_order" else LOOKAHEAD_DEFAULTS
         if vehicle == "second_order":
             bias = (0.0,) * (dim - 1) + (0.3,) if dim == 3 else None
             cfg = replace(QUAD_CONDITIONS, accel_bias_mps2=bias, seed=self.sim_config.seed)
             return replace(self, funnel_params=FUNNEL_ORDER2, limits=QUAD_LIMITS, sim_config=cfg,
-                           tube_params=tube, lookahead=lookahead)
+                           tube_params=tube)
         cfg = replace(QUAD_CONDITIONS, vehicle="first_order", accel_bias_mps2=None,
                       disturbance_max_mps2=0.2, seed=self.sim_config.seed)
         return replace(self, funnel_params=FUNNEL_ORDER1, limits=ROBOT_LIMITS, sim_config=cfg,
-                       tube_params=tube, lookahead=lookahead)
+                       tube_params=tube)
 
     def with_tube(self, **changes: object) -> Scenario:
         return replace(self, tube_params=replace(self.tube_params, **changes))  # type: ignore[arg-type]

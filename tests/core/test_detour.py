@@ -26,7 +26,7 @@ from stt_offboard.core.tube import (
     side_direction,
 )
 from stt_offboard.core.types import ObstacleSet, ReachAvoidTask
-from stt_offboard.sim.scenarios import LOOKAHEAD_ROBOT, TUBE_ROBOT, Scenario, random_scenario
+from stt_offboard.sim.scenarios import LOOKAHEAD_DEFAULTS, TUBE_ROBOT, Scenario, random_scenario
 
 DT = 0.02
 TASK = ReachAvoidTask(start_m=(1.0, 1.0), start_radius_m=1.0, target_m=(8.0, 1.0),
@@ -146,10 +146,10 @@ def _fly(params: LookaheadParams) -> tuple[SpatiotemporalTube, SideSelector, lis
 
 
 def test_the_selector_takes_detours_when_the_sides_are_tight_and_drops_them_at_t_c() -> None:
-    """The robot preset (LOOKAHEAD_ROBOT) in a crowd of 100: detours are taken (this scene's
+    """The 2D preset (LOOKAHEAD_DEFAULTS) in a crowd of 100: detours are taken (this scene's
     tube is crushed without them: test_sim_stt_e2e), none is in force at or after t_c."""
-    assert LOOKAHEAD_ROBOT.detour_distance_m > 0.0
-    tube, sel, detoured = _fly(LOOKAHEAD_ROBOT)
+    assert LOOKAHEAD_DEFAULTS.detour_distance_m > 0.0
+    tube, sel, detoured = _fly(LOOKAHEAD_DEFAULTS)
     assert sel.detours > 0 and any(detoured)
     k_c = round(18.0 / DT)
     assert not any(detoured[k_c - 1:])
@@ -157,7 +157,7 @@ def test_the_selector_takes_detours_when_the_sides_are_tight_and_drops_them_at_t
 
 
 def test_no_detour_when_off() -> None:
-    _, sel, detoured = _fly(replace(LOOKAHEAD_ROBOT, detour_distance_m=0.0))
+    _, sel, detoured = _fly(replace(LOOKAHEAD_DEFAULTS, detour_distance_m=0.0))
     assert sel.detours == 0 and not any(detoured) and sel.decisions > 20
 
 
@@ -165,7 +165,7 @@ def test_no_detour_when_off() -> None:
 def test_both_kernels_agree_tick_for_tick_with_detours() -> None:
     sc, reports = _dense_scene()
     tubes = [SpatiotemporalTube(sc.task, TUBE_ROBOT, k) for k in ("numpy", "numba")]
-    sels = [SideSelector(LOOKAHEAD_ROBOT) for _ in tubes]
+    sels = [SideSelector(LOOKAHEAD_DEFAULTS) for _ in tubes]
     for k in range(1, 500):
         for tube, sel in zip(tubes, sels, strict=True):
             sel.before_step(tube, reports[k])

@@ -174,7 +174,7 @@ def test_guard_stays_out_of_tracked_tubes_and_catches_a_lost_one() -> None:
 
 
 def test_detours_get_the_robot_out_of_a_crowd_that_crushes_its_sides() -> None:
-    """Look-ahead detours (T16, the 2D robot preset LOOKAHEAD_ROBOT): in a Table-3 tuning
+    """Look-ahead detours (T16, the 2D preset LOOKAHEAD_DEFAULTS): in a Table-3 tuning
     scene (seed 300008, 100 obstacles, disturbed) every side of the way to η is predicted to
     crush the tube near the target; with the side labels alone it is crushed (ρ < 0) and the
     robot collides, with detours the mission is met on time."""
