@@ -62,6 +62,7 @@ from stt_offboard.core.types import (
     FunnelParams,
     TubeSample,
     VehicleLimits,
+    make_tube_sample,
 )
 
 # Intermediate magnitudes are capped at this multiple of the relevant limit: anything above it is
@@ -103,10 +104,6 @@ _new_output = object.__new__
     (lambda o, v: None,) * 7)
 _empty = np.empty
 _kernel_update = _fk.funnel_update
-# TubeSample copy with a filtered σ̇ (C6), through its slot descriptors like FunnelOutput
-_SAMPLE_SET = tuple(vars(TubeSample)[n].__set__ for n in TubeSample.__slots__)
-assert TubeSample.__slots__ == ("t_s", "centre_m", "centre_velocity_mps", "radius_m",
-                                "radius_rate_mps", "phase", "active_obstacles", "certificate")
 
 
 def warm_up() -> None:
@@ -341,17 +338,9 @@ class FunnelController:
             cl = [alpha * a + beta * b for a, b in zip(cl, prev.tolist(), strict=True)]
         if not isfinite(sum(cl)):
             return None
-        out = _new_output(TubeSample)
-        s0, s1, s2, s3, s4, s5, s6, s7 = _SAMPLE_SET
-        s0(out, tube.t_s)
-        s1(out, tube.centre_m)
-        s2(out, np.array(cl))  # the filtered σ̇
-        s3(out, tube.radius_m)
-        s4(out, tube.radius_rate_mps)
-        s5(out, tube.phase)
-        s6(out, tube.active_obstacles)
-        s7(out, tube.certificate)
-        return out
+        return make_tube_sample(tube.t_s, tube.centre_m, np.array(cl),  # the filtered σ̇
+                                tube.radius_m, tube.radius_rate_mps, tube.phase,
+                                tube.active_obstacles, tube.certificate)
 
     def _update(
         self, t_s: float, position_m: FloatArray, velocity_mps: FloatArray, tube: TubeSample

@@ -33,16 +33,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from stt_offboard.core.types import FloatArray, ReachAvoidTask, TubeSample
+from stt_offboard.core.types import FloatArray, ReachAvoidTask, TubeSample, make_tube_sample
 
 __all__ = ["TargetApproach", "TargetApproachParams", "validate_target_approach"]
-
-# TubeSample built through its slot descriptors (as core/funnel.py does for its C6 copy): the
-# frozen dataclass's __init__ costs ~1 µs; a tick in the window takes ~9 µs, one before it ~1 µs
-_new_sample = object.__new__
-_SAMPLE_SET = tuple(vars(TubeSample)[n].__set__ for n in TubeSample.__slots__)
-assert TubeSample.__slots__ == ("t_s", "centre_m", "centre_velocity_mps", "radius_m",
-                                "radius_rate_mps", "phase", "active_obstacles", "certificate")
 
 
 @dataclass(frozen=True, slots=True)
@@ -133,18 +126,12 @@ class TargetApproach:
             return tube
         m_prev = math.hypot(*prev)
         self._shift = shift
-        out: TubeSample = _new_sample(TubeSample)
-        s0, s1, s2, s3, s4, s5, s6, s7 = _SAMPLE_SET
-        s0(out, tube.t_s)
-        s1(out, np.array([sigma[i] + shift[i] for i in range(dim)]))
         cv = tube.centre_velocity_mps.tolist()
-        s2(out, np.array([cv[i] + (shift[i] - prev[i]) / dt for i in range(dim)]))
-        s3(out, rho - m_now)
-        s4(out, tube.radius_rate_mps - (m_now - m_prev) / dt)
-        s5(out, tube.phase)
-        s6(out, tube.active_obstacles)
-        s7(out, tube.certificate)
-        return out
+        return make_tube_sample(
+            tube.t_s, np.array([sigma[i] + shift[i] for i in range(dim)]),
+            np.array([cv[i] + (shift[i] - prev[i]) / dt for i in range(dim)]),
+            rho - m_now, tube.radius_rate_mps - (m_now - m_prev) / dt, tube.phase,
+            tube.active_obstacles, tube.certificate)
 
     def _vehicle_bound(self, x: list[float], sigma: list[float], d: list[float], dist: float,
                        rho: float) -> float:

@@ -50,6 +50,7 @@ from stt_offboard.core.types import (
     TubeCertificate,
     TubeParams,
     TubeSample,
+    make_tube_sample,
 )
 from stt_offboard.core.workspace import Walls, validate_workspace
 
@@ -1394,7 +1395,7 @@ class SpatiotemporalTube:
             self._t = float(t_s)
         elif self._last_radius is None:
             self._last_radius = rho
-        return _sample(
+        return make_tube_sample(
             t_s, self._kvec(1).copy(), self._kvec(3).copy(), rho, self._radius_rate,
             "stay" if t_s >= self._t_c else "reach", int(active), cert,
         )
@@ -1453,17 +1454,8 @@ class SpatiotemporalTube:
         c10(cert, f10)
         c11(cert, True)  # the workspace fields: set by _Walls.certify when X is set
         c12(cert, math.inf)
-        out = _NEW(TubeSample)
-        s0, s1, s2, s3, s4, s5, s6, s7 = _SAMPLE_SET
-        s0(out, t_s)
-        s1(out, centre)
-        s2(out, velocity)
-        s3(out, rho)
-        s4(out, rate)
-        s5(out, "stay" if t_s >= self._t_c else "reach")
-        s6(out, int(active))
-        s7(out, cert)
-        return out
+        return make_tube_sample(t_s, centre, velocity, rho, rate,
+                                "stay" if t_s >= self._t_c else "reach", int(active), cert)
 
     # ---------------------------------------------------------------- state (tests)
     def _export_state(self) -> dict[str, Any]:
@@ -1824,12 +1816,12 @@ def _standard(obstacles: ObstacleSet) -> ObstacleSet:
     )
 
 
-# TubeCertificate / TubeSample built through their slot descriptors: the same objects as
-# the frozen dataclasses' __init__ builds (tests: test_tube_kernel.py), at half the cost of
-# its object.__setattr__ per field (the compiled tick is ~2 µs of numbers, so this matters).
+# TubeCertificate built through its slot descriptors (as types.make_tube_sample builds
+# TubeSample): the same object as the frozen dataclass's __init__ builds (tests:
+# test_tube_kernel.py), at half the cost of its object.__setattr__ per field (the compiled
+# tick is ~2 µs of numbers, so this matters).
 _NEW = object.__new__
 _CERT_SET = tuple(getattr(TubeCertificate, f).__set__ for f in TubeCertificate.__slots__)
-_SAMPLE_SET = tuple(getattr(TubeSample, f).__set__ for f in TubeSample.__slots__)
 
 
 # tube_kernel's F_* bits (exhausted 1, limited 2, fallback 4, accel_limited 8, overridden 16),
@@ -1859,22 +1851,6 @@ def _certificate(rho: float, dmin: float, rho_min: float, substeps: int, flags: 
     s11(c, True)  # the workspace fields: set by _Walls.certify when X is set
     s12(c, math.inf)
     return c
-
-
-def _sample(t_s: float, centre: FloatArray, velocity: FloatArray, rho: float, rate: float,
-            phase: str, active: int, cert: TubeCertificate) -> TubeSample:
-    """TubeSample(...) with its fields in declaration order (see _CERT_SET)."""
-    o = _NEW(TubeSample)
-    s0, s1, s2, s3, s4, s5, s6, s7 = _SAMPLE_SET
-    s0(o, t_s)
-    s1(o, centre)
-    s2(o, velocity)
-    s3(o, rho)
-    s4(o, rate)
-    s5(o, phase)
-    s6(o, active)
-    s7(o, cert)
-    return o
 
 
 _NO_IDS = np.zeros(0, dtype=np.int64)

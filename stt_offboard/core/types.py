@@ -211,6 +211,32 @@ class TubeSample:
     certificate: TubeCertificate
 
 
+# TubeSample built through its slot descriptors: the same object as the frozen dataclass's
+# __init__ builds (tests: test_tube_kernel.py), at about half the cost of its
+# object.__setattr__ per field; used per tick by the tube, the funnel's σ̇ filter (C6) and
+# the target approach (C8)
+_SAMPLE_SET = tuple(vars(TubeSample)[n].__set__ for n in TubeSample.__slots__)
+assert TubeSample.__slots__ == ("t_s", "centre_m", "centre_velocity_mps", "radius_m",
+                                "radius_rate_mps", "phase", "active_obstacles", "certificate")
+
+
+def make_tube_sample(t_s: float, centre_m: FloatArray, centre_velocity_mps: FloatArray,
+                     radius_m: float, radius_rate_mps: float, phase: str,
+                     active_obstacles: int, certificate: TubeCertificate) -> TubeSample:
+    """TubeSample(...) with its fields in declaration order, without the dataclass __init__."""
+    o: TubeSample = object.__new__(TubeSample)
+    s0, s1, s2, s3, s4, s5, s6, s7 = _SAMPLE_SET
+    s0(o, t_s)
+    s1(o, centre_m)
+    s2(o, centre_velocity_mps)
+    s3(o, radius_m)
+    s4(o, radius_rate_mps)
+    s5(o, phase)
+    s6(o, active_obstacles)
+    s7(o, certificate)
+    return o
+
+
 @dataclass(frozen=True, slots=True)
 class MissionAssumptions:
     """Static checks of the paper's assumptions on a task, made once before flight."""

@@ -37,6 +37,7 @@ from stt_offboard.core.types import (
     TubeCertificate,
     TubeParams,
     TubeSample,
+    make_tube_sample,
 )
 
 pytestmark = pytest.mark.skipif(not HAVE_NUMBA, reason="numba is not importable")
@@ -120,7 +121,8 @@ def test_numba_kernel_without_numba_is_an_error(monkeypatch: pytest.MonkeyPatch)
 
 
 def test_fast_dataclass_builders_match_the_constructors() -> None:
-    """tube.py builds TubeCertificate / TubeSample through their slots: same objects."""
+    """tube.py builds TubeCertificate, types.make_tube_sample TubeSample (for the tube, the
+    funnel's C6 filter and the target approach C8) through their slots: same objects."""
     for flags in range(32):
         c = tube_mod._certificate(0.3, 0.5, 0.1, 7, flags)
         ref = TubeCertificate(
@@ -130,7 +132,7 @@ def test_fast_dataclass_builders_match_the_constructors() -> None:
             accel_limited=bool(flags & 8), accel_limit_overridden=bool(flags & 16))
         assert c == ref and repr(c) == repr(ref)
     centre, vel = np.array([1.0, 2.0]), np.array([0.1, 0.0])
-    s = tube_mod._sample(1.5, centre, vel, 0.4, -0.2, "reach", 3, ref)
+    s = make_tube_sample(1.5, centre, vel, 0.4, -0.2, "reach", 3, ref)
     s_ref = TubeSample(1.5, centre, vel, 0.4, -0.2, "reach", 3, ref)
     assert dataclasses.astuple(s)[0] == 1.5
     for f in dataclasses.fields(TubeSample):
