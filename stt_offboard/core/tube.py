@@ -1436,7 +1436,7 @@ class SpatiotemporalTube:
         rate = self._radius_rate = 0.0 if last is None else (rho - last) / (t_s - self._t)
         self._last_radius = rho
         self._t = t_s
-        # _certificate and _sample, inlined (this is the hot path)
+        # _certificate inlined (this is the hot path); the sample by types.make_tube_sample
         margin = dmin - self._rho_min
         cert = _NEW(TubeCertificate)
         c0, c1, c2, c3, c4, c5, c6, c7, c8, c9, c10, c11, c12 = _CERT_SET
