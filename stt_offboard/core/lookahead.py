@@ -25,6 +25,11 @@ scored the same way (progress measured to η); a detour that beats the best labe
 margin becomes the goal of the centre dynamics (``set_goal``) until a label toward η or a
 fresh detour beats it, or t reaches t_c (then η again).
 
+Wall twins (deviation T17, ``wall_images``; off by default): the rollouts also fly against
+each obstacle's mirror image in a workspace face it meets within the horizon
+(``core/wall_images.py``: the obstacle after a specular bounce), built only on the ticks that
+predict. Only where X's faces are walls obstacles reflect off (the simulator's arena).
+
 Pure: no clock, no I/O; the caller passes ticks and obstacles. A decision is one call of
 ``SpatiotemporalTube.rollouts`` (one compiled call for all labels): the label in force is
 flown in full, the others under an exact branch and bound (a label stops once its score can
@@ -44,6 +49,7 @@ import numpy as np
 
 from stt_offboard.core.tube import SpatiotemporalTube
 from stt_offboard.core.types import FloatArray, ObstacleSet
+from stt_offboard.core.wall_images import with_wall_images
 
 __all__ = ["LookaheadParams", "SideSelector", "validate_lookahead"]
 
@@ -65,6 +71,10 @@ class LookaheadParams:
     # the centre (SpatiotemporalTube.detour_points); 0 = off (the side labels alone)
     detour_distance_m: float = 0.0
     detour_trigger_m: float = 0.3
+    # Wall reflections (T17, core/wall_images.py): predict obstacles heading for a face of the
+    # task's workspace as bouncing off it (a mirrored twin). Only where the faces are physical
+    # walls obstacles reflect off (the simulator's arena); a geofence: keep False
+    wall_images: bool = False
 
 
 def validate_lookahead(params: LookaheadParams) -> None:
@@ -83,6 +93,8 @@ def validate_lookahead(params: LookaheadParams) -> None:
     for name, x in floats.items():
         if not (isinstance(x, int | float) and math.isfinite(x) and x >= 0.0):
             raise ValueError(f"LookaheadParams.{name} must be finite and >= 0, got {x!r}")
+    if not isinstance(params.wall_images, bool):
+        raise ValueError(f"LookaheadParams.wall_images must be a bool, got {params.wall_images!r}")
     if params.step_s <= 0.0 or params.step_s > 0.2:
         # the workspace faces' discrete-time construction covers steps up to ~0.2 s
         raise ValueError(f"LookaheadParams.step_s must be in (0, 0.2] s, got {params.step_s!r}")
@@ -128,6 +140,8 @@ class SideSelector:
         detours_on = p.detour_distance_m > 0.0 and tube.t_s < tube.task.t_c_s
         if self._detour is not None and not detours_on:
             self._set_detour(tube, None)  # at t_c the tube converges to η again
+        if due and (self._detour is not None or narrow or self._label != 0):
+            obstacles = self._predicted(tube, obstacles)  # only on ticks that predict
         if due and self._detour is not None:
             self._decide_in_detour(tube, obstacles)
         elif due and (narrow or self._label != 0):
@@ -185,6 +199,15 @@ class SideSelector:
                 self._set_detour(tube, None)
             else:
                 self._set_detour(tube, goals[best])
+
+    def _predicted(self, tube: SpatiotemporalTube, obstacles: ObstacleSet) -> ObstacleSet:
+        """The obstacles the rollouts fly against: as reported, plus their wall twins (T17)
+        when ``wall_images`` is set and the task has a workspace."""
+        p = self._params
+        ws = tube.task.workspace
+        if not p.wall_images or ws is None:
+            return obstacles
+        return with_wall_images(obstacles, ws, p.horizon_steps * p.step_s)
 
     def _score(self, predicted: tuple[float, float]) -> float:
         """A prediction's score: min ρ − progress_weight · ‖σ_H − η‖."""

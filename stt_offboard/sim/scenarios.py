@@ -89,6 +89,17 @@ LOOKAHEAD_3D = LookaheadParams(trigger_radius_fraction=0.85)
 # scratch timing (88-98 µs either way). 3D Table-3 cells are 50 / 50 without it.
 LOOKAHEAD_DEFAULTS = LookaheadParams(horizon_steps=20, trigger_radius_fraction=0.95,
                                      detour_distance_m=3.0, detour_trigger_m=0.3)
+# The 2D quad's look-ahead also predicts obstacles heading for an arena wall as bouncing off it
+# (wall twins, T17, core/wall_images.py): the simulator's arena walls are physical and its
+# obstacles reflect off them (on a real flight with a geofence only, keep it off). Chosen on
+# Table-2 tuning seeds, both conditions, 2026-12-18 night; successes (on time), of 1200 / 800:
+# 1400-1999 1186 (1166) without, 1185 (1173) with; 1000-1399 796 (782) without, 794 (786)
+# with: 34 late successes → 20, successes within the spread (collisions 5 → 8). Twins also
+# in the tube's own step: 1188 (1174) / 794 (787), not taken (the tube's certificate stays
+# against the obstacles as reported, and the twins every tick cost more). Not for the robot:
+# Table-3 tuning seeds (n_o = 100, 300000-300199 / 400000-400199, 400 runs) 395 without, 393
+# with, its look-ahead ~30 % dearer.
+LOOKAHEAD_QUAD_2D = replace(LOOKAHEAD_DEFAULTS, wall_images=True)
 FUNNEL_ORDER2 = FunnelParams(order=2, kappa1=1.0, kappa2=4.0, gamma_p_mps=2.5,
                              gamma_q_mps=2.0, gamma_mu_per_s=0.5, feedforward=True,
                              feedforward_smoothing=0.5)
@@ -143,21 +154,23 @@ class Scenario:
 
     def with_vehicle(self, vehicle: VehicleKind) -> Scenario:
         """The same scene for the other vehicle kind (funnel order, limits, conditions; the
-        tube preset of that kind if the scene has one of the presets; both kinds share the
-        look-ahead presets)."""
+        tube and 2D look-ahead presets of that kind if the scene has one of the presets)."""
         dim = self.task.dim
         tube = self.tube_params
         if tube in (TUBE_DEFAULTS, TUBE_ROBOT):
             tube = TUBE_ROBOT if vehicle == "first_order" else TUBE_DEFAULTS
+        lookahead = self.lookahead
+        if lookahead in (LOOKAHEAD_DEFAULTS, LOOKAHEAD_QUAD_2D):
+            lookahead = LOOKAHEAD_QUAD_2D if vehicle == "second_order" else LOOKAHEAD_DEFAULTS
         if vehicle == "second_order":
             bias = (0.0,) * (dim - 1) + (0.3,) if dim == 3 else None
             cfg = replace(QUAD_CONDITIONS, accel_bias_mps2=bias, seed=self.sim_config.seed)
             return replace(self, funnel_params=FUNNEL_ORDER2, limits=QUAD_LIMITS, sim_config=cfg,
-                           tube_params=tube)
+                           tube_params=tube, lookahead=lookahead)
         cfg = replace(QUAD_CONDITIONS, vehicle="first_order", accel_bias_mps2=None,
                       disturbance_max_mps2=0.2, seed=self.sim_config.seed)
         return replace(self, funnel_params=FUNNEL_ORDER1, limits=ROBOT_LIMITS, sim_config=cfg,
-                       tube_params=tube)
+                       tube_params=tube, lookahead=lookahead)
 
     def with_tube(self, **changes: object) -> Scenario:
         return replace(self, tube_params=replace(self.tube_params, **changes))  # type: ignore[arg-type]

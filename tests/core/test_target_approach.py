@@ -166,9 +166,12 @@ def test_bad_parameters_name_the_field(field: str, value: float) -> None:
 def test_end_to_end_the_vehicle_is_in_the_target_at_t_c() -> None:
     """Table-2 tuning scene 1561 (2D quad, 39 obstacles, nominal): the tube's centre is held
     1.07 m from η at t_c by the crowd round the target and the quad trails it outside T; with
-    the sub-ball nearest η it is inside T at t_c. The tube itself is the same in both runs."""
+    the sub-ball nearest η it is inside T at t_c. The tube itself is the same in both runs.
+    (The look-ahead without wall twins, T17, as when C8 was chosen: with them this tube
+    reaches η in time by itself.)"""
     sc = random_scenario(seed=1561, dim=2, n_obstacles=39, max_speed_mps=1.0)
-    assert sc.target_approach is not None
+    assert sc.target_approach is not None and sc.lookahead is not None
+    sc = replace(sc, lookahead=replace(sc.lookahead, wall_images=False))
     cfg = replace(sc.sim_config, disturbed=False, accel_bias_mps2=None,
                   position_noise_std_m=0.0, velocity_noise_std_mps=0.0)
     plain = SttMethod(sc.tube_params, sc.funnel_params, sc.limits, lookahead=sc.lookahead,

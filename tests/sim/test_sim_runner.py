@@ -153,3 +153,22 @@ def test_each_vehicle_kind_gets_its_tube_preset() -> None:
     assert paper_case_2d("first_order").tube_params == TUBE_ROBOT
     custom = quad.with_tube(k2=0.7)
     assert custom.with_vehicle("first_order").tube_params.k2 == 0.7
+
+
+def test_each_2d_vehicle_kind_gets_its_lookahead_preset() -> None:
+    """The 2D quad's look-ahead predicts wall twins (T17, LOOKAHEAD_QUAD_2D), the robot's not
+    (LOOKAHEAD_DEFAULTS), switching both ways; 3D and a scene's own look-ahead are kept."""
+    from stt_offboard.sim.scenarios import LOOKAHEAD_3D, LOOKAHEAD_DEFAULTS, LOOKAHEAD_QUAD_2D
+
+    assert LOOKAHEAD_QUAD_2D.wall_images and not LOOKAHEAD_DEFAULTS.wall_images
+    assert replace(LOOKAHEAD_QUAD_2D, wall_images=False) == LOOKAHEAD_DEFAULTS
+    robot = random_scenario(seed=3, dim=2, n_obstacles=10, vehicle="first_order")
+    quad = random_scenario(seed=3, dim=2, n_obstacles=10, vehicle="second_order")
+    assert robot.lookahead == LOOKAHEAD_DEFAULTS and quad.lookahead == LOOKAHEAD_QUAD_2D
+    assert robot.with_vehicle("second_order").lookahead == LOOKAHEAD_QUAD_2D
+    assert quad.with_vehicle("first_order").lookahead == LOOKAHEAD_DEFAULTS
+    quad3 = random_scenario(seed=3, dim=3, n_obstacles=10, vehicle="second_order")
+    assert quad3.lookahead == LOOKAHEAD_3D and not LOOKAHEAD_3D.wall_images
+    custom = replace(quad, lookahead=replace(LOOKAHEAD_DEFAULTS, bias=1.0))
+    assert custom.with_vehicle("first_order").lookahead == custom.lookahead
+    assert replace(quad, lookahead=None).with_vehicle("first_order").lookahead is None

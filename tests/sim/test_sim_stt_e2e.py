@@ -154,13 +154,16 @@ def test_guard_stays_out_of_tracked_tubes_and_catches_a_lost_one() -> None:
     """The collision guard (C7) never acts in the case studies (the vehicle stays inside its
     tube); in a dense Table-2 tuning scene where the quad leaves a certified tube that turns
     faster than it can follow (seed 1040, 50 obstacles, disturbed: docs/funnel.md, C7) the
-    funnel alone collides and the guarded STT does not."""
+    funnel alone collides and the guarded STT does not (the look-ahead without wall twins,
+    T17, as when the guard was chosen: with them this quad keeps its tube here)."""
     for sc in (paper_case_2d(), paper_case_3d()):
         tr = simulate(sc, stt_for(sc)).traces
         assert sc.guard is not None
         assert not np.any(tr["guard_active"]) and np.nanmin(tr["guard_min_gap_m"]) > 0.2
     sc = random_scenario(seed=1040, dim=2, n_obstacles=50, max_speed_mps=1.0,
                          vehicle="second_order")
+    assert sc.lookahead is not None
+    sc = replace(sc, lookahead=replace(sc.lookahead, wall_images=False))
     cfg = replace(sc.sim_config, disturbed=True)
     unguarded = SttMethod(sc.tube_params, sc.funnel_params, sc.limits,
                           lookahead=sc.lookahead, guard=None)
@@ -192,3 +195,24 @@ def test_detours_get_the_robot_out_of_a_crowd_that_crushes_its_sides() -> None:
     assert np.any(r.traces["detour_active"])
     after_t_c = r.traces["t_s"] >= sc.task.t_c_s
     assert after_t_c.any() and not np.any(r.traces["detour_active"][after_t_c])
+
+
+def test_wall_twins_get_the_quad_to_the_target_in_time() -> None:
+    """Look-ahead wall twins (T17, the 2D quad's preset LOOKAHEAD_QUAD_2D): Table-2 tuning
+    scene 1574 (48 obstacles bouncing in the arena, nominal) is a late success with the
+    constant-velocity predictions alone and on time when the look-ahead also predicts the
+    obstacles heading for a wall as bouncing off it. The tube's own step is not given the
+    twins: both runs start identical and part only after the first decision that saw one."""
+    sc = random_scenario(seed=1574, dim=2, n_obstacles=48, max_speed_mps=1.0)
+    assert sc.lookahead is not None and sc.lookahead.wall_images
+    cfg = replace(sc.sim_config, disturbed=False, accel_bias_mps2=None,
+                  position_noise_std_m=0.0, velocity_noise_std_mps=0.0)
+    straight = SttMethod(sc.tube_params, sc.funnel_params, sc.limits,
+                         lookahead=replace(sc.lookahead, wall_images=False), guard=sc.guard,
+                         target_approach=sc.target_approach)
+    r0 = simulate(sc, straight, cfg)
+    r1 = simulate(sc, stt_for(sc), cfg)
+    assert not r0.collided and not r1.collided and r1.failure == ""
+    assert not r0.reached_on_time and r1.reached_on_time
+    assert not np.array_equal(r0.traces["centre_m"], r1.traces["centre_m"])
+    np.testing.assert_array_equal(r0.traces["centre_m"][:5], r1.traces["centre_m"][:5])

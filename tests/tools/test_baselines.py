@@ -246,3 +246,48 @@ def test_bad_arena_is_named() -> None:
         make_baseline("apf", "second_order", None, arena=(9.0, 0.0))
     with pytest.raises(ValueError, match="arena"):
         make_baseline("apf", "second_order", None, arena=(0.0,))
+
+
+@pytest.mark.parametrize("name", ["dwa", "nmpc"])
+@pytest.mark.parametrize("wall_images", [False, True])
+def test_predictive_baselines_use_wall_twins_only_when_asked(
+        monkeypatch: pytest.MonkeyPatch, name: str, wall_images: bool) -> None:
+    """DWA and NMPC (the baselines that predict obstacles) can predict with the wall twins of
+    STT's look-ahead (T17): over their own horizon, against the arena; off by default."""
+    _needs(name)
+    module = importlib.import_module(f"tools.baselines.{name}")
+    from tools.baselines import common
+
+    calls: list[tuple[int, int, float]] = []
+
+    def spy(obstacles, arena, horizon_s):  # type: ignore[no-untyped-def]
+        out = common.with_arena_images(obstacles, arena, horizon_s)
+        calls.append((obstacles.count, out.count, horizon_s))
+        return out
+
+    monkeypatch.setattr(module, "with_arena_images", spy)
+    sc = _scene(2, "second_order", obstacle=False)
+    m = make_baseline(name, "second_order", sc.limits, arena=(0.0, 9.0))
+    assert m.params.wall_images is False  # type: ignore[attr-defined]
+    m.params = replace(m.params, wall_images=wall_images)  # type: ignore[attr-defined]
+    m.reset(sc.task, np.array([1.0, 1.0]), np.zeros(2))
+    # heading for the x = 9 face, 0.5 s away
+    obs = ObstacleSet(0.0, np.array([0]), np.array([[8.5, 1.5]]), np.array([[1.0, 0.0]]),
+                      np.array([0.3]), np.zeros(1))
+    m.step(0.0, np.array([1.0, 1.0]), np.zeros(2), obs)
+    if not wall_images:
+        assert calls == []
+        return
+    horizon = m.params.horizon_s if name == "dwa" else m.params.horizon * m.params.dt_s  # type: ignore[attr-defined]
+    assert calls == [(1, 2, pytest.approx(horizon))]
+
+
+def test_arena_images_need_an_arena() -> None:
+    from tools.baselines.common import with_arena_images
+
+    obs = ObstacleSet(0.0, np.array([0]), np.array([[8.5, 1.5]]), np.array([[1.0, 0.0]]),
+                      np.array([0.3]), np.zeros(1))
+    assert with_arena_images(obs, None, 2.0) is obs
+    twin = with_arena_images(obs, (0.0, 9.0), 2.0)
+    np.testing.assert_allclose(twin.centres_m[1], [9.5, 1.5])
+    np.testing.assert_allclose(twin.velocities_mps[1], [-1.0, 0.0])

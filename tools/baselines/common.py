@@ -21,7 +21,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from stt_offboard.core.types import FloatArray, ObstacleSet, ReachAvoidTask, VehicleLimits
+from stt_offboard.core.types import (
+    FloatArray,
+    ObstacleSet,
+    ReachAvoidTask,
+    VehicleLimits,
+    Workspace,
+)
+from stt_offboard.core.wall_images import with_wall_images
 from stt_offboard.sim.types import VehicleKind
 
 CONTROL_DT_S = 0.02  # the 50 Hz tick every method is stepped at
@@ -186,6 +193,18 @@ class BaselineBase:
         if self.arena is not None and 2.0 * vehicle_radius_m >= self.arena[1] - self.arena[0]:
             raise ValueError(f"vehicle radius {vehicle_radius_m} m does not fit arena {arena}")
         self.stats = MethodStats()
+
+
+def with_arena_images(obstacles: ObstacleSet, arena: Arena | None, horizon_s: float) -> ObstacleSet:
+    """``obstacles`` plus their wall twins (core/wall_images.py, deviation T17: the obstacle
+    after a specular bounce off an arena face it meets within ``horizon_s``) for a baseline's
+    constant-velocity predictions; unchanged without an arena. The same prediction aid STT's
+    look-ahead has where its preset sets ``LookaheadParams.wall_images``."""
+    if arena is None:
+        return obstacles
+    lo, hi = arena
+    dim = obstacles.centres_m.shape[1]
+    return with_wall_images(obstacles, Workspace(lo_m=(lo,) * dim, hi_m=(hi,) * dim), horizon_s)
 
 
 def obstacle_geometry(

@@ -39,6 +39,7 @@ from tools.baselines.common import (
     saturate_accel,
     saturate_velocity,
     wall_geometry,
+    with_arena_images,
 )
 
 
@@ -57,6 +58,8 @@ class DwaParams:
     w_speed: float = 0.3
     clearance_cap_m: float = 1.0  # clearance beyond this earns nothing more
     inflation_m: float = 0.15  # safety margin added to every obstacle radius
+    # predict obstacles heading for an arena face as bouncing off it (wall twins, T17)
+    wall_images: bool = False
 
 
 def _unit_directions(dim: int, n_2d: int) -> FloatArray:
@@ -182,6 +185,8 @@ class DwaMethod(BaselineBase):
         g_hat = to_goal / max(dist_goal, 1e-9)
 
         min_gap = np.full(a.shape[0], np.inf)
+        if p.wall_images:
+            obstacles = with_arena_images(obstacles, self.arena, p.horizon_s)
         if obstacles.count:
             r = obstacles.radii_m + self.vehicle_radius_m + p.inflation_m
             gap_now = np.linalg.norm(obstacles.centres_m - position_m, axis=1) - r

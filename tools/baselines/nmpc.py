@@ -41,6 +41,7 @@ from tools.baselines.common import (
     finite_command,
     nearest_indices,
     obstacle_geometry,
+    with_arena_images,
 )
 
 _FAR_M = 1.0e4  # where padding obstacles are put
@@ -62,6 +63,8 @@ class NmpcParams:
     speed_factor: float = 1.0  # v_cap = this x cruise speed
     max_iter: int = 40
     feasibility_tol_m2: float = 1e-3  # an unconverged iterate is accepted below this violation
+    # predict obstacles heading for an arena face as bouncing off it (wall twins, T17)
+    wall_images: bool = False
 
 
 _SOLVER_CACHE: dict[tuple[int, str, NmpcParams, bool], Any] = {}
@@ -210,6 +213,8 @@ class NmpcMethod(BaselineBase):
         dim = self._dim
         obs = np.zeros((p.max_obstacles, 2 * dim + 1))
         obs[:, :dim] = _FAR_M
+        if p.wall_images:
+            obstacles = with_arena_images(obstacles, self.arena, p.horizon * p.dt_s)
         if obstacles.count:
             gaps, _, _ = obstacle_geometry(position_m, obstacles, self.vehicle_radius_m)
             reach = (
