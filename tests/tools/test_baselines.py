@@ -253,7 +253,7 @@ def test_bad_arena_is_named() -> None:
 def test_predictive_baselines_use_wall_twins_only_when_asked(
         monkeypatch: pytest.MonkeyPatch, name: str, wall_images: bool) -> None:
     """DWA and NMPC (the baselines that predict obstacles) can predict with the wall twins of
-    STT's look-ahead (T17): over their own horizon, against the arena; off by default."""
+    STT's look-ahead (T17): over their own horizon, against the arena; only when asked."""
     _needs(name)
     module = importlib.import_module(f"tools.baselines.{name}")
     from tools.baselines import common
@@ -268,7 +268,8 @@ def test_predictive_baselines_use_wall_twins_only_when_asked(
     monkeypatch.setattr(module, "with_arena_images", spy)
     sc = _scene(2, "second_order", obstacle=False)
     m = make_baseline(name, "second_order", sc.limits, arena=(0.0, 9.0))
-    assert m.params.wall_images is False  # type: ignore[attr-defined]
+    # the tuned defaults: NMPC predicts with them, DWA without (docs/benchmark.md)
+    assert m.params.wall_images is (name == "nmpc")  # type: ignore[attr-defined]
     m.params = replace(m.params, wall_images=wall_images)  # type: ignore[attr-defined]
     m.reset(sc.task, np.array([1.0, 1.0]), np.zeros(2))
     # heading for the x = 9 face, 0.5 s away

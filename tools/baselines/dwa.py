@@ -58,7 +58,8 @@ class DwaParams:
     w_speed: float = 0.3
     clearance_cap_m: float = 1.0  # clearance beyond this earns nothing more
     inflation_m: float = 0.15  # safety margin added to every obstacle radius
-    # predict obstacles heading for an arena face as bouncing off it (wall twins, T17)
+    # predict obstacles heading for an arena face as bouncing off it (wall twins, T17): off,
+    # no gain on tuning seeds 1400-1499 (both conditions): 194 -> 193 of 200 (docs/benchmark.md)
     wall_images: bool = False
 
 

@@ -63,8 +63,9 @@ class NmpcParams:
     speed_factor: float = 1.0  # v_cap = this x cruise speed
     max_iter: int = 40
     feasibility_tol_m2: float = 1e-3  # an unconverged iterate is accepted below this violation
-    # predict obstacles heading for an arena face as bouncing off it (wall twins, T17)
-    wall_images: bool = False
+    # predict obstacles heading for an arena face as bouncing off it (wall twins, T17): on, as
+    # it helped on tuning seeds 1400-1449 (both conditions): 98 -> 100 of 100 (docs/benchmark.md)
+    wall_images: bool = True
 
 
 _SOLVER_CACHE: dict[tuple[int, str, NmpcParams, bool], Any] = {}
