@@ -98,7 +98,8 @@ LOOKAHEAD_DEFAULTS = LookaheadParams(horizon_steps=20, trigger_radius_fraction=0
 # in the tube's own step: 1188 (1174) / 794 (787), not taken (the tube's certificate stays
 # against the obstacles as reported, and the twins every tick cost more). Not for the robot:
 # Table-3 tuning seeds (n_o = 100, 300000-300199 / 400000-400199, 400 runs) 395 without, 393
-# with, its look-ahead ~30 % dearer.
+# with, its look-ahead ~30 % dearer (twins only for faces met within 2 s, scratch: 395 too;
+# the summation order of the twins alone moves single runs of these scenes).
 LOOKAHEAD_QUAD_2D = replace(LOOKAHEAD_DEFAULTS, wall_images=True)
 FUNNEL_ORDER2 = FunnelParams(order=2, kappa1=1.0, kappa2=4.0, gamma_p_mps=2.5,
                              gamma_q_mps=2.0, gamma_mu_per_s=0.5, feedforward=True,
