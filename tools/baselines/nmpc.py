@@ -8,6 +8,8 @@ N inputs plus one slack per considered obstacle. Problem, re-solved at every 50 
     min  Σ_k w_goal ‖p_k − η‖² / d₀² + w_u ‖u_k‖² + w_T ‖p_N − η‖² / d₀²  + w_s Σ_j (s_j + s_j²)
     s.t. ‖p_k − (o_j + k·dt·v_o,j)‖² ≥ R_j² − s_j,   s_j ≥ 0          (k = 1..N, j = 1..K)
          ‖v_k‖² ≤ v_cap², horizontal ‖u_k‖ ≤ a_xy, vertical u_k within the NED limits.
+The K obstacles include the wall twins (``wall_images``, on: an obstacle meeting an arena
+face within the horizon also enters as its mirror image, i.e. after a specular bounce; T17).
 Arena (when given): path constraints on every predicted position, per axis,
     lo + r_v + margin − s_a ≤ p_k,i ≤ hi − r_v − margin + s_a,   s_a ≥ 0   (k = 1..N),
 i.e. state bounds on the positions (single shooting makes them general constraints), with one
