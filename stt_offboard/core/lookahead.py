@@ -140,11 +140,10 @@ class SideSelector:
         detours_on = p.detour_distance_m > 0.0 and tube.t_s < tube.task.t_c_s
         if self._detour is not None and not detours_on:
             self._set_detour(tube, None)  # at t_c the tube converges to η again
-        if due and (self._detour is not None or narrow or self._label != 0):
-            obstacles = self._predicted(tube, obstacles)  # only on ticks that predict
         if due and self._detour is not None:
-            self._decide_in_detour(tube, obstacles)
+            self._decide_in_detour(tube, self._predicted(tube, obstacles))
         elif due and (narrow or self._label != 0):
+            obstacles = self._predicted(tube, obstacles)  # only on ticks that predict
             labels = tube.side_labels()
             # the label in force first: later labels are pruned against it (branch and
             # bound, exact: tube.rollouts); scores in label order for the tie rule below

@@ -50,7 +50,7 @@ def with_wall_images(obstacles: ObstacleSet, workspace: Workspace, horizon_s: fl
     hi = np.asarray(workspace.hi_m, dtype=np.float64)
     gap_hi = hi - c  # (m, n) distance of each centre to each hi / lo face, > 0 inside
     gap_lo = c - lo
-    # NaN rows compare False everywhere: no twin (the tube reports them itself)
+    # a NaN component compares False: no twin on that axis (the tube reports NaN rows itself)
     to_hi = (v > _MIN_SPEED_MPS) & (gap_hi >= 0.0) & (gap_hi < v * horizon_s)
     to_lo = (v < -_MIN_SPEED_MPS) & (gap_lo >= 0.0) & (gap_lo < -v * horizon_s)
     reach = to_hi | to_lo
