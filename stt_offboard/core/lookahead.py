@@ -49,6 +49,7 @@ import numpy as np
 
 from stt_offboard.core.tube import SpatiotemporalTube
 from stt_offboard.core.types import FloatArray, ObstacleSet
+from stt_offboard.core.wall_images import warm_up as _warm_wall_images
 from stt_offboard.core.wall_images import with_wall_images
 
 __all__ = ["LookaheadParams", "SideSelector", "validate_lookahead"]
@@ -109,6 +110,8 @@ class SideSelector:
 
     def __init__(self, params: LookaheadParams) -> None:
         validate_lookahead(params)
+        if params.wall_images:
+            _warm_wall_images()  # compiled (or loaded from the disk cache) here, not mid-flight
         self._params = params
         self._label = 0
         self._detour: FloatArray | None = None
