@@ -171,7 +171,9 @@ def test_both_kernels_agree_tick_for_tick_with_detours() -> None:
             sel.before_step(tube, reports[k])
             tube.step(k * DT, reports[k])
         assert sels[0].label == sels[1].label, k
-        np.testing.assert_array_equal(tubes[0].goal_m, tubes[1].goal_m)
+        # a detour point is the centre + 3 m in a direction: the centres' last-bit
+        # differences (~1e-14 here) carry into it
+        np.testing.assert_allclose(tubes[0].goal_m, tubes[1].goal_m, atol=1e-9)
         np.testing.assert_allclose(tubes[0].centre_m, tubes[1].centre_m, atol=1e-9)
     assert sels[0].detours == sels[1].detours > 0
 

@@ -139,12 +139,15 @@ def test_random_scenario_is_seeded_and_respects_assumption_3_1(dim: int) -> None
 
 
 def test_each_vehicle_kind_gets_its_tube_preset() -> None:
-    """The first-order robot flies the weaker-repulsion preset (TUBE_ROBOT, k2 = 0.1), the
-    quad the default one, switching both ways; a scene's own tube parameters are kept."""
+    """The first-order robot flies its preset (TUBE_ROBOT: weaker repulsion k2 = 0.1, no
+    stiffness cap T15), the quad the default one, switching both ways; a scene's own tube
+    parameters are kept."""
     from stt_offboard.sim.scenarios import TUBE_DEFAULTS, TUBE_ROBOT
 
     assert TUBE_ROBOT.k2 == 0.1 and TUBE_DEFAULTS.k2 == 1.0
-    assert replace(TUBE_ROBOT, k2=TUBE_DEFAULTS.k2) == TUBE_DEFAULTS  # only k2 differs
+    assert TUBE_ROBOT.stiffness_step_factor == 0.0 and TUBE_DEFAULTS.stiffness_step_factor == 1.0
+    # only these two differ
+    assert replace(TUBE_ROBOT, k2=TUBE_DEFAULTS.k2, stiffness_step_factor=1.0) == TUBE_DEFAULTS
     robot = random_scenario(seed=3, dim=2, n_obstacles=10, vehicle="first_order")
     quad = random_scenario(seed=3, dim=2, n_obstacles=10, vehicle="second_order")
     assert robot.tube_params == TUBE_ROBOT and quad.tube_params == TUBE_DEFAULTS

@@ -216,3 +216,23 @@ def test_wall_twins_get_the_quad_to_the_target_in_time() -> None:
     assert not r0.reached_on_time and r1.reached_on_time
     assert not np.array_equal(r0.traces["centre_m"], r1.traces["centre_m"])
     np.testing.assert_array_equal(r0.traces["centre_m"][:5], r1.traces["centre_m"][:5])
+
+
+def test_robot_tube_without_the_stiffness_cap_stays_what_its_look_ahead_predicted() -> None:
+    """The robot's preset flies its tube without the stiffness cap (T15; TUBE_ROBOT), as the
+    look-ahead's predictions do. Table-3 tuning scene 300066 (100 obstacles, disturbed): with
+    the cap the tube drifts from its predictions where it is squeezed — at t = 3.98 s every
+    side is predicted to keep ρ above 0.17 m, 0.6 s later the tube itself is crushed (ρ < 0)
+    and the robot collides; without it the mission is met on time, the tube never crushed."""
+    sc = random_scenario(seed=300066, dim=2, n_obstacles=100, max_speed_mps=1.0,
+                         vehicle="first_order")
+    assert sc.tube_params.stiffness_step_factor == 0.0
+    cfg = replace(sc.sim_config, disturbed=True)
+    capped = SttMethod(replace(sc.tube_params, stiffness_step_factor=1.0), sc.funnel_params,
+                       sc.limits, lookahead=sc.lookahead, guard=sc.guard,
+                       target_approach=sc.target_approach)
+    r0 = simulate(sc, capped, cfg)
+    assert r0.collided and np.min(r0.traces["radius_m"]) < 0.0
+    r1 = simulate(sc, stt_for(sc), cfg)
+    assert not r1.collided and r1.failure == "" and r1.reached_on_time
+    assert np.min(r1.traces["radius_m"]) > 0.0
