@@ -120,6 +120,20 @@ _KernelOut = tuple[int, np.ndarray, FloatArray, FloatArray, FloatArray, FloatArr
 
 
 @kernel
+def _face_reached(vi: float, ci: float, lo_i: float, hi_i: float,
+                  horizon_s: float) -> int:  # pragma: no cover - compiled; tested vs the reference
+    """The reference's to_hi / to_lo for one centre component: +1 = meets the hi face within
+    the horizon, −1 = the lo face, 0 = neither (NaN compares False: 0)."""
+    g_hi = hi_i - ci
+    if vi > _MIN_SPEED_MPS and g_hi >= 0.0 and g_hi < vi * horizon_s:
+        return 1
+    g_lo = ci - lo_i
+    if vi < -_MIN_SPEED_MPS and g_lo >= 0.0 and g_lo < -vi * horizon_s:
+        return -1
+    return 0
+
+
+@kernel
 def _images_kernel(
     ids: np.ndarray, c: FloatArray, v: FloatArray, radii: FloatArray, rates: FloatArray,
     lo: FloatArray, hi: FloatArray, horizon_s: float,
@@ -134,11 +148,7 @@ def _images_kernel(
     k = 0
     for j in range(m):
         for i in range(n):
-            vi = v[j, i]
-            g_hi = hi[i] - c[j, i]
-            g_lo = c[j, i] - lo[i]
-            if ((vi > _MIN_SPEED_MPS and g_hi >= 0.0 and g_hi < vi * horizon_s)
-                    or (vi < -_MIN_SPEED_MPS and g_lo >= 0.0 and g_lo < -vi * horizon_s)):
+            if _face_reached(v[j, i], c[j, i], lo[i], hi[i], horizon_s) != 0:
                 k += 1
     if k == 0:
         return 0, ids, c, v, radii, rates
@@ -155,19 +165,16 @@ def _images_kernel(
     q = m
     for j in range(m):
         for i in range(n):
-            vi = v[j, i]
-            g_hi = hi[i] - c[j, i]
-            g_lo = c[j, i] - lo[i]
-            upper = vi > _MIN_SPEED_MPS and g_hi >= 0.0 and g_hi < vi * horizon_s
-            lower = vi < -_MIN_SPEED_MPS and g_lo >= 0.0 and g_lo < -vi * horizon_s
-            if not (upper or lower):
+            face = _face_reached(v[j, i], c[j, i], lo[i], hi[i], horizon_s)
+            if face == 0:
                 continue
+            upper = face > 0
             plane = hi[i] if upper else lo[i]
             for a in range(n):
                 c_out[q, a] = c[j, a]
                 v_out[q, a] = v[j, a]
             c_out[q, i] = 2.0 * plane - c[j, i]
-            v_out[q, i] = -vi
+            v_out[q, i] = -v[j, i]
             ids_out[q] = ids[j] + (2 * i + 1 + (1 if upper else 0)) * IMAGE_ID_STRIDE
             r_out[q] = radii[j]
             rr_out[q] = rates[j]
@@ -175,12 +182,17 @@ def _images_kernel(
     return k, ids_out, c_out, v_out, r_out, rr_out
 
 
+_warm = False
+
+
 def warm_up() -> None:
     """Compile (or load from numba's disk cache) the kernel for the float64 / int64 arrays
-    the look-ahead passes, 2D and 3D, so the first decision tick does not. A no-op without
-    numba."""
-    if not HAVE_NUMBA:
+    the look-ahead passes, 2D and 3D, so the first decision tick does not. Idempotent; a
+    no-op without numba."""
+    global _warm
+    if _warm or not HAVE_NUMBA:
         return
+    _warm = True
     for dim in (2, 3):
         _images_kernel(np.zeros(1, dtype=np.int64), np.full((1, dim), 8.5),
                        np.ones((1, dim)), np.full(1, 0.3), np.zeros(1),

@@ -65,16 +65,16 @@ TUBE_DEFAULTS = TubeParams(
 # 49 / 28; 0.3: 49 / 42 and 50 / 36; 0.1: 49 / 47 and 50 / 45; 0.05: 47 / 47. Not for the
 # quad: it lags its tube, and a tube hugging obstacles leaves it no room (Table-2 tuning seeds,
 # k2 = 0.5: 747 of 800 vs 764).
-# And without the stiffness cap (T15, docs/tube.md): the cap removes a tick-to-tick chatter
-# of σ̇ that costs the quad its acceleration budget; the robot follows σ̇ directly and does not
-# suffer from it, but the look-ahead's predictions integrate without the cap, so with it the
-# robot's tube drifts from what its look-ahead predicted exactly where it is squeezed (seed
-# 300066, t = 3.98 s: every side predicted min ρ 0.18-0.22 m over 1.4 s, the tube itself
-# crushed 0.6 s later; without the cap it stays above 0.2 m). Table-3 tuning seeds (2D robot,
-# disturbed, n_o = 100; 2026-12-18 night): 300000-300199 / 400000-400199 / 500000-500199 /
-# 700000-700199 with the cap 395 + 388 = 783 of 800, without 794; fresh blocks
-# 800000-800199 / 900000-900199 (looked at only after that) 394 → 396 of 400; n_o = 50
-# (300000-300099 / 400000-400099) 200 → 199 of 200, n_o = 10 200 of 200 without.
+# And without the stiffness cap (T15, docs/tube.md): the cap removes a tick-to-tick chatter of σ̇
+# that costs the quad its acceleration budget; the robot follows σ̇ directly and does not suffer
+# from it, but the look-ahead's predictions integrate without the cap, so with it the robot's tube
+# drifts from what its look-ahead predicted exactly where it is squeezed (seed 300066, t = 3.98 s:
+# every side predicted min ρ 0.18-0.22 m over 1.4 s, the tube itself crushed 0.6 s later; without
+# the cap it stays above 0.2 m over those 1.4 s). Table-3 tuning seeds (2D robot, disturbed, n_o =
+# 100; 2026-12-18 night): 300000-300199 / 400000-400199 / 500000-500199 / 700000-700199 with the
+# cap 395 + 388 = 783 of 800, without 794; fresh blocks 800000-800199 / 900000-900199 (looked at
+# only after that) 394 → 396 of 400; n_o = 50 (300000-300099 / 400000-400099) 200 → 199 of 200,
+# n_o = 10 200 of 200 without.
 TUBE_ROBOT = replace(TUBE_DEFAULTS, k2=0.1, stiffness_step_factor=0.0)
 # The look-ahead side selection (T14): on in every simulator scenario (docs/tube.md). 2D:
 # a decision every 5 ticks while ρ < 0.95 ρ_max, each label flown 4 s ahead (20 steps of
