@@ -1,4 +1,4 @@
-"""Command line: ``stt-offboard demo | fake-px4 | ...``.
+"""Command line: ``stt-offboard fly | sim | demo | check | plot | fake-px4 | lockstep``.
 
 Sub-commands are registered by the modules that implement them, so this file stays a thin
 dispatcher.
@@ -14,9 +14,15 @@ from collections.abc import Sequence
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="stt-offboard", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
-    from stt_offboard.sim import demo
+    from stt_offboard.flightlog import plot as plot_cli
+    from stt_offboard.mission import cli as mission_cli
+    from stt_offboard.runtime import cli as runtime_cli
+    from stt_offboard.sim import demo as lockstep
 
-    demo.register(sub)
+    runtime_cli.register(sub)  # fly, sim, demo
+    mission_cli.register(sub)  # check
+    plot_cli.register(sub)  # plot
+    lockstep.register(sub)  # lockstep (the simulator without MAVLink)
     try:
         from stt_offboard.fake_px4 import cli as fake_cli
     except ImportError:  # pragma: no cover - while the fake is being built

@@ -1,7 +1,7 @@
 """Quick timing of SpatiotemporalTube.step (a benchmark for the tube's author, not a test).
 
 Usage: python tools/_time_tube.py
-Scenes (vehicle mode, VEHICLE_PARAMS, 50 Hz, 400 ticks from t = 0):
+Scenes (vehicle mode, VEHICLE_TUBE, 50 Hz, 400 ticks from t = 0):
   quiet  obstacles 20-40 m away: 1 sub-step, nothing active, radius = ρ_max shortcut;
   near   obstacles 2.5-4 m off the path: inside the radius cutoff (smooth-min evaluated)
          but outside the activation distance: still the 1-sub-step fast path;
@@ -18,7 +18,8 @@ import time
 
 import numpy as np
 
-from stt_offboard.core.tube import VEHICLE_PARAMS, SpatiotemporalTube
+from stt_offboard.core.profiles import VEHICLE_TUBE
+from stt_offboard.core.tube import SpatiotemporalTube
 from stt_offboard.core.types import ObstacleSet, ReachAvoidTask
 
 
@@ -55,7 +56,7 @@ def run(dim: int, m: int, kind: str, ticks: int = 400) -> dict[str, float]:
     rng = np.random.default_rng(1)
     task = ReachAvoidTask((1.0,) * dim, 1.0, (8.0,) * dim, 1.0, 16.0)
     obs = scene(dim, m, kind, rng)
-    tube = SpatiotemporalTube(task, VEHICLE_PARAMS)
+    tube = SpatiotemporalTube(task, VEHICLE_TUBE)
     tube.sample(obs)
     frames = [obs.extrapolated(0.02 * k) for k in range(1, ticks + 1)]
     subs = 0

@@ -57,7 +57,6 @@ from stt_offboard.core.workspace import Walls, validate_workspace
 __all__ = [
     "PAPER_PARAMS_2D",
     "PAPER_PARAMS_3D",
-    "VEHICLE_PARAMS",
     "AvoidanceTerms",
     "KernelChoice",
     "SpatiotemporalTube",
@@ -72,26 +71,6 @@ __all__ = [
 ]
 
 
-# Recommended vehicle-mode tuning (docs/tube.md explains each value). k1·t_c ≈ 2 for
-# t_c = 16-18 s: the goal term starts at k1·‖η − s‖ ≈ 1.2-1.5 m/s and decays to 0 at t_c,
-# instead of front-loading the whole path into the first seconds (k1·t_c = 16 would start
-# at ~10 m/s). Repulsion dominates within ~0.7 m of an obstacle, tangential steering acts
-# from the activation distance on. ν = 16 keeps ρ > 0 with up to 4 obstacles at the margin.
-VEHICLE_PARAMS = TubeParams(
-    rho_max_m=0.9,
-    rho_min_m=0.1,
-    nu_per_m=16.0,
-    k1=0.125,
-    k2=1.0,
-    k3=1.5,
-    mode="vehicle",
-    centre_speed_max_mps=2.0,
-    activation_distance_m=1.5,
-    vehicle_radius_m=0.0,
-    centre_accel_max_mps2=2.0,
-    tangent_relative_weight=1.0,
-    stiffness_step_factor=1.0,
-)
 # Table I of the paper, literal (paper mode). Only meaningful with the authors' speed
 # normalisation; integrated literally the centre jumps to η within the first tick.
 PAPER_PARAMS_2D = TubeParams(
@@ -100,7 +79,6 @@ PAPER_PARAMS_2D = TubeParams(
 PAPER_PARAMS_3D = TubeParams(
     rho_max_m=0.9, rho_min_m=0.1, nu_per_m=8.0, k1=300.0, k2=1000.0, k3=300.0, mode="paper"
 )
-
 _GAP_FLOOR_M = 1e-9  # denominator floor of m_j and θ_j when the centre is at/inside a margin
 _DIST_FLOOR_M = 1e-12  # ‖σ − o_j‖ floor for the unit normal
 _GOAL_FLOOR_M = 1e-9  # below this ‖η − σ‖ the goal direction is undefined
@@ -1899,6 +1877,10 @@ def warm_up() -> None:
     too; call this to move that before arming."""
     if not HAVE_NUMBA:
         return
+    # the conservative flight profile's tube has every vehicle option on (centre acceleration
+    # limit, relative side choice, stiffness cap), so the warm-up runs the paths a flight runs
+    from stt_offboard.core.profiles import VEHICLE_TUBE
+
     for dim in (2, 3):
         target = (6.0,) + (0.0,) * (dim - 1)
         task = ReachAvoidTask((0.0,) * dim, 1.0, target, 1.0, 1.0)
@@ -1909,7 +1891,7 @@ def warm_up() -> None:
         velocities[:, 1] = (0.2, -0.2, 0.0)
         obs = ObstacleSet(0.0, np.array([3, 1, 2], dtype=np.int64), centres, velocities,
                           np.full(3, 0.4), np.array([0.0, 0.01, 0.0]))
-        for params in (VEHICLE_PARAMS, PAPER_PARAMS_3D):
+        for params in (VEHICLE_TUBE, PAPER_PARAMS_3D):
             tube = SpatiotemporalTube(task, params, kernel="numba")
             tube.sample(obs)
             for k in range(1, 60):

@@ -169,6 +169,20 @@ class FakePx4Config:
     est_pos_error_std_m: float = 0.0
     est_vel_error_std_mps: float = 0.0
     est_error_tau_s: float = 2.0
+    # Vehicle response as PX4 SITL's SIH shows it (docs/fake_px4.md, facts file last section)
+    drag_per_s: float = 0.0  # linear drag a −= k·v (SIH: SIH_KDV 1 N/(m/s) on 1 kg → 1.0)
+    hover_thrust_error: float = 0.0  # +0.1: hover-thrust estimate 10 % high → a = 0 climbs
+    # Extra harmless autopilot traffic (NAMED_VALUE_FLOAT), for the runtime's load benchmark
+    traffic_msgs_per_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("drag_per_s", "traffic_msgs_per_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ValueError(f"FakePx4Config.{name} must be finite and ≥ 0, got {v}")
+        if not (math.isfinite(self.hover_thrust_error) and abs(self.hover_thrust_error) < 1.0):
+            raise ValueError("FakePx4Config.hover_thrust_error must be a fraction in (−1, 1), "
+                             f"got {self.hover_thrust_error}")
 
 
 @dataclass(slots=True)
@@ -202,13 +216,19 @@ class FakePx4:
         seed = cfg.seed if scenario.seed is None else scenario.seed
         self.seed = seed
         vp = cfg.vehicle or QuadModelParams(ground_z_m=0.0)
+        bias = (0.0, 0.0, cfg.hover_bias_mps2) if vp.bias_mps2 is None else vp.bias_mps2
+        if cfg.hover_thrust_error != 0.0:
+            # PX4 scales thrust by its hover-thrust estimate: an estimate too high by e gives
+            # e·g of unasked-for lift at a = 0 (−z in NED), on top of any other bias.
+            bias = (*bias[:-1], bias[-1] - cfg.hover_thrust_error * GRAVITY_MPS2)
         vp = dataclasses.replace(
             vp,
-            bias_mps2=(0.0, 0.0, cfg.hover_bias_mps2) if vp.bias_mps2 is None else vp.bias_mps2,
+            bias_mps2=bias,
             disturbance=(
                 DisturbanceParams(max_norm=cfg.disturbance_max_mps2, seed=seed)
                 if cfg.disturbance_max_mps2 > 0.0 else vp.disturbance
             ),
+            drag_per_s=cfg.drag_per_s if cfg.drag_per_s > 0.0 else vp.drag_per_s,
         )
         self.vehicle = PointMassQuad(vp)
         self.vehicle.reset((0.0, 0.0, 0.0 if vp.ground_z_m is None else vp.ground_z_m))
@@ -218,6 +238,7 @@ class FakePx4:
         self._streams = StreamScheduler(cfg.stream_rates_hz, boot_s)
         self._next_commander_s = boot_s
         self._next_obstacle_s = boot_s
+        self._traffic_sent = 0
         self._obstacles_announced: set[int] = set()
         # commander state
         self.armed = False
@@ -858,6 +879,20 @@ class FakePx4:
         if len(self.obstacles) and self._has_stt_obstacle and now >= self._next_obstacle_s:
             self._next_obstacle_s = now + self._obstacle_period_s
             self._emit_obstacles()
+        if self.cfg.traffic_msgs_per_s > 0.0:
+            self._emit_traffic()
+
+    def _emit_traffic(self) -> None:
+        """Filler NAMED_VALUE_FLOATs at ``traffic_msgs_per_s`` since boot (no burst limit: a
+        benchmark wants the rate, and the stepping task calls this at 250 Hz)."""
+        due = math.floor(self.t_boot_s() * self.cfg.traffic_msgs_per_s) - self._traffic_sent
+        ms = int(self.t_boot_s() * 1000) & 0xFFFFFFFF
+        for _ in range(max(0, due)):
+            self._traffic_sent += 1
+            self._emit(self._mav.named_value_float_encode(ms, b"traffic",
+                                                          float(self._traffic_sent)))
+        if due > 0:
+            self.counters["tx_traffic"] += due
 
     def _emit_obstacles(self) -> None:
         t = self.t_boot_s()

@@ -20,8 +20,9 @@ A scenario is YAML::
 
 ``at_s`` is seconds since the fake booted. Faults with a duration are active in
 [at_s, at_s + duration_s); without one they stay active (windowed kinds) or happen once at at_s
-(one-shot kinds). Obstacle motion and radius laws are the simulator's
-(stt_offboard/sim/obstacles.py). Every validation error names the file, the key path and the value.
+(one-shot kinds). Obstacle motion and radius laws, and the parser of an obstacle entry, are
+the simulator's (stt_offboard/sim/obstacles.py; a circle may also give its orbit plane as
+orthonormal ``axis1``/``axis2``). Every validation error names the file, the key path and the value.
 """
 
 from __future__ import annotations
@@ -34,13 +35,9 @@ from typing import Any
 
 from stt_offboard.fake_px4.obstacles import ScenarioObstacle
 from stt_offboard.sim.obstacles import (
-    Bouncing,
-    Circular,
-    ConstantVelocity,
-    Motion,
-    ObstacleField,
-    ObstacleSpec,
-    RandomWalk,
+    OBSTACLE_KINDS,  # noqa: F401  (re-exported: part of this module's API)
+    ObstacleSpecError,
+    parse_obstacle_entry,
 )
 
 # kind -> {arg: (type, default)}; default None means required.
@@ -57,13 +54,6 @@ _WINDOWED: dict[str, dict[str, tuple[type, object]]] = {
 _ONE_SHOT: dict[str, dict[str, tuple[type, object]]] = {
     "position_jump": {"offset_m": (list, None)},
     "pilot_mode_change": {},
-}
-OBSTACLE_KINDS: dict[str, tuple[str, ...]] = {
-    "constant_velocity": ("start_m", "velocity_mps"),
-    "bounce": ("start_m", "velocity_mps", "box_min_m", "box_max_m"),
-    "circle": ("centre_m", "orbit_radius_m", "period_s", "phase_rad"),
-    "random_walk": ("start_m", "speed_max_mps", "box_min_m", "box_max_m", "accel_std_mps2",
-                    "seed", "horizon_s"),
 }
 FAULT_KINDS: tuple[str, ...] = tuple(sorted({**_WINDOWED, **_ONE_SHOT}))
 DIRECTIONS = ("in", "out", "both")
@@ -219,57 +209,13 @@ def parse_fault(src: str, key: str, raw: object) -> Fault:
 
 
 def parse_obstacle(src: str, key: str, raw: object) -> ScenarioObstacle:
-    """One ``obstacles:`` entry → the simulator's :class:`ObstacleSpec` plus its wire id."""
-    if not isinstance(raw, Mapping):
-        raise ScenarioError(f"{src}: {key}: expected a mapping, got {raw!r}")
-    kind = raw.get("kind")
-    if kind not in OBSTACLE_KINDS:
-        raise ScenarioError(f"{src}: {key}.kind: expected one of {OBSTACLE_KINDS}, got {kind!r}")
-    allowed = {"id", "kind", "radius_m", "radius_amplitude_m", "radius_rate_rad_s",
-               "radius_phase_rad", *OBSTACLE_KINDS[kind]}
-    for k in raw:
-        if k not in allowed:
-            raise ScenarioError(
-                f"{src}: {key}.{k}: unknown key for obstacle kind {kind!r} "
-                f"(allowed: {', '.join(sorted(allowed))})")
-    oid = raw.get("id")
-    if isinstance(oid, bool) or not isinstance(oid, int) or not 0 <= oid <= 65535:
-        raise ScenarioError(f"{src}: {key}.id: expected an integer 0..65535, got {oid!r}")
-
-    def num(name: str, default: object = None, **kw: bool) -> float:
-        value = raw.get(name, default)
-        if value is None:
-            raise ScenarioError(f"{src}: {key}.{name}: required for obstacle kind {kind!r}")
-        return _num(src, f"{key}.{name}", value, **kw)
-
-    def vec(name: str) -> tuple[float, float, float]:
-        return _vec3(src, f"{key}.{name}", raw.get(name))
-
-    motion: Motion
-    if kind == "constant_velocity":
-        motion = ConstantVelocity(vec("start_m"), vec("velocity_mps"))
-    elif kind == "bounce":
-        motion = Bouncing(vec("start_m"), vec("velocity_mps"), vec("box_min_m"), vec("box_max_m"))
-    elif kind == "circle":
-        period = num("period_s", positive=True)
-        motion = Circular(vec("centre_m"), num("orbit_radius_m", positive=True),
-                          2.0 * math.pi / period, num("phase_rad", 0.0))
-    else:
-        seed = raw.get("seed", 0)
-        if isinstance(seed, bool) or not isinstance(seed, int):
-            raise ScenarioError(f"{src}: {key}.seed: expected an integer, got {seed!r}")
-        motion = RandomWalk(vec("start_m"), num("speed_max_mps", nonneg=True), vec("box_min_m"),
-                            vec("box_max_m"), num("accel_std_mps2", 1.0, nonneg=True), seed,
-                            num("horizon_s", 600.0, positive=True))
+    """One ``obstacles:`` entry (local NED, 3D) → the simulator's :class:`ObstacleSpec` plus
+    its wire id; the parser is the simulator's (shared with mission files)."""
     try:
-        spec = ObstacleSpec(
-            motion, num("radius_m", positive=True), num("radius_amplitude_m", 0.0),
-            num("radius_rate_rad_s", 0.0), num("radius_phase_rad", 0.0))
-        ObstacleField([spec], dim=3)  # the simulator's own checks (box, start inside, ...)
-    except ValueError as exc:
-        if isinstance(exc, ScenarioError):
-            raise
-        raise ScenarioError(f"{src}: {key}: {exc}") from exc
+        oid, spec = parse_obstacle_entry(raw, dim=3)
+    except ObstacleSpecError as exc:
+        where = f"{key}.{exc.key}" if exc.key else key
+        raise ScenarioError(f"{src}: {where}: {exc.detail}") from exc
     return ScenarioObstacle(oid, spec)
 
 

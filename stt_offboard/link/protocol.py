@@ -344,6 +344,23 @@ class MavlinkSession:
         ts, tc = self._require_vehicle("send a setpoint")
         return bytes(self.codec.encode(sp.to_message(self.mav, ts, tc)))
 
+    def statustext(self, severity: int, text: str) -> bytes:
+        """STATUSTEXT for the GCS (MAV_SEVERITY 0-7), cut to the 50 bytes of one chunk."""
+        if not 0 <= int(severity) <= 7:
+            raise LocalProtocolError(f"STATUSTEXT severity must be 0..7, got {severity!r}")
+        raw = text.encode("utf-8", "replace")[:50]
+        return bytes(self.codec.encode(self.mav.statustext_encode(int(severity), raw)))
+
+    def named_value_float(self, name: str, value: float, now_s: float) -> bytes:
+        """NAMED_VALUE_FLOAT (name ≤ 10 chars), e.g. the tube radius for QGC's inspector."""
+        _check_time(now_s)
+        key = name.encode("ascii")
+        if not 0 < len(key) <= 10:
+            raise LocalProtocolError(f"NAMED_VALUE_FLOAT name must be 1-10 ASCII chars: {name!r}")
+        v = float(value) if math.isfinite(value) else float("nan")
+        ms = int(now_s * 1000.0) & 0xFFFFFFFF
+        return bytes(self.codec.encode(self.mav.named_value_float_encode(ms, key, v)))
+
     def _require_vehicle(self, what: str) -> tuple[int, int]:
         if self.target_system is None or self.target_component is None:
             raise LocalProtocolError(f"cannot {what}: no vehicle discovered yet")

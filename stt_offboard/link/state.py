@@ -185,6 +185,10 @@ class ObstacleTable:
     def __len__(self) -> int:
         return len(self._entries)
 
+    def ages_s(self, now_s: float) -> list[float]:
+        """Age of every ball's last report at ``now_s`` (before ``snapshot`` drops the stale)."""
+        return [now_s - e.t_s for e in self._entries.values()]
+
     def snapshot(self, now_s: float, max_age_s: float) -> ObstacleSet:
         """Balls no older than ``max_age_s`` at ``now_s`` (older ones are dropped for good)."""
         for k in [k for k, e in self._entries.items() if is_stale(e.t_s, now_s, max_age_s)]:

@@ -6,15 +6,19 @@ export live in ``stt_offboard/mission/loader.py``.
 
 Frames: the file says ``frame: enu`` (x east, y north, z up, about PX4's local origin; how the
 paper's cases read naturally) or ``frame: ned`` (PX4 local NED, the wire frame). Everything
-the rest of the app sees is NED: ``Mission.task_for_leg`` etc. return NED, converted in one
-place (``stt_offboard/mission/frames.py``).
+the rest of the app sees is NED: ``loader.LoadedMission`` (``legs_ned``, ``geofence_ned``,
+the obstacle fields) holds the NED forms, converted in one place (``mission/frames.py``).
+
+Constraints here are per field (types, signs, lengths); what needs the whole file (dims agree,
+the paper's assumptions, geofence, profile and overrides, obstacle entries) is checked by the
+loader. Non-finite numbers (.nan, .inf) are refused everywhere.
 """
 
 from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 FrameName = Literal["enu", "ned"]
 Action = Literal["hold", "land", "rtl"]
@@ -23,16 +27,16 @@ ObstacleKind = Literal["STT_OBSTACLE", "OBSTACLE_DISTANCE_3D", "OBSTACLE_DISTANC
 
 
 class _Frozen(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid", strict=False)
+    model_config = ConfigDict(frozen=True, extra="forbid", strict=False, allow_inf_nan=False)
 
 
 class Connection(_Frozen):
     address: str = "udpin:0.0.0.0:14540"  # PX4 SITL onboard link; serial:/dev/ttyTHS1:921600
-    autopilot_sysid: int = 1
-    autopilot_compid: int = 1
-    sysid: int = 1  # ours: a companion shares its vehicle's system id
-    compid: int = 191  # MAV_COMP_ID_ONBOARD_COMPUTER
-    connect_timeout_s: float = 30.0  # first HEARTBEAT
+    autopilot_sysid: int = Field(1, ge=1, le=255)
+    autopilot_compid: int = Field(1, ge=0, le=255)
+    sysid: int = Field(1, ge=1, le=255)  # ours: a companion shares its vehicle's system id
+    compid: int = Field(191, ge=0, le=255)  # MAV_COMP_ID_ONBOARD_COMPUTER
+    connect_timeout_s: float = Field(30.0, gt=0)  # first HEARTBEAT
 
 
 class Overrides(_Frozen):
@@ -49,43 +53,54 @@ class Overrides(_Frozen):
 
 
 class Vehicle(_Frozen):
-    profile: str = "quad_3d"  # a name in stt_offboard.core.profiles.PROFILES
+    profile: str = Field("quad_3d", min_length=1)  # a name in stt_offboard.core.profiles.PROFILES
     overrides: Overrides = Field(default_factory=Overrides)
 
 
 class Takeoff(_Frozen):
-    altitude_m: float = 2.5  # above home, up positive (PX4 NAV_TAKEOFF)
-    timeout_s: float = 30.0
+    altitude_m: float = Field(2.5, gt=0)  # above home, up positive (PX4 NAV_TAKEOFF)
+    timeout_s: float = Field(30.0, gt=0)
 
 
 class Ball(_Frozen):
-    centre_m: tuple[float, ...]  # in the file's frame; 2 components for a 2D mission
-    radius_m: float
+    centre_m: tuple[float, ...] = Field(min_length=2, max_length=3)  # file's frame; 2 in 2D
+    radius_m: float = Field(gt=0)
 
 
 class Leg(_Frozen):
     name: str = ""
     start: Ball
     target: Ball
-    t_c_s: float  # prescribed time of this leg, from its clock start
-    stay_s: float = 0.0  # stay in T after t_c (T7), then the next leg / after_last_leg
-    start_late_margin_s: float = 10.0  # leg clock must start within this of its scheduled start
+    t_c_s: float = Field(gt=0)  # prescribed time of this leg, from its clock start
+    stay_s: float = Field(0.0, ge=0)  # stay in T after t_c (T7), then next leg / after_last_leg
+    # leg clock must start within this of its scheduled start
+    start_late_margin_s: float = Field(10.0, ge=0)
 
 
 class Geofence(_Frozen):
-    lo_m: tuple[float, ...]  # box corners in the file's frame (converted, re-sorted)
-    hi_m: tuple[float, ...]
+    lo_m: tuple[float, ...] = Field(min_length=2, max_length=3)  # corners, file's frame
+    hi_m: tuple[float, ...] = Field(min_length=2, max_length=3)  # (converted, re-sorted)
     action: Action = "hold"
+
+    @model_validator(mode="after")
+    def _lo_below_hi(self) -> Geofence:
+        if len(self.lo_m) == len(self.hi_m) and not all(
+                a < b for a, b in zip(self.lo_m, self.hi_m, strict=True)):
+            raise ValueError(f"lo_m must be < hi_m on every axis, got lo_m={list(self.lo_m)} "
+                             f"hi_m={list(self.hi_m)}")
+        return self
 
 
 class ScriptedObstacle(_Frozen):
     """One moving ball, as in the fake PX4's scenario files (docs/fake_px4.md), in the
-    mission's frame. ``kind``: constant_velocity | bounce | circle | random_walk."""
+    mission's frame. ``kind``: constant_velocity | bounce | circle | random_walk. The kind's
+    own keys (start_m, velocity_mps, box_min_m, ...) are checked by the one obstacle parser,
+    ``stt_offboard.sim.obstacles.parse_obstacle_entry`` (the fake PX4's too)."""
 
-    model_config = ConfigDict(frozen=True, extra="allow")
-    id: int
+    model_config = ConfigDict(frozen=True, extra="allow", allow_inf_nan=False)
+    id: int = Field(ge=0, le=65535)  # STT_OBSTACLE.obstacle_id
     kind: Literal["constant_velocity", "bounce", "circle", "random_walk"]
-    radius_m: float
+    radius_m: float = Field(gt=0)
 
 
 class MavlinkObstacles(_Frozen):
@@ -96,19 +111,19 @@ class MavlinkObstacles(_Frozen):
 
 
 class Obstacles(_Frozen):
-    report_max_age_s: float = 0.5  # older obstacles trigger failsafe.obstacles_stale
+    report_max_age_s: float = Field(0.5, gt=0)  # older obstacles trigger failsafe.obstacles_stale
     mavlink: MavlinkObstacles = Field(default_factory=MavlinkObstacles)
     # App-side scripted obstacles (time: s since the first leg's clock started). For testing
     # avoidance on a real vehicle with no real obstacles; flown by `fly` and `sim` alike.
     virtual: list[ScriptedObstacle] = Field(default_factory=list)
     # Obstacles the fake PX4 publishes as STT_OBSTACLE in `sim` (time: s since fake boot).
     simulated: list[ScriptedObstacle] = Field(default_factory=list)
-    simulated_rate_hz: float = 20.0
+    simulated_rate_hz: float = Field(20.0, gt=0)
 
 
 class Trigger(_Frozen):
     action: Action
-    threshold: float  # unit per trigger (see Failsafe)
+    threshold: float = Field(ge=0)  # unit per trigger (see Failsafe)
 
 
 class Failsafe(_Frozen):
@@ -124,7 +139,8 @@ class Failsafe(_Frozen):
     battery_low: Trigger = Trigger(action="rtl", threshold=20.0)  # % remaining
     loop_overrun: Trigger = Trigger(action="hold", threshold=5.0)  # consecutive overruns
     deadline_missed: Action = "hold"  # leg deadline passed outside T / start late
-    escalation_timeout_s: float = 3.0  # action not confirmed by HEARTBEAT → next: hold→land
+    # action not confirmed by HEARTBEAT → next: hold→land
+    escalation_timeout_s: float = Field(3.0, gt=0)
     on_pilot_takeover: Literal["yield"] = "yield"  # stop streaming, never fight the pilot
 
 
@@ -135,21 +151,21 @@ class ExpectedParams(_Frozen):
 
 
 class LogConfig(_Frozen):
-    dir: str = "logs"  # relative to the current directory
+    dir: str = Field("logs", min_length=1)  # relative, no "..": checked by the loader
 
 
 class Mission(_Frozen):
-    name: str
+    name: str = Field(min_length=1)
     frame: FrameName = "enu"
-    altitude_m: float | None = None  # 2D missions: flight altitude (up positive)
+    altitude_m: float | None = Field(None, gt=0)  # 2D missions: flight altitude (up positive)
     connection: Connection = Field(default_factory=Connection)
     vehicle: Vehicle = Field(default_factory=Vehicle)
     takeoff: Takeoff = Field(default_factory=Takeoff)
-    legs: list[Leg]
+    legs: list[Leg] = Field(min_length=1)
     after_last_leg: AfterLast = "land"
     geofence: Geofence | None = None
     obstacles: Obstacles = Field(default_factory=Obstacles)
     failsafe: Failsafe = Field(default_factory=Failsafe)
     expected_params: ExpectedParams = Field(default_factory=ExpectedParams)
     log: LogConfig = Field(default_factory=LogConfig)
-    control_rate_hz: float = 50.0
+    control_rate_hz: float = Field(50.0, gt=0)

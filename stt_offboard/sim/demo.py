@@ -1,4 +1,7 @@
-"""``stt-offboard demo``: fly the paper's case study with the real-time STT and plot it.
+"""``stt-offboard lockstep``: the paper's case study in the lock-step simulator, plotted.
+
+The real-time STT flies the case study without MAVLink (``stt-offboard demo`` flies a mission
+file through the app against the fake PX4).
 
 Default: the 3D quadrotor case (§5.2) with the point-mass quad behind PX4's acceleration
 setpoint under a 0.3 m/s² vertical bias, a bounded 0.5 m/s² disturbance, 50 ms actuator lag
@@ -94,7 +97,8 @@ def fly_in_simulator(case: str, seed: int, vehicle: str | None = None) -> tuple[
 
 
 def register(sub: Any) -> None:
-    p: argparse.ArgumentParser = sub.add_parser("demo", help="fly a simulated mission and plot it")
+    p: argparse.ArgumentParser = sub.add_parser(
+        "lockstep", help="the paper's case study in the lock-step simulator (no MAVLink), plotted")
     p.add_argument("--case", choices=("3d", "2d"), default="3d",
                    help="paper case study: 3d quadrotor (default) or 2d mobile robot")
     p.add_argument("--vehicle", choices=("first_order", "second_order"), default=None,

@@ -20,7 +20,7 @@ pure in t. ``step(dt_s)`` advances an internal clock for callers that prefer ste
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -143,13 +143,21 @@ class _Group:
 class ObstacleField:
     """All scripted obstacles of a scene, evaluated vectorised: ``at(t_s) -> ObstacleSet``."""
 
-    def __init__(self, specs: Sequence[ObstacleSpec], dim: int) -> None:
+    def __init__(self, specs: Sequence[ObstacleSpec], dim: int,
+                 ids: Sequence[int] | None = None) -> None:
+        """``ids``: the obstacle ids reported in ``at(t).ids`` (default 0..m−1), e.g. the
+        ids a mission or scenario file chose."""
         if dim not in (2, 3):
             raise ValueError(f"obstacle field dim must be 2 or 3, got {dim}")
         self.dim = dim
         self.specs: tuple[ObstacleSpec, ...] = tuple(specs)
         m = len(self.specs)
-        self._ids = np.arange(m, dtype=np.int64)
+        if ids is None:
+            self._ids = np.arange(m, dtype=np.int64)
+        else:
+            self._ids = np.array(list(ids), dtype=np.int64).reshape(-1)
+            if self._ids.shape != (m,):
+                raise ValueError(f"obstacle field: {len(self._ids)} ids for {m} obstacles")
         self._r0 = np.array([s.radius_m for s in self.specs], float)
         self._ra = np.array([s.radius_amplitude_m for s in self.specs], float)
         self._rw = np.array([s.radius_rate_rad_s for s in self.specs], float)
@@ -275,3 +283,121 @@ def clearance_m(position_m: FloatArray, obstacles: ObstacleSet, vehicle_radius_m
         return math.inf
     d = np.linalg.norm(obstacles.centres_m - position_m, axis=1) - obstacles.radii_m
     return float(d.min()) - vehicle_radius_m
+
+
+# --- The one parser of obstacle entries (fake-PX4 scenario files and mission files) ---------
+
+# kind -> its keys (besides id, kind, radius_m and the radius law's keys)
+OBSTACLE_KINDS: dict[str, tuple[str, ...]] = {
+    "constant_velocity": ("start_m", "velocity_mps"),
+    "bounce": ("start_m", "velocity_mps", "box_min_m", "box_max_m"),
+    "circle": ("centre_m", "orbit_radius_m", "period_s", "phase_rad", "axis1", "axis2"),
+    "random_walk": ("start_m", "speed_max_mps", "box_min_m", "box_max_m", "accel_std_mps2",
+                    "seed", "horizon_s"),
+}
+RADIUS_LAW_KEYS: tuple[str, ...] = ("radius_amplitude_m", "radius_rate_rad_s",
+                                    "radius_phase_rad")
+_AXES = ("x", "y", "z")
+
+
+class ObstacleSpecError(ValueError):
+    """A malformed obstacle entry. ``key`` is the offending key inside the entry ("" for the
+    entry as a whole), ``detail`` what is wrong with it (including the value)."""
+
+    def __init__(self, key: str, detail: str) -> None:
+        super().__init__(f"{key}: {detail}" if key else detail)
+        self.key = key
+        self.detail = detail
+
+
+def _entry_num(raw: Mapping[str, object], name: str, default: object = None, *,
+               required_for: str = "", positive: bool = False, nonneg: bool = False) -> float:
+    value = raw.get(name, default)
+    if value is None:
+        raise ObstacleSpecError(name, f"required for obstacle kind {required_for!r}")
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ObstacleSpecError(name, f"expected a number, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ObstacleSpecError(name, f"must be finite, got {value!r}")
+    if positive and v <= 0.0:
+        raise ObstacleSpecError(name, f"must be > 0, got {value!r}")
+    if nonneg and v < 0.0:
+        raise ObstacleSpecError(name, f"must be ≥ 0, got {value!r}")
+    return v
+
+
+def _entry_vec(raw: Mapping[str, object], name: str, dim: int, unit: str = "metres",
+               optional: bool = False) -> tuple[float, ...] | None:
+    value = raw.get(name)
+    if value is None and optional:
+        return None
+    shape = "[" + ", ".join(_AXES[:dim]) + "]"
+    if not isinstance(value, list | tuple) or len(value) != dim:
+        raise ObstacleSpecError(name, f"expected {shape} in {unit}, got {value!r}")
+    out = []
+    for i, v in enumerate(value):
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+            raise ObstacleSpecError(f"{name}[{i}]", f"expected a finite number, got {v!r}")
+        out.append(float(v))
+    return tuple(out)
+
+
+def parse_obstacle_entry(raw: object, dim: int) -> tuple[int, ObstacleSpec]:
+    """One obstacle entry (a mapping as read from YAML) → (its id, its :class:`ObstacleSpec`),
+    coordinates as given (the caller converts frames). Keys: ``id`` (0..65535, the wire id),
+    ``kind`` (see :data:`OBSTACLE_KINDS`), ``radius_m`` > 0, the optional radius law
+    (:data:`RADIUS_LAW_KEYS`) and the kind's own keys; ``circle`` takes ``period_s`` (> 0) and
+    optionally the orbit plane's orthonormal ``axis1``/``axis2`` (default the first two axes).
+    Raises :class:`ObstacleSpecError` naming the key and value; the field's own checks (start
+    inside a bounce box, ...) are run too (key "")."""
+    if not isinstance(raw, Mapping):
+        raise ObstacleSpecError("", f"expected a mapping, got {raw!r}")
+    kind = raw.get("kind")
+    if kind not in OBSTACLE_KINDS:
+        raise ObstacleSpecError("kind", f"expected one of {tuple(OBSTACLE_KINDS)}, got {kind!r}")
+    allowed = {"id", "kind", "radius_m", *RADIUS_LAW_KEYS, *OBSTACLE_KINDS[kind]}
+    for k in raw:
+        if k not in allowed:
+            raise ObstacleSpecError(
+                str(k), f"unknown key for obstacle kind {kind!r} "
+                f"(allowed: {', '.join(sorted(allowed))})")
+    oid = raw.get("id")
+    if isinstance(oid, bool) or not isinstance(oid, int) or not 0 <= oid <= 65535:
+        raise ObstacleSpecError("id", f"expected an integer 0..65535, got {oid!r}")
+
+    def num(name: str, default: object = None, **kw: bool) -> float:
+        return _entry_num(raw, name, default, required_for=kind, **kw)
+
+    def vec(name: str, unit: str = "metres") -> tuple[float, ...]:
+        v = _entry_vec(raw, name, dim, unit)
+        assert v is not None
+        return v
+
+    motion: Motion
+    if kind == "constant_velocity":
+        motion = ConstantVelocity(vec("start_m"), vec("velocity_mps", "m/s"))
+    elif kind == "bounce":
+        motion = Bouncing(vec("start_m"), vec("velocity_mps", "m/s"), vec("box_min_m"),
+                          vec("box_max_m"))
+    elif kind == "circle":
+        period = num("period_s", positive=True)
+        motion = Circular(vec("centre_m"), num("orbit_radius_m", positive=True),
+                          2.0 * math.pi / period, num("phase_rad", 0.0),
+                          _entry_vec(raw, "axis1", dim, "unit-vector components", True),
+                          _entry_vec(raw, "axis2", dim, "unit-vector components", True))
+    else:
+        seed = raw.get("seed", 0)
+        if isinstance(seed, bool) or not isinstance(seed, int):
+            raise ObstacleSpecError("seed", f"expected an integer, got {seed!r}")
+        motion = RandomWalk(vec("start_m"), num("speed_max_mps", nonneg=True), vec("box_min_m"),
+                            vec("box_max_m"), num("accel_std_mps2", 1.0, nonneg=True), seed,
+                            num("horizon_s", 600.0, positive=True))
+    spec = ObstacleSpec(
+        motion, num("radius_m", positive=True), num("radius_amplitude_m", 0.0),
+        num("radius_rate_rad_s", 0.0), num("radius_phase_rad", 0.0))
+    try:
+        ObstacleField([spec], dim=dim)  # the field's own checks (box, start inside, axes, ...)
+    except ValueError as exc:
+        raise ObstacleSpecError("", str(exc)) from exc
+    return oid, spec

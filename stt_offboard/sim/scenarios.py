@@ -13,6 +13,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from stt_offboard.core import profiles
 from stt_offboard.core.lookahead import LookaheadParams
 from stt_offboard.core.target_approach import TargetApproachParams
 from stt_offboard.core.types import (
@@ -42,22 +43,12 @@ def arena(dim: int) -> Workspace:
     return Workspace(lo_m=(ARENA_LO_M,) * dim, hi_m=(ARENA_HI_M,) * dim)
 
 
-# --- Project defaults (tuned; the reasoning is in docs/funnel.md) ---------------------------
-QUAD_LIMITS = VehicleLimits(
-    accel_max_xy_mps2=5.0, accel_max_up_mps2=4.0, accel_max_down_mps2=3.0,
-    speed_max_xy_mps=2.5, speed_max_z_mps=2.0,
-)
+# --- Project defaults: the quad's come from core/profiles.py (the one source of flight
+# defaults, where their tuning is documented); the robot and wall-twin variants are
+# simulator-only and stay here -----------------------------------------------------------
+QUAD_LIMITS = profiles.QUAD_LIMITS
 ROBOT_LIMITS = VehicleLimits(speed_max_xy_mps=2.0, speed_max_z_mps=1.5)
-# k1·t_c = 3.6 at t_c = 18 s (the goal term's schedule, eq. (6)): the tube keeps a time reserve
-# for the detours the 4 s look-ahead chooses. Table-2 tuning seeds 1000-1199 / 1200-1399 with
-# that look-ahead, successes on time (all successes) of 400: k1 = 0.125: 378 (394) / 371 (388);
-# 0.16: 383 (391) / 381 (389); 0.2: 387 (395) / 387 (391); 0.25: 384 (392) / 383 (387); 0.3:
-# 381 (387) / 386 (393). 3D tuning seeds 1000-1099: 200 / 200 either way.
-TUBE_DEFAULTS = TubeParams(
-    rho_max_m=0.9, rho_min_m=0.1, nu_per_m=16.0, k1=0.2, k2=1.0, k3=1.5, mode="vehicle",
-    centre_speed_max_mps=1.5, activation_distance_m=2.0, vehicle_radius_m=0.0,
-    tangent_relative_weight=1.0, stiffness_step_factor=1.0,
-)
+TUBE_DEFAULTS = profiles.TUBE_QUAD  # the tube of profiles.QUAD_3D and QUAD_2D
 # The first-order robot (velocity commands) follows its tube closely, so its tube can pass
 # obstacles closer: a weaker repulsion gain k_{2,j} (a gain of eq. (6), not a deviation).
 # Chosen on Table-3 tuning seeds (300000+ / 400000+, not the benchmark's 100000+): 2D robot,
@@ -76,32 +67,14 @@ TUBE_DEFAULTS = TubeParams(
 # only after that) 394 → 396 of 400; n_o = 50 (300000-300099 / 400000-400099) 200 → 199 of 200,
 # n_o = 10 200 of 200 without.
 TUBE_ROBOT = replace(TUBE_DEFAULTS, k2=0.1, stiffness_step_factor=0.0)
-# The look-ahead side selection (T14): on in every simulator scenario (docs/tube.md). 2D:
-# a decision every 5 ticks while ρ < 0.95 ρ_max, each label flown 4 s ahead (20 steps of
-# 0.2 s). Chosen on Table-2 tuning seeds 1000-1199 / 1200-1399 (successes of 400 each,
-# collisions in brackets): 1 s horizon 382 (16) / 382 (16); 2 s 390 / 387; 3 s 386 / 391;
-# 4 s 395 (5) / 392 (6); 6 s 391 / 387; 4 s with trigger 0.95: 394 (6) / 388 (10) at ~57 % of
-# the decisions (the per-step time budget); 0.9: 390 / 388; 0.75: 385 / 385. Table-3 tuning
-# seeds (2D robot, 300000+ / 400000+): n_o = 50 / 100: 49 / 46 → 49 / 49 of 50. 3D: only
-# while ρ < 0.85 ρ_max, 1 s ahead (the same successes on every 3D table at ~1/40 of the
-# decisions: 3D scenes are sparser)
-LOOKAHEAD_3D = LookaheadParams(trigger_radius_fraction=0.85)
-# The 2D look-ahead also predicts detours (T16, docs/tube.md): when every side's predicted
-# min ρ is below 0.3 m, the tube pulled toward points 3 m from its centre (7 directions round
-# the way to η). Chosen first for the robot on Table-3 tuning seeds (2D robot, disturbed,
-# n_o = 100, seeds 300000-300099 / 400000-400099; successes of 200): without 193; distance 3 m
-# 197; 4 m 197; on the first 50 of each block 2 m 99, 1.5 m 97 (of 100; 3 m: 99), trigger
-# 0.2 / 0.5 m (3 m): 98 / 99. With it n_o = 10 (300000+): 50 of 50; n_o = 50: 100 of 100.
-# For the quad since 2026-12-18 evening (Table-2 tuning seeds, both conditions, with the
-# target approach C8; successes, on time in brackets): 1000-1399 795 (779) without, 796 (782)
-# with; 1400-1999 1179 (1159) without, 1186 (1166) with (collisions 9 → 2); there 2 m 1186
-# (1168), 4 m 1188 (1170), trigger 0.5 m 1183 (1164). Step time within the noise of a
-# scratch timing (88-98 µs either way). 3D Table-3 cells are 50 / 50 without it.
-LOOKAHEAD_DEFAULTS = LookaheadParams(horizon_steps=20, trigger_radius_fraction=0.95,
-                                     detour_distance_m=3.0, detour_trigger_m=0.3)
+# The look-ahead side selection (T14), on in every simulator scenario: 3D and 2D presets of the
+# profiles (their tuning: core/profiles.py)
+LOOKAHEAD_3D = profiles.LOOKAHEAD_3D  # profiles.QUAD_3D's
+LOOKAHEAD_DEFAULTS = profiles.LOOKAHEAD_2D  # profiles.QUAD_2D's (the robot's too)
 # The 2D quad's look-ahead also predicts obstacles heading for an arena wall as bouncing off it
 # (wall twins, T17, core/wall_images.py): the simulator's arena walls are physical and its
-# obstacles reflect off them (on a real flight with a geofence only, keep it off). Chosen on
+# obstacles reflect off them (on a real flight with a geofence only, keep it off: the flight
+# profiles refuse it). Chosen on
 # Table-2 tuning seeds, both conditions, 2026-12-18 night; successes (on time), of 1200 / 800:
 # 1400-1999 1186 (1166) without, 1185 (1173) with; 1000-1399 796 (782) without, 794 (786)
 # with: 34 late successes → 20, successes within the spread (collisions 5 → 8). Twins also
@@ -111,28 +84,10 @@ LOOKAHEAD_DEFAULTS = LookaheadParams(horizon_steps=20, trigger_radius_fraction=0
 # with, its look-ahead ~30 % dearer (twins only for faces met within 2 s, scratch: 395 too;
 # the summation order of the twins alone moves single runs of these scenes).
 LOOKAHEAD_QUAD_2D = replace(LOOKAHEAD_DEFAULTS, wall_images=True)
-FUNNEL_ORDER2 = FunnelParams(order=2, kappa1=1.0, kappa2=4.0, gamma_p_mps=2.5,
-                             gamma_q_mps=2.0, gamma_mu_per_s=0.5, feedforward=True,
-                             feedforward_smoothing=0.5)
-# The vehicle-level collision guard (C7, core/guard.py) in every simulator scenario: a braking
-# envelope on the vehicle for when it has lost its tube (the funnel knows no obstacles). Chosen
-# on Table-2 tuning seeds 1000-1199 / 1200-1399 (400 runs each, both conditions; successes,
-# collisions in brackets): no guard 395 (5) / 391 (9); trigger 0.6, lag 0.07 s, margin 0.05 m
-# (the defaults) 398 (2) / 397 (2, + 1 left the arena); trigger 0.3: 396 (4) / 394 (5); lag
-# 0.1 s: 397 (3) / 398 (0, + 2 left the arena); margin 0.1 m: 396 (4) / 398 (2); brake
-# acceleration 4 / 3 m/s² (below the 5 m/s² limit): 399 (1) / 398 (2) and 399 (1) / 397 (3),
-# within the spread of these scenes, so the limit itself stays. The late
-# runs are the same with and without it (8 / 8 of 400). 3D tuning seeds 1000-1099: 200 / 200;
-# Table-3 tuning seeds (2D robot, n_o = 100, 300000+ / 400000+): 47 / 48 of 50 with and
-# without (tubes crushed among 100 obstacles: nothing left to guard); 3D n_o = 100: 50 of 50.
-GUARD_DEFAULTS = GuardParams()
-# The target approach (C8, core/target_approach.py) in every simulator scenario: from 2 s
-# before t_c the funnel tracks the sub-ball of the tube nearest η (the tube is unchanged).
-# Table-2 tuning seeds, both conditions, successes (on time): 1000-1399 795 (779) with and
-# without; 1400-1999 1179 (1153) without, 1179 (1159) with; larger shifts (α 0.75, γ 0.9,
-# 2 m/s, 3 s) 1177 (1158). Table-3 tuning seeds (2D robot, n_o = 100, 300000+ / 400000+) and
-# 3D Table-2 tuning seeds 1000-1099: the same runs with and without (docs/funnel.md C8).
-TARGET_APPROACH_DEFAULTS = TargetApproachParams()
+FUNNEL_ORDER2 = profiles.FUNNEL_ORDER2
+# The collision guard (C7) and the target approach (C8): on in every simulator scenario
+GUARD_DEFAULTS = profiles.GUARD_DEFAULTS
+TARGET_APPROACH_DEFAULTS = profiles.TARGET_APPROACH_DEFAULTS
 FUNNEL_ORDER1 = FunnelParams(order=1, kappa1=1.0, feedforward=True, feedforward_smoothing=0.5)
 # The case-study conditions: 50 ms lag, z bias, bounded disturbance and sensor noise.
 QUAD_CONDITIONS = SimConfig(

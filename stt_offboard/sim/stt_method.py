@@ -18,21 +18,18 @@ without one), ``tracked_centre_m`` (k, n) and ``tracked_radius_m`` (the ball the
 tracked: Γ itself, or Γ' near t_c with a target approach; ``e1`` and the funnel flags are
 relative to it). ``last_sample`` is the tube's own sample Γ(t).
 
-With a ``target_approach`` (deviation C8, core/target_approach.py) the funnel tracks, from
-shortly before t_c, the sub-ball of Γ(t) nearest the target. With a ``guard`` (deviation C7,
-core/guard.py) the command returned is the funnel's command through the vehicle-level
-collision guard.
+The composition itself (look-ahead, tube, target approach C8, funnel, collision guard C7, the
+t = 0 assumption check) is core/flight_stack.py's :class:`FlightStack`, the one the mission
+runtime flies; this class adapts it to the simulator's Method protocol and records its ticks.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from stt_offboard.core.assumptions import check_mission_assumptions
-from stt_offboard.core.funnel import FunnelController
-from stt_offboard.core.guard import CollisionGuard
+from stt_offboard.core.flight_stack import FlightStack, FlightStackParams, StackTick
 from stt_offboard.core.lookahead import LookaheadParams, SideSelector
-from stt_offboard.core.target_approach import TargetApproach, TargetApproachParams
+from stt_offboard.core.target_approach import TargetApproachParams
 from stt_offboard.core.tube import SpatiotemporalTube
 from stt_offboard.core.types import (
     FloatArray,
@@ -56,7 +53,8 @@ _VECTORS = ("centre_m", "centre_velocity_mps", "reference_mps", "tracked_centre_
 
 
 class SttMethod:
-    """Real-time STT + funnel controller behind the simulator's Method protocol."""
+    """Real-time STT + funnel controller (a :class:`FlightStack`) behind the simulator's
+    Method protocol."""
 
     def __init__(
         self,
@@ -75,14 +73,11 @@ class SttMethod:
         collision guard on the funnel's command (deviation C7, core/guard.py); None = the
         funnel's command as it is (the paper). ``target_approach``: near t_c the funnel tracks
         the sub-ball of Γ nearest the target (deviation C8, core/target_approach.py); None =
-        Γ itself (the paper)."""
+        Γ itself (the paper). The stack is built at ``reset`` from these attributes."""
         self.name = name
         self.lookahead = lookahead
         self.guard_params = guard
         self.target_approach_params = target_approach
-        self._approach: TargetApproach | None = None
-        self._guard: CollisionGuard | None = None
-        self.selector: SideSelector | None = None
         self.tube_params = tube_params
         self.funnel_params = funnel_params
         self.limits = limits
@@ -90,25 +85,41 @@ class SttMethod:
         self.assumptions: MissionAssumptions | None = None
         self.last_sample: TubeSample | None = None
         self.last_output: FunnelOutput | None = None
+        self.last_tick: StackTick | None = None
+        self.stack: FlightStack | None = None
         self._task: ReachAvoidTask | None = None
-        self._tube: SpatiotemporalTube | None = None
-        self._funnel: FunnelController | None = None
         self._first = True
         self._rows: dict[str, list[float]] = {}
         self._vec_rows: dict[str, list[FloatArray]] = {}
 
+    @classmethod
+    def from_params(cls, params: FlightStackParams, *, check_assumptions: bool = True,
+                    name: str = "stt") -> SttMethod:
+        """The method flying a :class:`FlightStackParams` (e.g. a core/profiles.py profile)."""
+        return cls(params.tube, params.funnel, params.limits,
+                   check_assumptions=check_assumptions, name=name, lookahead=params.lookahead,
+                   guard=params.guard, target_approach=params.target_approach)
+
+    @property
+    def params(self) -> FlightStackParams:
+        return FlightStackParams(self.tube_params, self.funnel_params, self.limits,
+                                 self.lookahead, self.guard_params, self.target_approach_params)
+
+    @property
+    def selector(self) -> SideSelector | None:
+        return None if self.stack is None else self.stack.selector
+
+    @property
+    def _tube(self) -> SpatiotemporalTube | None:  # for prototypes in tools/
+        return None if self.stack is None else self.stack.tube
+
     def reset(self, task: ReachAvoidTask, position_m: FloatArray, velocity_mps: FloatArray) -> None:
         self._task = task
-        self._tube = SpatiotemporalTube(task, self.tube_params)
-        self.selector = None if self.lookahead is None else SideSelector(self.lookahead)
-        self._funnel = FunnelController(self.funnel_params, self.limits, task.dim)
-        self._approach = None if self.target_approach_params is None else TargetApproach(
-            self.target_approach_params, task)
-        self._guard = None if self.guard_params is None else CollisionGuard(
-            self.guard_params, self.limits, task.dim, self.funnel_params.order,
-            vehicle_radius_m=self.tube_params.vehicle_radius_m, workspace=task.workspace)
+        self.stack = FlightStack(self.params)
+        self.stack.reset(task)
         self._first = True
         self.assumptions = None
+        self.last_sample = self.last_output = self.last_tick = None
         self._rows = {k: [] for k in _SCALARS}
         self._vec_rows = {k: [] for k in _VECTORS}
 
@@ -119,27 +130,17 @@ class SttMethod:
         velocity_mps: FloatArray,
         obstacles: ObstacleSet,
     ) -> FloatArray:
-        if self._tube is None or self._funnel is None or self._task is None:
+        stack = self.stack
+        if stack is None:
             raise RuntimeError("SttMethod.step called before reset")
         if self._first:
             self._first = False
-            self.assumptions = check_mission_assumptions(self._task, self.tube_params, obstacles)
+            self.assumptions = stack.check_assumptions(obstacles)
             if self.check_assumptions and not self.assumptions.ok:
                 raise InfeasibleMission("; ".join(self.assumptions.messages) or "assumptions")
-        if self.selector is not None:
-            self.selector.before_step(self._tube, obstacles)
-        sample = self._tube.step(t_s, obstacles)
-        tracked = sample if self._approach is None else self._approach.apply(
-            t_s, position_m, sample)
-        out = self._funnel.update(t_s, position_m, velocity_mps, tracked)
-        self.last_sample, self.last_output = sample, out
-        command = out.command
-        if self._guard is not None:
-            guarded = self._guard.filter(command, position_m, velocity_mps, obstacles)
-            command = guarded.command
-            guard_active, guard_gap = float(guarded.active_constraints), guarded.min_gap_m
-        else:
-            guard_active, guard_gap = 0.0, float("nan")
+        tick = stack.step(t_s, position_m, velocity_mps, obstacles)
+        sample, out, tracked = tick.sample, tick.funnel, tick.tracked
+        self.last_sample, self.last_output, self.last_tick = sample, out, tick
         cert = sample.certificate
         r = self._rows
         r["t_s"].append(t_s)
@@ -155,19 +156,18 @@ class SttMethod:
         r["speed_limited"].append(float(cert.speed_limited))
         r["fallback_step"].append(float(cert.fallback_step))
         r["active_obstacles"].append(float(sample.active_obstacles))
-        r["side_label"].append(float(self._tube.side_label))
-        r["detour_active"].append(float(
-            self.selector is not None and self.selector.detour_m is not None))
-        r["guard_active"].append(guard_active)
-        r["guard_min_gap_m"].append(guard_gap)
-        r["target_shift_m"].append(0.0 if self._approach is None else self._approach.shift_m)
+        r["side_label"].append(float(tick.side_label))
+        r["detour_active"].append(float(tick.detour_active))
+        r["guard_active"].append(float(tick.guard_active))
+        r["guard_min_gap_m"].append(tick.guard_min_gap_m)
+        r["target_shift_m"].append(tick.target_shift_m)
         r["tracked_radius_m"].append(tracked.radius_m)
         vr = self._vec_rows
         vr["centre_m"].append(sample.centre_m)
         vr["centre_velocity_mps"].append(sample.centre_velocity_mps)
-        vr["reference_mps"].append(self._funnel.last_reference_mps)
+        vr["reference_mps"].append(tick.reference_mps)
         vr["tracked_centre_m"].append(tracked.centre_m)
-        return command
+        return tick.command
 
     def traces(self) -> dict[str, FloatArray]:
         """Per-tick traces of the last run as arrays (see the module docstring)."""

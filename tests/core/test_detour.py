@@ -19,8 +19,8 @@ from _tube_kernels import tube_kernel  # noqa: F401
 
 from stt_offboard.core._jit import HAVE_NUMBA
 from stt_offboard.core.lookahead import LookaheadParams, SideSelector, validate_lookahead
+from stt_offboard.core.profiles import VEHICLE_TUBE
 from stt_offboard.core.tube import (
-    VEHICLE_PARAMS,
     SpatiotemporalTube,
     detour_directions,
     side_direction,
@@ -31,7 +31,7 @@ from stt_offboard.sim.scenarios import LOOKAHEAD_DEFAULTS, TUBE_ROBOT, Scenario,
 DT = 0.02
 TASK = ReachAvoidTask(start_m=(1.0, 1.0), start_radius_m=1.0, target_m=(8.0, 1.0),
                       target_radius_m=1.0, t_c_s=12.0)
-PARAMS = replace(VEHICLE_PARAMS, centre_accel_max_mps2=None)
+PARAMS = replace(VEHICLE_TUBE, centre_accel_max_mps2=None)
 NO_OBSTACLES = ObstacleSet(t_s=0.0, ids=np.zeros(0, dtype=np.int64),
                            centres_m=np.zeros((0, 2)), velocities_mps=np.zeros((0, 2)),
                            radii_m=np.zeros(0), radius_rates_mps=np.zeros(0))

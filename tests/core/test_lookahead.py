@@ -17,9 +17,9 @@ from _tube_kernels import tube_kernel  # noqa: F401
 
 from stt_offboard.core._jit import HAVE_NUMBA
 from stt_offboard.core.lookahead import LookaheadParams, SideSelector, validate_lookahead
+from stt_offboard.core.profiles import VEHICLE_TUBE
 from stt_offboard.core.tube import (
     PAPER_PARAMS_2D,
-    VEHICLE_PARAMS,
     SpatiotemporalTube,
     side_direction,
 )
@@ -29,7 +29,7 @@ from stt_offboard.sim.scenarios import random_scenario
 DT = 0.02
 TASK = ReachAvoidTask(start_m=(1.0, 1.0), start_radius_m=1.0, target_m=(8.0, 1.0),
                       target_radius_m=1.0, t_c_s=12.0)
-PARAMS = replace(VEHICLE_PARAMS, centre_accel_max_mps2=None)
+PARAMS = replace(VEHICLE_TUBE, centre_accel_max_mps2=None)
 
 
 def _obstacles(t_s: float, centres: list[tuple[float, ...]], radius: float = 0.4,

@@ -11,11 +11,11 @@ import pytest
 from _tube_kernels import tube_kernel  # noqa: F401  (runs every test on both kernels)
 
 from stt_offboard.core.assumptions import check_mission_assumptions
+from stt_offboard.core.profiles import VEHICLE_TUBE
 from stt_offboard.core.smoothmin import smooth_min
 from stt_offboard.core.tube import (
     PAPER_PARAMS_2D,
     PAPER_PARAMS_3D,
-    VEHICLE_PARAMS,
     SpatiotemporalTube,
     avoidance_terms,
     centre_velocity_mps,
@@ -71,7 +71,7 @@ TASK_3D = ReachAvoidTask((1.0, 1.0, 1.0), 1.0, (8.0, 8.0, 8.0), 1.0, 16.0)
 
 
 def test_radius_hand_value_and_bounds() -> None:
-    params = dataclasses.replace(VEHICLE_PARAMS, nu_per_m=8.0)
+    params = dataclasses.replace(VEHICLE_TUBE, nu_per_m=8.0)
     obs = obstacles([[1.0, 0.0], [0.0, 1.2]], [0.5, 0.4])
     centre = np.zeros(2)
     dhat = np.array([0.5, 0.8])
@@ -84,7 +84,7 @@ def test_radius_hand_value_and_bounds() -> None:
 
 
 def test_radius_is_rho_max_when_clear_and_ignores_far_obstacles() -> None:
-    params = VEHICLE_PARAMS
+    params = VEHICLE_TUBE
     centre = np.zeros(3)
     assert tube_radius_m(centre, ObstacleSet.empty(3), params) == params.rho_max_m
     near = obstacles([[1.2, 0.0, 0.0]], [0.3])
@@ -97,7 +97,7 @@ def test_radius_is_rho_max_when_clear_and_ignores_far_obstacles() -> None:
 
 def test_vehicle_mode_inflates_paper_mode_does_not() -> None:
     obs = obstacles([[1.0, 0.0]], [0.3])
-    vehicle = dataclasses.replace(VEHICLE_PARAMS, vehicle_radius_m=0.2, nu_per_m=8.0)
+    vehicle = dataclasses.replace(VEHICLE_TUBE, vehicle_radius_m=0.2, nu_per_m=8.0)
     paper = dataclasses.replace(vehicle, mode="paper")
     c = np.zeros(2)
     assert tube_radius_m(c, obs, vehicle) == pytest.approx(smooth_min(np.array([0.9, 0.5]), 8.0))
@@ -158,7 +158,7 @@ def test_centre_velocity_hand_value_paper_mode() -> None:
 
 
 def test_centre_velocity_vehicle_mode_is_clipped_and_uses_activation_distance() -> None:
-    params = dataclasses.replace(VEHICLE_PARAMS, activation_distance_m=1.5)
+    params = dataclasses.replace(VEHICLE_TUBE, activation_distance_m=1.5)
     task = ReachAvoidTask((0.0, 0.0), 1.0, (10.0, 0.0), 1.0, 10.0)
     # d̂ = 1.2: beyond ρ_max (paper: inactive) but inside the activation distance.
     obs = obstacles([[0.0, -1.4]], [0.2])
@@ -174,7 +174,7 @@ def test_centre_velocity_vehicle_mode_is_clipped_and_uses_activation_distance() 
 
 
 def test_tangent_is_orthogonal_and_unit_in_3d_including_degenerate_goal() -> None:
-    params = VEHICLE_PARAMS
+    params = VEHICLE_TUBE
     task = ReachAvoidTask((0.0, 0.0, 0.0), 1.0, (5.0, 0.0, 0.0), 1.0, 10.0)
     rng = np.random.default_rng(3)
     centres = rng.uniform(-1.0, 1.0, size=(20, 3))
@@ -196,7 +196,7 @@ def test_tangent_is_orthogonal_and_unit_in_3d_including_degenerate_goal() -> Non
 
 # The exact goal solution is what eq. (6) integrates to without a centre acceleration limit
 # (σ̇ jumps at t = 0); the limited centre is tested in test_tube_accel.py.
-UNLIMITED = dataclasses.replace(VEHICLE_PARAMS, centre_accel_max_mps2=None)
+UNLIMITED = dataclasses.replace(VEHICLE_TUBE, centre_accel_max_mps2=None)
 
 
 @pytest.mark.parametrize("task", [TASK_2D, TASK_3D], ids=["2d", "3d"])
@@ -239,7 +239,7 @@ def test_reaches_target_exactly_at_t_c_without_obstacles(
 
 def test_stay_phase_pulls_back_to_target() -> None:
     task = ReachAvoidTask((0.0, 0.0), 1.0, (2.0, 0.0), 1.0, 2.0)
-    tube = SpatiotemporalTube(task, VEHICLE_PARAMS)
+    tube = SpatiotemporalTube(task, VEHICLE_TUBE)
     run(tube, ObstacleSet.empty(2), 2.0)
     # An obstacle passes right over η after t_c: avoidance is still on, then σ returns.
     field = obstacles([[2.0, -3.0]], [0.3], [[0.0, 1.0]], t_s=2.0)
@@ -258,7 +258,7 @@ def test_stay_phase_pulls_back_to_target() -> None:
 
 
 def test_reported_rates_are_tick_differences() -> None:
-    tube = SpatiotemporalTube(TASK_2D, VEHICLE_PARAMS)
+    tube = SpatiotemporalTube(TASK_2D, VEHICLE_TUBE)
     field = obstacles([[4.0, 2.5]], [0.4], [[0.0, 0.2]])
     s0 = tube.sample(field)
     assert s0.radius_rate_mps == 0.0 and not s0.centre_velocity_mps.any()
@@ -279,7 +279,7 @@ def test_side_hysteresis_goal_straight_behind_obstacle() -> None:
     every tick, flipping the sign of R90 m̂ · ĝ. The stateless v_j flips with it; the tube's
     lateral motion must not (it keeps the side per obstacle id)."""
     task = ReachAvoidTask((0.0, 0.0), 1.0, (10.0, 0.0), 1.0, 16.0)
-    params = dataclasses.replace(VEHICLE_PARAMS, k1=0.2)
+    params = dataclasses.replace(VEHICLE_TUBE, k1=0.2)
     tube = SpatiotemporalTube(task, params)
     flips_stateless = 0
     last_stateless = 0.0
@@ -326,8 +326,8 @@ def _assert_safe(trace: list[tuple[TubeSample, ObstacleSet]], params: TubeParams
 def test_head_on_obstacle_at_1_mps() -> None:
     task = ReachAvoidTask((0.0, 0.0), 1.0, (10.0, 0.0), 1.0, 16.0)
     field = obstacles([[12.0, 0.0]], [0.5], [[-1.0, 0.0]])
-    trace = run(SpatiotemporalTube(task, VEHICLE_PARAMS), field, 18.0)
-    _assert_safe(trace, VEHICLE_PARAMS)
+    trace = run(SpatiotemporalTube(task, VEHICLE_TUBE), field, 18.0)
+    _assert_safe(trace, VEHICLE_TUBE)
     assert min(s.certificate.centre_margin_m for s, _ in trace) < 0.8  # a real encounter
     np.testing.assert_allclose(trace[-1][0].centre_m, task.target_m, atol=0.05)
 
@@ -337,18 +337,18 @@ def test_fast_crossing_obstacle() -> None:
     # Crosses the straight path at 1.8 m/s (just under the 2 m/s centre limit) about when
     # the centre gets there.
     field = obstacles([[3.5, -5.0, 0.0]], [0.4], [[0.0, 1.8, 0.0]])
-    trace = run(SpatiotemporalTube(task, VEHICLE_PARAMS), field, 16.0)
-    _assert_safe(trace, VEHICLE_PARAMS)
+    trace = run(SpatiotemporalTube(task, VEHICLE_TUBE), field, 16.0)
+    _assert_safe(trace, VEHICLE_TUBE)
     assert min(s.certificate.centre_margin_m for s, _ in trace) < 0.7
     assert any(s.certificate.speed_limited for s, _ in trace)
     # The same scene with late ticks (0.2 s, a scheduling hiccup): sub-steps keep it safe.
-    late = run(SpatiotemporalTube(task, VEHICLE_PARAMS), field, 16.0, dt=0.2)
-    _assert_safe(late, VEHICLE_PARAMS)
+    late = run(SpatiotemporalTube(task, VEHICLE_TUBE), field, 16.0, dt=0.2)
+    _assert_safe(late, VEHICLE_TUBE)
     assert max(s.certificate.substeps for s, _ in late) > 1
 
 
 # Weak repulsion lets the centre get close to the margins, where sub-stepping has to work.
-WEAK = dataclasses.replace(VEHICLE_PARAMS, k2=0.0001, k3=0.05)
+WEAK = dataclasses.replace(VEHICLE_TUBE, k2=0.0001, k3=0.05)
 
 
 def _pincer(speed_mps: float) -> ObstacleSet:
@@ -384,8 +384,8 @@ def test_obstacle_faster_than_the_centre_is_reported_not_hidden() -> None:
     must say so through the certificate and still return finite values."""
     task = ReachAvoidTask((0.0, 0.0), 1.0, (10.0, 0.0), 1.0, 16.0)
     field = obstacles([[12.0, 0.0]], [3.0], [[-3.0, 0.0]])
-    trace = run(SpatiotemporalTube(task, VEHICLE_PARAMS), field, 6.0)
-    _honest(trace, VEHICLE_PARAMS)
+    trace = run(SpatiotemporalTube(task, VEHICLE_TUBE), field, 6.0)
+    _honest(trace, VEHICLE_TUBE)
     assert sum(not s.certificate.ok for s, _ in trace) > 10
     assert any(s.certificate.fallback_step for s, _ in trace)
     assert any(s.certificate.substep_budget_exhausted for s, _ in trace)
@@ -402,7 +402,7 @@ def test_substep_budget_floor_is_reported() -> None:
 
 @pytest.mark.parametrize(
     ("task", "params"), [(TASK_2D, PAPER_PARAMS_2D), (TASK_3D, PAPER_PARAMS_3D),
-                         (TASK_2D, VEHICLE_PARAMS), (TASK_3D, VEHICLE_PARAMS)],
+                         (TASK_2D, VEHICLE_TUBE), (TASK_3D, VEHICLE_TUBE)],
     ids=["paper-2d", "paper-3d", "vehicle-2d", "vehicle-3d"],
 )
 def test_basic_reach_with_an_obstacle_on_the_straight_path(
@@ -437,7 +437,7 @@ def test_basic_reach_with_an_obstacle_on_the_straight_path(
     ],
 )
 def test_rejects_bad_params(change: dict[str, object], field: str) -> None:
-    params = dataclasses.replace(VEHICLE_PARAMS, **change)  # type: ignore[arg-type]
+    params = dataclasses.replace(VEHICLE_TUBE, **change)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match=field):
         SpatiotemporalTube(TASK_2D, params)
 
@@ -455,11 +455,11 @@ def test_rejects_bad_params(change: dict[str, object], field: str) -> None:
 )
 def test_rejects_bad_task(task: ReachAvoidTask, field: str) -> None:
     with pytest.raises(ValueError, match=field):
-        SpatiotemporalTube(task, VEHICLE_PARAMS)
+        SpatiotemporalTube(task, VEHICLE_TUBE)
 
 
 def test_rejects_bad_obstacles_and_time() -> None:
-    tube = SpatiotemporalTube(TASK_2D, VEHICLE_PARAMS)
+    tube = SpatiotemporalTube(TASK_2D, VEHICLE_TUBE)
     with pytest.raises(ValueError, match="centres_m"):
         tube.step(DT, ObstacleSet.empty(3, DT))
     nan_obs = obstacles([[math.nan, 2.0]], [0.3])
@@ -477,33 +477,33 @@ def test_rejects_bad_obstacles_and_time() -> None:
 
 def test_mission_assumptions_ok_and_each_failure_named() -> None:
     clear = obstacles([[4.0, 4.0]], [0.5])
-    ok = check_mission_assumptions(TASK_2D, VEHICLE_PARAMS, clear)
+    ok = check_mission_assumptions(TASK_2D, VEHICLE_TUBE, clear)
     assert ok.ok and ok.messages == ()
     bad_k1 = check_mission_assumptions(
-        TASK_2D, dataclasses.replace(VEHICLE_PARAMS, k1=0.05), clear
+        TASK_2D, dataclasses.replace(VEHICLE_TUBE, k1=0.05), clear
     )
     assert not bad_k1.k1_tc_gt_1 and "0.9" in bad_k1.messages[0]
     bad_rho = check_mission_assumptions(
-        dataclasses.replace(TASK_2D, target_radius_m=0.5), VEHICLE_PARAMS, clear
+        dataclasses.replace(TASK_2D, target_radius_m=0.5), VEHICLE_TUBE, clear
     )
     assert not bad_rho.rho_max_fits and "0.5" in bad_rho.messages[0]
-    blocked = check_mission_assumptions(TASK_2D, VEHICLE_PARAMS, obstacles([[1.3, 1.0]], [0.25]))
+    blocked = check_mission_assumptions(TASK_2D, VEHICLE_TUBE, obstacles([[1.3, 1.0]], [0.25]))
     assert not blocked.start_clear and "centre margin" in blocked.messages[0]
-    fast = check_mission_assumptions(dataclasses.replace(TASK_2D, t_c_s=6.0), VEHICLE_PARAMS, clear)
+    fast = check_mission_assumptions(dataclasses.replace(TASK_2D, t_c_s=6.0), VEHICLE_TUBE, clear)
     assert not fast.speed_feasible and "1.64992" in fast.messages[-1] and "1.4" in fast.messages[-1]
     paper = check_mission_assumptions(dataclasses.replace(TASK_2D, t_c_s=6.0), PAPER_PARAMS_2D,
                                       clear)
     assert paper.speed_feasible
     with pytest.raises(ValueError, match="speed_margin"):
-        check_mission_assumptions(TASK_2D, VEHICLE_PARAMS, clear, speed_margin=0.0)
+        check_mission_assumptions(TASK_2D, VEHICLE_TUBE, clear, speed_margin=0.0)
 
 
 def test_four_dimensional_tube_goes_round_an_obstacle() -> None:
     """v_j is defined for any n ≥ 3 (projection on the plane ⊥ m_j), not only for 3D."""
     task = ReachAvoidTask((0.0,) * 4, 1.0, (6.0,) * 4, 1.0, 16.0)
     field = obstacles([[3.0] * 4], [0.6], [[0.0, 0.05, 0.0, -0.05]])
-    trace = run(SpatiotemporalTube(task, VEHICLE_PARAMS), field, 17.0)
-    _assert_safe(trace, VEHICLE_PARAMS)
+    trace = run(SpatiotemporalTube(task, VEHICLE_TUBE), field, 17.0)
+    _assert_safe(trace, VEHICLE_TUBE)
     assert max(s.active_obstacles for s, _ in trace) == 1
     np.testing.assert_allclose(trace[-1][0].centre_m, task.target_m, atol=1e-6)
 
@@ -511,7 +511,7 @@ def test_four_dimensional_tube_goes_round_an_obstacle() -> None:
 def test_growing_obstacle_and_vehicle_radius() -> None:
     """Radius rates are extrapolated across sub-steps; vehicle mode inflates everything."""
     task = ReachAvoidTask((0.0, 0.0), 1.0, (10.0, 0.0), 1.0, 16.0)
-    params = dataclasses.replace(VEHICLE_PARAMS, vehicle_radius_m=0.25)
+    params = dataclasses.replace(VEHICLE_TUBE, vehicle_radius_m=0.25)
     field = obstacles([[4.0, 0.3]], [0.2], [[-0.2, 0.0]], rates=[0.1])
     trace = run(SpatiotemporalTube(task, params), field, 16.0)
     _assert_safe(trace, params)
@@ -521,7 +521,7 @@ def test_growing_obstacle_and_vehicle_radius() -> None:
 def test_stale_obstacle_report_is_extrapolated_to_the_tick() -> None:
     task = ReachAvoidTask((0.0, 0.0), 1.0, (10.0, 0.0), 1.0, 16.0)
     truth = obstacles([[9.0, 0.2]], [0.4], [[-0.8, 0.0]])
-    tube = SpatiotemporalTube(task, VEHICLE_PARAMS)
+    tube = SpatiotemporalTube(task, VEHICLE_TUBE)
     for k in range(1, 600):
         t = k * DT
         stale = truth.extrapolated(t - 0.1)  # the report is 100 ms old
@@ -534,7 +534,7 @@ def test_stale_obstacle_report_is_extrapolated_to_the_tick() -> None:
 
 def test_obstacle_appearing_inside_the_margin_is_reported_then_escaped() -> None:
     task = ReachAvoidTask((0.0, 0.0), 1.0, (10.0, 0.0), 1.0, 16.0)
-    tube = SpatiotemporalTube(task, VEHICLE_PARAMS)
+    tube = SpatiotemporalTube(task, VEHICLE_TUBE)
     run(tube, ObstacleSet.empty(2), 2.0)
     c = tube.centre_m
     # A static obstacle pops up 0.05 m from the centre: inside the ρ_min margin.

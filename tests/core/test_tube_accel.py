@@ -16,17 +16,14 @@ import pytest
 from _tube_kernels import tube_kernel  # noqa: F401  (runs every test on both kernels)
 
 from stt_offboard.core.assumptions import check_accel_envelope, stopping_distance_m
-from stt_offboard.core.tube import (
-    PAPER_PARAMS_2D,
-    VEHICLE_PARAMS,
-    SpatiotemporalTube,
-)
+from stt_offboard.core.profiles import VEHICLE_TUBE
+from stt_offboard.core.tube import PAPER_PARAMS_2D, SpatiotemporalTube
 from stt_offboard.core.types import ObstacleSet, ReachAvoidTask, TubeParams, TubeSample
 
 DT = 0.02
 TASK_2D = ReachAvoidTask((1.0, 1.0), 1.0, (8.0, 8.0), 1.0, 18.0)
 TASK_3D = ReachAvoidTask((1.0, 1.0, 1.0), 1.0, (8.0, 8.0, 8.0), 1.0, 16.0)
-A_C = VEHICLE_PARAMS.centre_accel_max_mps2
+A_C = VEHICLE_TUBE.centre_accel_max_mps2
 assert A_C is not None
 
 
@@ -69,8 +66,8 @@ def test_preset_value_is_about_half_the_vehicle_acceleration() -> None:
 @pytest.mark.parametrize("task", [TASK_2D, TASK_3D], ids=["2d", "3d"])
 def test_clear_scene_accel_bounded_and_target_reached_at_t_c(task: ReachAvoidTask) -> None:
     # The simulator's tube (1.5 m/s) and the preset (2 m/s) speed limits.
-    for vmax in (1.5, VEHICLE_PARAMS.centre_speed_max_mps):
-        params = dataclasses.replace(VEHICLE_PARAMS, centre_speed_max_mps=vmax)
+    for vmax in (1.5, VEHICLE_TUBE.centre_speed_max_mps):
+        params = dataclasses.replace(VEHICLE_TUBE, centre_speed_max_mps=vmax)
         samples = _run(task, params, ObstacleSet.empty(task.dim), task.t_c_s + 1.0)
         assert assert_accel_bounded(samples, A_C) == 0
         first = samples[0]
@@ -87,8 +84,8 @@ def test_no_limit_where_it_does_not_bind_is_bit_exact() -> None:
     """A limit that never binds changes nothing (the exact goal solution is kept bit for bit);
     paper mode ignores the limit."""
     obs = _obs([[4.5, 4.5]], [0.5], [[0.05, 0.0]])
-    base = dataclasses.replace(VEHICLE_PARAMS, centre_accel_max_mps2=None)
-    huge = dataclasses.replace(VEHICLE_PARAMS, centre_accel_max_mps2=1e9)
+    base = dataclasses.replace(VEHICLE_TUBE, centre_accel_max_mps2=None)
+    huge = dataclasses.replace(VEHICLE_TUBE, centre_accel_max_mps2=1e9)
     for a, b in zip(_run(TASK_2D, base, obs, 19.0), _run(TASK_2D, huge, obs, 19.0), strict=True):
         np.testing.assert_array_equal(a.centre_m, b.centre_m)
         assert a.radius_m == b.radius_m
@@ -108,14 +105,14 @@ def test_busy_scene_accel_bounded_and_safe() -> None:
     vel = rng.normal(size=(m, 2))
     vel *= rng.uniform(0.2, 0.6, (m, 1)) / np.linalg.norm(vel, axis=1)[:, None]
     field = _obs(centres.tolist(), [0.3] * m, vel.tolist())
-    samples = _run(TASK_2D, VEHICLE_PARAMS, field, 19.0)
+    samples = _run(TASK_2D, VEHICLE_TUBE, field, 19.0)
     assert all(s.certificate.ok for s in samples)
     assert max(s.active_obstacles for s in samples) >= 2
     exempt = assert_accel_bounded(samples, A_C)
     assert exempt <= 4
     assert sum(s.certificate.accel_limited for s in samples) > 50
     # Without the limit the same scene turns much harder (what the limit is for).
-    free = dataclasses.replace(VEHICLE_PARAMS, centre_accel_max_mps2=None)
+    free = dataclasses.replace(VEHICLE_TUBE, centre_accel_max_mps2=None)
     raw = _run(TASK_2D, free, field, 19.0)
     acc = np.linalg.norm(np.diff([s.centre_velocity_mps for s in raw], axis=0), axis=1) / DT
     assert float(acc.max()) > 4.0 * A_C
@@ -126,7 +123,7 @@ def test_override_fires_head_on_and_the_tube_stays_safe() -> None:
     relative stopping distance (2 + 1)²/(2·0.5) = 9 m is far beyond the 1.5 m activation
     distance, so the braking envelope must lift the limit; the certificate stays ok."""
     task = ReachAvoidTask((0.0, 0.0), 1.0, (30.0, 0.0), 1.0, 16.0)
-    params = dataclasses.replace(VEHICLE_PARAMS, centre_accel_max_mps2=0.5)
+    params = dataclasses.replace(VEHICLE_TUBE, centre_accel_max_mps2=0.5)
     field = _obs([[14.0, 0.05]], [0.5], [[-1.0, 0.0]])
     samples = _run(task, params, field, 10.0)
     assert all(s.certificate.ok for s in samples)
@@ -147,7 +144,7 @@ def test_override_fires_head_on_and_the_tube_stays_safe() -> None:
 
 
 def test_stopping_distance_check() -> None:
-    p = dataclasses.replace(VEHICLE_PARAMS, centre_speed_max_mps=1.5, activation_distance_m=2.0,
+    p = dataclasses.replace(VEHICLE_TUBE, centre_speed_max_mps=1.5, activation_distance_m=2.0,
                             centre_accel_max_mps2=2.0)
     assert stopping_distance_m(p, 1.0) == pytest.approx(2.5**2 / 4.0)
     assert check_accel_envelope(p, 1.0) is None  # 1.5625 m < 2.0 m
@@ -161,6 +158,6 @@ def test_stopping_distance_check() -> None:
 
 @pytest.mark.parametrize("value", [0.0, -1.0, math.nan, math.inf])
 def test_rejects_bad_accel_limit(value: float) -> None:
-    params = dataclasses.replace(VEHICLE_PARAMS, centre_accel_max_mps2=value)
+    params = dataclasses.replace(VEHICLE_TUBE, centre_accel_max_mps2=value)
     with pytest.raises(ValueError, match="centre_accel_max_mps2"):
         SpatiotemporalTube(TASK_2D, params)

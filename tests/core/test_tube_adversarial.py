@@ -17,10 +17,10 @@ from _tube_kernels import tube_kernel  # noqa: F401  (runs every test on both ke
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from stt_offboard.core.profiles import VEHICLE_TUBE
 from stt_offboard.core.tube import (
     PAPER_PARAMS_2D,
     PAPER_PARAMS_3D,
-    VEHICLE_PARAMS,
     SpatiotemporalTube,
     tube_radius_m,
 )
@@ -28,7 +28,7 @@ from stt_offboard.core.types import ObstacleSet, ReachAvoidTask, TubeParams, Tub
 
 TASK_2D = ReachAvoidTask((0.0, 0.0), 1.0, (10.0, 0.0), 1.0, 16.0)
 TASK_3D = ReachAvoidTask((0.0, 0.0, 0.0), 1.0, (8.0, 3.0, -2.0), 1.0, 16.0)
-UNLIMITED = dataclasses.replace(VEHICLE_PARAMS, centre_accel_max_mps2=None)
+UNLIMITED = dataclasses.replace(VEHICLE_TUBE, centre_accel_max_mps2=None)
 
 
 def _obs(t_s: float, centres: list[list[float]], velocities: list[list[float]],
@@ -98,7 +98,7 @@ def test_obstacle_crossing_the_centre_within_a_substep_is_flagged(
     assert s.certificate.fallback_step or not s.certificate.ok
 
 
-@pytest.mark.parametrize("params", [VEHICLE_PARAMS, UNLIMITED, PAPER_PARAMS_2D],
+@pytest.mark.parametrize("params", [VEHICLE_TUBE, UNLIMITED, PAPER_PARAMS_2D],
                          ids=["accel", "unlimited", "paper"])
 @pytest.mark.parametrize("with_obstacle", [False, True], ids=["empty", "obstacle"])
 @pytest.mark.parametrize("dt_s", [5e-324, 1e-320, 1e-300, 1e-13])
@@ -132,9 +132,9 @@ def test_negligible_tick_is_finite_and_honest(
 
 PAPER_MODERATE = dataclasses.replace(UNLIMITED, mode="paper")
 PARAM_SETS: dict[str, TubeParams] = {
-    "vehicle_accel": VEHICLE_PARAMS,
+    "vehicle_accel": VEHICLE_TUBE,
     "vehicle_unlimited": UNLIMITED,
-    "vehicle_inflated": dataclasses.replace(VEHICLE_PARAMS, vehicle_radius_m=0.25),
+    "vehicle_inflated": dataclasses.replace(VEHICLE_TUBE, vehicle_radius_m=0.25),
     "vehicle_tight_budget": dataclasses.replace(UNLIMITED, max_substeps=3,
                                                 vehicle_radius_m=0.1),
     "paper_moderate": PAPER_MODERATE,
@@ -301,11 +301,11 @@ def test_invalid_obstacle_values_raise_naming_the_field(
         np.array([radius, 0.3]), np.array([rate, 0.0]),
     )
     with pytest.raises(ValueError, match=field):
-        SpatiotemporalTube(TASK_2D, VEHICLE_PARAMS).step(0.02, obs)
+        SpatiotemporalTube(TASK_2D, VEHICLE_TUBE).step(0.02, obs)
     with pytest.raises(ValueError, match=field):
         SpatiotemporalTube(TASK_2D, UNLIMITED).sample(obs)
     with pytest.raises(ValueError, match=field):
-        tube_radius_m(np.zeros(2), obs, VEHICLE_PARAMS)
+        tube_radius_m(np.zeros(2), obs, VEHICLE_TUBE)
 
 
 @pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning")

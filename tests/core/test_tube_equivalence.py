@@ -20,10 +20,10 @@ import pytest
 from _tube_kernels import tube_kernel  # noqa: F401  (runs every test on both kernels)
 from _tube_reference import SpatiotemporalTube as ReferenceTube  # test-only copy
 
+from stt_offboard.core.profiles import VEHICLE_TUBE
 from stt_offboard.core.tube import (
     PAPER_PARAMS_2D,
     PAPER_PARAMS_3D,
-    VEHICLE_PARAMS,
     SpatiotemporalTube,
 )
 from stt_offboard.core.types import ObstacleSet, ReachAvoidTask, TubeCertificate, TubeParams
@@ -59,11 +59,11 @@ def _params(kind: str, dim: int) -> TubeParams:
 
 def _params_t15(kind: str, dim: int) -> TubeParams:
     if kind == "vehicle":
-        return VEHICLE_PARAMS
+        return VEHICLE_TUBE
     if kind == "vehicle_unlimited":
-        return replace(VEHICLE_PARAMS, centre_accel_max_mps2=None)
+        return replace(VEHICLE_TUBE, centre_accel_max_mps2=None)
     if kind == "vehicle_inflated":
-        return replace(VEHICLE_PARAMS, vehicle_radius_m=0.15)
+        return replace(VEHICLE_TUBE, vehicle_radius_m=0.15)
     if kind == "paper_moderate":  # eqs. (6)-(9) literally, gains that do not jump to η
         return replace(PAPER_PARAMS_2D if dim == 2 else PAPER_PARAMS_3D, k1=0.25, k2=1.0,
                        k3=1.5)

@@ -25,10 +25,10 @@ from hypothesis import strategies as st
 from stt_offboard.core import _jit
 from stt_offboard.core import tube as tube_mod
 from stt_offboard.core._jit import HAVE_NUMBA
+from stt_offboard.core.profiles import VEHICLE_TUBE
 from stt_offboard.core.tube import (
     PAPER_PARAMS_2D,
     PAPER_PARAMS_3D,
-    VEHICLE_PARAMS,
     SpatiotemporalTube,
 )
 from stt_offboard.core.types import (
@@ -47,10 +47,10 @@ _FLOATS = ("clearance_m", "centre_margin_m", "workspace_clearance_m")
 _EXACT = tuple(f.name for f in dataclasses.fields(TubeCertificate) if f.name not in _FLOATS)
 
 PARAMS: dict[str, TubeParams] = {
-    "vehicle": VEHICLE_PARAMS,  # centre acceleration limit 2 m/s²
-    "vehicle_unlimited": dataclasses.replace(VEHICLE_PARAMS, centre_accel_max_mps2=None),
-    "vehicle_inflated": dataclasses.replace(VEHICLE_PARAMS, vehicle_radius_m=0.15),
-    "vehicle_tight": dataclasses.replace(VEHICLE_PARAMS, max_substeps=3,
+    "vehicle": VEHICLE_TUBE,  # centre acceleration limit 2 m/s²
+    "vehicle_unlimited": dataclasses.replace(VEHICLE_TUBE, centre_accel_max_mps2=None),
+    "vehicle_inflated": dataclasses.replace(VEHICLE_TUBE, vehicle_radius_m=0.15),
+    "vehicle_tight": dataclasses.replace(VEHICLE_TUBE, max_substeps=3,
                                          centre_accel_max_mps2=0.5),
     "paper_moderate": dataclasses.replace(PAPER_PARAMS_3D, k1=0.25, k2=1.0, k3=1.5),
     "paper_2d_table": PAPER_PARAMS_2D,
@@ -105,19 +105,19 @@ def _pair(task: ReachAvoidTask, params: TubeParams) -> tuple[SpatiotemporalTube,
 
 def test_kernel_choice() -> None:
     task = ReachAvoidTask((0.0, 0.0), 1.0, (5.0, 0.0), 1.0, 10.0)
-    assert SpatiotemporalTube(task, VEHICLE_PARAMS).kernel == "numba"  # auto, numba importable
-    assert SpatiotemporalTube(task, VEHICLE_PARAMS, kernel="auto").kernel == "numba"
-    assert SpatiotemporalTube(task, VEHICLE_PARAMS, kernel="numpy").kernel == "numpy"
+    assert SpatiotemporalTube(task, VEHICLE_TUBE).kernel == "numba"  # auto, numba importable
+    assert SpatiotemporalTube(task, VEHICLE_TUBE, kernel="auto").kernel == "numba"
+    assert SpatiotemporalTube(task, VEHICLE_TUBE, kernel="numpy").kernel == "numpy"
     with pytest.raises(ValueError, match="kernel must be"):
-        SpatiotemporalTube(task, VEHICLE_PARAMS, kernel="cuda")  # type: ignore[arg-type]
+        SpatiotemporalTube(task, VEHICLE_TUBE, kernel="cuda")  # type: ignore[arg-type]
 
 
 def test_numba_kernel_without_numba_is_an_error(monkeypatch: pytest.MonkeyPatch) -> None:
     task = ReachAvoidTask((0.0, 0.0), 1.0, (5.0, 0.0), 1.0, 10.0)
     monkeypatch.setattr(_jit, "HAVE_NUMBA", False)  # resolve_kernel reads it
     with pytest.raises(ValueError, match="needs numba"):
-        SpatiotemporalTube(task, VEHICLE_PARAMS, kernel="numba")
-    assert SpatiotemporalTube(task, VEHICLE_PARAMS, kernel="auto").kernel == "numpy"
+        SpatiotemporalTube(task, VEHICLE_TUBE, kernel="numba")
+    assert SpatiotemporalTube(task, VEHICLE_TUBE, kernel="auto").kernel == "numpy"
 
 
 def test_fast_dataclass_builders_match_the_constructors() -> None:
@@ -314,7 +314,7 @@ def test_one_tick_cases_exercise_every_branch() -> None:
 MISSION_TOL = 1e-6  # floor of the mission tolerance
 # The tolerance of a mission is the larger of MISSION_TOL and this multiple of the numpy path's
 # own spread: the numpy path flown a second time with every obstacle centre moved by one ulp
-# (running maximum over the ticks so far). With the relative side choice (T12, VEHICLE_PARAMS)
+# (running maximum over the ticks so far). With the relative side choice (T12, VEHICLE_TUBE)
 # the tick velocity feeds back into v_j and some 2D missions amplify rounding further: seed
 # 7000, 2D, 50 obstacles: numpy vs its one-ulp twin 1.6e-6 m, numba vs numpy 1.3e-6 m; seed
 # 3: 1.1e-4 m vs 1e-12 m. Flags must still agree at every tick.
@@ -322,7 +322,7 @@ SPREAD_FACTOR = 10.0
 # Once the one-ulp twin has drifted this far from the numpy path, the mission is chaotic
 # there and the two kernels' discrete choices (sub-step counts, flags) may part like the
 # twin's do: the comparison stops (at least MIN_COMPARED_TICKS must have been compared).
-# One mission gets there: seed 7000, 2D, 50 obstacles, VEHICLE_PARAMS (with the stiffness
+# One mission gets there: seed 7000, 2D, 50 obstacles, VEHICLE_TUBE (with the stiffness
 # cap of T15) drifts past 1e-4 m at tick ~840 of 1000 (compared to that tick); every other
 # mission here stays below 1e-13 m over all its ticks. The per-tick equality from
 # identical states (section 1) covers the same code paths without any drift.
@@ -371,7 +371,7 @@ def test_random_missions_tick_by_tick(dim: int, n_obstacles: int, seed: int,
     from stt_offboard.sim.scenarios import random_scenario
 
     sc = random_scenario(seed=seed, dim=dim, n_obstacles=n_obstacles, vehicle="second_order")
-    params = sc.tube_params if pname == "scenario" else VEHICLE_PARAMS
+    params = sc.tube_params if pname == "scenario" else VEHICLE_TUBE
     worst = _fly_both(sc.task, params, sc.obstacles, sc.task.t_c_s + 2.0)
     assert worst["ticks"] >= min(MIN_COMPARED_TICKS, round((sc.task.t_c_s + 2.0) / 0.02))
     assert worst["active"] > 0 or n_obstacles < 10  # the avoidance path was exercised
@@ -445,7 +445,7 @@ def test_same_errors_with_the_same_messages(dim: int, call: str) -> None:
     for i, obs in enumerate(_bad_sets(dim)):
         messages = []
         for kernel in ("numba", "numpy"):
-            tube = SpatiotemporalTube(task, VEHICLE_PARAMS, kernel=kernel)
+            tube = SpatiotemporalTube(task, VEHICLE_TUBE, kernel=kernel)
             t = {"step": 0.02, "sample": 0.0, "negligible": 1e-14}[call]
             try:
                 tube.step(t, obs)
@@ -480,7 +480,7 @@ def test_int_times_views_and_other_dtypes_are_accepted() -> None:
     big[:, ::2] = [[1.5, 0.2, 0.0], [3.0, -0.4, 0.1], [2.0, 0.9, 0.0], [9.0, 9.0, 9.0]]
     obs = ObstacleSet(0, np.arange(4, dtype=np.int32), big[:, ::2], np.zeros((4, 3)),
                       np.full(4, 0.3), np.zeros(4))  # type: ignore[arg-type]
-    fast, ref = _pair(task, VEHICLE_PARAMS)
+    fast, ref = _pair(task, VEHICLE_TUBE)
     for k in range(1, 40):
         assert_samples_equal(fast.step(k * 0.02, obs), ref.step(k * 0.02, obs), f"tick {k}")
     assert_samples_equal(fast.step(2, obs), ref.step(2, obs), "int t_s")

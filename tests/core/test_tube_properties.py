@@ -6,7 +6,7 @@ Two properties, both at every 50 Hz tick:
   (closed-form radius); values finite; sub-steps within budget;
 * safety under realistic conditions (vehicle mode, obstacles slower than half the centre
   speed limit, clear start): the certificate is always ok;
-* with the centre acceleration limit (VEHICLE_PARAMS has one): tick-to-tick ‖Δσ̇‖/dt ≤ a_c
+* with the centre acceleration limit (VEHICLE_TUBE has one): tick-to-tick ‖Δσ̇‖/dt ≤ a_c
   (2·a_c when a tick took sub-steps) except on ticks flagged accel_limit_overridden.
 """
 
@@ -20,7 +20,8 @@ from _tube_kernels import tube_kernel  # noqa: F401  (runs every test on both ke
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from stt_offboard.core.tube import PAPER_PARAMS_3D, VEHICLE_PARAMS, SpatiotemporalTube
+from stt_offboard.core.profiles import VEHICLE_TUBE
+from stt_offboard.core.tube import PAPER_PARAMS_3D, SpatiotemporalTube
 from stt_offboard.core.types import ObstacleSet, ReachAvoidTask, TubeParams
 
 DT = 0.02
@@ -100,7 +101,7 @@ def check_run(task: ReachAvoidTask, field: ObstacleSet, params: TubeParams,
 )
 def test_realistic_scenes_are_always_certified_ok(seed: int, dim: int, m: int,
                                                   speed: float) -> None:
-    params = VEHICLE_PARAMS
+    params = VEHICLE_TUBE
     assert speed < params.centre_speed_max_mps / 2
     task, field = random_scene(seed, dim, m, speed, params)
     assert check_run(task, field, params, 5.0) == 0
@@ -119,8 +120,8 @@ def test_certificate_is_honest_in_any_scene(seed: int, dim: int, m: int, speed: 
     if mode == "paper":
         params = PAPER_PARAMS_3D
     elif mode == "vehicle-weak":  # lets the centre graze the margins
-        params = dataclasses.replace(VEHICLE_PARAMS, k2=0.0002, k3=0.05, vehicle_radius_m=0.1)
+        params = dataclasses.replace(VEHICLE_TUBE, k2=0.0002, k3=0.05, vehicle_radius_m=0.1)
     else:
-        params = VEHICLE_PARAMS
+        params = VEHICLE_TUBE
     task, field = random_scene(seed, dim, m, speed, params)
     check_run(task, field, params, 3.0)

@@ -17,7 +17,8 @@ import pytest
 from _tube_kernels import tube_kernel  # noqa: F401
 
 from stt_offboard.core import tube as tube_mod
-from stt_offboard.core.tube import VEHICLE_PARAMS, SpatiotemporalTube, avoidance_terms
+from stt_offboard.core.profiles import VEHICLE_TUBE
+from stt_offboard.core.tube import SpatiotemporalTube, avoidance_terms
 from stt_offboard.core.types import ObstacleSet, ReachAvoidTask, TubeParams
 
 DT_S = 0.02
@@ -34,7 +35,7 @@ TASK = ReachAvoidTask(start_m=(2.0, 0.08), target_m=(6.0, 0.0), start_radius_m=1
 
 
 def _params(factor: float) -> TubeParams:
-    return replace(VEHICLE_PARAMS, stiffness_step_factor=factor, centre_accel_max_mps2=None,
+    return replace(VEHICLE_TUBE, stiffness_step_factor=factor, centre_accel_max_mps2=None,
                    tangent_relative_weight=0.0)
 
 
@@ -73,7 +74,7 @@ def test_the_cap_settles_the_centre_on_the_balance_without_reversals() -> None:
     assert np.all(np.diff(np.abs(y)) <= 1e-12)
     assert abs(y[-1]) < 1e-6
     assert max(subs) > 1  # it did sub-step
-    assert max(subs) <= VEHICLE_PARAMS.max_substeps // 4  # at most a quarter of the budget
+    assert max(subs) <= VEHICLE_TUBE.max_substeps // 4  # at most a quarter of the budget
 
 
 def test_both_reach_the_same_place_along_the_channel() -> None:
@@ -93,7 +94,7 @@ def test_stiffness_bounds_the_jacobian_of_the_avoidance_sum(seed: int) -> None:
     Σ_j θ_j (k2 m_j + k3 v_j) (goal-projection tangents, no side memory) at random centres
     near 1-4 obstacles."""
     rng = np.random.default_rng(seed)
-    params = replace(VEHICLE_PARAMS, tangent_relative_weight=0.0)
+    params = replace(VEHICLE_TUBE, tangent_relative_weight=0.0)
     task = ReachAvoidTask(start_m=(0.0, 0.0, 0.0), target_m=(9.0, 9.0, 9.0),
                           start_radius_m=1.0, target_radius_m=1.0, t_c_s=20.0)
     checked = 0
@@ -132,9 +133,9 @@ def test_stiffness_bounds_the_jacobian_of_the_avoidance_sum(seed: int) -> None:
 
 def test_factor_is_validated() -> None:
     with pytest.raises(ValueError, match="stiffness_step_factor"):
-        SpatiotemporalTube(TASK, replace(VEHICLE_PARAMS, stiffness_step_factor=-1.0))
+        SpatiotemporalTube(TASK, replace(VEHICLE_TUBE, stiffness_step_factor=-1.0))
     with pytest.raises(ValueError, match="stiffness_step_factor"):
-        SpatiotemporalTube(TASK, replace(VEHICLE_PARAMS, stiffness_step_factor=float("nan")))
+        SpatiotemporalTube(TASK, replace(VEHICLE_TUBE, stiffness_step_factor=float("nan")))
 
 
 def test_paper_mode_and_flight_defaults() -> None:
@@ -143,15 +144,15 @@ def test_paper_mode_and_flight_defaults() -> None:
     from stt_offboard.sim.scenarios import TUBE_DEFAULTS
 
     assert TubeParams().stiffness_step_factor == 0.0
-    assert VEHICLE_PARAMS.stiffness_step_factor == 1.0
+    assert VEHICLE_TUBE.stiffness_step_factor == 1.0
     assert TUBE_DEFAULTS.stiffness_step_factor == 1.0
 
 
 def test_predictions_integrate_without_the_cap() -> None:
     """The look-ahead's rollouts (T14) leave the cap out (its cost per 0.2 s prediction
     step): from the same state, a tube with and one without the cap predict the same."""
-    with_cap = SpatiotemporalTube(TASK, VEHICLE_PARAMS)  # relative side choice on (T12)
-    without = SpatiotemporalTube(TASK, replace(VEHICLE_PARAMS, stiffness_step_factor=0.0))
+    with_cap = SpatiotemporalTube(TASK, VEHICLE_TUBE)  # relative side choice on (T12)
+    without = SpatiotemporalTube(TASK, replace(VEHICLE_TUBE, stiffness_step_factor=0.0))
     obs = replace(CHANNEL, t_s=0.0)
     labels = with_cap.side_labels()
     assert len(labels) == 3

@@ -13,7 +13,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from stt_offboard.core.tube import PAPER_PARAMS_2D, VEHICLE_PARAMS, SpatiotemporalTube
+from stt_offboard.core.profiles import VEHICLE_TUBE
+from stt_offboard.core.tube import PAPER_PARAMS_2D, SpatiotemporalTube
 from stt_offboard.core.types import ObstacleSet, ReachAvoidTask, TubeParams
 
 DT = 0.02
@@ -52,13 +53,13 @@ def _crossing_lateral_velocity(params: TubeParams) -> tuple[float, bool]:
 
 
 def test_goal_side_goes_across_the_falling_obstacles_path() -> None:
-    vy, ok = _crossing_lateral_velocity(replace(VEHICLE_PARAMS, tangent_relative_weight=0.0))
+    vy, ok = _crossing_lateral_velocity(replace(VEHICLE_TUBE, tangent_relative_weight=0.0))
     assert ok
     assert vy < -0.1  # below: the goal side, where the obstacle is heading
 
 
 def test_relative_side_passes_behind_the_falling_obstacle() -> None:
-    vy, ok = _crossing_lateral_velocity(replace(VEHICLE_PARAMS, tangent_relative_weight=1.0))
+    vy, ok = _crossing_lateral_velocity(replace(VEHICLE_TUBE, tangent_relative_weight=1.0))
     assert ok
     assert vy > 0.1  # above: behind the obstacle
 
@@ -68,7 +69,7 @@ def test_from_rest_next_to_a_static_obstacle_it_is_the_goal_projection() -> None
     obs = _one(0.0, (1.9, 1.5), (0.0, 0.0))
     out = []
     for w in (0.0, 1.0):
-        tube = SpatiotemporalTube(TASK, replace(VEHICLE_PARAMS, tangent_relative_weight=w,
+        tube = SpatiotemporalTube(TASK, replace(VEHICLE_TUBE, tangent_relative_weight=w,
                                                 centre_accel_max_mps2=None))
         out.append(tube.step(DT, replace(obs, t_s=DT)).centre_m)
     np.testing.assert_allclose(out[0], out[1], rtol=0.0, atol=1e-12)
@@ -91,4 +92,4 @@ def test_paper_mode_ignores_the_weight() -> None:
 @pytest.mark.parametrize("bad", [-0.5, float("nan"), float("inf")])
 def test_bad_weight_is_refused_by_name(bad: float) -> None:
     with pytest.raises(ValueError, match="tangent_relative_weight"):
-        SpatiotemporalTube(TASK, replace(VEHICLE_PARAMS, tangent_relative_weight=bad))
+        SpatiotemporalTube(TASK, replace(VEHICLE_TUBE, tangent_relative_weight=bad))

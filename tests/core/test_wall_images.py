@@ -17,7 +17,8 @@ import pytest
 
 from stt_offboard.core._jit import HAVE_NUMBA
 from stt_offboard.core.lookahead import LookaheadParams, SideSelector, validate_lookahead
-from stt_offboard.core.tube import VEHICLE_PARAMS, SpatiotemporalTube
+from stt_offboard.core.profiles import VEHICLE_TUBE
+from stt_offboard.core.tube import SpatiotemporalTube
 from stt_offboard.core.types import ObstacleSet, ReachAvoidTask, Workspace
 from stt_offboard.core.wall_images import IMAGE_ID_STRIDE, with_wall_images
 from stt_offboard.sim.obstacles import Bouncing, ObstacleField, ObstacleSpec
@@ -168,7 +169,7 @@ def test_selector_flies_against_the_twins_only_when_asked(
     monkeypatch.setattr(SpatiotemporalTube, "rollouts", spy)
     task = ReachAvoidTask(start_m=(1.0, 4.5), start_radius_m=1.0, target_m=(8.0, 4.5),
                           target_radius_m=1.0, t_c_s=12.0, workspace=workspace)
-    tube = SpatiotemporalTube(task, replace(VEHICLE_PARAMS, centre_accel_max_mps2=None))
+    tube = SpatiotemporalTube(task, replace(VEHICLE_TUBE, centre_accel_max_mps2=None))
     params = LookaheadParams(horizon_steps=10, step_s=0.2, wall_images=wall_images)
     selector = SideSelector(params)
     # one obstacle 0.5 m below the way, heading for y = 0 (twin at 1 s), one in the way

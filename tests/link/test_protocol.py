@@ -371,3 +371,23 @@ def test_odometry_body_velocity_rotated_to_ned(pair: Pair) -> None:
         )
     )
     assert o.vel_ned_mps is None  # no usable attitude
+
+
+def test_statustext_and_named_value_float_frames_decode() -> None:
+    from stt_offboard.link.codec import MavlinkCodec
+    from stt_offboard.link.protocol import LocalProtocolError, MavlinkSession
+
+    s = MavlinkSession()
+    rx = MavlinkCodec(1, 1)
+    msgs = [m for m in rx.receive(s.statustext(4, "STT: failsafe link_loss -> land" + "x" * 40))
+            if not hasattr(m, "kind")]
+    assert msgs[0].get_type() == "STATUSTEXT" and msgs[0].severity == 4
+    assert len(msgs[0].text) == 50
+    nv = next(m for m in rx.receive(s.named_value_float("stt_rho", 0.42, 12.5))
+              if not hasattr(m, "kind"))
+    assert nv.get_type() == "NAMED_VALUE_FLOAT" and nv.name == "stt_rho"
+    assert abs(nv.value - 0.42) < 1e-6 and nv.time_boot_ms == 12500
+    with pytest.raises(LocalProtocolError):
+        s.statustext(9, "x")
+    with pytest.raises(LocalProtocolError):
+        s.named_value_float("much_too_long_name", 1.0, 0.0)

@@ -71,3 +71,15 @@ def test_two_dimensional_snapshot() -> None:
     snap = table.snapshot(0.0, 1.0)
     assert snap.centres_m.shape == (1, 2)
     assert snap.centres_m[0].tolist() == pytest.approx([3.0, 0.0])
+
+
+def test_obstacle_table_ages_report_each_ball_before_expiry() -> None:
+    from stt_offboard.link.events import ObstacleBall, ObstacleReport
+    from stt_offboard.link.state import ObstacleTable
+
+    table = ObstacleTable(dim=3)
+    ball = ObstacleBall(7, (1.0, 2.0, -3.0), (0.0, 0.0, 0.0), 0.5, 0.0)
+    table.apply(ObstacleReport(10.0, "STT_OBSTACLE", 0, (ball,)))
+    assert table.ages_s(10.25) == [0.25]
+    assert table.snapshot(10.6, 0.5).count == 0  # older than the limit: dropped
+    assert table.ages_s(10.6) == []

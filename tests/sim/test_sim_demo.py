@@ -1,4 +1,4 @@
-"""`stt-offboard demo` and the plots: exit codes, summary, PNG files."""
+"""`stt-offboard lockstep` (the lock-step simulator's case study): exit codes, summary, PNG."""
 
 from __future__ import annotations
 
@@ -20,14 +20,14 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 def test_demo_3d_succeeds_prints_a_summary_and_writes_the_plot(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "sub" / "demo.png"
-    assert main(["demo", "--out", str(out)]) == 0
+    assert main(["lockstep", "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert "mission paper_3d: SUCCESS" in text and "max e1" in text and "max |σ̇|" in text
     assert out.read_bytes()[:8] == PNG_MAGIC
 
 
 def test_demo_2d_without_plot(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["demo", "--case", "2d", "--no-plot", "--seed", "3",
+    assert main(["lockstep", "--case", "2d", "--no-plot", "--seed", "3",
                  "--out", str(tmp_path / "x.png")]) == 0
     assert "paper_2d" in capsys.readouterr().out
     assert not (tmp_path / "x.png").exists()
@@ -49,7 +49,7 @@ def test_demo_exit_code_is_1_when_the_mission_fails(
         return sc, simulate(sc, Blind())
 
     monkeypatch.setattr(demo, "fly_in_simulator", fly)
-    assert main(["demo", "--no-plot"]) == 1
+    assert main(["lockstep", "--no-plot"]) == 1
     assert "FAILED (collision)" in capsys.readouterr().out
 
 

@@ -1,0 +1,325 @@
+"""The one flight stack: tube (§3) + look-ahead + target approach + funnel (§4) + guard, per tick.
+
+Every user of the real-time STT composes the same layers in the same order, so it is written
+once here: the simulator's ``SttMethod`` (sim/stt_method.py) is a thin adapter over it and the
+mission runtime calls it on PX4. Per tick, :meth:`FlightStack.step`:
+
+1. look-ahead side selection (deviation T14/T16/T17, core/lookahead.py), before the tube step;
+2. ``tube.step(t, obstacles)``: Γ(t) = B(σ, ρ) with its certificate (eqs. (6), (10), (15); at
+   t = 0 it samples Γ(0) without advancing);
+3. target approach (C8, core/target_approach.py): near t_c the funnel tracks Γ' ⊆ Γ;
+4. funnel ``update(t, x, v, Γ or Γ')`` (eqs. (18)-(21)): velocity (order 1) or gravity-excluded
+   acceleration (order 2) in the task frame;
+5. collision guard (C7, core/guard.py) on that command.
+
+The first step after :meth:`FlightStack.reset` checks the mission assumptions (Assumption 3.1,
+k1·t_c > 1, ρ_max ≤ min(d_S, d_T), speed feasibility, core/assumptions.py) against the
+obstacles of that tick and records the verdict in the tick; the caller decides whether to
+refuse (the simulator raises ``InfeasibleMission``; the runtime refuses to arm). Call
+:meth:`FlightStack.check_assumptions` earlier to decide before the first step.
+
+Pure: no clock, no I/O; time comes in as ``t_s``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from stt_offboard.core.assumptions import check_mission_assumptions
+from stt_offboard.core.funnel import FunnelController
+from stt_offboard.core.guard import CollisionGuard, validate_guard_params
+from stt_offboard.core.lookahead import LookaheadParams, SideSelector, validate_lookahead
+from stt_offboard.core.target_approach import (
+    TargetApproach,
+    TargetApproachParams,
+    validate_target_approach,
+)
+from stt_offboard.core.tube import SpatiotemporalTube, validate_params
+from stt_offboard.core.types import (
+    FloatArray,
+    FunnelOutput,
+    FunnelParams,
+    GuardParams,
+    MissionAssumptions,
+    ObstacleSet,
+    ReachAvoidTask,
+    TubeParams,
+    TubeSample,
+    VehicleLimits,
+)
+
+__all__ = [
+    "FlightStack",
+    "FlightStackParams",
+    "StackTick",
+    "WarmUpReport",
+    "validate_stack_params",
+    "warm_up",
+]
+
+
+@dataclass(frozen=True, slots=True)
+class FlightStackParams:
+    """Everything the stack is tuned with; named bundles in core/profiles.py.
+
+    ``lookahead``, ``guard``, ``target_approach``: None switches the layer off (the paper's
+    tube alone, the paper's funnel alone, the funnel on Γ itself)."""
+
+    tube: TubeParams
+    funnel: FunnelParams
+    limits: VehicleLimits
+    lookahead: LookaheadParams | None = None
+    guard: GuardParams | None = None
+    target_approach: TargetApproachParams | None = None
+
+
+def validate_stack_params(params: FlightStackParams) -> None:
+    """ValueError (from the layer's own validator, naming the field) for anything unusable."""
+    validate_params(params.tube)
+    # the funnel's checks live in its constructor (the numpy path allocates nothing compiled)
+    FunnelController(params.funnel, params.limits, 2, kernel="numpy")
+    if params.lookahead is not None:
+        validate_lookahead(params.lookahead)
+    if params.guard is not None:
+        validate_guard_params(params.guard)
+    if params.target_approach is not None:
+        validate_target_approach(params.target_approach)
+
+
+@dataclass(frozen=True, slots=True)
+class StackTick:
+    """One tick of the stack: what the runtime sends and logs, what the supervisor judges."""
+
+    t_s: float
+    # velocity (funnel order 1) or gravity-excluded acceleration (order 2), task frame, after
+    # the guard
+    command: FloatArray
+    sample: TubeSample  # Γ(t) as the tube computed it, with its certificate
+    funnel: FunnelOutput  # the funnel's own output (command before the guard; e1 vs tracked)
+    tracked: TubeSample  # the ball the funnel tracked: Γ, or Γ' of the target approach (C8)
+    guard_active: int  # constraints over the guard's trigger (0: the funnel's command as is)
+    guard_min_gap_m: float  # smallest gap the guard saw (NaN without a guard)
+    side_label: int  # the tube's side label in force (T14)
+    detour_active: bool  # a look-ahead detour goal is in force (T16)
+    target_shift_m: float  # ‖δ‖ of the target approach (0 without one)
+    reference_mps: FloatArray  # the funnel's velocity reference r₂ after saturation
+    # max(0, ‖x − σ‖ − ρ): how far the measured position is outside Γ(t) (0 inside)
+    tube_exit_m: float
+    # the mission-assumption verdict, on the first tick after reset only (else None)
+    assumptions: MissionAssumptions | None
+
+
+# StackTick built through its slot descriptors (as types.make_tube_sample builds TubeSample):
+# the same object as the frozen dataclass's __init__ builds, at about half the cost, once a tick
+(_s_t, _s_cmd, _s_sample, _s_funnel, _s_tracked, _s_gact, _s_gap, _s_side, _s_detour, _s_shift,
+ _s_ref, _s_exit, _s_assume) = (vars(StackTick)[n].__set__ for n in StackTick.__slots__)
+assert StackTick.__slots__ == (
+    "t_s", "command", "sample", "funnel", "tracked", "guard_active", "guard_min_gap_m",
+    "side_label", "detour_active", "target_shift_m", "reference_mps", "tube_exit_m",
+    "assumptions")
+_new = object.__new__
+
+
+def _make_tick(t_s: float, command: FloatArray, sample: TubeSample, funnel: FunnelOutput,
+               tracked: TubeSample, guard_active: int, guard_min_gap_m: float, side_label: int,
+               detour_active: bool, target_shift_m: float, reference_mps: FloatArray,
+               tube_exit_m: float, assumptions: MissionAssumptions | None) -> StackTick:
+    o: StackTick = _new(StackTick)
+    _s_t(o, t_s)
+    _s_cmd(o, command)
+    _s_sample(o, sample)
+    _s_funnel(o, funnel)
+    _s_tracked(o, tracked)
+    _s_gact(o, guard_active)
+    _s_gap(o, guard_min_gap_m)
+    _s_side(o, side_label)
+    _s_detour(o, detour_active)
+    _s_shift(o, target_shift_m)
+    _s_ref(o, reference_mps)
+    _s_exit(o, tube_exit_m)
+    _s_assume(o, assumptions)
+    return o
+
+
+class FlightStack:
+    """The layers of the module docstring for one vehicle; ``reset`` per mission."""
+
+    __slots__ = ("_approach", "_assumptions", "_first", "_funnel", "_guard", "_params",
+                 "_selector", "_task", "_tube", "last_tick")
+
+    def __init__(self, params: FlightStackParams) -> None:
+        validate_stack_params(params)
+        self._params = params
+        self._task: ReachAvoidTask | None = None
+        self._tube: SpatiotemporalTube | None = None
+        self._funnel: FunnelController | None = None
+        self._selector: SideSelector | None = None
+        self._approach: TargetApproach | None = None
+        self._guard: CollisionGuard | None = None
+        self._assumptions: MissionAssumptions | None = None
+        self._first = True
+        self.last_tick: StackTick | None = None
+
+    @property
+    def params(self) -> FlightStackParams:
+        return self._params
+
+    @property
+    def task(self) -> ReachAvoidTask | None:
+        return self._task
+
+    @property
+    def tube(self) -> SpatiotemporalTube | None:
+        return self._tube
+
+    @property
+    def funnel(self) -> FunnelController | None:
+        return self._funnel
+
+    @property
+    def selector(self) -> SideSelector | None:
+        return self._selector
+
+    @property
+    def approach(self) -> TargetApproach | None:
+        return self._approach
+
+    @property
+    def guard(self) -> CollisionGuard | None:
+        return self._guard
+
+    @property
+    def assumptions(self) -> MissionAssumptions | None:
+        """The verdict of this mission's assumption check (None before it ran)."""
+        return self._assumptions
+
+    def reset(self, task: ReachAvoidTask) -> None:
+        """A fresh tube (σ(0) = s), funnel, selector, approach and guard for ``task``."""
+        p = self._params
+        self._task = task
+        self._tube = SpatiotemporalTube(task, p.tube)
+        self._selector = None if p.lookahead is None else SideSelector(p.lookahead)
+        self._funnel = FunnelController(p.funnel, p.limits, task.dim)
+        self._approach = None if p.target_approach is None else TargetApproach(
+            p.target_approach, task)
+        self._guard = None if p.guard is None else CollisionGuard(
+            p.guard, p.limits, task.dim, p.funnel.order,
+            vehicle_radius_m=p.tube.vehicle_radius_m, workspace=task.workspace)
+        self._assumptions = None
+        self._first = True
+        self.last_tick = None
+
+    def check_assumptions(self, obstacles0: ObstacleSet) -> MissionAssumptions:
+        """Check this mission's assumptions against the obstacles at t = 0 (once: the first
+        ``step`` reuses the verdict). ValueError for unusable inputs."""
+        if self._task is None:
+            raise RuntimeError("FlightStack.check_assumptions called before reset")
+        if self._assumptions is None:
+            self._assumptions = check_mission_assumptions(self._task, self._params.tube,
+                                                          obstacles0)
+        return self._assumptions
+
+    def step(self, t_s: float, position_m: FloatArray, velocity_mps: FloatArray,
+             obstacles: ObstacleSet) -> StackTick:
+        """One control tick at ``t_s`` with the measured state (task frame) and the obstacle
+        report; returns the command and everything about how it was made."""
+        tube, funnel = self._tube, self._funnel
+        if tube is None or funnel is None:
+            raise RuntimeError("FlightStack.step called before reset")
+        assumptions = None
+        if self._first:
+            self._first = False
+            assumptions = self.check_assumptions(obstacles)
+        selector = self._selector
+        if selector is not None:
+            selector.before_step(tube, obstacles)
+        sample = tube.step(t_s, obstacles)
+        approach = self._approach
+        tracked = sample if approach is None else approach.apply(t_s, position_m, sample)
+        out = funnel.update(t_s, position_m, velocity_mps, tracked)
+        command = out.command
+        guard = self._guard
+        if guard is not None:
+            guarded = guard.filter(command, position_m, velocity_mps, obstacles)
+            command = guarded.command
+            guard_active, guard_gap = guarded.active_constraints, guarded.min_gap_m
+        else:
+            guard_active, guard_gap = 0, math.nan
+        d = np.asarray(position_m, dtype=np.float64) - sample.centre_m
+        exit_m = math.sqrt(float(d @ d)) - sample.radius_m
+        tick = _make_tick(
+            t_s, command, sample, out, tracked, guard_active, guard_gap, tube.side_label,
+            selector is not None and selector.detour_m is not None,
+            0.0 if approach is None else approach.shift_m, funnel.last_reference_mps,
+            exit_m if exit_m > 0.0 else 0.0, assumptions)
+        self.last_tick = tick
+        return tick
+
+
+@dataclass(frozen=True, slots=True)
+class WarmUpReport:
+    """What :func:`warm_up` did: compiled specialisations of the entry kernels (first run in an
+    environment, or after a source change: slow) and those loaded from numba's disk cache
+    (fast); both 0 when already warm or without numba. ``seconds``: the time taken by the
+    caller's clock (None without one)."""
+
+    compiled: int
+    loaded: int
+    seconds: float | None
+
+
+def _entry_dispatchers(wall_images: bool) -> list[Any]:
+    from stt_offboard.core import funnel_kernel, guard, tube_kernel
+    from stt_offboard.core import wall_images as wall_images_mod
+
+    out = [tube_kernel.tube_step, tube_kernel.tube_sample, tube_kernel.tube_rollouts,
+           funnel_kernel.funnel_update, getattr(guard, "_guard_kernel")]  # noqa: B009
+    if wall_images:
+        out.append(getattr(wall_images_mod, "_images_kernel"))  # noqa: B009
+    return out
+
+
+def _cache_counts(dispatchers: list[Any]) -> tuple[int, int]:
+    misses = hits = 0
+    for d in dispatchers:
+        stats = getattr(d, "stats", None)
+        if stats is not None:
+            misses += sum(stats.cache_misses.values())
+            hits += sum(stats.cache_hits.values())
+    return misses, hits
+
+
+def warm_up(params: FlightStackParams | None = None, *,
+            clock: Callable[[], float] | None = None) -> WarmUpReport:
+    """Compile (or load from numba's disk cache) every kernel the stack uses: tube (step,
+    sample, look-ahead rollouts), funnel, guard, and the wall-image kernel only if
+    ``params.lookahead.wall_images`` (simulator-only). Call before arming so that no control
+    tick compiles; idempotent, a no-op without numba. ``clock``: a monotonic clock (seconds)
+    to time it with (pure core: the caller passes it)."""
+    from stt_offboard.core import funnel as funnel_mod
+    from stt_offboard.core import guard as guard_mod
+    from stt_offboard.core import tube as tube_mod
+    from stt_offboard.core import wall_images as wall_images_mod
+    from stt_offboard.core._jit import HAVE_NUMBA
+
+    t0 = clock() if clock is not None else 0.0
+    walls = (params is not None and params.lookahead is not None
+             and params.lookahead.wall_images)
+    compiled = loaded = 0
+    if HAVE_NUMBA:
+        dispatchers = _entry_dispatchers(walls)
+        misses0, hits0 = _cache_counts(dispatchers)
+        tube_mod.warm_up()
+        funnel_mod.warm_up()
+        guard_mod.warm_up()
+        if walls:
+            wall_images_mod.warm_up()
+        misses1, hits1 = _cache_counts(dispatchers)
+        compiled, loaded = misses1 - misses0, hits1 - hits0
+    seconds = clock() - t0 if clock is not None else None
+    return WarmUpReport(compiled, loaded, seconds)

@@ -1,0 +1,46 @@
+"""``stt-offboard check MISSION``: validate a mission file; never connects to anything.
+
+Exit 0 with a one-line summary (plus any notes, e.g. transits that will be flown) on stdout
+when the mission is valid; exit 2 with every problem, located FILE:LINE: key.path, on stderr
+when it is not.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any, TextIO
+
+from stt_offboard.mission.loader import MissionError, load_mission
+
+EXIT_OK = 0
+EXIT_INVALID = 2
+
+
+def register(sub: Any) -> None:
+    p: argparse.ArgumentParser = sub.add_parser(
+        "check", help="validate a mission file (schema, frames, the paper's assumptions)")
+    p.add_argument("mission", metavar="MISSION", help="mission YAML file")
+    p.add_argument("-q", "--quiet", action="store_true", help="summary line only, no notes")
+    p.set_defaults(func=run)
+
+
+def check(path: str, *, quiet: bool = False, out: TextIO | None = None,
+          err: TextIO | None = None) -> int:
+    """Validate ``path``; print the summary to ``out`` or the problems to ``err``."""
+    out = sys.stdout if out is None else out
+    err = sys.stderr if err is None else err
+    try:
+        loaded = load_mission(path)
+    except MissionError as exc:
+        print(exc, file=err)
+        return EXIT_INVALID
+    print(loaded.summary(), file=out)
+    if not quiet:
+        for note in loaded.notes:
+            print(f"  note: {note}", file=out)
+    return EXIT_OK
+
+
+def run(args: argparse.Namespace) -> int:
+    return check(args.mission, quiet=bool(getattr(args, "quiet", False)))

@@ -1,0 +1,1 @@
+"""The companion app's asyncio runtime (the thin shell around the pure core)."""

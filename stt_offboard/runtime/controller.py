@@ -1,0 +1,228 @@
+"""What the 50 Hz loop flies, as a pure class: the mission's tasks on the one flight stack.
+
+Every setpoint that leaves the app comes from :class:`~stt_offboard.core.flight_stack.FlightStack`
+(tube + look-ahead + target approach + funnel + guard). The supervisor chooses a *stream kind*;
+this class turns it into a T-RAS task for the stack:
+
+* ``leg``: the mission's leg i, its clock started by the supervisor (``leg_t0_s``);
+* ``transit``: from where the vehicle is to the leg's start ball S (a tube like any other, so
+  obstacles are avoided on the way), t_c from the distance at half the centre speed limit;
+* ``hold_here``: S = T = a ball round the point where streaming began (the stay phase of the
+  tube, T7, holds it): used while entering offboard, before PX4 has switched.
+
+Obstacles: the MAVLink table's snapshot (NED, 3D) plus the mission's virtual obstacles (their
+clock: seconds since the first leg started; frozen at t = 0 before that). A 2D mission flies
+in the plane z = altitude: 3D balls are cut by the plane (radius √(r² − Δz²)) and the vertical
+axis is held by :class:`~stt_offboard.core.altitude_hold.AltitudeHold`.
+
+Pure: time is an argument; no asyncio, sockets or clocks.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from stt_offboard.core.altitude_hold import AltitudeHold
+from stt_offboard.core.flight_stack import FlightStack, StackTick
+from stt_offboard.core.types import FloatArray, ObstacleSet, ReachAvoidTask
+from stt_offboard.mission.loader import LoadedMission
+
+StreamKind = Literal["none", "transit", "leg", "hold_here"]
+
+VIRTUAL_ID_OFFSET = 1 << 32  # virtual obstacle ids never collide with MAVLink ids (< 2^24)
+
+
+@dataclass(frozen=True, slots=True)
+class ControlTick:
+    """One tick of the loop: the setpoint and what the supervisor and the log need."""
+
+    accel_ned_mps2: FloatArray  # (3,) gravity-excluded acceleration setpoint, NED
+    mission_t_s: float  # time on the clock of the task being flown
+    kind: StreamKind  # what was flown: leg / transit / hold_here
+    leg_index: int  # the leg (flown, or transited to)
+    stack: StackTick
+    obstacles: ObstacleSet  # what the tube saw (task dim)
+    clearance_m: float  # min ‖x − o_j‖ − r_j − vehicle radius (inf without obstacles)
+    nearest: FloatArray  # (3, 4) nearest obstacles: n, e, d (NaN in 2D), radius; NaN rows
+    tube_exit_m: float  # max(0, ‖x − σ‖ − ρ): how far outside Γ(t)
+    outside_geofence_m: float  # 0 inside the box (or without one)
+    infeasible: str  # non-empty: the task failed its assumption check on the first tick
+
+
+def _project_to_plane(obs: ObstacleSet, z_ned_m: float) -> ObstacleSet:
+    """3D balls cut by the plane z = z_ned_m → 2D discs (balls that miss the plane drop)."""
+    if obs.count == 0:
+        return ObstacleSet.empty(2, obs.t_s)
+    dz = obs.centres_m[:, 2] - z_ned_m
+    r = obs.radii_m
+    keep = np.abs(dz) < r
+    r2 = np.sqrt(np.maximum(r[keep] ** 2 - dz[keep] ** 2, 0.0))
+    # d(r')/dt from r'² = r² − Δz²: r' ṙ' = r ṙ − Δz v_z
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rate = np.where(r2 > 1e-9, (r[keep] * obs.radius_rates_mps[keep]
+                                    - dz[keep] * obs.velocities_mps[keep, 2]) / r2, 0.0)
+    return ObstacleSet(t_s=obs.t_s, ids=obs.ids[keep], centres_m=obs.centres_m[keep, :2].copy(),
+                       velocities_mps=obs.velocities_mps[keep, :2].copy(), radii_m=r2,
+                       radius_rates_mps=rate)
+
+
+def merge_obstacles(*sets: ObstacleSet) -> ObstacleSet:
+    """One ObstacleSet of several (same dim and time)."""
+    sets = tuple(s for s in sets if s.count)
+    if not sets:
+        raise ValueError("merge_obstacles needs at least one non-empty set")
+    if len(sets) == 1:
+        return sets[0]
+    return ObstacleSet(
+        t_s=sets[0].t_s,
+        ids=np.concatenate([s.ids for s in sets]),
+        centres_m=np.concatenate([s.centres_m for s in sets]),
+        velocities_mps=np.concatenate([s.velocities_mps for s in sets]),
+        radii_m=np.concatenate([s.radii_m for s in sets]),
+        radius_rates_mps=np.concatenate([s.radius_rates_mps for s in sets]),
+    )
+
+
+class MissionController:
+    """Flies the supervisor's stream kind with the mission's flight stack (see module doc)."""
+
+    def __init__(self, mission: LoadedMission, stack: FlightStack | None = None) -> None:
+        self.mission = mission
+        self.dim = mission.dim
+        self.stack = stack if stack is not None else FlightStack(mission.profile)
+        self.kind: StreamKind = "none"
+        self.leg_index = 0
+        self.task: ReachAvoidTask | None = None
+        self._t0_s = 0.0
+        self._first_leg_t0_s: float | None = None
+        self._alt: AltitudeHold | None = None
+        if self.dim == 2:
+            z = mission.legs_ned[0].altitude_ned_m
+            assert z is not None
+            self._alt = AltitudeHold(z, mission.profile.limits)
+        self.vehicle_radius_m = mission.profile.tube.vehicle_radius_m
+
+    # ------------------------------------------------------------------ tasks
+    def _ball_task(self, start_m: FloatArray, start_r: float, target_m: FloatArray,
+                   target_r: float, t_c_s: float) -> ReachAvoidTask:
+        """A transit/hold task; inside the geofence box only if its start ball fits in it (a
+        vehicle that took off at the box's edge must be able to fly into it)."""
+        fence = self.mission.geofence_ned
+        if fence is not None:
+            lo, hi = np.asarray(fence.lo_m), np.asarray(fence.hi_m)
+            if np.any(start_m - start_r < lo) or np.any(start_m + start_r > hi):
+                fence = None
+        return ReachAvoidTask(start_m=tuple(float(v) for v in start_m), start_radius_m=start_r,
+                              target_m=tuple(float(v) for v in target_m),
+                              target_radius_m=target_r, t_c_s=t_c_s, workspace=fence)
+
+    def _min_t_c_s(self) -> float:
+        return max(5.0, 2.0 / max(self.mission.profile.tube.k1, 1e-9))
+
+    def begin(self, kind: StreamKind, now_s: float, pos_ned_m: FloatArray,
+              leg_index: int = 0, leg_t0_s: float | None = None) -> None:
+        """Start flying ``kind`` at ``now_s`` from the vehicle position ``pos_ned_m`` (3,)."""
+        self.kind = kind
+        self.leg_index = leg_index
+        self._t0_s = now_s
+        if kind == "none":
+            self.task = None
+            return
+        x = np.asarray(pos_ned_m, dtype=np.float64)[: self.dim]
+        rho_max = self.mission.profile.tube.rho_max_m
+        if kind == "leg":
+            leg = self.mission.legs_ned[leg_index]
+            self.task = leg.task
+            self._t0_s = now_s if leg_t0_s is None else leg_t0_s
+            if self._first_leg_t0_s is None:
+                self._first_leg_t0_s = self._t0_s
+        elif kind == "transit":
+            s = self.mission.legs_ned[leg_index].task
+            goal = np.asarray(s.start_m, dtype=np.float64)
+            dist = float(np.linalg.norm(goal - x))
+            speed = 0.5 * self.mission.profile.tube.centre_speed_max_mps
+            t_c = max(self._min_t_c_s(), dist / max(speed, 1e-3) + 3.0)
+            self.task = self._ball_task(x, rho_max, goal, s.start_radius_m, t_c)
+        else:  # hold_here
+            self.task = self._ball_task(x, rho_max, x, rho_max, self._min_t_c_s())
+        self.stack.reset(self.task)
+
+    # ------------------------------------------------------------------ obstacles
+    def obstacles(self, now_s: float, mavlink_ned: ObstacleSet) -> ObstacleSet:
+        """The obstacle set the tube sees at ``now_s`` (task dim, NED)."""
+        parts: list[ObstacleSet] = []
+        if mavlink_ned.count:
+            if self.dim == 2:
+                assert self._alt is not None
+                parts.append(_project_to_plane(mavlink_ned, self._alt.z_ref_ned_m))
+            else:
+                parts.append(mavlink_ned)
+        virt = self.mission.virtual_obstacles
+        if virt is not None and virt.count:
+            t_v = 0.0 if self._first_leg_t0_s is None else max(0.0, now_s - self._first_leg_t0_s)
+            v = virt.at(t_v)
+            parts.append(ObstacleSet(t_s=now_s, ids=v.ids + VIRTUAL_ID_OFFSET,
+                                     centres_m=v.centres_m[:, : self.dim],
+                                     velocities_mps=v.velocities_mps[:, : self.dim],
+                                     radii_m=v.radii_m, radius_rates_mps=v.radius_rates_mps))
+        parts = [p for p in parts if p.count]
+        if not parts:
+            return ObstacleSet.empty(self.dim, now_s)
+        merged = merge_obstacles(*parts)
+        return merged if merged.t_s == now_s else ObstacleSet(
+            t_s=now_s, ids=merged.ids, centres_m=merged.centres_m,
+            velocities_mps=merged.velocities_mps, radii_m=merged.radii_m,
+            radius_rates_mps=merged.radius_rates_mps)
+
+    # ------------------------------------------------------------------ the tick
+    def step(self, now_s: float, pos_ned_m: FloatArray, vel_ned_mps: FloatArray,
+             mavlink_obstacles_ned: ObstacleSet) -> ControlTick:
+        if self.task is None:
+            raise RuntimeError("MissionController.step while no task is flown (kind 'none')")
+        pos = np.asarray(pos_ned_m, dtype=np.float64)
+        vel = np.asarray(vel_ned_mps, dtype=np.float64)
+        d = self.dim
+        obs = self.obstacles(now_s, mavlink_obstacles_ned)
+        t = now_s - self._t0_s
+        tick = self.stack.step(t, pos[:d], vel[:d], obs)
+        accel = np.zeros(3)
+        accel[:d] = tick.command
+        if self._alt is not None:
+            accel[2] = self._alt.update(now_s, float(pos[2]), float(vel[2]))
+        infeasible = ""
+        if tick.assumptions is not None and not tick.assumptions.ok:
+            infeasible = "; ".join(tick.assumptions.messages) or "assumptions failed"
+        clearance = math.inf
+        nearest = np.full((3, 4), np.nan)
+        if obs.count:
+            gaps = np.linalg.norm(obs.centres_m - pos[:d], axis=1) - obs.radii_m
+            clearance = float(gaps.min()) - self.vehicle_radius_m
+            order = np.argsort(gaps)[:3]
+            for row, j in enumerate(order):
+                nearest[row, :d] = obs.centres_m[j]
+                nearest[row, 3] = obs.radii_m[j]
+        sample = tick.sample
+        tube_exit = max(0.0, float(np.linalg.norm(pos[:d] - sample.centre_m)) - sample.radius_m)
+        fence = self.mission.geofence_ned
+        outside = 0.0
+        if fence is not None:
+            lo = np.asarray(fence.lo_m)
+            hi = np.asarray(fence.hi_m)
+            p = pos[: lo.shape[0]]
+            outside = float(max(0.0, np.max(lo - p), np.max(p - hi)))
+        return ControlTick(accel_ned_mps2=accel, mission_t_s=t, kind=self.kind,
+                           leg_index=self.leg_index, stack=tick, obstacles=obs,
+                           clearance_m=clearance, nearest=nearest, tube_exit_m=tube_exit,
+                           outside_geofence_m=outside, infeasible=infeasible)
+
+    def inside_ball(self, pos_ned_m: FloatArray, which: Literal["start", "target"],
+                    leg_index: int) -> bool:
+        task = self.mission.legs_ned[leg_index].task
+        c, r = ((task.start_m, task.start_radius_m) if which == "start"
+                else (task.target_m, task.target_radius_m))
+        p = np.asarray(pos_ned_m, dtype=np.float64)[: self.dim]
+        return float(np.linalg.norm(p - np.asarray(c))) <= r

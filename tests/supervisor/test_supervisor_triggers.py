@@ -1,0 +1,161 @@
+"""Every failsafe trigger fires just past its threshold, not at it, with its configured action."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import replace
+
+import pytest
+from supervisor_sim import Harness, fresh_at, make_mission
+
+from stt_offboard.mission.schema import Mission
+from stt_offboard.supervisor import (
+    TRIGGER_ORDER,
+    Command,
+    Notify,
+    Observation,
+    State,
+    Stream,
+    Supervisor,
+    TickHealth,
+)
+
+EPS = 1e-9
+HEALTHY = TickHealth(certificate_ok=True, tube_exit_m=0.0, outside_geofence_m=0.0,
+                     pose_age_s=0.01)
+
+
+def in_leg(mission: Mission) -> tuple[Supervisor, Observation]:
+    """A supervisor flying leg 0 and a healthy observation 1 s into it (all stamps fresh)."""
+    h = Harness(mission)
+    h.tick_health = HEALTHY
+    h.run_until(lambda h: h.sup.state is State.LEG)
+    assert h.sup.leg_t0_s is not None
+    o = fresh_at(replace(h.observation(), obstacle_age_s=0.0), h.sup.leg_t0_s + 1.0)
+    assert h.sup.step(o) == []
+    return h.sup, o
+
+
+def tel(o: Observation, **kw: object) -> Observation:
+    return replace(o, telemetry=replace(o.telemetry, **kw))  # type: ignore[arg-type]
+
+
+def tick(o: Observation, **kw: object) -> Observation:
+    assert o.tick is not None
+    return replace(o, tick=replace(o.tick, **kw))  # type: ignore[arg-type]
+
+
+Case = tuple[str, str, float, Callable[[Observation, float], Observation]]
+# (trigger, configured action (non-default where the schema allows), threshold, make(o, x))
+CASES: list[Case] = [
+    ("pose_stale", "hold", 0.25,
+     lambda o, x: tel(o, position_t_s=o.now_s - x)),
+    ("obstacles_stale", "land", 0.4,
+     lambda o, x: replace(o, obstacle_age_s=x)),
+    ("tube_exit", "land", 0.35,
+     lambda o, x: tick(o, tube_exit_m=x)),
+    ("geofence", "rtl", 0.1,
+     lambda o, x: tick(o, outside_geofence_m=x)),
+    ("battery_low", "land", 25.0,  # fires below: remaining_pct is an int, so 24 vs 25
+     lambda o, x: tel(o, battery_remaining_pct=24 if x > 25.0 else 25)),
+    ("loop_overrun", "land", 4.0,  # ≥ threshold: 4 fires, 3 does not
+     lambda o, x: replace(o, loop_overruns_in_row=4 if x > 4.0 else 3)),
+    ("pose_stale", "land", 0.2,  # through the tick's own pose age
+     lambda o, x: tick(o, pose_age_s=x)),
+]
+
+
+def _mission_with(name: str, action: str, threshold: float) -> Mission:
+    return make_mission(n_legs=1, failsafe={name: {"action": action, "threshold": threshold}})
+
+
+@pytest.mark.parametrize(("name", "action", "threshold", "make"), CASES,
+                         ids=[c[0] + "-" + c[1] for c in CASES])
+def test_trigger_fires_just_past_threshold_only(name: str, action: str, threshold: float,
+                                                make: Callable[[Observation, float],
+                                                               Observation]) -> None:
+    sup, o = in_leg(_mission_with(name, action, threshold))
+    assert sup.step(make(o, threshold - EPS)) == []
+    exact = make(o, threshold)
+    if exact.telemetry.position_t_s == o.telemetry.position_t_s:  # not a float-derived age
+        assert sup.step(exact) == []  # at the threshold: strict, does not fire
+    sup, o = in_leg(_mission_with(name, action, threshold))
+    acts = sup.step(make(o, threshold + EPS))
+    assert acts[0] == Stream("none"), acts
+    assert [a for a in acts if isinstance(a, Command)] == [Command(action)]  # type: ignore[arg-type]
+    assert sup.failsafe == name and sup.state is State.FAILSAFE
+
+
+def test_link_loss_boundary_stops_streaming_and_defers_the_command() -> None:
+    m = _mission_with("link_loss", "hold", 1.2)
+    sup, o = in_leg(m)
+    assert sup.step(tel(o, heartbeat_t_s=o.now_s - 1.2 + EPS)) == []
+    acts = sup.step(tel(o, heartbeat_t_s=o.now_s - 1.2 - EPS))
+    assert acts[0] == Stream("none") and not any(isinstance(a, Command) for a in acts)
+    assert sup.failsafe == "link_loss"
+    back = fresh_at(o, o.now_s + 0.5)
+    assert sup.step(back)[-1] == Command("hold")  # the link is back: now command it
+
+
+def test_certificate_fails_for_longer_than_threshold() -> None:
+    m = _mission_with("certificate", "land", 0.5)
+    sup, o = in_leg(m)
+    bad = tick(o, certificate_ok=False)
+    assert sup.step(bad) == []  # failing since o.now_s
+    assert sup.step(fresh_at(bad, o.now_s + 0.5)) == []
+    acts = sup.step(fresh_at(bad, o.now_s + 0.5 + EPS))
+    assert acts[0] == Stream("none") and Command("land") in acts
+    assert sup.failsafe == "certificate"
+
+
+def test_certificate_recovering_resets_the_clock() -> None:
+    sup, o = in_leg(make_mission(n_legs=1))
+    bad = tick(o, certificate_ok=False)
+    assert sup.step(bad) == []
+    assert sup.step(fresh_at(o, o.now_s + 0.4)) == []  # ok again
+    assert sup.step(fresh_at(bad, o.now_s + 0.45)) == []
+    assert sup.step(fresh_at(bad, o.now_s + 0.9)) == []  # 0.45 s of failure < 0.5
+    assert sup.step(fresh_at(bad, o.now_s + 0.95 + EPS)) != []
+
+
+def test_estimator_reset_during_leg() -> None:
+    sup, o = in_leg(_mission_with("estimator_reset", "land", 0.5))
+    assert sup.step(o) == []
+    acts = sup.step(tel(o, ekf_reset_count=o.telemetry.ekf_reset_count + 1))
+    assert acts[0] == Stream("none") and Command("land") in acts
+    assert sup.failsafe == "estimator_reset"
+
+
+def test_crash_lands_and_signal_holds() -> None:
+    sup, o = in_leg(make_mission(n_legs=1))
+    acts = sup.step(replace(o, crashed="ZeroDivisionError"))
+    assert acts[0] == Stream("none") and Command("land") in acts and sup.failsafe == "crashed"
+    sup, o = in_leg(make_mission(n_legs=1))
+    acts = sup.step(replace(o, signal="SIGTERM"))
+    assert acts[0] == Stream("none") and Command("hold") in acts and sup.failsafe == "signal"
+
+
+def test_geofence_action_of_the_geofence_block_wins_when_given() -> None:
+    m = make_mission(n_legs=1, geofence={"lo_m": (-10, -10, 0), "hi_m": (10, 10, 5),
+                                         "action": "land"})
+    sup, o = in_leg(m)
+    acts = sup.step(tick(o, outside_geofence_m=0.01))
+    assert Command("land") in acts and sup.failsafe == "geofence"
+
+
+def test_trigger_order_first_wins_and_the_others_are_named() -> None:
+    assert TRIGGER_ORDER.index("pilot_takeover") < TRIGGER_ORDER.index("crashed")
+    assert TRIGGER_ORDER.index("link_loss") < TRIGGER_ORDER.index("pose_stale")
+    sup, o = in_leg(make_mission(n_legs=1))
+    acts = sup.step(tick(replace(o, loop_overruns_in_row=9), tube_exit_m=2.0))
+    assert sup.failsafe == "tube_exit"
+    text = next(a.text for a in acts if isinstance(a, Notify) and "failsafe" in a.text)
+    assert "also: loop_overrun" in text
+    sev = next(a.severity for a in acts if isinstance(a, Notify) and "failsafe" in a.text)
+    assert sev in (2, 4)
+
+
+def test_no_trigger_on_a_healthy_leg_for_its_whole_duration() -> None:
+    sup, o = in_leg(make_mission(n_legs=1, stay_s=0.0))
+    for k in range(1, 150):
+        assert sup.step(fresh_at(o, o.now_s + k * 0.02)) == [], k
