@@ -18,8 +18,8 @@ legs:
     stay_s: 2.0
 after_last_leg: land
 geofence:
-  lo_m: [0, 0, 0]
-  hi_m: [9, 9, 9]
+  lo_m: [-1.5, -1.5, 0]
+  hi_m: [10.5, 10.5, 10.5]
 obstacles:
   simulated_rate_hz: 20.0
   simulated:

@@ -1,7 +1,7 @@
 # yaml-language-server: $schema=./mission.schema.json
 # The paper's 2D case study (§5.1; stt_offboard/sim/scenarios.py::paper_case_2d) flown by a quad
 # at a fixed 2.5 m: S = B([1,1], 1), T = B([8,8], 1), t_c = 18 s, five obstacles of five laws
-# crossing the diagonal, the arena [0,9]^2 as the (horizontal) geofence. ENU (x east, y north);
+# crossing the diagonal, a geofence 1.5 m round the arena [0,9]^2 (horizontal; home must be inside it). ENU (x east, y north);
 # converted to PX4 local NED (n, e) = (y, x) on load. The random walk (id 5) keeps its law and
 # seed; its realisation is drawn in NED.
 name: paper_2d
@@ -19,8 +19,8 @@ legs:
     stay_s: 2.0
 after_last_leg: land
 geofence:
-  lo_m: [0.0, 0.0]
-  hi_m: [9.0, 9.0]
+  lo_m: [-1.5, -1.5]
+  hi_m: [10.5, 10.5]
 obstacles:
   # time: s since the leg's clock started
   virtual:

@@ -1,7 +1,7 @@
 # yaml-language-server: $schema=./mission.schema.json
 # The paper's 3D case study (§5.2; stt_offboard/sim/scenarios.py::paper_case_3d):
 # S = B([1,1,1], 1), T = B([8,8,8], 1), t_c = 16 s, five moving balls crossing the diagonal,
-# the arena [0,9]^3 as the geofence. Written in ENU so that z = 1..8 are metres above home
+# a geofence 1.5 m round the arena [0,9]^3 (home, (0,0,0), must be inside it with room for the tube: the vehicle takes off there). Written in ENU so that z = 1..8 are metres above home
 # (the simulator's frame would make this mission descend). Converted to PX4 local NED on load.
 # The random walk (id 5) keeps its law, seed and box, but its realisation is drawn in NED, so it
 # is not the simulator's track point for point.
@@ -10,7 +10,7 @@ frame: enu
 vehicle:
   profile: quad_3d
 takeoff:
-  altitude_m: 1.0       # at S's altitude; home (0,0) is 1.41 m from S's centre: a transit is flown
+  altitude_m: 1.5       # inside S (z 0-2 m); home (0,0) is 1.41 m from S's centre: a transit is flown
 legs:
   - name: diagonal
     start: {centre_m: [1.0, 1.0, 1.0], radius_m: 1.0}
@@ -19,8 +19,8 @@ legs:
     stay_s: 2.0
 after_last_leg: land
 geofence:
-  lo_m: [0.0, 0.0, 0.0]
-  hi_m: [9.0, 9.0, 9.0]
+  lo_m: [-1.5, -1.5, 0.0]
+  hi_m: [10.5, 10.5, 10.5]
   action: hold
 obstacles:
   # time: s since the leg's clock started

@@ -55,8 +55,9 @@ def render(seed: int = 2, n: int = 60) -> str:
         "    stay_s: 2.0",
         "after_last_leg: land",
         "geofence:",
-        f"  lo_m: {_g((sc.arena_lo_m,) * 3)}",
-        f"  hi_m: {_g((sc.arena_hi_m,) * 3)}",
+        # 1.5 m round the arena: home (0, 0, 0), where the vehicle takes off, is inside
+        f"  lo_m: {_g((sc.arena_lo_m - 1.5, sc.arena_lo_m - 1.5, sc.arena_lo_m))}",
+        f"  hi_m: {_g((sc.arena_hi_m + 1.5,) * 3)}",
         "obstacles:",
         "  simulated_rate_hz: 20.0",
         "  simulated:",

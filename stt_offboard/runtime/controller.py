@@ -33,7 +33,8 @@ from stt_offboard.mission.loader import LoadedMission
 
 StreamKind = Literal["none", "transit", "leg", "hold_here"]
 
-VIRTUAL_ID_OFFSET = 1 << 32  # virtual obstacle ids never collide with MAVLink ids (< 2^24)
+VIRTUAL_ID_OFFSET = 1 << 32
+START_TOLERANCE_FRACTION = 0.5  # a leg starts with the vehicle this deep inside Γ(0)  # virtual obstacle ids never collide with MAVLink ids (< 2^24)
 
 
 @dataclass(frozen=True, slots=True)
@@ -146,14 +147,16 @@ class MissionController:
             dist = float(np.linalg.norm(goal - x))
             speed = 0.5 * self.mission.profile.tube.centre_speed_max_mps
             t_c = max(self._min_t_c_s(), dist / max(speed, 1e-3) + 3.0)
-            self.task = self._ball_task(x, rho_max, goal, s.start_radius_m, t_c)
+            self.task = self._ball_task(x, rho_max, goal, max(rho_max, s.start_radius_m), t_c)
         else:  # hold_here
             self.task = self._ball_task(x, rho_max, x, rho_max, self._min_t_c_s())
         self.stack.reset(self.task)
 
     # ------------------------------------------------------------------ obstacles
     def obstacles(self, now_s: float, mavlink_ned: ObstacleSet) -> ObstacleSet:
-        """The obstacle set the tube sees at ``now_s`` (task dim, NED)."""
+        """The obstacle set the tube sees at ``now_s`` (task dim, NED), stamped with the time
+        of the task being flown (the stack's clock: the tube extrapolates from ``t_s``)."""
+        t_task = now_s - self._t0_s
         parts: list[ObstacleSet] = []
         if mavlink_ned.count:
             if self.dim == 2:
@@ -165,18 +168,17 @@ class MissionController:
         if virt is not None and virt.count:
             t_v = 0.0 if self._first_leg_t0_s is None else max(0.0, now_s - self._first_leg_t0_s)
             v = virt.at(t_v)
-            parts.append(ObstacleSet(t_s=now_s, ids=v.ids + VIRTUAL_ID_OFFSET,
+            parts.append(ObstacleSet(t_s=t_task, ids=v.ids + VIRTUAL_ID_OFFSET,
                                      centres_m=v.centres_m[:, : self.dim],
                                      velocities_mps=v.velocities_mps[:, : self.dim],
                                      radii_m=v.radii_m, radius_rates_mps=v.radius_rates_mps))
         parts = [p for p in parts if p.count]
         if not parts:
-            return ObstacleSet.empty(self.dim, now_s)
-        merged = merge_obstacles(*parts)
-        return merged if merged.t_s == now_s else ObstacleSet(
-            t_s=now_s, ids=merged.ids, centres_m=merged.centres_m,
-            velocities_mps=merged.velocities_mps, radii_m=merged.radii_m,
-            radius_rates_mps=merged.radius_rates_mps)
+            return ObstacleSet.empty(self.dim, t_task)
+        m = merge_obstacles(*parts)
+        return ObstacleSet(t_s=t_task, ids=m.ids, centres_m=m.centres_m,
+                           velocities_mps=m.velocities_mps, radii_m=m.radii_m,
+                           radius_rates_mps=m.radius_rates_mps)
 
     # ------------------------------------------------------------------ the tick
     def step(self, now_s: float, pos_ned_m: FloatArray, vel_ned_mps: FloatArray,
@@ -221,8 +223,15 @@ class MissionController:
 
     def inside_ball(self, pos_ned_m: FloatArray, which: Literal["start", "target"],
                     leg_index: int) -> bool:
+        """Inside T; or, for S, close enough to s to start the leg's clock: the paper needs
+        x(0) ∈ Γ(0) = B(s, ρ(0)) with ρ(0) ≤ ρ_max < d_S, so "inside S" is not enough. The
+        vehicle must be within START_TOLERANCE_FRACTION·min(ρ_max, d_S) of s."""
         task = self.mission.legs_ned[leg_index].task
-        c, r = ((task.start_m, task.start_radius_m) if which == "start"
-                else (task.target_m, task.target_radius_m))
+        if which == "start":
+            c = task.start_m
+            r = START_TOLERANCE_FRACTION * min(self.mission.profile.tube.rho_max_m,
+                                               task.start_radius_m)
+        else:
+            c, r = task.target_m, task.target_radius_m
         p = np.asarray(pos_ned_m, dtype=np.float64)[: self.dim]
         return float(np.linalg.norm(p - np.asarray(c))) <= r

@@ -68,9 +68,9 @@ def test_paper_3d_is_the_simulators_case_in_ned() -> None:
     assert leg.task.start_m == (1.0, 1.0, -1.0) and leg.task.target_m == (8.0, 8.0, -8.0)
     assert leg.task.t_c_s == sc.task.t_c_s == 16.0
     assert m.geofence_ned is not None
-    assert m.geofence_ned.lo_m == (0.0, 0.0, -9.0) and m.geofence_ned.hi_m == (9.0, 9.0, 0.0)
+    assert m.geofence_ned.lo_m == (-1.5, -1.5, -10.5) and m.geofence_ned.hi_m == (10.5, 10.5, 0.0)
     assert m.profile.tube.k1 * leg.task.t_c_s > 1
-    assert m.takeoff_altitude_m == 1.0 and leg.needs_transit
+    assert m.takeoff_altitude_m == 1.5 and leg.needs_transit
     # every deterministic obstacle is the simulator's, mapped ENU → NED (the random walk's
     # realisation is drawn in NED: its law, not its track, is the same)
     ours, theirs = m.virtual_obstacles, sc.obstacles
