@@ -33,8 +33,8 @@ from stt_offboard.mission.loader import LoadedMission
 
 StreamKind = Literal["none", "transit", "leg", "hold_here"]
 
-VIRTUAL_ID_OFFSET = 1 << 32
-START_TOLERANCE_FRACTION = 0.5  # a leg starts with the vehicle this deep inside Γ(0)  # virtual obstacle ids never collide with MAVLink ids (< 2^24)
+VIRTUAL_ID_OFFSET = 1 << 32  # virtual obstacle ids never collide with MAVLink ids (< 2^24)
+START_TOLERANCE_FRACTION = 0.5  # a leg starts with the vehicle this deep inside Γ(0)
 
 
 @dataclass(frozen=True, slots=True)
