@@ -102,6 +102,7 @@ class AppOptions:
     log_root: Path | None = None  # None: the mission's log.dir
     status_line: bool | None = None  # None: when stderr is a TTY
     install_signal_handlers: bool = True
+    quiet: bool = False  # no progress lines on stderr (``--json`` runs keep them: stderr)
 
 
 @dataclass(slots=True)
@@ -136,7 +137,7 @@ class _Run:
     last_mode: str = ""
     send: Callable[[bytes], None] = lambda b: None
     transit_done: bool = False
-    kernels_warm: bool = True
+    kernels_warm: bool = False
     status_text: str = ""
 
 
@@ -181,6 +182,7 @@ class App:
         self.run_state = run
         logw.event(loop.time(), "start", mission=m.mission.name, connect=address,
                    speed=getattr(loop, "speed_name", "realtime"))
+        self._warm_up(run)
         link = await open_transport(address)
         run.send = link.send
         self._install_signals(run)
@@ -205,6 +207,25 @@ class App:
             logw.close()
             link.close()
         return self.result
+
+    def _warm_up(self, run: _Run) -> None:
+        """Compile or load every kernel before the link opens (blocking, on purpose: nothing
+        flies yet); the supervisor's arm gate reads ``kernels_warm``."""
+        from stt_offboard.core.flight_stack import warm_up
+
+        quiet = self.options.quiet
+        if not quiet:
+            print("stt-offboard: preparing flight kernels (compiled on the first run, then "
+                  "loaded from numba's cache)...", file=sys.stderr, flush=True)
+        report = warm_up(run.mission.profile, clock=time.perf_counter)
+        run.kernels_warm = True
+        run.logw.event(asyncio.get_running_loop().time(), "kernels", compiled=report.compiled,
+                       loaded=report.loaded, seconds=report.seconds)
+        if not quiet:
+            how = (f"compiled {report.compiled}" if report.compiled else
+                   f"loaded {report.loaded} from the cache")
+            print(f"stt-offboard: kernels ready ({how}, {report.seconds or 0.0:.1f} s)",
+                  file=sys.stderr, flush=True)
 
     # ================================================================ tasks
     async def _rx_task(self, run: _Run, link: Any) -> None:

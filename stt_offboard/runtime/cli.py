@@ -1,8 +1,7 @@
 """``stt-offboard fly | sim | demo``: the app's command line (the shell around runtime.app).
 
 Order of work, whatever the command: load and validate the mission (an invalid one exits 2 and
-never opens a link), warm the compiled kernels up (the supervisor will not arm before), then
-fly. ``--json`` prints one JSON object as the last stdout line; the exit code is 0 iff
+never opens a link), then fly (the app warms the kernels before it opens the link). ``--json`` prints one JSON object as the last stdout line; the exit code is 0 iff
 ``success``.
 """
 
@@ -10,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
@@ -25,21 +23,6 @@ def _load(path: str) -> Any:
     except MissionError as exc:
         print(str(exc), file=sys.stderr)
         raise SystemExit(2) from None
-
-
-def warm_kernels(quiet: bool = False) -> float:
-    """Compile (first run) or load (cached) every kernel the flight stack uses."""
-    from stt_offboard.core.flight_stack import warm_up
-
-    if not quiet:
-        print("stt-offboard: preparing flight kernels (compiled once, then loaded from the "
-              "cache)...", file=sys.stderr, flush=True)
-    t0 = time.perf_counter()
-    warm_up()
-    dt = time.perf_counter() - t0
-    if not quiet:
-        print(f"stt-offboard: kernels ready in {dt:.1f} s", file=sys.stderr, flush=True)
-    return dt
 
 
 def _finish(result: dict[str, Any], as_json: bool) -> int:
@@ -61,7 +44,6 @@ def run_fly(args: argparse.Namespace) -> int:
     from stt_offboard.runtime.clock import run as run_loop
 
     mission = _load(args.mission)
-    warm_kernels(args.json)
     opts = AppOptions(connect=args.connect, log_root=Path(args.log_dir) if args.log_dir else None)
     result = run_loop(fly_mission(mission, opts), "realtime")
     return _finish(result, args.json)
@@ -77,7 +59,6 @@ def run_sim(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f"stt-offboard sim: {exc}", file=sys.stderr)
         return 2
-    warm_kernels(args.json)
     opts = SimOptions(seed=args.seed, faults=faults, drag_per_s=args.drag,
                       hover_thrust_error=args.hover_error,
                       log_root=Path(args.log_dir) if args.log_dir else None)
