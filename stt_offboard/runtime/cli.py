@@ -1,8 +1,8 @@
 """``stt-offboard fly | sim | demo``: the app's command line (the shell around runtime.app).
 
 Order of work, whatever the command: load and validate the mission (an invalid one exits 2 and
-never opens a link), then fly (the app warms the kernels before it opens the link). ``--json`` prints one JSON object as the last stdout line; the exit code is 0 iff
-``success``.
+never opens a link), then fly (the app warms the kernels before it opens the link).
+``--json`` prints one JSON object as the last stdout line; the exit code is 0 iff ``success``.
 """
 
 from __future__ import annotations
