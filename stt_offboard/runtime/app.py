@@ -261,8 +261,8 @@ class App:
                        outcome=ev.outcome.value, result=None if ev.result is None
                        else int(ev.result), attempts=ev.attempts, detail=ev.detail)
             if name is not None and name != "setup":
-                self._apply(run, run.supervisor.on_command_result(
-                    name, ev.ok, ev.detail or ev.outcome.value, now), now)
+                self._supervise(run, now, lambda: run.supervisor.on_command_result(
+                    name, ev.ok, ev.detail or ev.outcome.value, now))
             return
         if isinstance(ev, ParamResult):
             run.ops.pop(ev.op_id, None)
@@ -349,8 +349,7 @@ class App:
             ctick = run.controller.step(now, pos, vel, mav_obs)
             run.last_tick = ctick
         obs = self._observation(run, now, s, ctick, pose_age, table_age)
-        actions = run.supervisor.step(obs)
-        self._apply(run, actions, now)
+        self._supervise(run, now, lambda: run.supervisor.step(obs))
         # Exactly one setpoint per tick, from this loop, while the supervisor streams.
         if run.stream != "none" and ctick is not None and run.controller.kind == run.stream:
             accel = ctick.accel_ned_mps2
@@ -390,6 +389,17 @@ class App:
                            tick=health, obstacle_age_s=obstacle_age,
                            loop_overruns_in_row=run.stats.overruns_in_row,
                            signal=run.signal_name, crashed=run.crashed)
+
+    def _supervise(self, run: _Run, now: float, call: Callable[[], list[Any]]) -> None:
+        """Ask the supervisor (``call``), log its state change / failsafe, do its actions."""
+        sup = run.supervisor
+        before, failsafe_before = sup.state, sup.failsafe
+        actions = call()
+        if sup.state is not before:
+            run.logw.event(now, "state", state=sup.state.name, previous=before.name)
+        if sup.failsafe is not None and failsafe_before is None:
+            run.logw.event(now, "failsafe", trigger=sup.failsafe, state=before.name)
+        self._apply(run, actions, now)
 
     def _apply(self, run: _Run, actions: list[Any], now: float) -> None:
         for a in actions:
@@ -432,8 +442,8 @@ class App:
     def _command(self, run: _Run, name: str, now: float) -> None:
         s = run.session
         if not s.vehicle_known:
-            self._apply(run, run.supervisor.on_command_result(name, False, "no vehicle", now),
-                        now)
+            self._supervise(run, now, lambda: run.supervisor.on_command_result(
+                name, False, "no vehicle", now))
             return
         if name == "arm":
             op = s.arm(now)
