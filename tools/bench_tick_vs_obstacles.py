@@ -43,11 +43,13 @@ PATH_LEN_M = 10.0
 CYLINDER_R_M = 4.0
 
 
-def scene(n: int, seed: int) -> tuple[ReachAvoidTask, ObstacleSet]:
-    """The task and its N obstacles at t = 0 (see the module docstring)."""
+def scene(n: int, seed: int, dim: int = 3) -> tuple[ReachAvoidTask, ObstacleSet]:
+    """The task and its N obstacles at t = 0 (see the module docstring; ``dim`` 2: the
+    cylinder's cut by the plane z = 0, a band |y| ≤ 4 m)."""
     rng = np.random.default_rng(seed)
-    task = ReachAvoidTask(start_m=(0.0, 0.0, 0.0), start_radius_m=1.0,
-                          target_m=(PATH_LEN_M, 0.0, 0.0), target_radius_m=1.0, t_c_s=T_C_S)
+    task = ReachAvoidTask(start_m=(0.0,) * dim, start_radius_m=1.0,
+                          target_m=(PATH_LEN_M,) + (0.0,) * (dim - 1), target_radius_m=1.0,
+                          t_c_s=T_C_S)
     s = np.asarray(task.start_m)
     eta = np.asarray(task.target_m)
     out: list[np.ndarray] = []
@@ -55,28 +57,31 @@ def scene(n: int, seed: int) -> tuple[ReachAvoidTask, ObstacleSet]:
         x = rng.uniform(-1.0, PATH_LEN_M + 1.0)
         r = CYLINDER_R_M * np.sqrt(rng.uniform(0.0, 1.0))
         phi = rng.uniform(0.0, 2.0 * np.pi)
-        p = np.array([x, r * np.cos(phi), r * np.sin(phi)])
+        p = np.array([x, r * np.cos(phi), r * np.sin(phi)])[:dim]
+        if dim == 2:
+            p[1] = rng.uniform(-CYLINDER_R_M, CYLINDER_R_M)
         if np.linalg.norm(p - s) < 1.6 or np.linalg.norm(p - eta) < 1.6:
             continue
         out.append(p)
     centres = np.asarray(out)
-    v = rng.normal(size=(n, 3))
+    v = rng.normal(size=(n, dim))
     v *= (rng.uniform(0.0, 0.3, size=n) / np.maximum(np.linalg.norm(v, axis=1), 1e-9))[:, None]
     return task, ObstacleSet(t_s=0.0, ids=np.arange(n, dtype=np.int64), centres_m=centres,
                              velocities_mps=v, radii_m=rng.uniform(0.1, 0.25, size=n),
                              radius_rates_mps=np.zeros(n))
 
 
-def fly(params: FlightStackParams, n: int, seed: int) -> dict[str, Any]:
+def fly(params: FlightStackParams, n: int, seed: int, dim: int = 3) -> dict[str, Any]:
     """One closed-loop leg; per-tick wall time of ``FlightStack.step`` and its work counters."""
-    task, obs0 = scene(n, seed)
+    task, obs0 = scene(n, seed, dim)
     stack = FlightStack(params)
     stack.reset(task)
     x = np.asarray(task.start_m, dtype=np.float64)
-    v = np.zeros(3)
+    v = np.zeros(dim)
     ticks = round((T_C_S + 2.0) / DT_S)
     ns = np.empty(ticks)
-    clock = time.perf_counter_ns
+    cpu_ns = np.empty(ticks)
+    clock, cpu = time.perf_counter_ns, time.thread_time_ns
     max_kernel = 0
     gc.collect()
     gc.disable()
@@ -84,9 +89,10 @@ def fly(params: FlightStackParams, n: int, seed: int) -> dict[str, Any]:
         for k in range(ticks):
             t = k * DT_S
             obs = obs0.extrapolated(t)
-            t0 = clock()
+            c0, t0 = cpu(), clock()
             tick = stack.step(t, x, v, obs)
             ns[k] = clock() - t0
+            cpu_ns[k] = cpu() - c0
             max_kernel = max(max_kernel, stack.work.max_obstacles_to_kernels)
             a = np.asarray(tick.command, dtype=np.float64)
             x = x + v * DT_S + 0.5 * a * DT_S * DT_S
@@ -97,7 +103,10 @@ def fly(params: FlightStackParams, n: int, seed: int) -> dict[str, Any]:
     us = ns / 1e3
     return {"n_obstacles": n, "seed": seed, "ticks": ticks,
             "mean_us": float(us.mean()), "p99_us": float(np.percentile(us, 99)),
-            "max_us": float(us.max()), "max_obstacles_to_kernels": int(max_kernel),
+            "max_us": float(us.max()),
+            # thread CPU time: insensitive to preemption by other processes (coarser clock)
+            "cpu_p99_us": float(np.percentile(cpu_ns / 1e3, 99)),
+            "cpu_max_us": float(cpu_ns.max() / 1e3), "max_obstacles_to_kernels": int(max_kernel),
             "decisions": stack.selector.decisions if stack.selector is not None else 0,
             "reached": bool(np.linalg.norm(x - np.asarray(task.target_m)) <= 1.0),
             "within_4m_at_end": int(np.sum(gaps < 4.0))}
@@ -107,36 +116,46 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--counts", type=int, nargs="+", default=[10, 100, 500, 1000])
     ap.add_argument("--profile", default="quad_3d")
+    ap.add_argument("--dim", type=int, choices=(2, 3), default=None,
+                    help="scene dimension (default: 2 for quad_2d, else 3)")
     ap.add_argument("--seeds", type=int, default=3, help="scenes per count (seeds 0..N-1)")
     ap.add_argument("--no-cap", action="store_true", help="max_obstacles = 0 (T18 off)")
+    ap.add_argument("--cap", type=int, default=None, metavar="K",
+                    help="max_obstacles = K instead of the profile's")
     ap.add_argument("--json", action="store_true", help="last line: one JSON object")
     args = ap.parse_args(argv)
     params = get_profile(args.profile)
-    if args.no_cap and params.tube.max_obstacles:
-        params = replace(params, tube=replace(params.tube, max_obstacles=0))
+    if args.no_cap:
+        params = replace(params, max_obstacles=0)
+    elif args.cap is not None:
+        params = replace(params, max_obstacles=args.cap)
+    dim = args.dim or (2 if args.profile == "quad_2d" else 3)
     warm_up(params)
-    fly(params, 10, 999)  # untimed: first-call paths, caches
+    fly(params, 10, 999, dim)  # untimed: first-call paths, caches
     rows: list[dict[str, Any]] = []
-    print(f"profile {args.profile}, max_obstacles = {params.tube.max_obstacles} "
-          f"({'off' if not params.tube.max_obstacles else 'T18 on'})")
-    print(f"{'N':>6} {'mean us':>9} {'p99 us':>9} {'max us':>9} {'kernel N':>9} "
-          f"{'decisions':>9} reached")
+    print(f"profile {args.profile}, {dim}D scene, max_obstacles = {params.max_obstacles} "
+          f"({'off' if not params.max_obstacles else 'T18 on'})")
+    print(f"{'N':>6} {'mean us':>9} {'p99 us':>9} {'max us':>9} {'cpu p99':>9} "
+          f"{'cpu max':>9} {'kernel N':>9} {'decisions':>9} reached")
     for n in args.counts:
-        runs = [fly(params, n, seed) for seed in range(args.seeds)]
+        runs = [fly(params, n, seed, dim) for seed in range(args.seeds)]
         row = {"n_obstacles": n, "runs": len(runs),
                "mean_us": float(np.mean([r["mean_us"] for r in runs])),
                "p99_us_worst_run": max(r["p99_us"] for r in runs),
                "max_us": max(r["max_us"] for r in runs),
+               "cpu_p99_us_worst_run": max(r["cpu_p99_us"] for r in runs),
+               "cpu_max_us": max(r["cpu_max_us"] for r in runs),
                "max_obstacles_to_kernels": max(r["max_obstacles_to_kernels"] for r in runs),
                "decisions": sum(r["decisions"] for r in runs),
                "reached": sum(r["reached"] for r in runs)}
         rows.append(row)
         print(f"{n:>6} {row['mean_us']:>9.0f} {row['p99_us_worst_run']:>9.0f} "
-              f"{row['max_us']:>9.0f} {row['max_obstacles_to_kernels']:>9} "
+              f"{row['max_us']:>9.0f} {row['cpu_p99_us_worst_run']:>9.0f} "
+              f"{row['cpu_max_us']:>9.0f} {row['max_obstacles_to_kernels']:>9} "
               f"{row['decisions']:>9} {row['reached']}/{len(runs)}", flush=True)
     if args.json:
-        print(json.dumps({"profile": args.profile, "max_obstacles": params.tube.max_obstacles,
-                          "rows": rows}))
+        print(json.dumps({"profile": args.profile, "dim": dim,
+                          "max_obstacles": params.max_obstacles, "rows": rows}))
     return 0
 
 

@@ -4,6 +4,11 @@ Every user of the real-time STT composes the same layers in the same order, so i
 once here: the simulator's ``SttMethod`` (sim/stt_method.py) is a thin adapter over it and the
 mission runtime calls it on PX4. Per tick, :meth:`FlightStack.step`:
 
+0. the obstacle cap (deviation T18, ``FlightStackParams.max_obstacles`` K > 0): the tube and
+   its look-ahead see only the K obstacles with the smallest gap to the centre
+   (:func:`nearest_obstacles`), so a tick's compiled work is bounded whatever the report
+   holds; the certificate is then re-checked against ALL obstacles
+   (:func:`certify_all_obstacles`) and the guard (5.) sees all of them;
 1. look-ahead side selection (deviation T14/T16/T17, core/lookahead.py), before the tube step;
 2. ``tube.step(t, obstacles)``: Γ(t) = B(σ, ρ) with its certificate (eqs. (6), (10), (15); at
    t = 0 it samples Γ(0) without advancing);
@@ -25,7 +30,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -51,13 +56,17 @@ from stt_offboard.core.types import (
     TubeParams,
     TubeSample,
     VehicleLimits,
+    make_tube_sample,
 )
 
 __all__ = [
     "FlightStack",
     "FlightStackParams",
     "StackTick",
+    "StackWork",
     "WarmUpReport",
+    "certify_all_obstacles",
+    "nearest_obstacles",
     "validate_stack_params",
     "warm_up",
 ]
@@ -68,7 +77,12 @@ class FlightStackParams:
     """Everything the stack is tuned with; named bundles in core/profiles.py.
 
     ``lookahead``, ``guard``, ``target_approach``: None switches the layer off (the paper's
-    tube alone, the paper's funnel alone, the funnel on Γ itself)."""
+    tube alone, the paper's funnel alone, the funnel on Γ itself).
+
+    ``max_obstacles`` (deviation T18): K > 0 hands the tube and the look-ahead at most the K
+    obstacles nearest the tube's centre (by gap), bounding a tick's work by construction;
+    the certificate and the guard still see every obstacle. 0 = off (every obstacle, the
+    simulator's scenarios); on in the flight profiles (core/profiles.py)."""
 
     tube: TubeParams
     funnel: FunnelParams
@@ -76,10 +90,15 @@ class FlightStackParams:
     lookahead: LookaheadParams | None = None
     guard: GuardParams | None = None
     target_approach: TargetApproachParams | None = None
+    max_obstacles: int = 0
 
 
 def validate_stack_params(params: FlightStackParams) -> None:
     """ValueError (from the layer's own validator, naming the field) for anything unusable."""
+    k = params.max_obstacles
+    if isinstance(k, bool) or not isinstance(k, int) or k < 0:
+        raise ValueError(f"FlightStackParams.max_obstacles must be an integer >= 0 (0 = no cap),"
+                         f" got {k!r}")
     validate_params(params.tube)
     # the funnel's checks live in its constructor (the numpy path allocates nothing compiled)
     FunnelController(params.funnel, params.limits, 2, kernel="numpy")
@@ -89,6 +108,89 @@ def validate_stack_params(params: FlightStackParams) -> None:
         validate_guard_params(params.guard)
     if params.target_approach is not None:
         validate_target_approach(params.target_approach)
+
+
+def nearest_obstacles(obstacles: ObstacleSet, centre_m: FloatArray, t_s: float,
+                      k: int) -> ObstacleSet:
+    """The ``k`` obstacles with the smallest gap d̂_j = ‖σ − o_j(t)‖ − ρ_o,j(t) (extrapolated to
+    ``t_s`` at constant velocity, as the tube does) to the centre ``centre_m`` (T18); the set
+    itself when it has at most ``k`` (or ``k`` ≤ 0). Rows keep their order in the set (the
+    tube's per-obstacle side memory is keyed by id, not position). Non-finite rows rank first,
+    so the tube still sees and reports them. Deterministic; O(m) (``argpartition``)."""
+    return _nearest(obstacles, centre_m, t_s, k)[0]
+
+
+def _nearest(obstacles: ObstacleSet, centre_m: FloatArray, t_s: float,
+             k: int) -> tuple[ObstacleSet, float]:
+    """:func:`nearest_obstacles` and the smallest gap among the obstacles it left out (+inf
+    when it left none out): a lower bound the certificate re-check uses."""
+    m = obstacles.ids.shape[0]
+    if k <= 0 or m <= k:
+        return obstacles, math.inf
+    c = obstacles.centres_m
+    r = obstacles.radii_m
+    dt = t_s - obstacles.t_s
+    if dt != 0.0:
+        c = c + dt * obstacles.velocities_mps
+        r = np.maximum(r + dt * obstacles.radius_rates_mps, 0.0)
+    diff = c - centre_m
+    gap = np.sqrt(np.einsum("ij,ij->i", diff, diff))
+    gap -= r
+    if not math.isfinite(float(gap.sum())):
+        gap[~np.isfinite(gap)] = -np.inf
+    part = np.argpartition(gap, k)  # [0, k): the k smallest; [k]: the smallest left out
+    dropped_min = float(gap[part[k]])
+    idx = part[:k]
+    idx.sort()
+    sub = ObstacleSet(t_s=obstacles.t_s, ids=obstacles.ids[idx],
+                      centres_m=obstacles.centres_m[idx],
+                      velocities_mps=obstacles.velocities_mps[idx],
+                      radii_m=obstacles.radii_m[idx],
+                      radius_rates_mps=obstacles.radius_rates_mps[idx])
+    return sub, dropped_min
+
+
+def certify_all_obstacles(sample: TubeSample, obstacles: ObstacleSet,
+                          params: TubeParams) -> TubeSample:
+    """``sample`` with its certificate's obstacle facts (Γ ∩ U = ∅, centre margin, clearance;
+    T8) recomputed with exact distances against every obstacle of ``obstacles`` (the tube
+    computed them against a subset, T18): the safety evidence is never truncated. The same
+    object when no obstacle outside the subset is nearer than the subset's nearest."""
+    if obstacles.count == 0:
+        return sample
+    cert = sample.certificate
+    rho = sample.radius_m
+    dt = sample.t_s - obstacles.t_s
+    c = obstacles.centres_m + dt * obstacles.velocities_mps if dt != 0.0 else obstacles.centres_m
+    r = np.maximum(obstacles.radii_m + dt * obstacles.radius_rates_mps, 0.0) if dt != 0.0 \
+        else obstacles.radii_m
+    if params.mode == "vehicle":
+        r = r + params.vehicle_radius_m
+    diff = c - sample.centre_m
+    gap = np.sqrt(np.einsum("ij,ij->i", diff, diff)) - r
+    d_all = float(gap.min())
+    if math.isnan(d_all):
+        d_all = -math.inf
+    d_sub = rho + cert.clearance_m  # the subset's exact min gap (+inf without obstacles)
+    if d_all >= d_sub:
+        return sample
+    margin = d_all - params.rho_min_m
+    fixed = replace(cert, tube_clear=rho <= d_all, centre_margin_ok=margin > 0.0,
+                    clearance_m=d_all - rho, centre_margin_m=margin)
+    return make_tube_sample(sample.t_s, sample.centre_m, sample.centre_velocity_mps, rho,
+                            sample.radius_rate_mps, sample.phase, sample.active_obstacles,
+                            fixed)
+
+
+@dataclass(slots=True)
+class StackWork:
+    """Work counters of the last tick (T18; for tests and benchmarks, not for control): how
+    many obstacles came in and how many the tube and look-ahead were handed."""
+
+    obstacles_in: int = 0
+    obstacles_to_kernels: int = 0
+    max_obstacles_to_kernels: int = 0  # over the ticks since reset
+    capped_ticks: int = 0  # ticks on which the cap dropped obstacles
 
 
 @dataclass(frozen=True, slots=True)
@@ -150,7 +252,7 @@ class FlightStack:
     """The layers of the module docstring for one vehicle; ``reset`` per mission."""
 
     __slots__ = ("_approach", "_assumptions", "_first", "_funnel", "_guard", "_params",
-                 "_selector", "_task", "_tube", "last_tick")
+                 "_selector", "_task", "_tube", "last_tick", "work")
 
     def __init__(self, params: FlightStackParams) -> None:
         validate_stack_params(params)
@@ -164,6 +266,7 @@ class FlightStack:
         self._assumptions: MissionAssumptions | None = None
         self._first = True
         self.last_tick: StackTick | None = None
+        self.work = StackWork()
 
     @property
     def params(self) -> FlightStackParams:
@@ -213,6 +316,7 @@ class FlightStack:
         self._assumptions = None
         self._first = True
         self.last_tick = None
+        self.work = StackWork()
 
     def check_assumptions(self, obstacles0: ObstacleSet) -> MissionAssumptions:
         """Check this mission's assumptions against the obstacles at t = 0 (once: the first
@@ -235,10 +339,32 @@ class FlightStack:
         if self._first:
             self._first = False
             assumptions = self.check_assumptions(obstacles)
+        # T18: the tube and the look-ahead see at most max_obstacles (the nearest by gap)
+        cap = self._params.max_obstacles
+        near, dropped_min = obstacles, math.inf
+        if cap and obstacles.ids.shape[0] > cap:
+            sigma0 = tube.centre_m
+            near, dropped_min = _nearest(obstacles, sigma0, t_s, cap)
+        work = self.work
+        work.obstacles_in = obstacles.count
+        work.obstacles_to_kernels = near.count
+        if near.count > work.max_obstacles_to_kernels:
+            work.max_obstacles_to_kernels = near.count
         selector = self._selector
         if selector is not None:
-            selector.before_step(tube, obstacles)
-        sample = tube.step(t_s, obstacles)
+            selector.before_step(tube, near)
+        sample = tube.step(t_s, near)
+        if near is not obstacles:  # the evidence: exact distances to every obstacle
+            work.capped_ticks += 1
+            tp = self._params.tube
+            # a left-out obstacle's gap at the new centre is ≥ dropped_min − ‖σ − σ₀‖ (the
+            # triangle inequality; same obstacle time): when that cannot beat the subset's
+            # nearest, the tube's certificate is already the exact one over all obstacles
+            d = sample.centre_m - sigma0
+            inflate = tp.vehicle_radius_m if tp.mode == "vehicle" else 0.0
+            bound = dropped_min - inflate - math.sqrt(float(d @ d))
+            if sample.t_s != t_s or not bound >= sample.radius_m + sample.certificate.clearance_m:
+                sample = certify_all_obstacles(sample, obstacles, tp)
         approach = self._approach
         tracked = sample if approach is None else approach.apply(t_s, position_m, sample)
         out = funnel.update(t_s, position_m, velocity_mps, tracked)

@@ -9,6 +9,12 @@ value flown. Profiles:
   are simulator-only (sim.scenarios.LOOKAHEAD_QUAD_2D adds them back).
 * ``first_flight``: conservative, for a first real flight (its comment says why each value).
 
+Every profile a mission flies (``PROFILES``) carries the obstacle cap (deviation T18,
+``FlightStackParams.max_obstacles = FLIGHT_MAX_OBSTACLES``): the tube and look-ahead see at
+most that many obstacles, the nearest, so a control tick's work is bounded whatever the link
+reports. ``QUAD_3D``/``QUAD_2D`` themselves are the simulator's presets, without the cap (its
+scenarios unchanged); ``quad_3d``/``quad_2d`` in ``PROFILES`` are them with the cap.
+
 :func:`with_overrides` applies a configuration file's key-by-key changes and validates them
 with each layer's own validator, naming ``group.key`` and the value it refuses.
 """
@@ -20,7 +26,7 @@ from dataclasses import fields, replace
 from types import MappingProxyType
 from typing import Any, TypeVar
 
-from stt_offboard.core.flight_stack import FlightStackParams
+from stt_offboard.core.flight_stack import FlightStackParams, validate_stack_params
 from stt_offboard.core.funnel import FunnelController
 from stt_offboard.core.guard import validate_guard_params
 from stt_offboard.core.lookahead import LookaheadParams, validate_lookahead
@@ -30,6 +36,8 @@ from stt_offboard.core.types import FunnelParams, GuardParams, TubeParams, Vehic
 
 __all__ = [
     "FIRST_FLIGHT",
+    "FLIGHT_MAX_OBSTACLES",
+    "FLIGHT_MAX_OBSTACLES_2D",
     "FUNNEL_ORDER2",
     "GUARD_DEFAULTS",
     "LOOKAHEAD_2D",
@@ -115,6 +123,18 @@ QUAD_3D = FlightStackParams(
 )
 QUAD_2D = replace(QUAD_3D, lookahead=LOOKAHEAD_2D)
 
+# The obstacle cap of every flight profile (T18, docs/deviations.md): the 64 obstacles nearest
+# the tube's centre. 64 is about twice the obstacles inside the activation distance in the
+# densest simulator scene (Table 3, 3D, 500 balls in a 9 m cube: ~33 within 2.25 m), so it
+# binds only in scenes denser than anything tuned; tools/bench_tick_vs_obstacles.py measures
+# the worst-case tick with and without it (docs/benchmark.md).
+FLIGHT_MAX_OBSTACLES = 64
+# 2D (quad_2d): its look-ahead flies 4 s ahead with detours (10 candidates of 20 steps), so
+# each obstacle costs ~10× more; with 16 the worst tick of the 2D crowd (500 balls in a 12 m ×
+# 8 m band) took 9.3 ms CPU (53 ms without a cap, 24.6 ms with 64). In a plane 16 is about
+# the obstacles within reach (d_act + ρ_max = 2.9 m) in Table 2's densest scenes.
+FLIGHT_MAX_OBSTACLES_2D = 16
+
 # --- First real flight ----------------------------------------------------------------------
 # The tube author's vehicle-mode preset (docs/tube.md, "Recommended vehicle-mode parameters",
 # formerly core.tube.VEHICLE_PARAMS): k1·t_c ≈ 2 for t_c = 16-18 s (the goal term starts at
@@ -150,11 +170,12 @@ FIRST_FLIGHT = FlightStackParams(
     lookahead=LOOKAHEAD_3D,
     guard=replace(GUARD_DEFAULTS, brake_accel_mps2=2.0),
     target_approach=TARGET_APPROACH_DEFAULTS,
+    max_obstacles=FLIGHT_MAX_OBSTACLES,
 )
 
 PROFILES: Mapping[str, FlightStackParams] = MappingProxyType({
-    "quad_3d": QUAD_3D,
-    "quad_2d": QUAD_2D,
+    "quad_3d": replace(QUAD_3D, max_obstacles=FLIGHT_MAX_OBSTACLES),
+    "quad_2d": replace(QUAD_2D, max_obstacles=FLIGHT_MAX_OBSTACLES_2D),
     "first_flight": FIRST_FLIGHT,
 })
 
@@ -209,6 +230,7 @@ def with_overrides(
     guard: Mapping[str, Any] | bool | None = True,
     target_approach: Mapping[str, Any] | bool | None = True,
     allow_sim_only: bool = False,
+    max_obstacles: int | None = None,
 ) -> FlightStackParams:
     """``profile`` with key-by-key overrides per group (``dataclasses.replace``), each group
     validated by its layer's own validator; ValueError naming ``group.key`` and the value for
@@ -220,8 +242,15 @@ def with_overrides(
     the profile has it off: the layer goes on).
     ``allow_sim_only``: the look-ahead's wall twins (``lookahead.wall_images``, T17) model
     walls obstacles bounce off, a simulator arena's; a flight configuration refuses them
-    unless this is True (the simulator's own presets)."""
+    unless this is True (the simulator's own presets).
+    ``max_obstacles``: the obstacle cap (T18; 0 = off), None = unchanged."""
     out = profile
+    if max_obstacles is not None:
+        out = replace(out, max_obstacles=max_obstacles)
+        try:
+            validate_stack_params(out)
+        except ValueError as exc:
+            raise ValueError(f"max_obstacles = {max_obstacles!r} refused: {exc}") from None
     if tube:
         out = replace(out, tube=_apply("tube", out.tube, tube, validate_params))
     if funnel:

@@ -878,7 +878,10 @@ class FakePx4:
                 self._emit(m)
         if len(self.obstacles) and self._has_stt_obstacle and now >= self._next_obstacle_s:
             self._next_obstacle_s = now + self._obstacle_period_s
-            self._emit_obstacles()
+            if self._fault("obstacle_stream_stop"):  # the obstacle source went silent
+                self.counters["obstacle_reports_suppressed"] += 1
+            else:
+                self._emit_obstacles()
         if self.cfg.traffic_msgs_per_s > 0.0:
             self._emit_traffic()
 

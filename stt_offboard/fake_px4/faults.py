@@ -46,6 +46,7 @@ _WINDOWED: dict[str, dict[str, tuple[type, object]]] = {
     "latency": {"ms": (float, None), "direction": (str, "both")},
     "link_cut": {},
     "pose_stream_stop": {},
+    "obstacle_stream_stop": {},  # STT_OBSTACLE stops (the obstacle source died)
     "estimator_invalid": {},
     "battery_low": {"remaining_percent": (float, 12.0), "voltage_v": (float, 14.0)},
     "arming_denied": {},

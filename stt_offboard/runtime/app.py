@@ -335,7 +335,11 @@ class App:
                 raise _Finished
 
     def _tick(self, run: _Run, now: float) -> None:
-        """One control tick: state → supervisor → actions → at most one setpoint → log."""
+        """One control tick: state → supervisor → actions → at most one setpoint → log.
+
+        ``tick_us`` spans from before the telemetry state is read to after the setpoint's
+        ``sendto`` returned (flight stack, supervisor, encoding; not the log row after it):
+        the state-read-to-setpoint-sent latency tools/bench_fly.py reports."""
         c0 = time.perf_counter()
         s = run.session.state
         table_age = self._obstacle_age(run, now)

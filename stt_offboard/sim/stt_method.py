@@ -67,13 +67,16 @@ class SttMethod:
         lookahead: LookaheadParams | None = None,
         guard: GuardParams | None = None,
         target_approach: TargetApproachParams | None = None,
+        max_obstacles: int = 0,
     ) -> None:
         """``lookahead``: the tube's look-ahead side selection (deviation T14,
         core/lookahead.py); None = the reactive tube alone. ``guard``: the vehicle-level
         collision guard on the funnel's command (deviation C7, core/guard.py); None = the
         funnel's command as it is (the paper). ``target_approach``: near t_c the funnel tracks
         the sub-ball of Γ nearest the target (deviation C8, core/target_approach.py); None =
-        Γ itself (the paper). The stack is built at ``reset`` from these attributes."""
+        Γ itself (the paper). ``max_obstacles``: the nearest-K obstacle cap (T18; 0 = off).
+        The stack is built at ``reset`` from these attributes."""
+        self.max_obstacles = max_obstacles
         self.name = name
         self.lookahead = lookahead
         self.guard_params = guard
@@ -98,12 +101,14 @@ class SttMethod:
         """The method flying a :class:`FlightStackParams` (e.g. a core/profiles.py profile)."""
         return cls(params.tube, params.funnel, params.limits,
                    check_assumptions=check_assumptions, name=name, lookahead=params.lookahead,
-                   guard=params.guard, target_approach=params.target_approach)
+                   guard=params.guard, target_approach=params.target_approach,
+                   max_obstacles=params.max_obstacles)
 
     @property
     def params(self) -> FlightStackParams:
         return FlightStackParams(self.tube_params, self.funnel_params, self.limits,
-                                 self.lookahead, self.guard_params, self.target_approach_params)
+                                 self.lookahead, self.guard_params, self.target_approach_params,
+                                 self.max_obstacles)
 
     @property
     def selector(self) -> SideSelector | None:

@@ -190,4 +190,4 @@ def test_profiles_module_is_the_only_definition_of_the_quad_values() -> None:
                 "TargetApproachParams("):
         assert cls not in src, cls
     assert {f.name for f in fields(FlightStackParams)} == {
-        "tube", "funnel", "limits", "lookahead", "guard", "target_approach"}
+        "tube", "funnel", "limits", "lookahead", "guard", "target_approach", "max_obstacles"}

@@ -57,6 +57,7 @@ from stt_offboard.link.events import (
     LinkRegained,
     LocalPosition,
     MavResult,
+    ObstacleReport,
     Odometry,
     ParamResult,
     StatusText,
@@ -233,7 +234,11 @@ def run(body: Callable[[], Coroutine[Any, Any, None]], timeout_s: float) -> None
 
 
 def one_fault(kind: str, **spec: Any) -> Scenario:
-    return parse_scenario({"seed": SEED, "faults": [{"kind": kind, **spec}]}, f"{kind}.yaml")
+    data: dict[str, Any] = {"seed": SEED, "faults": [{"kind": kind, **spec}]}
+    if kind == "obstacle_stream_stop":  # something to stop: one obstacle at 20 Hz
+        data["obstacles"] = [{"id": 1, "kind": "constant_velocity", "radius_m": 0.3,
+                              "start_m": [4.0, 0.0, -2.0], "velocity_mps": [0.0, 0.0, 0.0]}]
+    return parse_scenario(data, f"{kind}.yaml")
 
 
 async def ekf_ready(c: Companion) -> LocalPosition:
@@ -528,6 +533,20 @@ async def check_pose_stream_stop(c: Companion, f: dict[str, Any]) -> None:
     assert c.state.position_fresh(c.now, 0.1)
 
 
+async def check_obstacle_stream_stop(c: Companion, f: dict[str, Any]) -> None:
+    """STT_OBSTACLE stops for the window (the obstacle source died) while the pose streams
+    go on; it resumes afterwards."""
+    at, dur = f["at_s"], f["duration_s"]
+    await c.until_boot(at + dur + 0.3)
+    arrivals = [c.boot_t(e.t_s) for e in c.of_type(ObstacleReport)
+                if e.source == "STT_OBSTACLE"]
+    assert any(t < at for t in arrivals) and any(t >= at + dur for t in arrivals)
+    assert not [t for t in arrivals if at + 0.05 < t < at + dur]
+    assert [e for e in c.of_type(LocalPosition) if at < c.boot_t(e.t_s) < at + dur]
+    assert c.server.fake is not None
+    assert c.server.fake.counters["obstacle_reports_suppressed"] >= 0.9 * dur * 20.0
+
+
 async def check_position_jump(c: Companion, f: dict[str, Any]) -> None:
     """One EKF reset: ODOMETRY.reset_counter + 1 → EkfReset, and the estimate moved by the
     offset (the vehicle itself sits disarmed on the ground)."""
@@ -675,6 +694,8 @@ CASES: dict[str, tuple[dict[str, Any], SessionConfig | None, Check, bool]] = {
                  check_link_cut, False),
     "pose_stream_stop": ({"at_s": FAULT_AT_S, "duration_s": 1.5}, None,
                          check_pose_stream_stop, False),
+    "obstacle_stream_stop": ({"at_s": FAULT_AT_S, "duration_s": 1.0}, None,
+                             check_obstacle_stream_stop, False),
     "position_jump": ({"at_s": FAULT_AT_S, "offset_m": [1.5, -0.5, 0.0]}, None,
                       check_position_jump, False),
     "estimator_invalid": ({"at_s": FAULT_AT_S, "duration_s": 1.5}, None,

@@ -1,0 +1,254 @@
+#!/usr/bin/env python3
+"""Runtime benchmark of the companion app: ``stt-offboard fly`` in its own process against the
+fake PX4 (in this process) over UDP loopback, in real time, under load.
+
+    python3 tools/bench_fly.py [--mission tools/bench_missions/bench_1000.yaml]
+                               [--traffic 5000] [--ekf-converge-s 0.5] [--json]
+
+A benchmark, not a test: it prints each figure with its target and PASS/FAIL. The load: the
+mission's 1,000 simulated obstacles, published by the fake as STT_OBSTACLE at the mission's
+10 Hz (10,000 msg/s), plus ``--traffic`` msg/s of filler NAMED_VALUE_FLOAT
+(``FakePx4Config.traffic_msgs_per_s``), on top of the usual telemetry streams.
+
+Figures (loop figures over the ticks that streamed a leg's setpoints, from the app's flight
+log; the app's own whole-run summary is printed next to them):
+
+* loop rate (target 50 Hz ± 0.5 %), period jitter p99 |period − 20 ms| (≤ 2 ms);
+* state read → setpoint sendto, p99 and max (≤ 1 ms, ≤ 10 ms): the app's ``tick_us``, timed
+  in ``App._tick`` from before the telemetry state is read to after the setpoint's
+  ``sendto`` returned (the supervisor, the flight stack and the encoding included; the log
+  row after it not);
+* pose age at use p99 (≤ 25 ms): now − the LOCAL_POSITION_NED's arrival, per setpoint;
+* CPU of the app process over the legs (≤ 15 % of one core): utime + stime from
+  /proc/<pid>/stat, sampled every 0.25 s; RSS peak (VmHWM, ≤ 200 MB);
+* start-up (≤ 3 s): process start → the supervisor's PREFLIGHT → ARMING ("ready to arm",
+  events.jsonl; the child's event clock is CLOCK_MONOTONIC like ours). PREFLIGHT also waits
+  for the fake's EKF: ``--ekf-converge-s`` (default 0.5 s, not SITL's 10-15 s) since the
+  fake booted, which is just before the process is started.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import json
+import os
+import resource
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+import numpy as np  # noqa: E402
+
+from stt_offboard.fake_px4.server import FakePx4Server  # noqa: E402
+from stt_offboard.flightlog.reader import read_flight_log  # noqa: E402
+from stt_offboard.mission.loader import load_mission  # noqa: E402
+from stt_offboard.runtime.sim import SimOptions, fake_config  # noqa: E402
+
+DEFAULT_MISSION = ROOT / "tools" / "bench_missions" / "bench_1000.yaml"
+CLK_TCK = os.sysconf("SC_CLK_TCK")
+STREAM_LEG = 3  # app.STREAM_CODES["leg"]
+
+
+def _proc_cpu_s(pid: int) -> float | None:
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except (OSError, IndexError):
+        return None
+    return (int(fields[11]) + int(fields[12])) / CLK_TCK  # utime, stime (fields 14, 15)
+
+
+def _proc_kb(pid: int, key: str) -> int | None:
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith(key + ":"):
+                return int(line.split()[1])
+    except OSError:
+        return None
+    return None
+
+
+async def _sample(pid: int, out: list[tuple[float, float, int]], stop: asyncio.Event) -> None:
+    """(monotonic s, CPU s, VmHWM kB) of the child every 0.25 s until it exits."""
+    while not stop.is_set():
+        cpu = _proc_cpu_s(pid)
+        hwm = _proc_kb(pid, "VmHWM")
+        if cpu is not None and hwm is not None:
+            out.append((time.monotonic(), cpu, hwm))
+        with contextlib.suppress(TimeoutError):
+            await asyncio.wait_for(stop.wait(), 0.25)
+
+
+async def run_once(mission_path: Path, traffic: float, ekf_s: float, log_root: Path,
+                   timeout_s: float) -> dict[str, Any]:
+    mission = load_mission(str(mission_path))
+    cfg, scenario = fake_config(mission, SimOptions(ekf_converge_s=ekf_s,
+                                                    traffic_msgs_per_s=traffic))
+    server = FakePx4Server(listen="udpin:127.0.0.1:0", peer=None, config=cfg, scenario=scenario)
+    await server.start()
+    samples: list[tuple[float, float, int]] = []
+    try:
+        host, port = server.local_address
+        self0 = resource.getrusage(resource.RUSAGE_SELF)
+        t_spawn = time.monotonic()
+        proc = await asyncio.create_subprocess_exec(
+            sys.executable, "-m", "stt_offboard", "fly", str(mission_path), "--connect",
+            f"udpout:{host}:{port}", "--json", "--log-dir", str(log_root),
+            stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE)
+        stop = asyncio.Event()
+        sampler = asyncio.create_task(_sample(proc.pid, samples, stop))
+        try:
+            out, err = await asyncio.wait_for(proc.communicate(), timeout_s)
+        except TimeoutError:
+            proc.terminate()
+            out, err = await proc.communicate()
+        t_exit = time.monotonic()
+        stop.set()
+        await sampler
+        fake = server.fake
+        counters = dict(fake.counters) if fake is not None else {}
+        fake_s = t_exit - t_spawn
+        self1 = resource.getrusage(resource.RUSAGE_SELF)
+        counters["fake_cpu_pct"] = 100.0 * (self1.ru_utime + self1.ru_stime - self0.ru_utime
+                                            - self0.ru_stime) / fake_s
+        counters["fake_late_steps"] = server.stats.late_steps
+    finally:
+        await server.close()
+    lines = out.decode(errors="replace").strip().splitlines()
+    try:
+        result = json.loads(lines[-1])
+    except (IndexError, json.JSONDecodeError):
+        raise SystemExit(f"bench_fly: the app printed no result (exit {proc.returncode}); "
+                         f"stderr:\n{err.decode(errors='replace')[-3000:]}") from None
+    return _figures(result, samples, t_spawn, fake_s, counters, proc.returncode or 0)
+
+
+def _figures(result: dict[str, Any], samples: list[tuple[float, float, int]], t_spawn: float,
+             fake_s: float, counters: dict[str, Any], code: int) -> dict[str, Any]:
+    log = read_flight_log(result["log"])
+    tk = log.ticks
+    leg = (tk["stream"] == STREAM_LEG) & np.isfinite(tk["accel_n_mps2"])
+    t = tk["t_s"][leg]
+    periods = tk["period_ms"][leg][1:]
+    periods = periods[np.isfinite(periods)]
+    tick_us = tk["tick_us"][leg]
+    pose_age = tk["pose_age_ms"][leg]
+    window = (float(t[0]), float(t[-1])) if t.size else (np.nan, np.nan)
+    arming = [e["t_s"] for e in log.events_of("state")
+              if e.get("state") == "ARMING" and e.get("previous") == "PREFLIGHT"]
+    kernels = log.events_of("kernels")
+    # CPU over the leg window: the samples nearest inside it
+    cpu_pct = np.nan
+    inside = [s for s in samples if window[0] <= s[0] <= window[1]]
+    if len(inside) >= 2:
+        cpu_pct = 100.0 * (inside[-1][1] - inside[0][1]) / (inside[-1][0] - inside[0][0])
+    whole_cpu = samples[-1][1] if samples else np.nan
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    n = t.size
+    return {
+        "success": bool(result.get("success")), "exit_code": code,
+        "reason": result.get("reason"), "collisions": result.get("collisions"),
+        "min_clearance_m": result.get("min_clearance_m"),
+        "leg_ticks": int(n), "leg_window_s": round(window[1] - window[0], 2),
+        "loop_hz": (n - 1) / (window[1] - window[0]) if n > 1 else np.nan,
+        "jitter_p99_ms": float(np.percentile(np.abs(periods - 20.0), 99)) if periods.size
+        else np.nan,
+        "overruns": result.get("overruns"),
+        "tick_us_p99": float(np.percentile(tick_us, 99)) if n else np.nan,
+        "tick_us_max": float(tick_us.max()) if n else np.nan,
+        "tick_us_mean": float(tick_us.mean()) if n else np.nan,
+        "pose_age_p99_ms": float(np.nanpercentile(pose_age, 99)) if n else np.nan,
+        "cpu_pct_legs": cpu_pct,
+        "cpu_s_whole_run": whole_cpu,
+        "rss_peak_mb": (samples[-1][2] / 1024.0) if samples else np.nan,
+        "ru_maxrss_mb": ru.ru_maxrss / 1024.0,
+        "startup_s": (arming[0] - t_spawn) if arming else np.nan,
+        "kernels": kernels[0] if kernels else None,
+        "obstacles_seen_max": float(np.nanmax(tk["obstacles"][leg])) if n else np.nan,
+        "fake_tx_traffic_per_s": counters.get("tx_traffic", 0) / fake_s,
+        "fake_cpu_pct": counters.get("fake_cpu_pct", np.nan),
+        "fake_late_steps": counters.get("fake_late_steps"),
+        "link_lost_events": len(log.events_of("LinkLost")),
+        "first_start_event_s": (log.events_of("start")[0]["t_s"] - t_spawn)
+        if log.events_of("start") else np.nan,
+        "app_summary": {k: result.get(k) for k in (
+            "loop_hz", "jitter_p99_ms", "tick_us_mean", "tick_us_p99", "pose_age_p99_ms",
+            "overruns", "setpoints_sent", "rx_ignored", "obstacles_rejected")},
+        "log": result["log"],
+    }
+
+
+TARGETS: tuple[tuple[str, str, str, Any], ...] = (
+    # key, label, unit, check
+    ("loop_hz", "loop rate", "Hz", lambda v: abs(v - 50.0) <= 0.25),
+    ("jitter_p99_ms", "period jitter p99", "ms", lambda v: v <= 2.0),
+    ("tick_us_p99", "state read -> setpoint sent p99", "us", lambda v: v <= 1000.0),
+    ("tick_us_max", "state read -> setpoint sent max", "us", lambda v: v <= 10000.0),
+    ("pose_age_p99_ms", "pose age at use p99", "ms", lambda v: v <= 25.0),
+    ("cpu_pct_legs", "CPU of the app (legs)", "% of a core", lambda v: v <= 15.0),
+    ("rss_peak_mb", "RSS peak of fly (VmHWM)", "MB", lambda v: v <= 200.0),
+    ("startup_s", "start-up to ready-to-arm", "s", lambda v: v <= 3.0),
+)
+TARGET_TEXT = {"loop_hz": "50 ± 0.25", "jitter_p99_ms": "<= 2", "tick_us_p99": "<= 1000",
+               "tick_us_max": "<= 10000", "pose_age_p99_ms": "<= 25", "cpu_pct_legs": "<= 15",
+               "rss_peak_mb": "<= 200", "startup_s": "<= 3"}
+
+
+def report(fig: dict[str, Any], ekf_s: float, traffic: float) -> bool:
+    load = os.getloadavg()
+    print(f"mission: success {fig['success']} ({fig['reason']}), collisions "
+          f"{fig['collisions']}, min clearance {fig['min_clearance_m']} m; "
+          f"{fig['leg_ticks']} leg ticks over {fig['leg_window_s']} s; tube saw up to "
+          f"{fig['obstacles_seen_max']:.0f} obstacles")
+    print(f"load: fake traffic {fig['fake_tx_traffic_per_s']:.0f} msg/s (asked {traffic:g}) + "
+          f"STT_OBSTACLE; EKF converge {ekf_s:g} s; machine load average "
+          f"{load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} cores")
+    print(f"fake PX4 (this process): CPU {fig['fake_cpu_pct']:.0f} % of a core, late steps "
+          f"{fig['fake_late_steps']}; app: LinkLost events {fig['link_lost_events']}, "
+          f"process start -> app 'start' event (imports) {fig['first_start_event_s']:.2f} s")
+    k = fig["kernels"] or {}
+    print(f"kernels: compiled {k.get('compiled')}, loaded {k.get('loaded')} "
+          f"({k.get('seconds')} s)")
+    ok_all = True
+    for key, label, unit, check in TARGETS:
+        v = fig[key]
+        ok = bool(np.isfinite(v)) and bool(check(v))
+        ok_all &= ok
+        print(f"  {label:<34} {v:>10.3f} {unit:<12} target {TARGET_TEXT[key]:<10} "
+              f"{'PASS' if ok else 'FAIL'}")
+    print(f"  (tick mean {fig['tick_us_mean']:.0f} us; overruns {fig['overruns']}; "
+          f"ru_maxrss {fig['ru_maxrss_mb']:.1f} MB; app summary {fig['app_summary']})")
+    return ok_all
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--mission", default=str(DEFAULT_MISSION))
+    ap.add_argument("--traffic", type=float, default=5000.0, help="filler msg/s from the fake")
+    ap.add_argument("--ekf-converge-s", type=float, default=0.5)
+    ap.add_argument("--timeout-s", type=float, default=300.0)
+    ap.add_argument("--log-dir", default=None, help="flight-log root (default: a temp dir)")
+    ap.add_argument("--json", action="store_true", help="last line: the figures as JSON")
+    args = ap.parse_args(argv)
+    with tempfile.TemporaryDirectory(prefix="bench_fly_") as tmp:
+        root = Path(args.log_dir) if args.log_dir else Path(tmp)
+        fig = asyncio.run(run_once(Path(args.mission), args.traffic, args.ekf_converge_s,
+                                   root, args.timeout_s))
+        ok = report(fig, args.ekf_converge_s, args.traffic)
+        fig["pass"] = ok
+        fig["load_average"] = os.getloadavg()
+        if args.json:
+            print(json.dumps({k: (None if isinstance(v, float) and not np.isfinite(v) else v)
+                              for k, v in fig.items()}, default=str))
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
