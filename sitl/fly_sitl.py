@@ -27,9 +27,9 @@ from pathlib import Path
 if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from sitl import px4sitl  # noqa: E402
-from sitl import publish_obstacles as pub  # noqa: E402
-from sitl.start_px4 import _positive, add_px4_arguments, prepare  # noqa: E402
+from sitl import publish_obstacles as pub
+from sitl import px4sitl
+from sitl.start_px4 import _positive, add_px4_arguments, interruptible, prepare
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -120,6 +120,7 @@ async def _fly(args: argparse.Namespace) -> tuple[int, str]:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    interruptible()
     px4 = None
     try:
         check_args(args)
@@ -135,7 +136,7 @@ def main(argv: list[str] | None = None) -> int:
                                                px4.alive if px4 is not None else None))
         if not ready.ready:
             tail = px4.log_tail() if px4 is not None else ""
-            print(f"fly_sitl.py: PX4 {ready.why}\n{tail}", file=sys.stderr)
+            print(f"fly_sitl.py: {ready.why}\n{tail}", file=sys.stderr)
             return 3
         print(f"fly_sitl.py: PX4 ready after {ready.wait_s:.1f} s (mode {ready.mode})",
               file=sys.stderr, flush=True)

@@ -23,7 +23,7 @@ from typing import Any
 if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from sitl import px4sitl  # noqa: E402
+from sitl import px4sitl
 
 MAV_COMP_ID_OBSTACLE_AVOIDANCE = 196
 MAV_FRAME_LOCAL_NED = 1

@@ -15,13 +15,14 @@ import argparse
 import asyncio
 import json
 import signal
+import subprocess
 import sys
 from pathlib import Path
 
 if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from sitl import px4sitl  # noqa: E402
+from sitl import px4sitl
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -73,8 +74,19 @@ def start_and_wait(args: argparse.Namespace) -> tuple[px4sitl.Px4Process, px4sit
     return px4, ready
 
 
+def interruptible() -> None:
+    """Ctrl-C and SIGTERM raise KeyboardInterrupt, also when started in the background
+    (a non-interactive shell starts background jobs with SIGINT ignored)."""
+    def _raise(*_: object) -> None:
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, _raise)
+    signal.signal(signal.SIGTERM, _raise)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    interruptible()
     try:
         px4, ready = start_and_wait(args)
     except px4sitl.KitError as exc:
@@ -91,13 +103,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"ready after {ready.wait_s:.1f} s (mode {ready.mode}): connect with "
               f"--connect {px4sitl.ONBOARD_CONNECT}; PX4 log {px4.log_path}; Ctrl-C stops PX4",
               flush=True)
-        signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
         try:
             while px4.alive():
                 assert px4.proc is not None
                 try:
                     px4.proc.wait(1.0)
-                except Exception:  # noqa: BLE001 (TimeoutExpired: keep waiting)
+                except subprocess.TimeoutExpired:
                     continue
             print(f"start_px4.py: PX4 exited ({px4.proc.returncode if px4.proc else '?'})",
                   file=sys.stderr)

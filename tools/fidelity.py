@@ -49,7 +49,7 @@ from stt_offboard.link.events import (
     SysStatus,
 )
 from stt_offboard.link.protocol import MavlinkSession, SessionConfig
-from stt_offboard.link.px4_modes import AUTO_LOITER, OFFBOARD, Px4Mode
+from stt_offboard.link.px4_modes import AUTO_LOITER, OFFBOARD
 from stt_offboard.link.setpoints import accel_setpoint
 
 PROBE_VERSION = 1
@@ -59,7 +59,8 @@ PREARM_BIT = 0x10000000
 MSG_HEARTBEAT, MSG_LOCAL_POSITION_NED = 0, 32
 TAKEOFF_ALT_M = 5.0
 STREAM_HZ = 50.0
-ESTIMATOR_OK = EstimatorFlags.ATTITUDE | EstimatorFlags.VELOCITY_HORIZ | EstimatorFlags.POS_HORIZ_REL
+ESTIMATOR_OK = (EstimatorFlags.ATTITUDE | EstimatorFlags.VELOCITY_HORIZ
+                | EstimatorFlags.POS_HORIZ_REL)
 # The parameters the probe needs (the app's, sitl/stt.params); the fake gets them at boot.
 PROBE_PARAMS = {"COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 5, "COM_RC_IN_MODE": 4,
                 "COM_RCL_EXCEPT": 4, "NAV_DLL_ACT": 0}
@@ -216,11 +217,11 @@ class Probe:
         return {"mode_after": str(self.hb.mode) if self.hb else None,
                 "armed_after": self.hb.armed if self.hb else None}
 
-    async def refresh_heartbeat(self) -> None:
+    async def refresh_heartbeat(self, timeout_s: float = 0.3) -> None:
         """REQUEST_MESSAGE(HEARTBEAT): PX4 answers at once, so a mode change shows < 1 s."""
         n = self.hb_count
         self._send(cmd.request_message_request(MSG_HEARTBEAT))
-        await self.wait_for(lambda: self.hb_count > n, 0.3)
+        await self.wait_for(lambda: self.hb_count > n, timeout_s)
 
     async def wait_mode(self, pred: Callable[[str], bool], timeout_s: float,
                         poll_s: float = 0.05) -> float | None:
@@ -230,9 +231,7 @@ class Probe:
                 return self.loop.time() - start
             if self.loop.time() - start > timeout_s:
                 return None
-            n = self.hb_count
-            self._send(cmd.request_message_request(MSG_HEARTBEAT))
-            await self.wait_for(lambda: self.hb_count > n, poll_s)
+            await self.refresh_heartbeat(poll_s)
             await asyncio.sleep(poll_s)
 
     async def param_read(self, name: str, timeout_s: float = 2.0) -> dict[str, Any] | None:
@@ -546,6 +545,7 @@ class Tol:
 # First match wins (fnmatch on the dotted path; list items are [i]).
 TOLERANCES: tuple[tuple[str, Tol], ...] = (
     ("label", Tol(ignore=True)),
+    ("note", Tol(ignore=True)),
     ("fake_config*", Tol(ignore=True)),
     ("statustext*", Tol(ignore=True)),
     ("heartbeat_timeline*", Tol(ignore=True)),

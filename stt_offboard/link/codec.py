@@ -15,21 +15,38 @@ Parsing is pymavlink's with ``robust_parsing`` on, plus three things pymavlink l
   so a frame cut short is reported as ``BadData(TRUNCATED)`` (byte by byte until a good frame
   is found) instead of waiting to be glued to the next datagram.
 
+**Pre-filter (datagrams).** With ``wanted_msg_ids`` set (the session sets the ids it has
+handlers for), a datagram that is an exact sequence of well-formed MAVLink 2 / 1 frames
+(markers, lengths and incompat flags consistent, no bytes left over) has its frames of other
+ids counted (``rx_filtered``) and dropped on the header alone, before pymavlink decodes or
+CRC-checks anything; their sequence numbers still feed the loss accounting. Anything else —
+noise, a truncated frame, unknown incompat flags — goes whole through the robust parser, so
+resynchronisation and the signing rules are untouched for every frame that is used: a frame
+of interest is always fully checked (CRC, signature, unsigned-while-required), and a dropped
+frame never reaches pymavlink's signing state (its replay timestamps cannot move).
+
+**Fast path (datagrams, no signing).** Ids in ``fast_msg_ids`` (the session asks for
+STT_OBSTACLE: 10,000 a second with 1,000 obstacles at 10 Hz) are not handed to pymavlink: the
+frame's CRC (X.25 with the message's CRC_EXTRA, as pymavlink) is checked and its payload
+unpacked with the message's own ``struct`` (zero-extended when MAVLink 2 trimmed it), giving a
+``FastFrame`` with the field values pymavlink would have decoded (equivalence-tested on random
+messages). A frame that fails the CRC sends the whole datagram to the robust parser.
+
 Accounting invariant (tested by the fuzz test): for datagrams, every input byte ends up in
-exactly one of ``rx_message_bytes`` or ``rx_bad_bytes``.
+exactly one of ``rx_message_bytes``, ``rx_bad_bytes`` or ``rx_filtered_bytes``.
 """
 
 from __future__ import annotations
 
 import types
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 from stt_offboard.link.dialect import load_dialect
 from stt_offboard.link.events import BadData, BadDataKind
 from stt_offboard.link.signing import SigningConfig, signing_timestamp
 
-__all__ = ["CodecCounters", "MavlinkCodec", "Message"]
+__all__ = ["CodecCounters", "FastFrame", "MavlinkCodec", "Message"]
 
 # A decoded pymavlink message (``MAVLink_message`` subclass of the generated dialect, or
 # ``MAVLink_unknown`` for ids outside it). pymavlink is untyped, hence Any.
@@ -38,6 +55,41 @@ Message = Any
 _MARKER_V1 = 0xFE
 _MARKER_V2 = 0xFD
 _IFLAG_SIGNED = 0x01
+
+try:  # pymavlink uses the same C implementation when it is installed
+    from fastcrc.crc16 import mcrf4xx as _mcrf4xx
+except ImportError:  # pragma: no cover - fastcrc is a pymavlink extra
+    _mcrf4xx = None
+
+
+def _x25(data: bytes, crc_extra: int) -> int:
+    """MAVLink's CRC-16/MCRF4XX of ``data`` followed by the CRC_EXTRA byte."""
+    if _mcrf4xx is not None:
+        return int(_mcrf4xx(bytes((crc_extra,)), _mcrf4xx(data)))
+    from pymavlink.generator.mavcrc import x25crc
+
+    c = x25crc(data)
+    c.accumulate(bytes((crc_extra,)))
+    return int(c.crc)
+
+
+class FastFrame(NamedTuple):
+    """A frame decoded by the codec's fast path (see the module docstring): the sender's ids
+    and the payload's values in the message's ``fieldnames`` order."""
+
+    msg_id: int
+    src_system: int
+    src_component: int
+    seq: int
+    values: tuple[Any, ...]
+
+
+@dataclass(frozen=True, slots=True)
+class _FastType:
+    unpacker: Any  # struct.Struct of the payload, wire order
+    crc_extra: int
+    order: tuple[int, ...]  # fieldnames index -> wire index
+    identity: bool
 
 
 @dataclass(slots=True)
@@ -54,6 +106,8 @@ class CodecCounters:
     rx_rejected_unsigned: int = 0  # unsigned while signing is required
     rx_seq_lost: int = 0  # frames missing per the per-source sequence numbers
     rx_seq_late: int = 0  # frames older than the newest seen (UDP reordering, duplicates)
+    rx_filtered: int = 0  # frames dropped by the pre-filter (id not wanted), never decoded
+    rx_filtered_bytes: int = 0
     tx_messages: int = 0
     tx_bytes: int = 0
     bad_by_kind: dict[BadDataKind, int] = field(default_factory=dict)
@@ -109,6 +163,9 @@ class MavlinkCodec:
         self._verified_ts: dict[tuple[int, int, int], int] = {}
         # Checks framing only (no signing state): see _hidden_frame_offset.
         self._scratch = self.dialect.MAVLink(None, src_system, src_component)
+        # Message ids to decode from datagrams; None: all (see the module docstring).
+        self.wanted_msg_ids: frozenset[int] | None = None
+        self._fast: dict[int, _FastType] = {}
         if signing is not None:
             s = self.mav.signing
             s.secret_key = bytes(signing.key)
@@ -131,16 +188,114 @@ class MavlinkCodec:
         self._parse(bytes(data), out)
         return out
 
-    def receive_datagram(self, data: bytes) -> list[Message | BadData]:
+    def receive_datagram(self, data: bytes) -> list[Message | FastFrame | BadData]:
         """Feed one whole datagram (UDP): like ``receive`` but nothing is carried over.
 
         Bytes left in an incomplete frame are rescanned one at a time (a good frame may hide
         behind a false marker) and what remains is reported as ``BadData(TRUNCATED)``.
         """
-        out = self.receive(data)
+        wanted = self.wanted_msg_ids
+        if wanted is None or self.mav.buf_len() > 0:
+            out = self.receive(data)
+        else:
+            out = []
+            data = bytes(data)
+            self.counters.rx_bytes += len(data)
+            self._prefilter(data, wanted, out)
         self._flush(out)
         return out
 
+
+    def _prefilter(self, data: bytes, wanted: frozenset[int], out: list[Message | BadData]) -> None:
+        """Parse ``data`` into ``out``: whole through the robust parser unless it tiles exactly
+        into frames; then frames of unwanted ids are counted and dropped, fast-path ids are
+        decoded here, and runs of the other frames go to the parser, all in wire order."""
+        n = len(data)
+        fast = self._fast if self.signing is None else {}
+        if n >= 12 and data[0] == _MARKER_V2 and not data[2] and data[1] + 12 == n:
+            # One unsigned MAVLink 2 frame (PX4 and the fake: most datagrams): no tiling walk.
+            msg_id = data[7] | data[8] << 8 | data[9] << 16
+            ft = fast.get(msg_id)
+            if ft is None and msg_id in wanted:
+                return self._parse(data, out)
+            if ft is not None:
+                if _x25(data[1:-2], ft.crc_extra) != data[-2] | data[-1] << 8:
+                    return self._parse(data, out)
+                payload = data[10:-2]
+                size = ft.unpacker.size
+                if len(payload) < size:
+                    payload += bytes(size - len(payload))
+                t = ft.unpacker.unpack(payload[:size])
+                values = t if ft.identity else tuple(t[k] for k in ft.order)
+                self.counters.rx_messages += 1
+                self.counters.rx_message_bytes += n
+                out.append(FastFrame(msg_id, data[5], data[6], data[4], values))
+            else:
+                self.counters.rx_filtered += 1
+                self.counters.rx_filtered_bytes += n
+            self._track_seq_ids(data[5], data[6], data[4])
+            return None
+        frames: list[tuple[int, int, int, int, int, int]] = []  # start, end, id, sys, comp, seq
+        i = 0
+        while i < n:
+            marker = data[i]
+            if marker == _MARKER_V2:
+                if i + 10 > n or data[i + 2] & ~_IFLAG_SIGNED:
+                    return self._parse(data, out)
+                end = i + data[i + 1] + (25 if data[i + 2] & _IFLAG_SIGNED else 12)
+                msg_id = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
+                sys_id, comp_id, seq = data[i + 5], data[i + 6], data[i + 4]
+            elif marker == _MARKER_V1:
+                if i + 6 > n:
+                    return self._parse(data, out)
+                end = i + data[i + 1] + 8
+                msg_id, sys_id, comp_id, seq = data[i + 5], data[i + 3], data[i + 4], data[i + 2]
+            else:
+                return self._parse(data, out)
+            if end > n:
+                return self._parse(data, out)
+            ft = fast.get(msg_id)
+            if ft is not None and (
+                marker != _MARKER_V2
+                or data[i + 2]
+                or _x25(data[i + 1 : end - 2], ft.crc_extra)
+                != data[end - 2] | data[end - 1] << 8
+            ):
+                return self._parse(data, out)  # not a clean fast frame: trust nothing here
+            frames.append((i, end, msg_id, sys_id, comp_id, seq))
+            i = end
+        c = self.counters
+        run_start = run_end = -1
+        for start, end, msg_id, sys_id, comp_id, seq in frames:
+            ft = fast.get(msg_id)
+            if ft is None and msg_id in wanted:
+                if run_start < 0:
+                    run_start = start
+                run_end = end
+                continue
+            if run_start >= 0:  # the parser's run of frames before this one
+                self._parse(data[run_start:run_end], out)
+                self._flush(out)
+                run_start = -1
+            if ft is None:
+                c.rx_filtered += 1
+                c.rx_filtered_bytes += end - start
+            else:
+                payload = data[start + 10 : end - 2]
+                size = ft.unpacker.size
+                if len(payload) < size:
+                    payload += bytes(size - len(payload))
+                t = ft.unpacker.unpack(payload[:size])
+                values = t if ft.identity else tuple(t[k] for k in ft.order)
+                c.rx_messages += 1
+                c.rx_message_bytes += end - start
+                out.append(FastFrame(msg_id, sys_id, comp_id, seq, values))
+            self._track_seq_ids(sys_id, comp_id, seq)
+        if run_start >= 0:
+            if run_start == 0 and run_end == n:
+                self._parse(data, out)
+            else:
+                self._parse(data[run_start:run_end], out)
     def reset_parser(self) -> list[BadData]:
         """Drop buffered bytes (e.g. after a serial reconnect), reporting them as truncated."""
         out: list[Message | BadData] = []
@@ -150,6 +305,24 @@ class MavlinkCodec:
     @property
     def buffered_bytes(self) -> int:
         return int(self.mav.buf_len())
+
+    @property
+    def fast_msg_ids(self) -> frozenset[int]:
+        return frozenset(self._fast)
+
+    @fast_msg_ids.setter
+    def fast_msg_ids(self, ids: frozenset[int]) -> None:
+        """Decode these ids on the fast path (only with signing off, only for ``wanted_msg_ids``
+        and messages of scalar numeric fields; others stay with pymavlink)."""
+        fast: dict[int, _FastType] = {}
+        for msg_id in ids:
+            cls = self.dialect.mavlink_map.get(msg_id)
+            if cls is None or any(n != 1 for n in cls.lengths) or "char" in cls.fieldtypes:
+                raise ValueError(f"message id {msg_id} cannot use the codec's fast path")
+            order = tuple(int(i) for i in cls.orders)
+            fast[msg_id] = _FastType(cls.unpacker, int(cls.crc_extra), order,
+                                     order == tuple(range(len(order))))
+        self._fast = fast
 
     def _parse(self, data: bytes, out: list[Message | BadData]) -> None:
         mav = self.mav
@@ -319,8 +492,10 @@ class MavlinkCodec:
         of the newest is a duplicate. Anything else ahead of or far behind the newest is a gap
         (an outage of ≥ 128 frames cannot be told apart in 8 bits, so it counts modulo 256).
         """
-        key = (int(m.get_srcSystem()), int(m.get_srcComponent()))
-        seq = int(m.get_seq())
+        self._track_seq_ids(int(m.get_srcSystem()), int(m.get_srcComponent()), int(m.get_seq()))
+
+    def _track_seq_ids(self, sys_id: int, comp_id: int, seq: int) -> None:
+        key = (sys_id, comp_id)
         last = self._last_seq.get(key)
         if last is None:
             self._last_seq[key] = seq

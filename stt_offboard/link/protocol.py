@@ -31,13 +31,13 @@ from __future__ import annotations
 import collections
 import itertools
 import math
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
 from stt_offboard.link import commands as cmd
 from stt_offboard.link import obstacles as obs
-from stt_offboard.link.codec import MavlinkCodec, Message
+from stt_offboard.link.codec import FastFrame, MavlinkCodec, Message
 from stt_offboard.link.events import (
     Attitude,
     BadData,
@@ -54,6 +54,7 @@ from stt_offboard.link.events import (
     LinkRegained,
     LocalPosition,
     MavResult,
+    ObstacleBall,
     ObstacleReport,
     Odometry,
     ParamResult,
@@ -104,6 +105,11 @@ _NON_VEHICLE_TYPES = (
 )
 
 
+# STT_OBSTACLE fields in the order the fast path unpacks them (``_dispatch_fast``).
+_STT_FIELDS = ("time_usec", "x", "y", "z", "vx", "vy", "vz", "radius", "radius_rate",
+               "position_std", "obstacle_id", "frame", "action")
+
+
 class LocalProtocolError(RuntimeError):
     """The caller misused the session (not a vehicle or link fault)."""
 
@@ -128,6 +134,9 @@ class SessionConfig:
     answer_timesync: bool = True
     max_queued_events: int = 10_000  # overflow drops the oldest (counted)
     signing: SigningConfig | None = None
+    # Datagrams: drop frames of ids without a handler on the header, before decode
+    # (``codec.counters.rx_filtered``; docs/link.md "Pre-filter"). False: decode everything.
+    prefilter: bool = True
 
     def __post_init__(self) -> None:
         for name in ("heartbeat_period_s", "link_timeout_s"):
@@ -227,6 +236,23 @@ class MavlinkSession:
             "OBSTACLE_DISTANCE_3D": self._on_obstacle_distance_3d,
             "OBSTACLE_DISTANCE": self._on_obstacle_distance,
         }
+        # Consecutive fast-path STT_OBSTACLE updates of one receive call, emitted as one
+        # ObstacleReport before the next other event (so the event order is kept).
+        self._pending_balls: list[ObstacleBall] = []
+        self._pending_t_s = 0.0
+        self._pending_sender_us = 0
+        self._stt_id: int | None = getattr(d, "MAVLINK_MSG_ID_STT_OBSTACLE", None)
+        self._stt_ix: tuple[int, ...] = ()
+        if cfg.prefilter:
+            self.codec.wanted_msg_ids = frozenset(
+                getattr(d, f"MAVLINK_MSG_ID_{name}")
+                for name in (*self._handlers, *self._obstacle_handlers)
+                if hasattr(d, f"MAVLINK_MSG_ID_{name}")
+            )
+            if self._stt_id is not None and cfg.signing is None:
+                self.codec.fast_msg_ids = frozenset({self._stt_id})
+                names = d.mavlink_map[self._stt_id].fieldnames
+                self._stt_ix = tuple(names.index(n) for n in _STT_FIELDS)
 
     # ================================================================ h11-style surface
     @property
@@ -237,9 +263,24 @@ class MavlinkSession:
     def receive_data(self, data: bytes, now_s: float, *, datagram: bool = False) -> None:
         """Feed bytes received at ``now_s``. ``datagram=True`` for UDP (no carry-over)."""
         _check_time(now_s)
+        self._receive(data, now_s, datagram)
+        self._flush_obstacles()
+
+    def receive_datagrams(self, datagrams: Iterable[bytes], now_s: float) -> None:
+        """Feed several whole datagrams received by ``now_s``, in order (what a receive task
+        drained in one wake-up): ``receive_data(d, now_s, datagram=True)`` for each, except that
+        consecutive STT_OBSTACLE updates across them become one ``ObstacleReport``."""
+        _check_time(now_s)
+        for data in datagrams:
+            self._receive(data, now_s, True)
+        self._flush_obstacles()
+
+    def _receive(self, data: bytes, now_s: float, datagram: bool) -> None:
         items = self.codec.receive_datagram(data) if datagram else self.codec.receive(data)
         for item in items:
-            if isinstance(item, BadData):
+            if isinstance(item, FastFrame):
+                self._dispatch_fast(item, now_s)
+            elif isinstance(item, BadData):
                 self._emit(BadData(item.kind, item.reason, item.data, now_s))
             else:
                 self._dispatch(item, now_s)
@@ -384,6 +425,8 @@ class MavlinkSession:
 
     # ================================================================ dispatch
     def _emit(self, ev: Event) -> None:
+        if self._pending_balls:
+            self._flush_obstacles()
         self._tracker.apply(ev)
         if len(self._events) >= self.config.max_queued_events:
             self._events.popleft()
@@ -617,6 +660,40 @@ class MavlinkSession:
         else:
             report = ObstacleReport(now_s, "STT_OBSTACLE", int(m.time_usec), (ball,))
         self._emit(report)
+
+    def _dispatch_fast(self, f: FastFrame, now_s: float) -> None:
+        """``_dispatch`` + ``_on_stt_obstacle`` for a fast-path STT_OBSTACLE (the only fast id),
+        same rules and checks; an update joins the pending batch instead of its own report."""
+        src = (f.src_system, f.src_component)
+        if src == (self.config.src_system, self.config.src_component):
+            self.stats.rx_echo += 1
+            return
+        allowed = self.config.obstacle_sources
+        if allowed is not None and src not in allowed:
+            self.stats.rx_ignored += 1
+            return
+        v, ix = f.values, self._stt_ix
+        t_us, x, y, z, vx, vy, vz, r, rr, std, oid, frame, action = (v[k] for k in ix)
+        try:
+            ball = obs.from_stt_obstacle(oid, frame, action, (x, y, z), (vx, vy, vz), r, rr, std)
+        except obs.ObstacleRejected as exc:
+            return self._reject_obstacle(str(exc))
+        if action == self.codec.dialect.STT_OBSTACLE_ACTION_REMOVE:
+            self._emit(ObstacleReport(now_s, "STT_OBSTACLE", t_us, (), (oid,)))
+            return
+        if self._pending_balls and self._pending_t_s != now_s:
+            self._flush_obstacles()
+        self._pending_balls.append(ball)
+        self._pending_t_s = now_s
+        self._pending_sender_us = t_us
+
+    def _flush_obstacles(self) -> None:
+        if not self._pending_balls:
+            return
+        balls = tuple(self._pending_balls)
+        self._pending_balls.clear()
+        self._emit(ObstacleReport(self._pending_t_s, "STT_OBSTACLE", self._pending_sender_us,
+                                  balls))
 
     def _on_obstacle_distance_3d(self, m: Message, now_s: float) -> None:
         try:

@@ -9,7 +9,7 @@ received", which is stale by definition.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -26,7 +26,6 @@ from stt_offboard.link.events import (
     LinkLost,
     LinkRegained,
     LocalPosition,
-    ObstacleBall,
     ObstacleReport,
     Odometry,
     SysStatus,
@@ -154,59 +153,133 @@ class TelemetryTracker:
         self.state = s
 
 
-@dataclass(slots=True)
-class _Entry:
-    ball: ObstacleBall
-    t_s: float
-    source: str
+# Columns of ObstacleTable's row matrix: receive time, centre (3), velocity (3), radius, rate.
+_T, _C, _V, _R, _RR = 0, slice(1, 4), slice(4, 7), 7, 8
+_NCOL = 9
 
 
-@dataclass(slots=True)
 class ObstacleTable:
     """Current obstacles by id, from ``ObstacleReport`` events; stale entries expire.
 
     An OBSTACLE_DISTANCE report replaces every ball of the previous scan (a bin that is free
     now must disappear). ``snapshot`` returns the ``ObstacleSet`` the tube consumes, each ball
-    extrapolated from its own receive time to ``now_s`` at constant velocity.
+    extrapolated from its own receive time to ``now_s`` at constant velocity, sorted by id.
+
+    Storage is one preallocated float64 row per ball (id → row, live rows packed at the front,
+    grown by doubling), written in place by ``apply``: the 50 Hz snapshot of 1,000 balls is a
+    few vectorised numpy operations instead of rebuilding arrays from Python objects (3.9 ms
+    per tick before). Removal moves the last row into the hole.
     """
 
-    dim: int = 3
-    _entries: dict[int, _Entry] = field(default_factory=dict)
+    __slots__ = ("_f", "_ids", "_n", "_order", "_row", "_sources", "_src", "dim")
+
+    def __init__(self, dim: int = 3, capacity: int = 64) -> None:
+        self.dim = dim
+        cap = max(1, int(capacity))
+        self._f = np.zeros((cap, _NCOL), dtype=np.float64)
+        self._ids = np.zeros(cap, dtype=np.int64)
+        self._src = np.zeros(cap, dtype=np.int16)  # index into _sources
+        self._row: dict[int, int] = {}
+        self._n = 0
+        self._order: np.ndarray | None = None  # argsort of ids[:n]; None after add/remove
+        self._sources: dict[str, int] = {}
+
+    def _source_code(self, source: str) -> int:
+        code = self._sources.get(source)
+        if code is None:
+            code = self._sources[source] = len(self._sources)
+        return code
+
+    def _grow(self) -> None:
+        cap = 2 * self._f.shape[0]
+        f = np.zeros((cap, _NCOL), dtype=np.float64)
+        ids = np.zeros(cap, dtype=np.int64)
+        src = np.zeros(cap, dtype=np.int16)
+        n = self._n
+        f[:n], ids[:n], src[:n] = self._f[:n], self._ids[:n], self._src[:n]
+        self._f, self._ids, self._src = f, ids, src
+
+    def _remove(self, oid: int) -> None:
+        row = self._row.pop(oid, None)
+        if row is None:
+            return
+        last = self._n - 1
+        if row != last:
+            self._f[row] = self._f[last]
+            moved = int(self._ids[last])
+            self._ids[row] = moved
+            self._src[row] = self._src[last]
+            self._row[moved] = row
+        self._n = last
+        self._order = None
+
+    def _keep(self, keep: np.ndarray) -> None:
+        """Compact to the rows where ``keep`` (over the live rows) is true."""
+        n = self._n
+        k = int(np.count_nonzero(keep))
+        if k == n:
+            return
+        self._f[:k] = self._f[:n][keep]
+        self._ids[:k] = self._ids[:n][keep]
+        self._src[:k] = self._src[:n][keep]
+        self._n = k
+        self._row = dict(zip(self._ids[:k].tolist(), range(k), strict=True))
+        self._order = None
 
     def apply(self, report: ObstacleReport) -> None:
-        if report.source == "OBSTACLE_DISTANCE":
-            for k in [k for k, e in self._entries.items() if e.source == report.source]:
-                del self._entries[k]
+        code = self._source_code(report.source)
+        if report.source == "OBSTACLE_DISTANCE" and self._n:
+            self._keep(self._src[: self._n] != code)
         for oid in report.removed_ids:
-            self._entries.pop(oid, None)
+            self._remove(oid)
+        t = report.t_s
+        f, rows = self._f, self._row
         for b in report.balls:
-            self._entries[b.obstacle_id] = _Entry(b, report.t_s, report.source)
+            oid = b.obstacle_id
+            row = rows.get(oid)
+            if row is None:
+                if self._n == f.shape[0]:
+                    self._grow()
+                    f = self._f
+                row = rows[oid] = self._n
+                self._n += 1
+                self._ids[row] = oid
+                self._order = None
+            c, v = b.centre_ned_m, b.velocity_ned_mps
+            f[row] = (t, c[0], c[1], c[2], v[0], v[1], v[2], b.radius_m, b.radius_rate_mps)
+            self._src[row] = code
 
     def __len__(self) -> int:
-        return len(self._entries)
+        return self._n
 
     def ages_s(self, now_s: float) -> list[float]:
         """Age of every ball's last report at ``now_s`` (before ``snapshot`` drops the stale)."""
-        return [now_s - e.t_s for e in self._entries.values()]
+        return (now_s - self._f[: self._n, _T]).tolist()
+
+    def oldest_age_s(self, now_s: float) -> float | None:
+        """``max(ages_s(now_s))`` without the list; None when the table is empty."""
+        return float(now_s - self._f[: self._n, _T].min()) if self._n else None
 
     def snapshot(self, now_s: float, max_age_s: float) -> ObstacleSet:
         """Balls no older than ``max_age_s`` at ``now_s`` (older ones are dropped for good)."""
-        for k in [k for k, e in self._entries.items() if is_stale(e.t_s, now_s, max_age_s)]:
-            del self._entries[k]
-        entries = sorted(self._entries.values(), key=lambda e: e.ball.obstacle_id)
-        n, d = len(entries), self.dim
+        if self._n:
+            stale = (now_s - self._f[: self._n, _T]) > max_age_s  # is_stale, vectorised
+            if stale.any():
+                self._keep(~stale)
+        n, d = self._n, self.dim
         if n == 0:
             return ObstacleSet.empty(d, now_s)
-        dt = np.array([now_s - e.t_s for e in entries])
-        centres = np.array([e.ball.centre_ned_m[:d] for e in entries], dtype=np.float64)
-        vels = np.array([e.ball.velocity_ned_mps[:d] for e in entries], dtype=np.float64)
-        radii = np.array([e.ball.radius_m for e in entries], dtype=np.float64)
-        rates = np.array([e.ball.radius_rate_mps for e in entries], dtype=np.float64)
+        if self._order is None:
+            self._order = np.argsort(self._ids[:n], kind="stable")
+        rows = self._f[self._order]  # (n, 9) copy, in id order
+        dt = now_s - rows[:, _T]
+        vels = rows[:, 4 : 4 + d]
+        rates = rows[:, _RR]
         return ObstacleSet(
             t_s=now_s,
-            ids=np.array([e.ball.obstacle_id for e in entries], dtype=np.int64),
-            centres_m=centres + dt[:, None] * vels,
-            velocities_mps=vels,
-            radii_m=np.maximum(radii + dt * rates, 0.0),
-            radius_rates_mps=rates,
+            ids=self._ids[self._order],
+            centres_m=rows[:, 1 : 1 + d] + dt[:, None] * vels,
+            velocities_mps=np.ascontiguousarray(vels),
+            radii_m=np.maximum(rows[:, _R] + dt * rates, 0.0),
+            radius_rates_mps=np.ascontiguousarray(rates),
         )

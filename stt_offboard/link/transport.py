@@ -15,6 +15,12 @@ counted (``rx_dropped``), because for telemetry the newest data is the valuable 
 stalled consumer must not grow memory. ``recv()`` raises ``TransportClosed`` once the transport
 is closed and drained. ``send()`` never blocks and never raises for network trouble: failures
 are counted (``tx_errors``) — the protocol layer decides what a silent link means.
+
+UDP is read straight from a non-blocking socket on ``loop.add_reader``, up to ``UDP_READ_BATCH``
+datagrams per wake-up (asyncio's datagram transport reads one per event-loop iteration, which at
+15,000 datagrams/s was most of the app's CPU), with ``SO_RCVBUF`` raised to
+``UDP_RCVBUF_BYTES`` so a 1,000-datagram burst fits in the kernel. Datagrams the kernel dropped
+anyway are in ``UdpTransport.kernel_drops()`` (Linux, ``/proc/net/udp``).
 """
 
 from __future__ import annotations
@@ -45,6 +51,10 @@ __all__ = [
 Scheme = Literal["udpin", "udpout", "tcp", "serial"]
 _SCHEMES: tuple[Scheme, ...] = ("udpin", "udpout", "tcp", "serial")
 DEFAULT_RX_QUEUE = 1024  # chunks; ~3 s of PX4's onboard telemetry at ~350 msg/s
+UDP_RX_QUEUE = 8192  # datagrams: a 1,000-obstacle burst plus 0.5 s of 5,000 msg/s filler
+UDP_RCVBUF_BYTES = 4 << 20  # asked for; Linux caps it at net.core.rmem_max (and doubles it)
+UDP_READ_BATCH = 256  # datagrams read per readable wake-up before yielding to the loop
+_UDP_MAX_DATAGRAM = 65536
 _SERIAL_READ_MAX = 4096
 _STANDARD_BAUDS = frozenset(
     {
@@ -158,6 +168,8 @@ class TransportStats:
     tx_bytes: int = 0
     tx_errors: int = 0  # OS errors on send (e.g. ICMP port unreachable)
     tx_no_peer: int = 0  # udpin: nothing to reply to yet
+    rx_wakeups: int = 0  # readable callbacks (UDP): rx_chunks / rx_wakeups = datagrams per read
+    rcvbuf_bytes: int = 0  # the socket's SO_RCVBUF as granted by the kernel (UDP)
     last_error: str = ""
     peers: dict[Any, int] = field(default_factory=dict)  # udp sender -> datagrams
 
@@ -223,6 +235,8 @@ class _RxQueue:
 
 
 class _UdpProtocol(asyncio.DatagramProtocol):
+    """Fallback for event loops without ``add_reader`` (Windows' proactor)."""
+
     def __init__(self, owner: UdpTransport) -> None:
         self._owner = owner
 
@@ -230,8 +244,7 @@ class _UdpProtocol(asyncio.DatagramProtocol):
         self._owner._on_datagram(data, addr)
 
     def error_received(self, exc: Exception) -> None:  # ICMP errors on a UDP socket
-        self._owner.stats.tx_errors += 1
-        self._owner.stats.last_error = repr(exc)
+        self._owner._on_error(exc)
 
     def connection_lost(self, exc: Exception | None) -> None:
         self._owner._rx.close()
@@ -242,21 +255,33 @@ class UdpTransport:
 
     datagram = True
 
-    def __init__(self, address: LinkAddress, rx_queue: int = DEFAULT_RX_QUEUE) -> None:
+    def __init__(self, address: LinkAddress, rx_queue: int = UDP_RX_QUEUE) -> None:
         if address.scheme not in ("udpin", "udpout"):
             raise AddressError(f"UdpTransport needs udpin/udpout, got {address}")
         self.address = address
         self.stats = TransportStats()
         self._rx = _RxQueue(rx_queue, self.stats)
-        self._transport: asyncio.DatagramTransport | None = None
+        self._transport: asyncio.DatagramTransport | None = None  # fallback path only
+        self._sock: socket.socket | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._buf = bytearray(_UDP_MAX_DATAGRAM)
+        self._closed = False
         self.peer: Any = (address.host, address.port) if address.scheme == "udpout" else None
 
     async def open(self) -> UdpTransport:
         loop = asyncio.get_running_loop()
         a = self.address
         local: tuple[str, int]
+        family = socket.AF_INET
         if a.scheme == "udpin":
             local = (a.host, a.port)
+            try:
+                infos = await loop.getaddrinfo(a.host, a.port, type=socket.SOCK_DGRAM,
+                                               flags=socket.AI_PASSIVE)
+                family = infos[0][0]
+                local = infos[0][4][:2]
+            except OSError as exc:
+                raise OSError(f"cannot open {a}: {exc}") from exc
         else:
             # Resolve once: sendto() with a host name would block on DNS at every datagram.
             try:
@@ -266,24 +291,56 @@ class UdpTransport:
             family, _, _, _, sockaddr = infos[0]
             self.peer = sockaddr[:2]
             local = ("::", 0) if family == socket.AF_INET6 else ("0.0.0.0", 0)
+        sock = socket.socket(family, socket.SOCK_DGRAM)
         try:
-            transport, _ = await loop.create_datagram_endpoint(
-                lambda: _UdpProtocol(self), local_addr=local
-            )
+            sock.setblocking(False)
+            with contextlib.suppress(OSError):
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RCVBUF_BYTES)
+            self.stats.rcvbuf_bytes = sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+            sock.bind(local)
         except OSError as exc:
+            sock.close()
             raise OSError(exc.errno, f"cannot open {a}: {exc.strerror or exc}") from exc
-        self._transport = transport
+        try:
+            loop.add_reader(sock.fileno(), self._on_readable)
+        except NotImplementedError:  # proactor loop: asyncio's one-datagram-per-read transport
+            transport, _ = await loop.create_datagram_endpoint(lambda: _UdpProtocol(self),
+                                                               sock=sock)
+            self._transport = transport
+        self._sock, self._loop = sock, loop
         return self
 
     @property
     def local_address(self) -> tuple[str, int]:
-        if self._transport is None:
+        if self._sock is None or self._closed:
             raise TransportClosed(f"{self.address} is not open")
-        sockname = self._transport.get_extra_info("sockname")
+        sockname = self._sock.getsockname()
         return (str(sockname[0]), int(sockname[1]))
 
+    def _on_readable(self) -> None:
+        """Read up to UDP_READ_BATCH datagrams (what is queued in the kernel, usually)."""
+        sock, buf = self._sock, self._buf
+        if sock is None:
+            return
+        self.stats.rx_wakeups += 1
+        view = memoryview(buf)
+        for _ in range(UDP_READ_BATCH):
+            try:
+                n, addr = sock.recvfrom_into(buf)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError as exc:  # ICMP port unreachable from an earlier send, etc.
+                self._on_error(exc)
+                return
+            self._on_datagram(bytes(view[:n]), addr)
+
+    def _on_error(self, exc: Exception) -> None:
+        self.stats.tx_errors += 1
+        self.stats.last_error = repr(exc)
+
     def _on_datagram(self, data: bytes, addr: Any) -> None:
-        self.stats.peers[addr] = self.stats.peers.get(addr, 0) + 1
+        peers = self.stats.peers
+        peers[addr] = peers.get(addr, 0) + 1
         if self.address.scheme == "udpin":
             self.peer = addr
         self._rx.put(data)
@@ -291,7 +348,7 @@ class UdpTransport:
     def send(self, data: bytes) -> None:
         if not data:
             return
-        if self._transport is None or self._transport.is_closing():
+        if self._sock is None or self._closed:
             self.stats.tx_errors += 1
             self.stats.last_error = "send on a closed transport"
             return
@@ -299,10 +356,12 @@ class UdpTransport:
             self.stats.tx_no_peer += 1
             return
         try:
-            self._transport.sendto(data, self.peer)
-        except OSError as exc:
-            self.stats.tx_errors += 1
-            self.stats.last_error = repr(exc)
+            if self._transport is not None:
+                self._transport.sendto(data, self.peer)
+            else:
+                self._sock.sendto(data, self.peer)
+        except OSError as exc:  # BlockingIOError too: a full send buffer drops the datagram
+            self._on_error(exc)
             return
         self.stats.tx_chunks += 1
         self.stats.tx_bytes += len(data)
@@ -313,9 +372,39 @@ class UdpTransport:
     def recv_nowait(self) -> bytes | None:
         return self._rx.get_nowait()
 
+    def kernel_drops(self) -> int | None:
+        """Datagrams the kernel dropped on this socket (receive buffer full); None if unknown.
+
+        Linux only: the ``drops`` column of /proc/net/udp{,6} for this socket's inode."""
+        if self._sock is None or self._closed:
+            return None
+        try:
+            inode = str(os.fstat(self._sock.fileno()).st_ino)
+        except OSError:
+            return None
+        for name in ("/proc/net/udp", "/proc/net/udp6"):
+            try:
+                with open(name, encoding="ascii") as f:
+                    next(f, None)
+                    for line in f:
+                        cols = line.split()
+                        if len(cols) >= 13 and cols[9] == inode:
+                            return int(cols[12])
+            except OSError:
+                continue
+        return None
+
     def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
         if self._transport is not None:
             self._transport.close()
+        elif self._sock is not None:
+            if self._loop is not None and not self._loop.is_closed():
+                with contextlib.suppress(Exception):
+                    self._loop.remove_reader(self._sock.fileno())
+            self._sock.close()
         self._rx.close()
 
 
@@ -478,12 +567,16 @@ class SerialTransport:
 
 
 async def open_transport(
-    address: str | LinkAddress, *, rx_queue: int = DEFAULT_RX_QUEUE
+    address: str | LinkAddress, *, rx_queue: int | None = None
 ) -> UdpTransport | TcpTransport | SerialTransport:
-    """Parse ``address`` (if a string) and open the matching transport."""
+    """Parse ``address`` (if a string) and open the matching transport.
+
+    ``rx_queue``: receive queue length in chunks (default ``UDP_RX_QUEUE`` datagrams for UDP,
+    ``DEFAULT_RX_QUEUE`` reads for TCP and serial)."""
     a = parse_address(address) if isinstance(address, str) else address
     if a.scheme in ("udpin", "udpout"):
-        return await UdpTransport(a, rx_queue).open()
+        return await UdpTransport(a, UDP_RX_QUEUE if rx_queue is None else rx_queue).open()
+    rx_queue = DEFAULT_RX_QUEUE if rx_queue is None else rx_queue
     if a.scheme == "tcp":
         return await TcpTransport(a, rx_queue).open()
     return await SerialTransport(a, rx_queue).open()

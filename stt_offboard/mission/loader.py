@@ -195,11 +195,14 @@ def _short(value: object, limit: int = 80) -> str:
     return r if len(r) <= limit else r[: limit - 3] + "..."
 
 
+_SAFE_LOADER: Callable[[str], Any] = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
 class _TooMany(Exception):
     pass
 
 
-def _index_nodes(loader: yaml.SafeLoader, root: yaml.Node, probs: _Problems) -> None:
+def _index_nodes(loader: Any, root: yaml.Node, probs: _Problems) -> None:
     """Walk the composed graph once: record lines, refuse non-core tags, duplicate keys,
     complex keys, recursion and more than MAX_NODES visits (aliases re-visit their node)."""
     count = 0
@@ -288,7 +291,9 @@ def _parse_yaml(raw: bytes, probs: _Problems) -> object:
         probs.add((), f"not UTF-8 text (byte {exc.start})", raw[exc.start:exc.start + 1],
                   "UTF-8 only", line=line)
         probs.raise_if_any()
-    loader = yaml.SafeLoader(text)
+    # libyaml's composer when present (10-20x faster on a 1,000-obstacle mission; its nodes
+    # carry start_mark.line like the pure-Python ones), else PyYAML's own.
+    loader = _SAFE_LOADER(text)
     try:
         try:
             root = loader.get_single_node()

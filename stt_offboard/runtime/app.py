@@ -96,6 +96,11 @@ STATE_CODES = {s: i for i, s in enumerate(State)}
 STREAM_CODES: dict[StreamKind, int] = {"none": 0, "hold_here": 1, "transit": 2, "leg": 3}
 
 
+# Datagrams per session call in the receive task (~1 ms of decoding under the benchmark's
+# STT_OBSTACLE load), the most a burst can delay a control tick by.
+RX_BATCH = 100
+
+
 @dataclass(frozen=True, slots=True)
 class AppOptions:
     connect: str | None = None  # None: the mission's connection.address
@@ -229,18 +234,44 @@ class App:
 
     # ================================================================ tasks
     async def _rx_task(self, run: _Run, link: Any) -> None:
+        """Drain everything queued per wake-up: datagrams in batches of ``RX_BATCH`` (one
+        session call each, stamped with the time the batch was taken), yielding to the loop
+        between batches so a 1,000-datagram obstacle burst cannot hold a control tick back by
+        more than one batch (docs/benchmark.md, "Companion app runtime")."""
         loop = asyncio.get_running_loop()
         session = run.session
         datagram = getattr(link, "datagram", False)
+        recv_nowait = getattr(link, "recv_nowait", None) if datagram else None
         while True:
             chunk = await link.recv()
             now = loop.time()
-            session.receive_data(chunk, now, datagram=datagram)
+            if recv_nowait is None:
+                session.receive_data(chunk, now, datagram=datagram)
+                full = False
+            else:
+                batch = [chunk]
+                while len(batch) < RX_BATCH and (more := recv_nowait()) is not None:
+                    batch.append(more)
+                session.receive_datagrams(batch, now)
+                full = len(batch) == RX_BATCH
             out = session.data_to_send()
             if out:
                 link.send(out)
             for ev in session.events():
                 self._on_event(run, ev, now)
+            while full:  # more queued: yield (a due tick runs first), then the next batch
+                await asyncio.sleep(0)
+                now = loop.time()
+                batch = []
+                while len(batch) < RX_BATCH and (more := recv_nowait()) is not None:
+                    batch.append(more)
+                session.receive_datagrams(batch, now)
+                full = len(batch) == RX_BATCH
+                out = session.data_to_send()
+                if out:
+                    link.send(out)
+                for ev in session.events():
+                    self._on_event(run, ev, now)
 
     def _on_event(self, run: _Run, ev: Any, now: float) -> None:
         logw = run.logw

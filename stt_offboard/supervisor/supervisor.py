@@ -62,9 +62,11 @@ POSE_REQUIRED_FLAGS = (
     | EstimatorFlags.POS_HORIZ_REL
     | EstimatorFlags.POS_VERT_ABS
 )
-POSE_BAD_FLAGS = (
-    EstimatorFlags.CONST_POS_MODE | EstimatorFlags.GPS_GLITCH | EstimatorFlags.ACCEL_ERROR
-)
+# Not CONST_POS_MODE: PX4 v1.16's EKF2 sets it whenever the vehicle is at rest
+# (ekf_helper.cpp, get_estimator_soln_status: fake_pos || valid_fake_pos || vehicle_at_rest),
+# so on the ground it says nothing about the estimate; a fake-position EKF fails POS_HORIZ_REL
+# (isLocalHorizontalPositionValid) instead. Seen on v1.16.0 SITL: preflight never passed.
+POSE_BAD_FLAGS = EstimatorFlags.GPS_GLITCH | EstimatorFlags.ACCEL_ERROR
 
 # HEARTBEAT modes that confirm a commanded action (RTL's descent may show as AUTO.LAND).
 ACTION_MODES: dict[str, frozenset[Px4Mode]] = {
@@ -201,6 +203,8 @@ class Supervisor:
     def _go(self, new: State, now_s: float, why: str) -> list[Action]:
         if new not in TRANSITIONS[self.state] and new is not self.state:
             raise RuntimeError(f"supervisor: no transition {self.state.name} → {new.name}")
+        if new is State.OFFBOARD_ENTRY and self.state is not State.OFFBOARD_ENTRY:
+            self._ekf_baseline = self._last_tel.ekf_reset_count  # resets count from here
         old, self.state, self._t_state_s = self.state, new, now_s
         self.transitions.append((now_s, old, new))
         return [Notify(Severity.INFO, f"{old.name} -> {new.name}: {why}")]
@@ -292,7 +296,8 @@ class Supervisor:
     def _check_ekf(self, obs: Observation) -> str | None:
         # The jump size (threshold, m) is not observable from TelemetryState: any reset counts.
         n = obs.telemetry.ekf_reset_count - self._ekf_baseline
-        return None if n == 0 else f"{n} estimator reset(s) since arming: local frame moved"
+        return None if n == 0 else (f"{n} estimator reset(s) since offboard entry: local frame "
+                                    "moved")
 
     def _check_geofence(self, obs: Observation) -> str | None:
         thr = self.mission.failsafe.geofence.threshold
@@ -639,7 +644,7 @@ class Supervisor:
         c = self._closing
         assert c is not None
         tel, now = obs.telemetry, obs.now_s
-        what = self.failsafe or "mission"
+        what = f"signal {obs.signal}" if self.failsafe == "signal" else self.failsafe or "mission"
         if self._landed(tel, c.entered_t_s):
             ok = c.success and not c.pilot
             return self._finish(ok, f"{what}: landed", now)
@@ -698,7 +703,9 @@ _TRIGGERS: tuple[tuple[str, frozenset[State], Check], ...] = (
     ("crashed", FLYING, Supervisor._check_crashed),
     ("signal", FLYING, Supervisor._check_signal),
     ("pose_stale", FLYING, Supervisor._check_pose),
-    ("estimator_reset", FLYING, Supervisor._check_ekf),
+    # STREAMING, not FLYING: during PX4's own takeoff the EKF may reset (v1.16.0 SITL: once,
+    # ~5 s into the climb) and PX4 flies on it; what matters is a jump under our tube
+    ("estimator_reset", STREAMING, Supervisor._check_ekf),
     ("geofence", STREAMING, Supervisor._check_geofence),
     ("tube_exit", STREAMING, Supervisor._check_tube),
     ("certificate", STREAMING, Supervisor._check_certificate),

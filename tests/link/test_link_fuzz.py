@@ -10,6 +10,7 @@ import pytest
 from link_fakes import FakeVehicle, Pair
 
 from stt_offboard.link.events import ObstacleReport
+from stt_offboard.link.protocol import SessionConfig
 
 N_DATAGRAMS = 100_000
 
@@ -69,9 +70,10 @@ def _mutate(rng: random.Random, frame: bytes) -> bytes:
 
 
 @pytest.mark.slow  # ~5 s CPU for 10^5 datagrams
-def test_fuzz_session_never_raises_and_accounts_for_every_byte() -> None:
+@pytest.mark.parametrize("prefilter", [True, False])
+def test_fuzz_session_never_raises_and_accounts_for_every_byte(prefilter: bool) -> None:
     rng = random.Random(20240613)
-    p = Pair().discovered()
+    p = Pair(SessionConfig(prefilter=prefilter)).discovered()
     session = p.session
     c = session.codec.counters
     corpus = _corpus(p.vehicle)
@@ -89,20 +91,23 @@ def test_fuzz_session_never_raises_and_accounts_for_every_byte() -> None:
             )
         else:
             data = rng.choice(corpus)
-        before = (c.rx_messages, c.rx_bad)
+        before = (c.rx_messages, c.rx_bad, c.rx_filtered)
         session.receive_data(data, i * 0.001, datagram=True)
         if i % 64 == 0:
             session.tick(i * 0.001)
         for _ in session.events():
             pass
-        assert c.rx_message_bytes + c.rx_bad_bytes == c.rx_bytes, f"datagram {i}: {data.hex()}"
+        assert c.rx_message_bytes + c.rx_bad_bytes + c.rx_filtered_bytes == c.rx_bytes, (
+            f"datagram {i}: {data.hex()}"
+        )
         if data:
-            assert (c.rx_messages, c.rx_bad) != before, f"datagram {i} vanished: {data.hex()}"
+            assert (c.rx_messages, c.rx_bad, c.rx_filtered) != before, f"datagram {i} vanished: {data.hex()}"
         else:
             empty += 1
         assert session.codec.buffered_bytes == 0
     assert c.rx_messages > N_DATAGRAMS // 10  # the valid share really decoded
     assert c.rx_bad > N_DATAGRAMS // 2
+    assert (c.rx_filtered > 0) == prefilter  # mutated ids of unhandled messages
 
 
 _INT_RANGES = {

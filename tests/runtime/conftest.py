@@ -211,13 +211,35 @@ def e2e(tmp_path: Path) -> E2E:
     return E2E(tmp_path / "logs")
 
 
+
+
+class NominalFlights:
+    """Each mission flown once without faults per session, shared by the tests that need a
+    nominal run (the mission suite checks it, the failsafe tests read its leg start)."""
+
+    def __init__(self, root: Path) -> None:
+        self.root = root
+        self._cache: dict[Path, Flight] = {}
+
+    def get(self, path: str | Path) -> Flight:
+        key = Path(path).resolve()
+        if key not in self._cache:
+            self._cache[key] = fly(key, self.root / key.stem)
+        return self._cache[key]
+
+
 @pytest.fixture(scope="session")
-def short_nominal(tmp_path_factory: pytest.TempPathFactory) -> Flight:
+def nominal(tmp_path_factory: pytest.TempPathFactory) -> NominalFlights:
+    return NominalFlights(tmp_path_factory.mktemp("nominal"))
+
+
+@pytest.fixture(scope="session")
+def short_nominal(nominal: NominalFlights) -> Flight:
     """short.yaml flown once without faults: the reference for fault timing (leg start)."""
-    return fly(SHORT, tmp_path_factory.mktemp("short_nominal"))
+    return nominal.get(SHORT)
 
 
 @pytest.fixture(scope="session")
 def short_leg_start_boot_s(short_nominal: Flight) -> float:
-    """When short.yaml's leg starts, in seconds since the fake booted (~6 s)."""
+    """When short.yaml's leg starts, in seconds since the fake booted (~5 s)."""
     return short_nominal.leg_start_boot_s()

@@ -98,6 +98,7 @@ class FakePx4:
     link_up: bool = True
     pose_up: bool = True
     ekf_resets: int = 0
+    extra_flags: EstimatorFlags = EstimatorFlags(0)  # e.g. CONST_POS_MODE, as EKF2 at rest
     battery_pct: int = 90
     leg_index: int = 0
     leg_t0_s: float | None = None
@@ -176,7 +177,7 @@ class FakePx4:
             landed = LandedState.ON_GROUND if on_ground else LandedState.IN_AIR
             tel = replace(tel, landed_state=landed, landed_state_t_s=now,
                           battery_remaining_pct=self.battery_pct, battery_t_s=now,
-                          estimator_flags=GOOD_FLAGS, estimator_t_s=now,
+                          estimator_flags=GOOD_FLAGS | self.extra_flags, estimator_t_s=now,
                           ekf_reset_count=self.ekf_resets)
             if self.pose_up:
                 tel = replace(tel, pos_ned_m=(p[1], p[0], -p[2]), vel_ned_mps=(0.0, 0.0, 0.0),

@@ -126,6 +126,33 @@ def test_estimator_reset_during_leg() -> None:
     assert sup.failsafe == "estimator_reset"
 
 
+def test_estimator_reset_during_px4_takeoff_is_not_a_failsafe() -> None:
+    """PX4 v1.16.0 SITL resets its EKF once ~5 s into the climb: PX4 flies on it, and the
+    count that matters starts at offboard entry (a reset under our tube still fires)."""
+    h = Harness(_mission_with("estimator_reset", "land", 0.5))
+    h.tick_health = HEALTHY
+    h.run_until(lambda h: h.sup.state is State.TAKEOFF)
+    h.px4.ekf_resets += 1
+    h.run_until(lambda h: h.sup.state is State.LEG)
+    assert h.sup.failsafe is None
+    h.px4.ekf_resets += 1
+    h.run_until(lambda h: h.sup.failsafe is not None, max_s=1.0)
+    assert h.sup.failsafe == "estimator_reset"
+
+
+def test_constant_position_flag_at_rest_does_not_block_arming() -> None:
+    """EKF2 sets CONST_POS_MODE whenever the vehicle is at rest (ekf_helper.cpp): seen on
+    v1.16.0 SITL, where preflight never passed while it counted as a bad estimate."""
+    from stt_offboard.link.events import EstimatorFlags
+    from stt_offboard.supervisor.supervisor import POSE_BAD_FLAGS
+
+    assert not POSE_BAD_FLAGS & EstimatorFlags.CONST_POS_MODE
+    h = Harness(make_mission(n_legs=1))
+    h.px4.extra_flags = EstimatorFlags.CONST_POS_MODE
+    h.run_until(lambda h: h.sup.state is State.TAKEOFF)
+    assert "arm" in h.commands()
+
+
 def test_crash_lands_and_signal_holds() -> None:
     sup, o = in_leg(make_mission(n_legs=1))
     acts = sup.step(replace(o, crashed="ZeroDivisionError"))
