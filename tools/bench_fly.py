@@ -86,6 +86,15 @@ async def _sample(pid: int, out: list[tuple[float, float, int]], stop: asyncio.E
             await asyncio.wait_for(stop.wait(), 0.25)
 
 
+def _child_env() -> dict[str, str]:
+    """The app's environment: ours, minus PYTHONDONTWRITEBYTECODE. "Warm cache" start-up means
+    compiled bytecode too; with the variable set (as in some CI shells) every start recompiles
+    ~50 modules, the 17k-line generated MAVLink dialect among them (~0.8 s)."""
+    env = dict(os.environ)
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
+    return env
+
+
 async def run_once(mission_path: Path, traffic: float, ekf_s: float, log_root: Path,
                    timeout_s: float) -> dict[str, Any]:
     mission = load_mission(str(mission_path))
@@ -101,7 +110,7 @@ async def run_once(mission_path: Path, traffic: float, ekf_s: float, log_root: P
         proc = await asyncio.create_subprocess_exec(
             sys.executable, "-m", "stt_offboard", "fly", str(mission_path), "--connect",
             f"udpout:{host}:{port}", "--json", "--log-dir", str(log_root),
-            stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE)
+            stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE, env=_child_env())
         stop = asyncio.Event()
         sampler = asyncio.create_task(_sample(proc.pid, samples, stop))
         try:

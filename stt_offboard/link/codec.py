@@ -56,6 +56,7 @@ _MARKER_V1 = 0xFE
 _MARKER_V2 = 0xFD
 _IFLAG_SIGNED = 0x01
 
+_mcrf4xx: Any
 try:  # pymavlink uses the same C implementation when it is installed
     from fastcrc.crc16 import mcrf4xx as _mcrf4xx
 except ImportError:  # pragma: no cover - fastcrc is a pymavlink extra
@@ -202,6 +203,8 @@ class MavlinkCodec:
             data = bytes(data)
             self.counters.rx_bytes += len(data)
             self._prefilter(data, wanted, out)
+            if self.mav.buf_index == len(self.mav.buf):  # nothing left buffered: no flush
+                return out
         self._flush(out)
         return out
 
@@ -497,6 +500,9 @@ class MavlinkCodec:
     def _track_seq_ids(self, sys_id: int, comp_id: int, seq: int) -> None:
         key = (sys_id, comp_id)
         last = self._last_seq.get(key)
+        if last is not None and seq == (last + 1) & 0xFF and not self._seq_missing.get(key):
+            self._last_seq[key] = seq  # in order, nothing outstanding: the common case
+            return
         if last is None:
             self._last_seq[key] = seq
             return

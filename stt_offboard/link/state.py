@@ -254,7 +254,8 @@ class ObstacleTable:
 
     def ages_s(self, now_s: float) -> list[float]:
         """Age of every ball's last report at ``now_s`` (before ``snapshot`` drops the stale)."""
-        return (now_s - self._f[: self._n, _T]).tolist()
+        ages: list[float] = (now_s - self._f[: self._n, _T]).tolist()
+        return ages
 
     def oldest_age_s(self, now_s: float) -> float | None:
         """``max(ages_s(now_s))`` without the list; None when the table is empty."""

@@ -271,7 +271,7 @@ class UdpTransport:
     async def open(self) -> UdpTransport:
         loop = asyncio.get_running_loop()
         a = self.address
-        local: tuple[str, int]
+        local: Any
         family = socket.AF_INET
         if a.scheme == "udpin":
             local = (a.host, a.port)

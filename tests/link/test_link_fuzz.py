@@ -101,7 +101,9 @@ def test_fuzz_session_never_raises_and_accounts_for_every_byte(prefilter: bool) 
             f"datagram {i}: {data.hex()}"
         )
         if data:
-            assert (c.rx_messages, c.rx_bad, c.rx_filtered) != before, f"datagram {i} vanished: {data.hex()}"
+            assert (c.rx_messages, c.rx_bad, c.rx_filtered) != before, (
+                f"datagram {i} vanished: {data.hex()}"
+            )
         else:
             empty += 1
         assert session.codec.buffered_bytes == 0
