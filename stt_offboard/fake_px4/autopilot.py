@@ -293,7 +293,9 @@ class FakePx4:
 
     @property
     def ekf_ready(self) -> bool:
-        return self.t_boot_s() >= self.cfg.ekf_converge_s
+        # 1 µs of slack: t_boot is a difference of loop times, and the convergence instant
+        # coincides with the 1 Hz ESTIMATOR_STATUS; float rounding must not move it by a period
+        return self.t_boot_s() >= self.cfg.ekf_converge_s - 1e-6
 
     @property
     def position_valid(self) -> bool:

@@ -109,6 +109,9 @@ class SupervisorConfig:
     crash_action: str = "land"  # when a runtime task failed in flight
     takeoff_failure_action: str = "land"  # takeoff refused / timed out (safe on the ground)
     offboard_refused_action: str = "hold"
+    # LANDING / FAILSAFE with the link down this long: give up waiting for it and finish (the
+    # vehicle is in PX4's own offboard-loss failsafe; nothing we could send would arrive)
+    link_lost_exit_s: float = 120.0
 
     def __post_init__(self) -> None:
         for name in ("signal_action", "crash_action", "takeoff_failure_action",

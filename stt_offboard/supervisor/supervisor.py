@@ -111,6 +111,7 @@ class _Closing:
     attempts: int = 0
     pilot: bool = False  # someone else is in control: never command again
     link_down_noted: bool = False
+    link_down_since_s: float | None = None
 
 
 Check = Callable[["Supervisor", Observation], str | None]
@@ -652,15 +653,22 @@ class Supervisor:
             out: list[Action] = []
             if not c.link_down_noted:
                 c.link_down_noted = True
+                c.link_down_since_s = now
                 out.append(Notify(Severity.CRITICAL, "link lost: PX4's own failsafe flies"))
             if not c.confirmed:
                 c.commanded_t_s = None  # re-command when the link is back
             if obs.signal:
                 out += self._finish(False, f"{what}: {obs.signal} with the link down", now)
+            elif (c.link_down_since_s is not None
+                  and now - c.link_down_since_s > self.config.link_lost_exit_s):
+                out += self._finish(False, f"{what}: link down for more than "
+                                           f"{self.config.link_lost_exit_s:g} s: PX4's own "
+                                           "failsafe has the vehicle", now)
             return out
         out = []
         if c.link_down_noted:
             c.link_down_noted = False
+            c.link_down_since_s = None
             out.append(Notify(Severity.WARNING, "link back"))
         hb_t = tel.heartbeat_t_s or 0.0
         if not c.pilot and _is_manual(tel.mode) and hb_t >= c.entered_t_s:

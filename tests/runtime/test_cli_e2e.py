@@ -132,7 +132,7 @@ def test_gcs_side_receives_statustext_and_named_values(short_nominal: Any) -> No
     stt = [s for s in tap.statustexts if s.startswith("STT: ")]
     assert len(stt) == len(notes) > 5
     assert [s[len("STT: "):] for s in stt] == [n[:50 - len("STT: ")] for n in notes]
-    assert tap.rx["STATUSTEXT"] == len(stt)
+    assert tap.rx["STATUSTEXT"] == len(stt) == f.fake.counters["rx_STATUSTEXT"]
     streams = f.events("stream")
     on = next(e["t_s"] for e in streams if e["stream"] != "none")
     off = next(e["t_s"] for e in streams if e["stream"] == "none")
@@ -140,6 +140,7 @@ def test_gcs_side_receives_statustext_and_named_values(short_nominal: Any) -> No
     for name in ("stt_rho", "stt_clear", "stt_t"):
         assert tap.named_values[name] == pytest.approx(expected, abs=2), name
     assert set(tap.named_values) == {"stt_rho", "stt_clear", "stt_t"}
-    assert tap.rx["NAMED_VALUE_FLOAT"] == sum(tap.named_values.values())
+    assert tap.rx["NAMED_VALUE_FLOAT"] == sum(tap.named_values.values()) == (
+        f.fake.counters["rx_NAMED_VALUE_FLOAT"])
     assert tap.rx["HEARTBEAT"] >= (f.events("finish")[0]["t_s"] - f.boot_s - 1.0)  # 1 Hz+
 

@@ -186,3 +186,23 @@ def test_no_trigger_on_a_healthy_leg_for_its_whole_duration() -> None:
     sup, o = in_leg(make_mission(n_legs=1, stay_s=0.0))
     for k in range(1, 150):
         assert sup.step(fresh_at(o, o.now_s + k * 0.02)) == [], k
+
+
+def test_link_lost_for_good_finishes_after_link_lost_exit_s() -> None:
+    """With the link gone nothing we send arrives: after SupervisorConfig.link_lost_exit_s the
+    run finishes (failure) and leaves the vehicle to PX4's offboard-loss failsafe; a link back
+    before then resumes commanding."""
+    from stt_offboard.supervisor import SupervisorConfig
+
+    h = Harness(make_mission(n_legs=1), config=SupervisorConfig(link_lost_exit_s=30.0))
+    h.tick_health = HEALTHY
+    h.run_until(lambda h: h.sup.state is State.LEG)
+    h.px4.link_up = False
+    h.run_until(lambda h: h.sup.state is State.FAILSAFE, max_s=5.0)
+    t_lost = h.now_s
+    h.run_until(lambda h: h.sup.state is State.DONE, max_s=40.0)
+    fin = h.finish()
+    assert not fin.outcome.success and "link down for more than 30 s" in fin.outcome.reason
+    # counted from when the closing state saw the link down: HEARTBEAT older than the
+    # link_loss threshold (1.5 s), the failsafe itself fired earlier on pose_stale (0.2 s)
+    assert 30.0 < h.now_s - t_lost < 30.0 + 1.5 + 0.1
