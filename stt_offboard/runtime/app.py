@@ -28,6 +28,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import dataclasses
+import gc
 import json
 import logging
 import math
@@ -224,6 +225,11 @@ class App:
                   "loaded from numba's cache)...", file=sys.stderr, flush=True)
         report = warm_up(run.mission.profile, clock=time.perf_counter)
         run.kernels_warm = True
+        # Everything allocated so far (modules, kernels, the mission) lives for the whole run:
+        # move it out of the collector's generations so a full collection in flight does not
+        # walk it (a tick-time tail otherwise).
+        gc.collect()
+        gc.freeze()
         run.logw.event(asyncio.get_running_loop().time(), "kernels", compiled=report.compiled,
                        loaded=report.loaded, seconds=report.seconds)
         if not quiet:
@@ -399,8 +405,7 @@ class App:
         self._log_row(run, now, s, pos, vel, ctick, pose_age, tick_us)
 
     def _obstacle_age(self, run: _Run, now: float) -> float | None:
-        ages = run.table.ages_s(now)
-        return max(ages) if ages else None
+        return run.table.oldest_age_s(now)
 
     def _observation(self, run: _Run, now: float, s: TelemetryState, ctick: ControlTick | None,
                      pose_age: float, obstacle_age: float | None) -> Observation:
