@@ -14,8 +14,11 @@ Which PX4 rule each part reproduces, and from which PX4 source file, is tabled i
   life (see ``offboard.py``), command targeting, TIMESYNC, parameters, message intervals.
 * Streams (src/modules/mavlink/streams/*.hpp): telemetry content and validity gating.
 * Vehicle: the project's :class:`PointMassQuad` (one model in the project) behind PX4-like
-  position/velocity loops (``control.py``); acceleration offboard setpoints go in open loop,
-  with a hover-thrust bias so that afz = 0 slowly loses altitude (PX4 issue #26693).
+  position/velocity loops (``control.py``) and a first-order tilt response on the horizontal
+  command (PX4's attitude loop); by default it is PX4 SITL's SIH quadrotor: linear drag
+  SIH_KDV / SIH_MASS = 1/s, a hover-thrust estimate 2.5 % high, so acceleration offboard
+  setpoints (open loop) with afz = 0 slowly climb (PX4 issue #26693 has the other sign).
+  ``FakePx4Config.idealised()`` is the drag-free, fast, sinking vehicle of earlier versions.
 """
 
 from __future__ import annotations
@@ -42,15 +45,29 @@ from stt_offboard.fake_px4.params import ParamError, ParamStore
 from stt_offboard.fake_px4.streams import (
     ALTITUDE,
     ATTITUDE,
+    ATTITUDE_QUATERNION,
+    ATTITUDE_TARGET,
+    BATTERY_STATUS,
+    DISTANCE_SENSOR,
     ESTIMATOR_STATUS,
     EXTENDED_SYS_STATE,
     GLOBAL_POSITION_INT,
     GPS_RAW_INT,
     HEARTBEAT,
+    HIGHRES_IMU,
     HOME_POSITION,
     LOCAL_POSITION_NED,
+    MISSION_CURRENT,
     ODOMETRY,
+    PING,
+    POSITION_TARGET_LOCAL_NED,
+    SCALED_PRESSURE,
+    SERVO_OUTPUT_RAW,
     SYS_STATUS,
+    SYSTEM_TIME,
+    TIMESYNC,
+    VFR_HUD,
+    VIBRATION,
     StreamScheduler,
 )
 from stt_offboard.link import px4_modes as pm
@@ -107,6 +124,7 @@ SENSORS_PRESENT = (S_GYRO | S_ACCEL | S_MAG | S_BARO | S_GPS | S_MOTORS | S_AHRS
 # ESTIMATOR_STATUS flags (ESTIMATOR_STATUS_FLAGS)
 EKF_ATTITUDE = 1
 EKF_GOOD = 1 | 2 | 4 | 8 | 16 | 32 | 256 | 512
+EKF_CONST_POS_MODE = 128  # ekf_helper.cpp: fake_pos || valid_fake_pos || vehicle_at_rest
 
 # AUTOPILOT_VERSION.capabilities as PX4 announces them (mavlink_main.cpp get_capabilities),
 # without FTP and terrain, which the fake does not serve.
@@ -148,7 +166,7 @@ class FakePx4Config:
     sysid: int = 1
     compid: int = 1
     ekf_converge_s: float = 2.0  # real SITL: ~10-15 s; short so tests stay fast
-    hover_bias_mps2: float = 0.25  # + is down: afz = 0 sinks (PX4 #26693)
+    hover_bias_mps2: float = 0.0  # + is down (NED), on top of hover_thrust_error's lift
     disturbance_max_mps2: float = 0.0
     seed: int = 0
     vehicle: QuadModelParams | None = None  # default: QuadModelParams with ground at z = 0
@@ -157,7 +175,7 @@ class FakePx4Config:
     home_alt_m: float = 488.0
     commander_period_s: float = 0.02  # Commander runs its checks at 50 Hz
     failsafe_delay_s: float = 0.06  # offboard loss seen → mode change (measured 1.05-1.16 s)
-    land_detect_s: float = 1.0  # ground contact → landed (PX4's 3-stage detector)
+    land_detect_s: float = 1.0  # ground contact → landed: 3 stages of LNDMC_TRIG_TIME / 3
     posctl_no_rc_descent_mps: float = 0.5  # observed in SITL with COM_OBL_RC_ACT = 0
     battery_full_v: float = 16.2
     param_burst: int = 40  # PARAM_VALUEs per step while answering PARAM_REQUEST_LIST
@@ -169,14 +187,27 @@ class FakePx4Config:
     est_pos_error_std_m: float = 0.0
     est_vel_error_std_mps: float = 0.0
     est_error_tau_s: float = 2.0
-    # Vehicle response as PX4 SITL's SIH shows it (docs/fake_px4.md, facts file last section)
-    drag_per_s: float = 0.0  # linear drag a −= k·v (SIH: SIH_KDV 1 N/(m/s) on 1 kg → 1.0)
-    hover_thrust_error: float = 0.0  # +0.1: hover-thrust estimate 10 % high → a = 0 climbs
+    # Vehicle response as PX4 SITL's SIH shows it (docs/fake_px4.md, facts file last section);
+    # FakePx4Config.idealised() turns all of these off
+    drag_per_s: float = 1.0  # linear drag a −= k·v (SIH: SIH_KDV 1 N/(m/s) on SIH_MASS 1 kg)
+    hover_thrust_error: float = 0.025  # estimate 2.5 % high → a = 0 climbs (SIH: 0.5 m in 3 s)
+    tilt_lag_s: float = 0.1  # horizontal: attitude loop, fitted to SIH's x step (0 = none)
+    takeoff_ramp: bool = True  # TakeoffHandling ramp + MPC_TKO_SPEED/MPC_TKO_RAMP_T profile
+    land_slowdown: bool = True  # MPC_LAND_ALT1/2 interpolation and MPC_LAND_CRWL below ALT3
     # Extra harmless autopilot traffic (NAMED_VALUE_FLOAT), for the runtime's load benchmark
     traffic_msgs_per_s: float = 0.0
 
+    @classmethod
+    def idealised(cls, **overrides: Any) -> FakePx4Config:
+        """The vehicle of earlier versions: no drag, no tilt lag, a = 0 sinks 0.25 m/s²,
+        takeoff straight at MPC_TKO_SPEED, landing at MPC_LAND_SPEED to the ground."""
+        base: dict[str, Any] = {"drag_per_s": 0.0, "hover_thrust_error": 0.0,
+                                "hover_bias_mps2": 0.25, "tilt_lag_s": 0.0,
+                                "takeoff_ramp": False, "land_slowdown": False}
+        return cls(**{**base, **overrides})
+
     def __post_init__(self) -> None:
-        for name in ("drag_per_s", "traffic_msgs_per_s"):
+        for name in ("drag_per_s", "traffic_msgs_per_s", "tilt_lag_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"FakePx4Config.{name} must be finite and ≥ 0, got {v}")
@@ -253,6 +284,13 @@ class FakePx4:
         self._offboard_unavailable_since_s: float | None = None
         self._hold_ned_m = np.zeros(3)
         self._takeoff_z_m = 0.0
+        self._takeoff_start_s = boot_s
+        self._takeoff_z0_m = 0.0
+        self._tilt_xy_mps2 = np.zeros(2)  # horizontal acceleration after the tilt response
+        # UserModeIntention._nav_state_after_disarming: last user mode that allows arming
+        self._mode_after_disarm: Px4Mode = pm.AUTO_LOITER
+        self._timesync_sent = 0
+        self._ping_seq = 0
         self._rtl_phase = "climb"
         self._rtl_z_m = 0.0
         self._low_battery_warned = False
@@ -565,12 +603,24 @@ class FakePx4:
             self._text(f"Switching to {mode.name} is currently not possible",
                        MAV_SEVERITY_CRITICAL)
             return False
-        self.user_mode = mode
+        self._intend(mode)
         if mode == pm.AUTO_TAKEOFF:
             self._hold_ned_m = self.estimated_position_ned_m
-            self._takeoff_z_m = self._hold_ned_m[2] - self.params.get("MIS_TAKEOFF_ALT")
+            self._start_takeoff(self._hold_ned_m[2] - self.params.get("MIS_TAKEOFF_ALT"))
         self._update_nav_mode()
         return True
+
+    def _intend(self, mode: Px4Mode) -> None:
+        """UserModeIntention::change: the user's mode, and the one shown again after disarm
+        (``_nav_state_after_disarming``: not a mode that prevents arming, except TERMINATION)."""
+        self.user_mode = mode
+        if mode not in _PREVENTS_ARMING or mode == TERMINATION:
+            self._mode_after_disarm = mode
+
+    def _start_takeoff(self, target_z_m: float) -> None:
+        self._takeoff_z_m = target_z_m
+        self._takeoff_start_s = self._now_s
+        self._takeoff_z0_m = float(self.estimated_position_ned_m[2])
 
     def _cmd_arm(self, p: list[float]) -> int:
         # Commander.cpp: lroundf(param1) must be 0 or 1; forced when lroundf(param2) == 21196
@@ -610,9 +660,9 @@ class FakePx4:
             target_rel = min_rel
             self._text(f"Using minimum takeoff altitude: {target_rel:.2f} m")
         self._hold_ned_m = self.estimated_position_ned_m
-        self.user_mode = pm.AUTO_TAKEOFF
+        self._intend(pm.AUTO_TAKEOFF)
         self._update_nav_mode()
-        self._takeoff_z_m = -target_rel
+        self._start_takeoff(-target_rel)
         return MAV_RESULT_ACCEPTED
 
     def _arm(self) -> None:
@@ -628,6 +678,9 @@ class FakePx4:
         self.armed = False
         self.setpoint = None
         self._text(why)
+        # Commander: UserModeIntention::onDisarm → the last mode the user chose that allows
+        # arming (SITL: OFFBOARD again after NAV_LAND from OFFBOARD)
+        self.user_mode = self._mode_after_disarm
         self._update_nav_mode()
 
     # ------------------------------------------------------------------ commander
@@ -706,7 +759,7 @@ class FakePx4:
         elif f.kind == "pilot_mode_change":
             # RC override out of OFFBOARD: a pilot flips the mode switch to Position
             self.rc_present = True
-            self.user_mode = pm.POSCTL
+            self._intend(pm.POSCTL)
             self._text("Pilot took over: Position mode", MAV_SEVERITY_WARNING)
             self._update_nav_mode()
 
@@ -717,10 +770,12 @@ class FakePx4:
         pos, vel = self.estimated_position_ned_m, self.estimated_velocity_ned_mps
         nan3 = np.full(3, math.nan)
         if not self.armed:
-            return np.zeros(3) if veh.on_ground else np.array([0.0, 0.0, GRAVITY_MPS2])
+            return np.array([0.0, 0.0, GRAVITY_MPS2])  # motors off: no thrust at all
         mode = self.nav_mode
         on_ground = self.landed_state == MAV_LANDED_STATE_ON_GROUND
-        idle = np.array([0.0, 0.0, 1.0])  # spinning at idle, pressed onto the ground
+        # spinning at idle, pressed onto the ground by 1 m/s² whatever the hover-thrust bias
+        bias_z = float(veh.params.bias_mps2[2]) if veh.params.bias_mps2 is not None else 0.0
+        idle = np.array([0.0, 0.0, 1.0 - min(0.0, bias_z)])
         if mode == pm.OFFBOARD:
             sp = self.setpoint
             if sp is None:
@@ -733,12 +788,22 @@ class FakePx4:
         if mode == pm.AUTO_TAKEOFF:
             if on_ground and self._takeoff_z_m >= pos[2] - 0.1:
                 return idle
-            self._loop.gains = self._gains(z_vel_max_up_mps=self.params.get("MPC_TKO_SPEED"))
             hold = np.array([self._hold_ned_m[0], self._hold_ned_m[1], self._takeoff_z_m])
-            cmd = self._loop.update(pos, vel, hold, nan3, nan3, dt_s)
-            self._loop.gains = self._gains()
-            if abs(pos[2] - self._takeoff_z_m) < 0.15 and abs(vel[2]) < 0.3:
-                self.user_mode = pm.AUTO_LOITER  # navigator: takeoff done → Hold
+            done = True
+            if self.cfg.takeoff_ramp:
+                z_ref, vz_ref, az_ref, done = self._takeoff_reference()
+                if on_ground and vz_ref == 0.0 and not done:
+                    return idle  # TakeoffHandling: spool-up and thrust ramp, still on the ground
+                sp = np.array([hold[0], hold[1], z_ref])
+                cmd = self._loop.update(pos, vel, sp, np.array([math.nan, math.nan, vz_ref]),
+                                        np.array([math.nan, math.nan, az_ref]), dt_s)
+            else:
+                self._loop.gains = self._gains(
+                    z_vel_max_up_mps=self.params.get("MPC_TKO_SPEED"))
+                cmd = self._loop.update(pos, vel, hold, nan3, nan3, dt_s)
+                self._loop.gains = self._gains()
+            if done and abs(pos[2] - self._takeoff_z_m) < 0.15 and abs(vel[2]) < 0.3:
+                self._intend(pm.AUTO_LOITER)  # navigator: takeoff done → Hold
                 self._hold_ned_m = hold
                 self._update_nav_mode()
                 self._hold_ned_m = hold
@@ -746,7 +811,7 @@ class FakePx4:
         if on_ground:
             return idle
         if mode == pm.AUTO_LAND:
-            land_speed = self.params.get("MPC_LAND_SPEED")
+            land_speed = self._land_speed_mps(pos)
             xy = self._hold_ned_m if self.position_valid else nan3
             return self._loop.update(pos, vel, np.array([xy[0], xy[1], math.nan]),
                                      np.array([math.nan, math.nan, land_speed]), nan3, dt_s)
@@ -759,6 +824,45 @@ class FakePx4:
         if mode == pm.AUTO_RTL:
             return self._rtl(pos, vel, dt_s)
         return self._loop.update(pos, vel, self._hold_ned_m, nan3, nan3, dt_s)
+
+    def _takeoff_reference(self) -> tuple[float, float, float, bool]:
+        """Vertical reference (z, v_z, a_z NED, finished) of PX4's auto takeoff.
+
+        mc_pos_control/Takeoff/Takeoff.cpp ramps the upward velocity limit from
+        −g/MPC_Z_VEL_P_ACC to MPC_TKO_SPEED over MPC_TKO_RAMP_T, and
+        MulticopterPositionControl.cpp limits the vertical acceleration to
+        MPC_TKO_SPEED / MPC_TKO_RAMP_T meanwhile. SITL (SIH) left the ground 3.0-3.5 s after
+        NAV_TAKEOFF, i.e. once the ramp was through, then climbed on that acceleration: here
+        the climb starts at MPC_TKO_RAMP_T and follows a trapezoid (a = MPC_TKO_SPEED /
+        MPC_TKO_RAMP_T, v ≤ MPC_TKO_SPEED) to the target.
+        """
+        ramp_s = self.params.get("MPC_TKO_RAMP_T")
+        v_max = self.params.get("MPC_TKO_SPEED")
+        a_max = v_max / ramp_s if ramp_s > 0.0 else self.params.get("MPC_ACC_UP_MAX")
+        dist = max(0.0, self._takeoff_z0_m - self._takeoff_z_m)
+        t = self._now_s - self._takeoff_start_s - ramp_s
+        if t <= 0.0:
+            return self._takeoff_z0_m, 0.0, 0.0, dist == 0.0
+        s, v, a, done = _trapezoid(t, dist, a_max, v_max)
+        return self._takeoff_z0_m - s, -v, -a, done
+
+    def _land_speed_mps(self, pos: FloatArray) -> float:
+        """FlightTaskAuto::_prepareLandSetpoints: MPC_LAND_SPEED below MPC_LAND_ALT2,
+        interpolated up to MPC_Z_VEL_MAX_DN at MPC_LAND_ALT1, MPC_LAND_CRWL below MPC_LAND_ALT3
+        (SIH has a range sensor; here the height above the fake's ground, z = 0)."""
+        p = self.params
+        speed = p.get("MPC_LAND_SPEED")
+        if not self.cfg.land_slowdown:
+            return speed
+        h = float(-pos[2])
+        alt1, alt2 = p.get("MPC_LAND_ALT1"), p.get("MPC_LAND_ALT2")
+        if h > alt2:
+            fast = p.get("MPC_Z_VEL_MAX_DN")
+            frac = 1.0 if alt1 <= alt2 else min(1.0, (h - alt2) / (alt1 - alt2))
+            speed += frac * (fast - speed)
+        if h <= p.get("MPC_LAND_ALT3"):
+            speed = p.get("MPC_LAND_CRWL")
+        return speed
 
     def _rtl(self, pos: FloatArray, vel: FloatArray, dt_s: float) -> FloatArray:
         nan3 = np.full(3, math.nan)
@@ -775,7 +879,7 @@ class FakePx4:
         if self._rtl_phase == "land":
             return self._loop.update(
                 pos, vel, np.array([home[0], home[1], math.nan]),
-                np.array([math.nan, math.nan, self.params.get("MPC_LAND_SPEED")]), nan3, dt_s)
+                np.array([math.nan, math.nan, self._land_speed_mps(pos)]), nan3, dt_s)
         self._loop.gains = self._gains(xy_vel_max_mps=self.params.get("MPC_XY_CRUISE"))
         cmd = self._loop.update(pos, vel, sp, nan3, nan3, dt_s)
         self._loop.gains = self._gains()
@@ -843,6 +947,7 @@ class FakePx4:
                 if not np.all(np.isfinite(cmd)):  # never feed NaN to the model
                     self.counters["nonfinite_command"] += 1
                     cmd = np.zeros(3)
+                cmd = self._tilt_response(cmd, dt)
                 self._last_cmd_ned_mps2 = cmd
                 self.vehicle.step(cmd, dt)
                 t += dt
@@ -858,6 +963,18 @@ class FakePx4:
         due = [p for p in self._out if p.at_s <= self._now_s + 1e-9]
         self._out = [p for p in self._out if p.at_s > self._now_s + 1e-9]
         return [p.msg for p in due]
+
+    def _tilt_response(self, cmd: FloatArray, dt_s: float) -> FloatArray:
+        """Horizontal acceleration reaches the vehicle through the attitude loop (it must tilt
+        first): a first-order lag ``tilt_lag_s`` on x/y, exact for a command held over dt.
+        Vertical thrust is the vehicle's own lag (SIH_T_TAU 0.05 s). Fitted to SIH's velocity
+        curve for +1 m/s² north (0.1-0.15 s fit equally; velocity flat for ~0.2 s)."""
+        tau = self.cfg.tilt_lag_s
+        if tau <= 0.0:
+            return cmd
+        alpha = -math.expm1(-dt_s / tau)
+        self._tilt_xy_mps2 = self._tilt_xy_mps2 + alpha * (cmd[:2] - self._tilt_xy_mps2)
+        return np.array([self._tilt_xy_mps2[0], self._tilt_xy_mps2[1], cmd[2]])
 
     def _yaw_update(self, dt_s: float) -> None:
         sp = self.setpoint if self.nav_mode == pm.OFFBOARD else None
@@ -977,6 +1094,8 @@ class FakePx4:
                                        h, math.nan, math.nan)  # no range sensor
         if msg_id == ESTIMATOR_STATUS:
             flags = EKF_GOOD if self.position_valid else EKF_ATTITUDE
+            if self.landed_state == MAV_LANDED_STATE_ON_GROUND:
+                flags |= EKF_CONST_POS_MODE  # vehicle_at_rest: SITL sets it while landed
             return mav.estimator_status_encode(us, flags, 0.1, 0.1, 0.1, 0.05, 0.0, 0.0, 0.5, 0.8)
         if msg_id == EXTENDED_SYS_STATE:
             return mav.extended_sys_state_encode(0, self.landed_state)
@@ -986,6 +1105,72 @@ class FakePx4:
             lat, lon = self._ned_to_latlon(np.zeros(3))
             return mav.home_position_encode(lat, lon, int(self.cfg.home_alt_m * 1000), 0.0, 0.0,
                                             0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, us)
+        return self._build_extra(msg_id, ms, us)
+
+    def _build_extra(self, msg_id: int, ms: int, us: int) -> Any:
+        """The streams a companion rarely reads but PX4 sends anyway (SITL rates in
+        streams.py); content plausible, from the same state as the streams above."""
+        mav = self._mav
+        pos, vel = self.estimated_position_ned_m, self.estimated_velocity_ned_mps
+        if msg_id == TIMESYNC:
+            # mavlink_timesync.cpp: PX4 asks (tc1 = 0, ts1 = its time in ns); a companion
+            # answers tc1 = its time, ts1 echoed (stt_offboard.link.protocol does)
+            self._timesync_sent += 1
+            return mav.timesync_encode(0, round(self.t_boot_s() * 1e9))
+        if msg_id in (ATTITUDE_QUATERNION, ATTITUDE_TARGET):
+            _, _, dcm = tilt_attitude(self._last_cmd_ned_mps2, self._yaw_rad)
+            q = list(dcm_to_quaternion(dcm))
+            if msg_id == ATTITUDE_QUATERNION:
+                return mav.attitude_quaternion_encode(ms, *q, 0.0, 0.0, 0.0, [0.0] * 4)
+            thrust = float(np.linalg.norm(self._last_cmd_ned_mps2 - [0.0, 0.0, GRAVITY_MPS2])
+                           ) / GRAVITY_MPS2 * self.params.get("MPC_THR_HOVER")
+            return mav.attitude_target_encode(ms, 0, q, 0.0, 0.0, 0.0,
+                                              min(1.0, thrust) if self.armed else 0.0)
+        if msg_id == HIGHRES_IMU:
+            # specific force in body axes ≈ thrust / m (level enough for telemetry); SITL's
+            # barometer at the home altitude
+            a = self.vehicle.acceleration_mps2 - np.array([0.0, 0.0, GRAVITY_MPS2])
+            return mav.highres_imu_encode(us, *map(float, a), 0.0, 0.0, 0.0, 0.21, 0.01, 0.42,
+                                          955.0, 0.0, float(self.cfg.home_alt_m - pos[2]),
+                                          35.0, 0x1FFF, 0)
+        if msg_id == VFR_HUD:
+            return mav.vfr_hud_encode(0.0, float(math.hypot(vel[0], vel[1])),
+                                      int(math.degrees(self._yaw_rad) % 360.0),
+                                      50 if self.armed else 0,
+                                      float(self.cfg.home_alt_m - pos[2]), float(-vel[2]))
+        if msg_id == POSITION_TARGET_LOCAL_NED:
+            sp = self.setpoint
+            if sp is None:
+                return mav.position_target_local_ned_encode(
+                    ms, MAV_FRAME_LOCAL_NED, 0, *map(float, self._hold_ned_m), *([0.0] * 6),
+                    float(self._yaw_rad), 0.0)
+            return mav.position_target_local_ned_encode(
+                ms, MAV_FRAME_LOCAL_NED, 0, *map(float, sp.position_ned_m),
+                *map(float, sp.velocity_ned_mps), *map(float, sp.accel_ned_mps2),
+                float(sp.yaw_rad), float(sp.yaw_rate_radps))
+        if msg_id == SERVO_OUTPUT_RAW:
+            pwm = 1500 if self.armed else 900
+            return mav.servo_output_raw_encode(us & 0xFFFFFFFF, 0, *([pwm] * 4), *([0] * 12))
+        if msg_id == DISTANCE_SENSOR:
+            h = max(0.0, float(-self.vehicle.position_m[2]))
+            return mav.distance_sensor_encode(ms, 1, 4000, min(4000, round(h * 100)), 0, 0,
+                                              25, 0, 0.0, 0.0, [0.0] * 4, 0)
+        if msg_id == BATTERY_STATUS:
+            voltage, remaining = self._battery()
+            cells = [round(voltage / 4 * 1000)] * 4 + [65535] * 6
+            return mav.battery_status_encode(0, 0, 0, 32767, cells, -1, -1, -1, remaining, 0,
+                                             0, [0] * 4, 0, 0)
+        if msg_id == SYSTEM_TIME:
+            return mav.system_time_encode(0, ms)
+        if msg_id == PING:
+            self._ping_seq = (self._ping_seq + 1) & 0xFFFFFFFF
+            return mav.ping_encode(us, self._ping_seq, 0, 0)
+        if msg_id == MISSION_CURRENT:
+            return mav.mission_current_encode(0, 0, 0, 0)
+        if msg_id == SCALED_PRESSURE:
+            return mav.scaled_pressure_encode(ms, 955.0, 0.0, 3500, 0)
+        if msg_id == VIBRATION:
+            return mav.vibration_encode(us, 0.0, 0.0, 0.0, 0, 0, 0)
         return None
 
     def _ned_to_latlon(self, pos: FloatArray) -> tuple[int, int]:
@@ -1029,6 +1214,26 @@ class FakePx4:
         return self._mav.autopilot_version_encode(
             CAPABILITIES, PX4_VERSION_1_16_0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0x26AC,
             0x0011, 0x4E58_5046_414B_4500 & 0xFFFF_FFFF_FFFF_FFFF)
+
+
+def _trapezoid(t_s: float, dist_m: float, a_max: float,
+               v_max: float) -> tuple[float, float, float, bool]:
+    """(distance, speed, acceleration, finished) at ``t_s`` of a rest-to-rest trapezoid."""
+    if dist_m <= 0.0 or a_max <= 0.0 or v_max <= 0.0:
+        return dist_m, 0.0, 0.0, True
+    v_peak = min(v_max, math.sqrt(a_max * dist_m))
+    t_acc = v_peak / a_max
+    d_acc = 0.5 * a_max * t_acc * t_acc
+    t_cruise = (dist_m - 2.0 * d_acc) / v_peak
+    t_end = 2.0 * t_acc + t_cruise
+    if t_s >= t_end:
+        return dist_m, 0.0, 0.0, True
+    if t_s < t_acc:
+        return 0.5 * a_max * t_s * t_s, a_max * t_s, a_max, False
+    if t_s < t_acc + t_cruise:
+        return d_acc + v_peak * (t_s - t_acc), v_peak, 0.0, False
+    r = t_end - t_s
+    return dist_m - 0.5 * a_max * r * r, a_max * r, -a_max, False
 
 
 def _desired_mode(base: int, main: int, sub: int) -> tuple[Px4Mode | None, bool]:

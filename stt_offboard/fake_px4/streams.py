@@ -14,8 +14,21 @@ import math
 
 HEARTBEAT = 0
 SYS_STATUS = 1
+SYSTEM_TIME = 2
+PING = 4
 GPS_RAW_INT = 24
+SCALED_PRESSURE = 29
 ATTITUDE = 30
+ATTITUDE_QUATERNION = 31
+SERVO_OUTPUT_RAW = 36
+MISSION_CURRENT = 42
+VFR_HUD = 74
+ATTITUDE_TARGET = 83
+POSITION_TARGET_LOCAL_NED = 85
+HIGHRES_IMU = 105
+TIMESYNC = 111
+DISTANCE_SENSOR = 132
+VIBRATION = 241
 LOCAL_POSITION_NED = 32
 GLOBAL_POSITION_INT = 33
 ALTITUDE = 141
@@ -28,7 +41,7 @@ BATTERY_STATUS = 147
 DEFAULT_RATES_HZ: dict[int, float] = {
     HEARTBEAT: 1.0,
     SYS_STATUS: 5.0,
-    GPS_RAW_INT: 5.0,
+    GPS_RAW_INT: 8.0,  # PX4 sends it per GPS fix; SIH SITL measured 6.2-7.6 Hz
     ATTITUDE: 100.0,
     LOCAL_POSITION_NED: 30.0,
     GLOBAL_POSITION_INT: 50.0,
@@ -37,6 +50,22 @@ DEFAULT_RATES_HZ: dict[int, float] = {
     EXTENDED_SYS_STATE: 5.0,
     HOME_POSITION: 0.5,
     ODOMETRY: 30.0,
+    # The rest of PX4's ONBOARD defaults as measured on v1.16.0 SITL (SIH); a companion need
+    # not read them, but they are load on its link, and TIMESYNC requests want an answer.
+    ATTITUDE_QUATERNION: 50.0,
+    HIGHRES_IMU: 50.0,
+    TIMESYNC: 10.0,  # PX4 initiates: tc1 = 0, ts1 = its time (mavlink_timesync.cpp)
+    VFR_HUD: 10.0,
+    POSITION_TARGET_LOCAL_NED: 10.0,
+    ATTITUDE_TARGET: 10.0,
+    SERVO_OUTPUT_RAW: 10.0,
+    DISTANCE_SENSOR: 10.0,  # SIH has a downward range sensor
+    SYSTEM_TIME: 1.0,
+    PING: 1.0,
+    MISSION_CURRENT: 1.0,
+    SCALED_PRESSURE: 1.0,
+    BATTERY_STATUS: 0.5,
+    VIBRATION: 0.5,
 }
 NOT_CONFIGURABLE = frozenset({HEARTBEAT})
 

@@ -89,10 +89,11 @@ def _sim_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the fake PX4 (noise, loss)")
     p.add_argument("--speed", choices=("realtime", "fast"), default="fast",
                    help="fast: virtual clock that jumps ahead when idle (default)")
-    p.add_argument("--drag", type=float, default=0.0, metavar="PER_S",
-                   help="linear drag of the fake's vehicle, 1/s (PX4 SIH: 1.0)")
-    p.add_argument("--hover-error", type=float, default=0.0, metavar="FRACTION",
-                   help="hover-thrust estimate error of the fake, e.g. 0.1 = 10 %% high")
+    p.add_argument("--drag", type=float, default=None, metavar="PER_S",
+                   help="linear drag of the fake's vehicle, 1/s (default: PX4 SIH's, 1.0)")
+    p.add_argument("--hover-error", type=float, default=None, metavar="FRACTION",
+                   help="hover-thrust estimate error of the fake, e.g. 0.1 = 10 %% high "
+                        "(default: the fake's SIH-like value)")
     p.add_argument("--json", action="store_true", help="print the result as one JSON line")
     p.add_argument("--log-dir", help="flight-log root (default: the mission's log.dir)")
 

@@ -68,8 +68,10 @@ def parse_fault_spec(spec: str) -> Fault:
 class SimOptions:
     seed: int = 0
     faults: tuple[Fault, ...] = ()
-    drag_per_s: float = 0.0
-    hover_thrust_error: float = 0.0
+    # None: the fake's defaults (PX4 SITL's SIH vehicle: drag 1/s, a hover-thrust error that
+    # climbs; docs/fake_px4.md); a number overrides it (0.0 = none)
+    drag_per_s: float | None = None
+    hover_thrust_error: float | None = None
     ekf_converge_s: float = 2.0
     traffic_msgs_per_s: float = 0.0
     extra_params: tuple[tuple[str, float], ...] = ()
@@ -86,7 +88,7 @@ def fake_config(mission: LoadedMission, opts: SimOptions) -> tuple[FakePx4Config
     fields = FakePx4Config.__dataclass_fields__
     for name in ("drag_per_s", "hover_thrust_error", "traffic_msgs_per_s"):
         value = getattr(opts, name)
-        if value:
+        if value is not None and (value or name != "traffic_msgs_per_s"):
             if name not in fields:
                 raise ValueError(f"this fake PX4 has no {name} option")
             cfg_kwargs[name] = value

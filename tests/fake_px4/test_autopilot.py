@@ -216,7 +216,8 @@ def test_body_ned_velocity_rotates_by_yaw():
     assert math.isnan(sp.yaw_rad)
 
 
-def test_acceleration_flight_moves_the_commanded_way(h):
+def test_acceleration_flight_moves_the_commanded_way(make_harness):
+    h = make_harness(FakePx4Config.idealised())  # no drag, no tilt lag: ½·a·t²
     airborne_in_offboard(h)
     p0 = h.fake.position_ned_m
     h.stream(50.0, 3135, 1, (0, 0, 0), (0, 0, 0), (1.0, -0.5, -0.25))
@@ -227,7 +228,8 @@ def test_acceleration_flight_moves_the_commanded_way(h):
     assert lpn.vx > 1.5 and lpn.vy < -0.7
 
 
-def test_afz_zero_loses_altitude_open_loop(h):
+def test_afz_zero_loses_altitude_open_loop(make_harness):
+    h = make_harness(FakePx4Config.idealised())  # hover_bias_mps2 0.25: a = 0 sinks
     airborne_in_offboard(h)
     h.stream(20.0, 0b1101_1100_0111, 1, (0, 0, 0), (0.0, 0.0, 0.0))  # stop with v = 0
     h.run(6.0)
@@ -238,7 +240,8 @@ def test_afz_zero_loses_altitude_open_loop(h):
     assert h.fake.position_ned_m[2] - z0 > 0.3  # sank (PX4 #26693), bias 0.25 m/s²
 
 
-def test_velocity_and_position_setpoints(h):
+def test_velocity_and_position_setpoints(make_harness):
+    h = make_harness(FakePx4Config.idealised())  # drag-free: the PI settles within 4 s
     airborne_in_offboard(h)
     h.stream(20.0, 0b1101_1100_0111, 1, (0, 0, 0), (1.0, 0.0, 0.0))  # velocity only, yaw ign.
     h.run(4.0)
@@ -255,6 +258,8 @@ def test_takeoff_hold_land_auto_disarm_and_landed_states(h):
     assert [a.result for a in h.command(22, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)] \
         == [ACCEPTED]
     h.run(0.5)
+    assert h.fake.nav_mode == pm.AUTO_TAKEOFF and h.fake.landed_state == 1  # thrust ramp
+    h.run(3.0)  # MPC_TKO_RAMP_T: lift-off (SITL: 3.0-3.5 s after NAV_TAKEOFF)
     assert h.fake.landed_state == 3  # takeoff
     h.run(15.0, until=lambda x: x.fake.nav_mode == pm.AUTO_LOITER)
     assert h.fake.nav_mode == pm.AUTO_LOITER
@@ -266,6 +271,8 @@ def test_takeoff_hold_land_auto_disarm_and_landed_states(h):
     assert h.fake.landed_state == 4
     h.run(20.0, until=lambda x: not x.fake.armed)
     assert not h.fake.armed and h.fake.landed_state == 1
+    # UserModeIntention::onDisarm: the last mode chosen that allows arming (not AUTO.LAND)
+    assert h.fake.nav_mode == pm.AUTO_LOITER
     states = [m.landed_state for _, m in h.of_type("EXTENDED_SYS_STATE")]
     seq = [s for i, s in enumerate(states) if i == 0 or s != states[i - 1]]
     assert seq == [1, 3, 2, 4, 1]

@@ -48,10 +48,15 @@ def test_model_terminal_speed_is_accel_over_drag(k_per_s: float) -> None:
     assert q.velocity_mps[1] == pytest.approx(1.5 / k_per_s, rel=1e-3)
 
 
-def test_defaults_leave_the_vehicle_unchanged(make_harness) -> None:
-    fake = make_harness(FakePx4Config()).fake
-    assert fake.vehicle.params.drag_per_s == 0.0
-    assert fake.vehicle.params.bias_mps2 == (0.0, 0.0, 0.25)
+def test_defaults_are_sih_and_idealised_is_the_old_vehicle(make_harness) -> None:
+    fake = make_harness(FakePx4Config()).fake  # PX4 SITL's SIH quadrotor
+    assert fake.vehicle.params.drag_per_s == 1.0  # SIH_KDV / SIH_MASS
+    assert fake.vehicle.params.bias_mps2[2] == pytest.approx(-0.025 * GRAVITY_MPS2)  # climbs
+    old = make_harness(FakePx4Config.idealised()).fake
+    assert old.vehicle.params.drag_per_s == 0.0
+    assert old.vehicle.params.bias_mps2 == (0.0, 0.0, 0.25)
+    assert old.cfg.tilt_lag_s == 0.0 and not old.cfg.takeoff_ramp
+    assert FakePx4Config.idealised(drag_per_s=0.5).drag_per_s == 0.5  # overrides win
 
 
 def test_config_reaches_the_vehicle(make_harness) -> None:
@@ -83,7 +88,8 @@ def airborne(h, up_mps2: float = 2.0) -> None:
 
 def test_offboard_accel_north_with_drag_matches_the_model(make_harness) -> None:
     """+1 m/s² north for 1 s from rest through the whole fake (setpoint parsing, 250 Hz steps)."""
-    h = make_harness(FakePx4Config(drag_per_s=1.0, hover_bias_mps2=0.0))
+    h = make_harness(FakePx4Config(drag_per_s=1.0, hover_bias_mps2=0.0, hover_thrust_error=0.0,
+                                   tilt_lag_s=0.0))  # the vehicle model alone
     airborne(h)
     assert h.fake.velocity_ned_mps[0] == 0.0
     h.stream(50.0, 3135, 1, (0, 0, 0), (0, 0, 0), (1.0, 0.0, 0.0))
@@ -100,7 +106,8 @@ def test_offboard_accel_north_with_drag_matches_the_model(make_harness) -> None:
 @pytest.mark.parametrize("error, climbs", [(0.1, True), (-0.1, False)])
 def test_hover_thrust_error_sign(make_harness, error: float, climbs: bool) -> None:
     """Estimate too high (+): a = 0 climbs at error·g (SITL: +0.77 m in 3 s); too low sinks."""
-    h = make_harness(FakePx4Config(hover_bias_mps2=0.0, hover_thrust_error=error))
+    h = make_harness(FakePx4Config(hover_bias_mps2=0.0, hover_thrust_error=error,
+                                   drag_per_s=0.0))
     airborne(h, up_mps2=2.0)
     h.stream(20.0, 0b1101_1100_0111, 1, (0, 0, 0), (0.0, 0.0, 0.0))  # stop: v = 0 (PX4's PI)
     h.run(8.0)

@@ -38,7 +38,7 @@ class Client:
 @pytest.mark.slow
 def test_discovery_arm_offboard_accel_flight_loss_and_params():
     async def scenario() -> None:
-        cfg = FakePx4Config(ekf_converge_s=0.5, params={"COM_OBL_RC_ACT": 5})
+        cfg = FakePx4Config.idealised(ekf_converge_s=0.5, params={"COM_OBL_RC_ACT": 5})
         async with running_fake_px4(cfg) as server:
             host, port = server.local_address
             c = Client(await open_transport(f"udpout:{host}:{port}"))

@@ -22,10 +22,11 @@ from stt_offboard.runtime.app import TICK_COLUMNS, result_line
 
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLES = sorted(p for p in (ROOT / "missions").glob("*.yaml") if "sitl" not in p.name)
-# (drag_per_s, hover_thrust_error): nominal, then PX4 SIH's drag with the hover thrust
-# estimated 10 % high (a = 0 climbs) and 10 % low (a = 0 sinks)
-VARIANTS = {"nominal": (0.0, 0.0), "drag_hover_high": (1.0, 0.1),
-            "drag_hover_low": (1.0, -0.1)}
+# (drag_per_s, hover_thrust_error): the fake's defaults (PX4 SIH's vehicle: drag 1/s, a small
+# climbing hover-thrust error), then SIH's drag with the hover thrust estimated 10 % high
+# (a = 0 climbs) and 10 % low (a = 0 sinks)
+VARIANTS: dict[str, tuple[float | None, float | None]] = {
+    "nominal": (None, None), "drag_hover_high": (1.0, 0.1), "drag_hover_low": (1.0, -0.1)}
 WALL_DEPENDENT = ("log", "tick_us_mean", "tick_us_p99")  # the only fields a rerun may change
 AFTER_LAST_LEG_MODE = {"land": "AUTO.LAND", "hold": "AUTO.LOITER", "rtl": "AUTO.RTL"}
 
@@ -128,11 +129,12 @@ def test_same_seed_same_flight(e2e: Any, short_nominal: Any) -> None:
 
 def test_short_mission_is_short(short_nominal: Any) -> None:
     """The failsafe tests schedule faults from this run's leg start: check it is what they
-    assume (mid-flight, a 6 s leg, the whole flight under 20 s of virtual time)."""
+    assume (mid-flight, a 6 s leg, the whole flight under 30 s of virtual time: the fake's
+    takeoff and landing follow PX4's ramp and slow-down, docs/fake_px4.md)."""
     r = short_nominal.result
     assert r["success"] and r["min_clearance_m"] is None  # no obstacles: no clearance
     leg_start = short_nominal.leg_start_boot_s()
-    assert 3.0 < leg_start < 10.0
+    assert 3.0 < leg_start < 14.0  # PX4-like takeoff: ramp, then MPC_TKO_SPEED (fake docs)
     finish = short_nominal.events("finish")[0]["t_s"] - short_nominal.boot_s
-    assert finish < 20.0
+    assert finish < 30.0
     assert math.isclose(short_nominal.app.mission.legs_ned[0].task.t_c_s, 6.0)

@@ -40,12 +40,12 @@ def test_compare_flags_only_what_is_beyond_tolerance(golden: dict) -> None:
     assert fidelity.format_comparison(golden, b)[1] == 0
     b["accel_response"]["hover_dz_ned_m"] -= 2.0  # beyond ±0.15 m
     b["commands"]["arm"]["acks"][0]["result"] = "DENIED"  # exact
-    b["rates_hz"]["TIMESYNC"] = 10.0  # only in one report
+    b["rates_hz"]["OPEN_DRONE_ID_SYSTEM"] = 1.0  # only in one report (the fake sends none)
     del b["land"]["to_disarmed_s"]
     rows = {r[0]: r[3] for r in fidelity.compare(golden, b)}
     flagged = {p for p, bad in rows.items() if bad}
     assert flagged == {"accel_response.hover_dz_ned_m", "commands.arm.acks[0].result",
-                       "rates_hz.TIMESYNC", "land.to_disarmed_s"}
+                       "rates_hz.OPEN_DRONE_ID_SYSTEM", "land.to_disarmed_s"}
 
 
 def test_tolerance_table_covers_ack_timing_and_sequences() -> None:
