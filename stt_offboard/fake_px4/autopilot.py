@@ -181,6 +181,7 @@ class FakePx4Config:
     param_burst: int = 40  # PARAM_VALUEs per step while answering PARAM_REQUEST_LIST
     stream_rates_hz: dict[int, float] = field(default_factory=dict)
     obstacle_rate_hz: float = 20.0
+    obstacle_burst_max: int = 50  # STT_OBSTACLEs per step at most; more: spread over the period
     params: dict[str, float] = field(default_factory=dict)
     physics_max_dt_s: float = 0.02
     # EKF estimation error (Gauss-Markov, seeded); 0 = the estimate is the truth
@@ -214,6 +215,10 @@ class FakePx4Config:
         if not (math.isfinite(self.hover_thrust_error) and abs(self.hover_thrust_error) < 1.0):
             raise ValueError("FakePx4Config.hover_thrust_error must be a fraction in (−1, 1), "
                              f"got {self.hover_thrust_error}")
+        if isinstance(self.obstacle_burst_max, bool) or not (
+                isinstance(self.obstacle_burst_max, int) and self.obstacle_burst_max >= 1):
+            raise ValueError("FakePx4Config.obstacle_burst_max must be an integer ≥ 1, "
+                             f"got {self.obstacle_burst_max!r}")
 
 
 @dataclass(slots=True)
@@ -269,6 +274,8 @@ class FakePx4:
         self._streams = StreamScheduler(cfg.stream_rates_hz, boot_s)
         self._next_commander_s = boot_s
         self._next_obstacle_s = boot_s
+        self._obstacle_cycle_s = boot_s  # start of the current obstacle period
+        self._obstacle_slice = 0
         self._traffic_sent = 0
         self._obstacles_announced: set[int] = set()
         # commander state
@@ -996,11 +1003,22 @@ class FakePx4:
             if m is not None:
                 self._emit(m)
         if len(self.obstacles) and self._has_stt_obstacle and now >= self._next_obstacle_s:
-            self._next_obstacle_s = now + self._obstacle_period_s
+            # A large set goes out in slices of at most obstacle_burst_max messages, spread
+            # evenly over the period (a perception process streams; 1,000 datagrams in one
+            # step would stall this loop and every other stream with it)
+            n_slices = max(1, math.ceil(len(self.obstacles) / self.cfg.obstacle_burst_max))
+            k = self._obstacle_slice
+            self._obstacle_slice = (k + 1) % n_slices
+            if self._obstacle_slice == 0:
+                self._obstacle_cycle_s += self._obstacle_period_s
+                if self._obstacle_cycle_s < now - self._obstacle_period_s:  # after a stall
+                    self._obstacle_cycle_s = now
+            self._next_obstacle_s = (self._obstacle_cycle_s + self._obstacle_period_s
+                                     * self._obstacle_slice / n_slices)
             if self._fault("obstacle_stream_stop"):  # the obstacle source went silent
                 self.counters["obstacle_reports_suppressed"] += 1
             else:
-                self._emit_obstacles()
+                self._emit_obstacles(k, n_slices)
         if self.cfg.traffic_msgs_per_s > 0.0:
             self._emit_traffic()
 
@@ -1016,10 +1034,12 @@ class FakePx4:
         if due > 0:
             self.counters["tx_traffic"] += due
 
-    def _emit_obstacles(self) -> None:
+    def _emit_obstacles(self, slice_index: int = 0, n_slices: int = 1) -> None:
         t = self.t_boot_s()
         s = self.obstacles.at(t)
-        for j in range(s.count):
+        lo = s.count * slice_index // n_slices
+        hi = s.count * (slice_index + 1) // n_slices
+        for j in range(lo, hi):
             oid = int(s.ids[j])
             action = (STT_OBSTACLE_ACTION_UPDATE if oid in self._obstacles_announced
                       else STT_OBSTACLE_ACTION_ADD)
