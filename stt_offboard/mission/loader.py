@@ -440,7 +440,29 @@ def _resolve_profile(m: Mission, probs: _Problems) -> FlightStackParams | None:
                     break
             got = value.get(where[-1]) if isinstance(value, dict) and len(where) == 4 else value
             probs.add(where, f"invalid override ({text})", got)
+    _check_speed_under_drag(m, prof, probs)
     return prof
+
+
+DRAG_ACCEL_SHARE = 0.5  # of accel_max_xy_mps2 that holding the top speed against drag may use
+
+
+def _check_speed_under_drag(m: Mission, prof: FlightStackParams, probs: _Problems) -> None:
+    """The tube's centre may run at centre_speed_max_mps; a vehicle following it against
+    linear drag k needs k·v of acceleration just to hold that speed (PX4 does not compensate
+    drag in acceleration mode). More than DRAG_ACCEL_SHARE of the limit leaves the funnel too
+    little to converge, so the plan is infeasible."""
+    k = m.vehicle.drag_per_s
+    v = prof.tube.centre_speed_max_mps
+    budget = DRAG_ACCEL_SHARE * prof.limits.accel_max_xy_mps2
+    if k * v > budget:
+        in_file = "centre_speed_max_mps" in m.vehicle.overrides.tube
+        where: Path_ = (("vehicle", "overrides", "tube", "centre_speed_max_mps") if in_file
+                        else ("vehicle", "drag_per_s"))
+        probs.add(where, f"speed plan infeasible under drag: drag_per_s·centre_speed_max_mps = "
+                  f"{k:g}·{v:g} = {k * v:g} m/s² > {DRAG_ACCEL_SHARE:g}·accel_max_xy_mps2 = "
+                  f"{budget:g} m/s²", v if in_file else k,
+                  f"centre_speed_max_mps ≤ {budget / k if k else float('inf'):.3g} m/s")
 
 
 def _exc_text(exc: BaseException) -> str:

@@ -55,6 +55,11 @@ class Overrides(_Frozen):
 class Vehicle(_Frozen):
     profile: str = Field("quad_3d", min_length=1)  # a name in stt_offboard.core.profiles.PROFILES
     overrides: Overrides = Field(default_factory=Overrides)
+    # Linear drag the speed plan must be feasible under (1/s: a = −k·v). PX4 acceleration
+    # setpoints are not drag-compensated; SIH (SITL) has 1.0, a real airframe has rotor drag.
+    # Holding the tube's top speed costs k·v of the horizontal acceleration limit; the
+    # loader refuses a plan that spends more than half of it (the funnel needs the rest).
+    drag_per_s: float = Field(1.0, ge=0.0, allow_inf_nan=False)
 
 
 class Takeoff(_Frozen):

@@ -167,7 +167,8 @@ MALFORMED = [
     ("t_c_zero", BASE.replace("t_c_s: 16", "t_c_s: 0"), 5, "legs[0].t_c_s",
      "got 0; allowed: > 0"),
     ("k1_tc_le_1", BASE.replace("t_c_s: 16", "t_c_s: 4.5")
-     + "vehicle: {overrides: {tube: {centre_speed_max_mps: 5}}}\n", 5, "legs[0].t_c_s",
+     + "vehicle: {drag_per_s: 0, overrides: {tube: {centre_speed_max_mps: 5}}}\n", 5,
+     "legs[0].t_c_s",
      "k1*t_c = 0.2*4.5 = 0.9 must be > 1"),
     ("target_inside_obstacle", BASE + OBST + "{id: 1, kind: constant_velocity, radius_m: 0.5, "
      "start_m: [8, 8, 0], velocity_mps: [0, 0, 0.5]}\n", 4, "legs[0].target.centre_m",
@@ -281,3 +282,21 @@ def test_merge_keys_and_anchors_are_fine_and_located() -> None:
     probs = exc.value.problems
     assert any(p.startswith("m.yaml:2: ball: unknown key") for p in probs)
     assert any(p.startswith("m.yaml:5: legs[0].target.radius_m:") for p in probs)
+
+
+def test_speed_plan_must_be_feasible_under_drag() -> None:
+    """Holding the centre's top speed against linear drag costs k·v of acceleration (PX4 does
+    not compensate it); more than half the horizontal limit is refused, located."""
+    ok = load_mission_text(BASE + "vehicle: {profile: quad_3d, drag_per_s: 1.0}\n", "d.yaml")
+    assert ok.mission.vehicle.drag_per_s == 1.0
+    with pytest.raises(MissionError) as exc:  # quad_3d: 2.0 · 1.5 = 3.0 > 0.5 · 5.0
+        load_mission_text(BASE + "vehicle: {profile: quad_3d, drag_per_s: 2.0}\n", "d.yaml")
+    msg = str(exc.value)
+    assert "d.yaml:6: vehicle.drag_per_s: speed plan infeasible under drag" in msg
+    assert "allowed: centre_speed_max_mps ≤ 1.25 m/s" in msg
+    text = (BASE + "vehicle:\n  profile: quad_3d\n  overrides:\n    tube: "
+            "{centre_speed_max_mps: 2.6}\n")
+    with pytest.raises(MissionError) as exc:  # 1.0 · 2.6 > 2.5: located at the override
+        load_mission_text(text, "o.yaml")
+    assert "o.yaml:9: vehicle.overrides.tube.centre_speed_max_mps: speed plan infeasible" \
+        in str(exc.value)
