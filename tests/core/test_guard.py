@@ -262,7 +262,38 @@ def test_bad_shapes_are_rejected() -> None:
 
 
 def test_warm_up_runs() -> None:
-    warm_up()  # compiles (or loads from the cache) every signature the simulator uses
+    """warm_up compiles (or loads from the cache) the one specialisation and freezes the
+    dispatcher: the same guard outputs before and after, equal to the numpy reference, a
+    second call changes nothing, and no later call compiles another signature."""
+    from stt_offboard.core import guard as guard_mod
+
+    obs = _obstacles([(5.0, 4.5), (3.0, 3.0)], [0.5, 0.4], velocities=[(-0.5, 0.0), (0.2, 0.1)])
+    x, v, u = np.array([4.0, 4.5]), np.array([1.5, 0.0]), np.array([0.5, 1.0])
+
+    def outputs() -> list[tuple[list[float], int, float, float]]:
+        out = []
+        for kernel in KERNELS:
+            g = CollisionGuard(GuardParams(), QUAD_LIMITS, 2, 2, kernel=kernel)  # type: ignore[arg-type]
+            r = g.filter(u, x, v, obs)
+            out.append((r.command.tolist(), r.active_constraints, r.min_gap_m, r.max_required_mps2))
+        return out
+
+    before = outputs()
+    warm_up()
+    kern = guard_mod._guard_kernel
+    if HAVE_NUMBA:
+        sigs = list(kern.signatures)
+        assert len(sigs) >= 1 and not kern._can_compile  # frozen: no compiling in the loop
+    warm_up()  # idempotent
+    after = outputs()
+    assert after == before  # bit for bit
+    assert before[0][1] == 1  # the scene is not trivial: one constraint acts
+    if HAVE_NUMBA:
+        np.testing.assert_allclose(before[1][0], before[0][0], rtol=1e-12, atol=1e-12)
+        assert before[1][1:] == pytest.approx(before[0][1:], rel=1e-12)
+        g = CollisionGuard(GuardParams(), QUAD_LIMITS, 2, 2, kernel="numba")
+        g.filter(list(u), x.astype(np.float32), v, obs)  # converted, not compiled
+        assert list(kern.signatures) == sigs
 
 
 @pytest.mark.parametrize("kernel", KERNELS)

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import dataclasses
 import itertools
 import math
 import statistics
@@ -39,7 +40,7 @@ from stt_offboard.fake_px4.autopilot import (
     S_RC,
     FakePx4Config,
 )
-from stt_offboard.fake_px4.faults import FAULT_KINDS, Scenario, parse_scenario
+from stt_offboard.fake_px4.faults import FAULT_KINDS, FaultSchedule, Scenario, parse_scenario
 from stt_offboard.fake_px4.server import FakePx4Server, running_fake_px4
 from stt_offboard.link import px4_modes as pm
 from stt_offboard.link.codec import MavlinkCodec
@@ -610,12 +611,18 @@ async def check_battery_low(c: Companion, f: dict[str, Any]) -> None:
 
 async def check_pilot_mode_change(c: Companion, f: dict[str, Any]) -> None:
     """In OFFBOARD, armed, streaming: the pilot flips to Position. HEARTBEAT shows POSCTL (an
-    intended mode, so ACTIVE, not a failsafe) while our setpoints keep being accepted."""
-    assert c.server.fake is not None
+    intended mode, so ACTIVE, not a failsafe) while our setpoints keep being accepted.
+
+    The scenario schedules the takeover far in the future; once the setup is confirmed it
+    is moved to 0.2 s from now, so a slow setup (a loaded machine) cannot race it: the test
+    used to fail with "setup too slow for the fault time" when setup took > 2 s of wall clock.
+    """
+    fake = c.server.fake
+    assert fake is not None
     c.accel_ned_mps2 = (0.0, 0.0, -1.0)
     await ekf_ready(c)
     # both at once (PX4 takes them in order: OFFBOARD while disarmed, then arm in OFFBOARD
-    # with a stream), so one HEARTBEAT confirms both and the fault time can stay early
+    # with a stream), so one HEARTBEAT confirms both
     mode_op = c.session.set_mode(pm.OFFBOARD, c.now)
     arm_op = c.session.arm(c.now)
     c.flush()
@@ -623,7 +630,11 @@ async def check_pilot_mode_change(c: Companion, f: dict[str, Any]) -> None:
         r = await c.wait(CommandResult, lambda e, op=op: e.op_id == op)  # type: ignore[misc]
         assert r.ok, r
     assert c.state.mode == pm.OFFBOARD and c.state.armed
-    assert c.boot_t() < f["at_s"], "setup too slow for the fault time"
+    (scheduled,) = fake.faults.faults
+    assert scheduled.kind == "pilot_mode_change" and c.boot_t() < scheduled.at_s
+    at = c.boot_t() + 0.2
+    f = {**f, "at_s": at}
+    fake.faults = FaultSchedule([dataclasses.replace(scheduled, at_s=at)])
     hb = await c.wait(Heartbeat, lambda e: e.mode != pm.OFFBOARD, since=c.mark(),
                       timeout_s=f["at_s"] + 2.0)
     assert hb.mode == pm.POSCTL and hb.armed and c.boot_t(hb.t_s) >= f["at_s"]
@@ -702,7 +713,8 @@ CASES: dict[str, tuple[dict[str, Any], SessionConfig | None, Check, bool]] = {
                           check_estimator_invalid, False),
     "battery_low": ({"at_s": FAULT_AT_S, "remaining_percent": 12, "voltage_v": 14.0}, None,
                     check_battery_low, False),
-    "pilot_mode_change": ({"at_s": 2.0}, None, check_pilot_mode_change, False),
+    # far in the future: the check moves it to just after its setup (no wall-clock race)
+    "pilot_mode_change": ({"at_s": 600.0}, None, check_pilot_mode_change, False),
     "arming_denied": ({"at_s": 0.0, "duration_s": 1.5}, None, check_arming_denied, False),
     "offboard_denied": ({"at_s": 0.0, "duration_s": 2.0}, None, check_offboard_denied, False),
 }

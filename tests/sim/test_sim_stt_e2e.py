@@ -103,18 +103,23 @@ def test_blocked_start_is_infeasible_not_flown() -> None:
 
 @pytest.mark.slow
 def test_random_batch_3d_quad_never_collides() -> None:
-    """20 seeded scenes, 5-50 obstacles at up to 1 m/s, disturbed quad: zero collisions."""
+    """20 seeded scenes, 5-50 obstacles at up to 1 m/s, disturbed quad: zero collisions, and
+    the funnel (e1 < 1) kept in all but one run, which leaves it by at most a few percent."""
     failures: dict[str, int] = {}
-    violations = 0
+    violations: dict[int, float] = {}  # seed → max e1 of runs that left the funnel
     for seed in range(20):
         n = 5 + (seed * 45) // 19
         sc = random_scenario(seed, 3, n, max_speed_mps=1.0)
         r = simulate(sc, stt_for(sc))
         assert not r.collided, f"seed {seed} (n={n}) collided: {r.min_clearance_m:.3f} m"
         failures[r.failure] = failures.get(r.failure, 0) + 1
-        violations += int(np.any(r.traces["e1"] >= 1.0))
-    print(f"3D batch: outcomes {failures}, runs with e1 ≥ 1: {violations}")
-    assert failures.get("", 0) >= 19  # measured 20/20 here and 60/60 on seeds 0-59 (docs/funnel.md)
+        e1_max = float(r.traces["e1"].max())
+        if e1_max >= 1.0:
+            violations[seed] = e1_max
+    assert failures.get("", 0) >= 19, failures  # measured 20/20 here, 60/60 on seeds 0-59
+    # measured: one run (seed 15, 40 obstacles) with e1 ≥ 1 on 2 ticks, max e1 = 1.024
+    assert len(violations) <= 1, violations
+    assert all(e1 < 1.05 for e1 in violations.values()), violations
 
 
 @pytest.mark.parametrize("case", ["2d", "3d"])
@@ -138,7 +143,8 @@ def test_paper_mode_with_table_1_gains_outruns_the_vehicle(case: str) -> None:
 
 @pytest.mark.slow
 def test_random_batch_2d_mobile_robot_never_collides() -> None:
-    """The paper's 2D setting: first-order robot, 20 seeded scenes with 5-50 obstacles."""
+    """The paper's 2D setting: first-order robot, 20 seeded scenes with 5-50 obstacles: no
+    collision and the funnel (e1 < 1) kept in every run."""
     outcomes: dict[str, int] = {}
     for seed in range(20):
         n = 5 + (seed * 45) // 19
@@ -146,8 +152,9 @@ def test_random_batch_2d_mobile_robot_never_collides() -> None:
         r = simulate(sc, stt_for(sc))
         assert not r.collided, f"seed {seed} (n={n}) collided: {r.min_clearance_m:.3f} m"
         outcomes[r.failure] = outcomes.get(r.failure, 0) + 1
-    print(f"2D robot batch: outcomes {outcomes}")
-    assert outcomes.get("", 0) >= 18  # measured 20/20 here, 56/60 on seeds 0-59 (docs/funnel.md)
+        # measured: max e1 = 0.78 over the 20 runs (seed 18)
+        assert float(r.traces["e1"].max()) < 1.0, f"seed {seed} (n={n}) left the funnel"
+    assert outcomes.get("", 0) >= 18, outcomes  # measured 20/20 here, 56/60 on seeds 0-59
 
 
 def test_guard_stays_out_of_tracked_tubes_and_catches_a_lost_one() -> None:

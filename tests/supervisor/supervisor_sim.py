@@ -38,6 +38,7 @@ from stt_offboard.supervisor import (
 
 DT_S = 0.02
 T0_S = 100.0  # virtual monotonic time at the first tick
+NO_FLAGS = EstimatorFlags(0)
 GOOD_FLAGS = (EstimatorFlags.ATTITUDE | EstimatorFlags.VELOCITY_HORIZ
               | EstimatorFlags.POS_HORIZ_REL | EstimatorFlags.POS_VERT_ABS)
 
@@ -98,7 +99,7 @@ class FakePx4:
     link_up: bool = True
     pose_up: bool = True
     ekf_resets: int = 0
-    extra_flags: EstimatorFlags = EstimatorFlags(0)  # e.g. CONST_POS_MODE, as EKF2 at rest
+    extra_flags: EstimatorFlags = NO_FLAGS  # e.g. CONST_POS_MODE, as EKF2 at rest
     battery_pct: int = 90
     leg_index: int = 0
     leg_t0_s: float | None = None

@@ -70,9 +70,11 @@ def test_reaches_goal_and_avoids(name: str, dim: int, vehicle: str, obstacle: bo
     sc = _scene(dim, vehicle, obstacle)
     method = make_baseline(name, vehicle, sc.limits)
     res = simulate(sc, method)
-    assert res.failure in ("", "timeout"), res.failure
+    # reaches T by t_c (no "timeout": every baseline and scene here measured on time) and is
+    # still in it at the end
+    assert res.failure == "", (res.failure, res.detail)
     assert not res.collided
-    assert res.reached, (
+    assert res.reached_on_time and res.reached, (
         f"{name} ended {np.linalg.norm(res.position_m[-1] - sc.task.target_m):.2f} m away"
     )
     if obstacle:
