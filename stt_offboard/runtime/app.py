@@ -248,36 +248,36 @@ class App:
         session = run.session
         datagram = getattr(link, "datagram", False)
         recv_nowait = getattr(link, "recv_nowait", None) if datagram else None
-        while True:
-            chunk = await link.recv()
-            now = loop.time()
-            if recv_nowait is None:
-                session.receive_data(chunk, now, datagram=datagram)
-                full = False
-            else:
-                batch = [chunk]
-                while len(batch) < RX_BATCH and (more := recv_nowait()) is not None:
-                    batch.append(more)
-                session.receive_datagrams(batch, now)
-                full = len(batch) == RX_BATCH
+        def batch_from(first: bytes | None) -> list[bytes]:
+            batch = [] if first is None else [first]
+            assert recv_nowait is not None
+            while len(batch) < RX_BATCH and (more := recv_nowait()) is not None:
+                batch.append(more)
+            return batch
+
+        def dispatch(now: float) -> None:
             out = session.data_to_send()
             if out:
                 link.send(out)
             for ev in session.events():
                 self._on_event(run, ev, now)
-            while full:  # more queued: yield (a due tick runs first), then the next batch
-                await asyncio.sleep(0)
-                now = loop.time()
-                batch = []
-                while len(batch) < RX_BATCH and (more := recv_nowait()) is not None:
-                    batch.append(more)
+
+        while True:
+            chunk = await link.recv()
+            now = loop.time()
+            if recv_nowait is None:  # a byte stream (TCP, serial)
+                session.receive_data(chunk, now, datagram=datagram)
+                dispatch(now)
+                continue
+            batch = batch_from(chunk)
+            while True:
                 session.receive_datagrams(batch, now)
-                full = len(batch) == RX_BATCH
-                out = session.data_to_send()
-                if out:
-                    link.send(out)
-                for ev in session.events():
-                    self._on_event(run, ev, now)
+                dispatch(now)
+                if len(batch) < RX_BATCH:
+                    break
+                await asyncio.sleep(0)  # more queued: yield (a due tick runs first)
+                now = loop.time()
+                batch = batch_from(None)
 
     def _on_event(self, run: _Run, ev: Any, now: float) -> None:
         logw = run.logw
