@@ -293,6 +293,11 @@ def _run_tests(repo: Path, tests: list[str], ignore: list[str], deselect: Sequen
     return r.returncode, r.stdout + r.stderr, time.monotonic() - t0
 
 
+def _ignored(path: str, ignore: list[str]) -> bool:
+    p = Path(path)
+    return any(p == Path(i) or Path(i) in p.parents for i in ignore)
+
+
 def _failing_ids(out: str) -> list[str]:
     """Node ids of the FAILED / ERROR lines of a pytest -rfE summary."""
     ids = []
@@ -331,7 +336,9 @@ def run(bugs: list[PlantedBug], tests: list[str] | None, ignore: list[str], keep
         _check_copy_imports(repo)
         baselines: dict[tuple[str, ...], tuple[list[str], str]] = {}
         for bug in bugs:
-            sel = [t for t in (tests or list(bug.tests)) if (repo / t).exists()]
+            # pytest collects an explicitly named file even when --ignore names it too
+            sel = [t for t in (tests or list(bug.tests))
+                   if (repo / t).exists() and not _ignored(t, ignore)]
             if tuple(sel) not in baselines:
                 baselines[tuple(sel)] = base = _baseline(repo, sel, ignore)
                 if base[0]:
