@@ -12,6 +12,7 @@ Paper: R. Das, S. Upadhyay, P. Jagtap, "Real-Time Spatiotemporal Tubes for Dynam
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -143,6 +144,21 @@ class ObstacleSet:
             velocities_mps=np.zeros((0, dim)),
             radii_m=np.zeros(0),
             radius_rates_mps=np.zeros(0),
+        )
+
+    @staticmethod
+    def concat(sets: Sequence[ObstacleSet], t_s: float) -> ObstacleSet:
+        """The balls of every set in ``sets`` (one dim, at least one set) as one set stamped
+        ``t_s``, in order."""
+        if not sets:
+            raise ValueError("ObstacleSet.concat needs at least one set")
+        return ObstacleSet(
+            t_s=t_s,
+            ids=np.concatenate([s.ids for s in sets]),
+            centres_m=np.concatenate([s.centres_m for s in sets]),
+            velocities_mps=np.concatenate([s.velocities_mps for s in sets]),
+            radii_m=np.concatenate([s.radii_m for s in sets]),
+            radius_rates_mps=np.concatenate([s.radius_rates_mps for s in sets]),
         )
 
     def extrapolated(self, t_s: float) -> ObstacleSet:

@@ -525,15 +525,6 @@ def _at(field: ObstacleField, t_s: float, relabel_s: float) -> ObstacleSet:
     return replace(s, t_s=relabel_s)
 
 
-def _concat(a: ObstacleSet, b: ObstacleSet) -> ObstacleSet:
-    return ObstacleSet(
-        t_s=a.t_s, ids=np.concatenate([a.ids, b.ids]),
-        centres_m=np.vstack([a.centres_m, b.centres_m]),
-        velocities_mps=np.vstack([a.velocities_mps, b.velocities_mps]),
-        radii_m=np.concatenate([a.radii_m, b.radii_m]),
-        radius_rates_mps=np.concatenate([a.radius_rates_mps, b.radius_rates_mps]))
-
-
 def _assumption_path(i: int, message: str) -> Path_:
     leg: Path_ = ("legs", i)
     if message.startswith(("k1*t_c", "average speed")):
@@ -644,7 +635,8 @@ def _check_semantics(m: Mission, data: Mapping[str, Any], probs: _Problems) -> L
                                needs_transit=transit))
         if prof is not None and i not in outside_legs:
             tube = prof.tube
-            obs0 = _concat(_at(v_field, t0, 0.0), _at(s_field, t0, 0.0))
+            v0 = _at(v_field, t0, 0.0)
+            obs0 = ObstacleSet.concat((v0, _at(s_field, t0, 0.0)), v0.t_s)
             try:
                 verdict = check_mission_assumptions(task, tube, obs0)
             except ValueError as exc:
@@ -654,8 +646,9 @@ def _check_semantics(m: Mission, data: Mapping[str, Any], probs: _Problems) -> L
                     probs.add(_assumption_path(i, msg), f"paper assumption fails: {msg}",
                               has_got=False)
             # Assumption 3.1 at t_c: B(η, ρ_max) clear of every obstacle (inflated)
-            obs_tc = _concat(_at(v_field, t0 + leg.t_c_s, leg.t_c_s),
-                             _at(s_field, t0 + leg.t_c_s, leg.t_c_s))
+            v_tc = _at(v_field, t0 + leg.t_c_s, leg.t_c_s)
+            obs_tc = ObstacleSet.concat((v_tc, _at(s_field, t0 + leg.t_c_s, leg.t_c_s)),
+                                        v_tc.t_s)
             if obs_tc.count:
                 gaps = (np.linalg.norm(obs_tc.centres_m - np.asarray(eta_ned), axis=1)
                         - obs_tc.radii_m - tube.vehicle_radius_m)

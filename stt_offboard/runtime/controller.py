@@ -71,23 +71,6 @@ def _project_to_plane(obs: ObstacleSet, z_ned_m: float) -> ObstacleSet:
                        radius_rates_mps=rate)
 
 
-def merge_obstacles(*sets: ObstacleSet) -> ObstacleSet:
-    """One ObstacleSet of several (same dim and time)."""
-    sets = tuple(s for s in sets if s.count)
-    if not sets:
-        raise ValueError("merge_obstacles needs at least one non-empty set")
-    if len(sets) == 1:
-        return sets[0]
-    return ObstacleSet(
-        t_s=sets[0].t_s,
-        ids=np.concatenate([s.ids for s in sets]),
-        centres_m=np.concatenate([s.centres_m for s in sets]),
-        velocities_mps=np.concatenate([s.velocities_mps for s in sets]),
-        radii_m=np.concatenate([s.radii_m for s in sets]),
-        radius_rates_mps=np.concatenate([s.radius_rates_mps for s in sets]),
-    )
-
-
 class MissionController:
     """Flies the supervisor's stream kind with the mission's flight stack (see module doc)."""
 
@@ -175,10 +158,7 @@ class MissionController:
         parts = [p for p in parts if p.count]
         if not parts:
             return ObstacleSet.empty(self.dim, t_task)
-        m = merge_obstacles(*parts)
-        return ObstacleSet(t_s=t_task, ids=m.ids, centres_m=m.centres_m,
-                           velocities_mps=m.velocities_mps, radii_m=m.radii_m,
-                           radius_rates_mps=m.radius_rates_mps)
+        return ObstacleSet.concat(parts, t_task)
 
     # ------------------------------------------------------------------ the tick
     def step(self, now_s: float, pos_ned_m: FloatArray, vel_ned_mps: FloatArray,
