@@ -11,11 +11,17 @@ import sys
 from collections.abc import Sequence
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """All sub-commands, or (``only="check"``) just ``check``: the others' modules pull in
+    numba, scipy and asyncio, and ``check`` must answer within a second."""
     parser = argparse.ArgumentParser(prog="stt-offboard", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
-    from stt_offboard.flightlog import plot as plot_cli
     from stt_offboard.mission import cli as mission_cli
+
+    if only == "check":
+        mission_cli.register(sub)
+        return parser
+    from stt_offboard.flightlog import plot as plot_cli
     from stt_offboard.runtime import cli as runtime_cli
     from stt_offboard.sim import demo as lockstep
 
@@ -33,7 +39,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    args_in = sys.argv[1:] if argv is None else list(argv)
+    only = "check" if args_in[:1] == ["check"] else None
+    if only == "check" and argv is None:  # the process is `stt-offboard check`, nothing else
+        from stt_offboard.mission.cli import use_reference_kernels
+
+        use_reference_kernels()
+    parser = build_parser(only)
     args = parser.parse_args(argv)
     result: int = args.func(args)
     return result

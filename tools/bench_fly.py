@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """Runtime benchmark of the companion app: ``stt-offboard fly`` in its own process against the
-fake PX4 (in this process) over UDP loopback, in real time, under load.
+fake PX4 (in a third process) over UDP loopback, in real time, under load.
 
     python3 tools/bench_fly.py [--mission tools/bench_missions/bench_1000.yaml]
                                [--traffic 5000] [--ekf-converge-s 0.5] [--json]
@@ -19,8 +19,10 @@ log; the app's own whole-run summary is printed next to them):
   ``sendto`` returned (the supervisor, the flight stack and the encoding included; the log
   row after it not);
 * pose age at use p99 (≤ 25 ms): now − the LOCAL_POSITION_NED's arrival, per setpoint;
-* CPU of the app process over the legs (≤ 15 % of one core): utime + stime from
-  /proc/<pid>/stat, sampled every 0.25 s; RSS peak (VmHWM, ≤ 200 MB);
+* CPU of the app process over the legs (≤ 15 % of one core): utime + stime of the app's
+  process alone from /proc/<pid>/stat, sampled every 0.25 s (the fake PX4 runs in a process of
+  its own, ``multiprocessing`` spawn, and reports its own ``time.process_time``, so neither's
+  CPU is the other's); RSS peak (VmHWM, ≤ 200 MB);
 * start-up (≤ 3 s): process start → the supervisor's PREFLIGHT → ARMING ("ready to arm",
   events.jsonl; the child's event clock is CLOCK_MONOTONIC like ours). PREFLIGHT also waits
   for the fake's EKF: ``--ekf-converge-s`` (default 0.5 s, not SITL's 10-15 s) since the
@@ -33,6 +35,7 @@ import argparse
 import asyncio
 import contextlib
 import json
+import multiprocessing as mp
 import os
 import resource
 import sys
@@ -95,17 +98,54 @@ def _child_env() -> dict[str, str]:
     return env
 
 
-async def run_once(mission_path: Path, traffic: float, ekf_s: float, log_root: Path,
-                   timeout_s: float) -> dict[str, Any]:
-    mission = load_mission(str(mission_path))
+async def _fake_main(mission_path: str, traffic: float, ekf_s: float, conn: Any) -> None:
+    """The fake PX4 of the benchmark, in its own process: sends (host, port) once listening,
+    runs until the parent sends anything, then sends its counters and its own CPU."""
+    mission = load_mission(mission_path)
     cfg, scenario = fake_config(mission, SimOptions(ekf_converge_s=ekf_s,
                                                     traffic_msgs_per_s=traffic))
     server = FakePx4Server(listen="udpin:127.0.0.1:0", peer=None, config=cfg, scenario=scenario)
     await server.start()
-    samples: list[tuple[float, float, int]] = []
+    loop = asyncio.get_running_loop()
+    stop = asyncio.Event()
+    loop.add_reader(conn.fileno(), stop.set)
+    cpu0, t0 = time.process_time(), time.monotonic()
+    conn.send(server.local_address)
     try:
-        host, port = server.local_address
-        self0 = resource.getrusage(resource.RUSAGE_SELF)
+        await stop.wait()
+        conn.recv()
+    finally:
+        loop.remove_reader(conn.fileno())
+        fake = server.fake
+        counters = dict(fake.counters) if fake is not None else {}
+        counters["fake_cpu_pct"] = 100.0 * (time.process_time() - cpu0) / (time.monotonic() - t0)
+        counters["fake_late_steps"] = server.stats.late_steps
+        await server.close()
+        conn.send(counters)
+
+
+def _fake_process(mission_path: str, traffic: float, ekf_s: float, conn: Any) -> None:
+    asyncio.run(_fake_main(mission_path, traffic, ekf_s, conn))
+
+
+async def run_once(mission_path: Path, traffic: float, ekf_s: float, log_root: Path,
+                   timeout_s: float) -> dict[str, Any]:
+    loop = asyncio.get_running_loop()
+    ctx = mp.get_context("spawn")
+    conn, child_conn = ctx.Pipe()
+    fake_proc = ctx.Process(target=_fake_process, name="bench-fake-px4", daemon=True,
+                            args=(str(mission_path), traffic, ekf_s, child_conn))
+    fake_proc.start()
+
+    def recv(wait_s: float) -> Any:
+        if not conn.poll(wait_s):
+            raise SystemExit(f"bench_fly: the fake PX4 process did not answer in {wait_s:g} s")
+        return conn.recv()
+
+    samples: list[tuple[float, float, int]] = []
+    counters: dict[str, Any] = {}
+    try:
+        host, port = await loop.run_in_executor(None, recv, 120.0)
         t_spawn = time.monotonic()
         proc = await asyncio.create_subprocess_exec(
             sys.executable, "-m", "stt_offboard", "fly", str(mission_path), "--connect",
@@ -121,15 +161,14 @@ async def run_once(mission_path: Path, traffic: float, ekf_s: float, log_root: P
         t_exit = time.monotonic()
         stop.set()
         await sampler
-        fake = server.fake
-        counters = dict(fake.counters) if fake is not None else {}
         fake_s = t_exit - t_spawn
-        self1 = resource.getrusage(resource.RUSAGE_SELF)
-        counters["fake_cpu_pct"] = 100.0 * (self1.ru_utime + self1.ru_stime - self0.ru_utime
-                                            - self0.ru_stime) / fake_s
-        counters["fake_late_steps"] = server.stats.late_steps
+        conn.send("stop")
+        counters = await loop.run_in_executor(None, recv, 30.0)
     finally:
-        await server.close()
+        fake_proc.join(10.0)
+        if fake_proc.is_alive():
+            fake_proc.terminate()
+            fake_proc.join(5.0)
     lines = out.decode(errors="replace").strip().splitlines()
     try:
         result = json.loads(lines[-1])
@@ -219,7 +258,7 @@ def report(fig: dict[str, Any], ekf_s: float, traffic: float) -> bool:
     print(f"load: fake traffic {fig['fake_tx_traffic_per_s']:.0f} msg/s (asked {traffic:g}) + "
           f"STT_OBSTACLE; EKF converge {ekf_s:g} s; machine load average "
           f"{load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} cores")
-    print(f"fake PX4 (this process): CPU {fig['fake_cpu_pct']:.0f} % of a core, late steps "
+    print(f"fake PX4 (own process): CPU {fig['fake_cpu_pct']:.0f} % of a core, late steps "
           f"{fig['fake_late_steps']}; app: LinkLost events {fig['link_lost_events']}, "
           f"process start -> app 'start' event (imports) {fig['first_start_event_s']:.2f} s")
     k = fig["kernels"] or {}
@@ -233,7 +272,8 @@ def report(fig: dict[str, Any], ekf_s: float, traffic: float) -> bool:
         print(f"  {label:<34} {v:>10.3f} {unit:<12} target {TARGET_TEXT[key]:<10} "
               f"{'PASS' if ok else 'FAIL'}")
     print(f"  (tick mean {fig['tick_us_mean']:.0f} us; overruns {fig['overruns']}; "
-          f"ru_maxrss {fig['ru_maxrss_mb']:.1f} MB; app summary {fig['app_summary']})")
+          f"ru_maxrss of the largest child {fig['ru_maxrss_mb']:.1f} MB; "
+          f"app summary {fig['app_summary']})")
     return ok_all
 
 

@@ -14,6 +14,7 @@ kernels up before arming (``warm_up`` in the owning module).
 from __future__ import annotations
 
 import os
+import sys
 from collections.abc import Callable
 from types import ModuleType
 from typing import Any, Literal, TypeVar, cast
@@ -28,7 +29,23 @@ _numba: ModuleType | None
 try:  # pragma: no cover - exercised by whichever environment runs the tests
     if os.environ.get("STT_OFFBOARD_NO_NUMBA"):
         raise ImportError("disabled by STT_OFFBOARD_NO_NUMBA")
-    import numba as _numba
+    # numba.np.arraymath probes scipy.linalg.cython_blas when it is imported (numba imports it
+    # at the first compile or cache load; the probe is for np.dot on arrays); importing
+    # scipy.linalg costs every process 0.4-0.8 s and ~20 MB of RSS (the `fly` start-up and
+    # RSS targets, docs/benchmark.md). No kernel of this project uses BLAS (np.dot / @ on
+    # arrays), so arraymath is imported here with the probe made to fail, and scipy.linalg is
+    # importable again right after. STT_OFFBOARD_NUMBA_BLAS=1 keeps numba's BLAS support.
+    _BLAS = "scipy.linalg.cython_blas"
+    _hide_blas = not os.environ.get("STT_OFFBOARD_NUMBA_BLAS") and _BLAS not in sys.modules \
+        and "numba" not in sys.modules
+    if _hide_blas:
+        sys.modules[_BLAS] = None  # type: ignore[assignment]  # import → ImportError
+    try:
+        import numba as _numba
+        import numba.np.arraymath  # noqa: F401  (see above)
+    finally:
+        if _hide_blas and sys.modules.get(_BLAS, 0) is None:
+            del sys.modules[_BLAS]
 
     HAVE_NUMBA = True
 except ImportError:  # pragma: no cover

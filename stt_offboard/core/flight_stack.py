@@ -60,6 +60,7 @@ from stt_offboard.core.types import (
 )
 
 __all__ = [
+    "CapSelection",
     "FlightStack",
     "FlightStackParams",
     "StackTick",
@@ -182,6 +183,21 @@ def certify_all_obstacles(sample: TubeSample, obstacles: ObstacleSet,
                             fixed)
 
 
+@dataclass(frozen=True, slots=True)
+class CapSelection:
+    """What the obstacle cap (T18) computed on the last tick, for callers that need distances
+    to the same obstacles (the runtime's clearance and nearest obstacles): the kept subset
+    (rows in the set's order), the centre σ₀ its gaps were measured from and the smallest gap
+    ‖σ₀ − o_j‖ − ρ_o,j among the obstacles left out. Every left-out obstacle is then at
+    least ``dropped_min_gap_m − ‖p − σ₀‖`` from any point p (triangle inequality), so a
+    caller can prove that the subset holds the nearest obstacles to p without a pass over the
+    whole set."""
+
+    subset: ObstacleSet
+    centre_m: FloatArray
+    dropped_min_gap_m: float
+
+
 @dataclass(slots=True)
 class StackWork:
     """Work counters of the last tick (T18; for tests and benchmarks, not for control): how
@@ -252,7 +268,7 @@ class FlightStack:
     """The layers of the module docstring for one vehicle; ``reset`` per mission."""
 
     __slots__ = ("_approach", "_assumptions", "_first", "_funnel", "_guard", "_params",
-                 "_selector", "_task", "_tube", "last_tick", "work")
+                 "_selector", "_task", "_tube", "last_selection", "last_tick", "work")
 
     def __init__(self, params: FlightStackParams) -> None:
         validate_stack_params(params)
@@ -266,6 +282,8 @@ class FlightStack:
         self._assumptions: MissionAssumptions | None = None
         self._first = True
         self.last_tick: StackTick | None = None
+        # the cap's selection on the last tick (None: the tick was not capped)
+        self.last_selection: CapSelection | None = None
         self.work = StackWork()
 
     @property
@@ -316,6 +334,7 @@ class FlightStack:
         self._assumptions = None
         self._first = True
         self.last_tick = None
+        self.last_selection = None
         self.work = StackWork()
 
     def check_assumptions(self, obstacles0: ObstacleSet) -> MissionAssumptions:
@@ -342,9 +361,12 @@ class FlightStack:
         # T18: the tube and the look-ahead see at most max_obstacles (the nearest by gap)
         cap = self._params.max_obstacles
         near, dropped_min = obstacles, math.inf
+        self.last_selection = None
         if cap and obstacles.ids.shape[0] > cap:
             sigma0 = tube.centre_m
             near, dropped_min = _nearest(obstacles, sigma0, t_s, cap)
+            if obstacles.t_s == t_s:  # gaps of the obstacles as given (no extrapolation)
+                self.last_selection = CapSelection(near, sigma0, dropped_min)
         work = self.work
         work.obstacles_in = obstacles.count
         work.obstacles_to_kernels = near.count

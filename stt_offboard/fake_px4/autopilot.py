@@ -39,7 +39,7 @@ from stt_offboard.fake_px4.control import (
     tilt_attitude,
 )
 from stt_offboard.fake_px4.faults import Fault, FaultSchedule, Scenario
-from stt_offboard.fake_px4.obstacles import ObstacleScript
+from stt_offboard.fake_px4.obstacles import ObstacleScript, ScenarioObstacle
 from stt_offboard.fake_px4.offboard import TrajectorySetpoint, parse_set_position_target_local_ned
 from stt_offboard.fake_px4.params import ParamError, ParamStore
 from stt_offboard.fake_px4.streams import (
@@ -72,6 +72,7 @@ from stt_offboard.fake_px4.streams import (
 )
 from stt_offboard.link import px4_modes as pm
 from stt_offboard.link.px4_modes import Px4Mode
+from stt_offboard.sim.obstacles import ConstantVelocity, ObstacleSpec
 from stt_offboard.sim.vehicle import DisturbanceParams, PointMassQuad, QuadModelParams
 
 # --- MAVLink constants used here (values from common.xml) ---
@@ -248,6 +249,12 @@ class FakePx4:
         self.params = ParamStore({**dict(scenario.params), **cfg.params})
         self.faults = FaultSchedule(scenario.faults)
         self.obstacles = ObstacleScript(scenario.obstacles)
+        # ground truth for obstacle tests: the smallest true vehicle-to-ball-surface distance
+        # since boot (vehicle as a point), and when it first went negative
+        self.truth_min_clearance_m = math.inf
+        self.truth_collision_t_s: float | None = None
+        self._frozen_pose: tuple[FloatArray, FloatArray] | None = None  # pose_freeze latch
+        self._obstacle_expiry: list[tuple[float, frozenset[int]]] = []  # (t_boot, ids)
         self._obstacle_period_s = 1.0 / (scenario.obstacle_rate_hz or cfg.obstacle_rate_hz)
         seed = cfg.seed if scenario.seed is None else scenario.seed
         self.seed = seed
@@ -269,7 +276,9 @@ class FakePx4:
         self.vehicle = PointMassQuad(vp)
         self.vehicle.reset((0.0, 0.0, 0.0 if vp.ground_z_m is None else vp.ground_z_m))
         self._loop = PositionVelocityLoop(self._gains())
-        self.boot_s = boot_s
+        self.boot_s = boot_s  # the first boot: fault times count from it
+        self._epoch_s = boot_s  # the latest (re)boot: time_boot_ms / time_usec count from it
+        self._reboot_boot_s: float | None = None  # rebooting: back (booted) at this time
         self._now_s = boot_s
         self._streams = StreamScheduler(cfg.stream_rates_hz, boot_s)
         self._next_commander_s = boot_s
@@ -333,6 +342,11 @@ class FakePx4:
     def t_boot_s(self, now_s: float | None = None) -> float:
         return (self._now_s if now_s is None else now_s) - self.boot_s
 
+    def t_wire_s(self) -> float:
+        """Seconds since the latest boot: the vehicle's own clock on the wire (time_boot_ms
+        restarts near 0 after a ``reboot`` fault; equal to t_boot_s() without one)."""
+        return self._now_s - self._epoch_s
+
     def _fault(self, kind: str) -> bool:
         return self.faults.is_active(kind, self.t_boot_s())
 
@@ -340,7 +354,7 @@ class FakePx4:
     def ekf_ready(self) -> bool:
         # 1 µs of slack: t_boot is a difference of loop times, and the convergence instant
         # coincides with the 1 Hz ESTIMATOR_STATUS; float rounding must not move it by a period
-        return self.t_boot_s() >= self.cfg.ekf_converge_s - 1e-6
+        return self.t_wire_s() >= self.cfg.ekf_converge_s - 1e-6
 
     @property
     def position_valid(self) -> bool:
@@ -472,7 +486,7 @@ class FakePx4:
     def _on_timesync(self, msg: Any, _s: int, _c: int) -> None:
         # mavlink_timesync.cpp: answer a request (tc1 == 0) with our time in ns
         if int(msg.tc1) == 0:
-            now_ns = round(self.t_boot_s() * 1e9)
+            now_ns = round(self.t_wire_s() * 1e9)
             self._emit(self._mav.timesync_encode(now_ns, int(msg.ts1)))
 
     def _on_param_request_read(self, msg: Any, _s: int, _c: int) -> None:
@@ -534,6 +548,13 @@ class FakePx4:
             self.counters["cmd_not_for_us"] += 1
             return
         self.counters[f"cmd_{cmd}"] += 1
+        if self._refused(cmd, p):
+            self.counters["cmd_refused"] += 1
+            if cmd == MAV_CMD_DO_SET_MODE:  # the MAVLink receiver's ACK comes first, as ever
+                self._ack(cmd, MAV_RESULT_ACCEPTED, ssys, scomp)
+            self._ack(cmd, MAV_RESULT_DENIED, ssys, scomp,
+                      delay_s=0.004 if cmd == MAV_CMD_DO_SET_MODE else 0.0)
+            return
         if cmd == MAV_CMD_DO_SET_MODE:
             self._cmd_set_mode(p, ssys, scomp)
         elif cmd == MAV_CMD_COMPONENT_ARM_DISARM:
@@ -572,6 +593,25 @@ class FakePx4:
                 self._emit(m)
         else:
             self._ack(cmd, MAV_RESULT_UNSUPPORTED, ssys, scomp)
+
+    def _refused(self, cmd: int, p: list[float]) -> bool:
+        """A ``command_refused`` fault covers this command: arm → ARM_DISARM(1), takeoff →
+        NAV_TAKEOFF, land → NAV_LAND or DO_SET_MODE AUTO.LAND, rtl → NAV_RETURN_TO_LAUNCH or
+        DO_SET_MODE AUTO.RTL, hold → DO_SET_MODE AUTO.LOITER, offboard → DO_SET_MODE OFFBOARD."""
+        names = {str(f.args["command"]) for f in self.faults.active("command_refused",
+                                                                     self.t_boot_s())}
+        if not names:
+            return False
+        mode = _desired_mode(_u8(p[0]), _u8(p[1]), _u8(p[2]))[0] if (
+            cmd == MAV_CMD_DO_SET_MODE) else None
+        return any((
+            "arm" in names and cmd == MAV_CMD_COMPONENT_ARM_DISARM and p[0] == 1.0,
+            "takeoff" in names and cmd == MAV_CMD_NAV_TAKEOFF,
+            "land" in names and (cmd == MAV_CMD_NAV_LAND or mode == pm.AUTO_LAND),
+            "rtl" in names and (cmd == MAV_CMD_NAV_RETURN_TO_LAUNCH or mode == pm.AUTO_RTL),
+            "hold" in names and mode == pm.AUTO_LOITER,
+            "offboard" in names and mode == pm.OFFBOARD,
+        ))
 
     def _cmd_set_mode(self, p: list[float], ssys: int, scomp: int) -> None:
         # The MAVLink receiver ACKs first (always ACCEPTED), Commander answers a few ms later
@@ -752,6 +792,12 @@ class FakePx4:
         t = self.t_boot_s()
         for f in self.faults.due_one_shots(t):
             self._apply_one_shot(f)
+        for end, ids in [e for e in self._obstacle_expiry if t >= e[0]]:
+            self._obstacle_expiry.remove((end, ids))
+            self.obstacles = ObstacleScript(
+                [o for o in self.obstacles.obstacles if o.obstacle_id not in ids])
+        if self._reboot_boot_s is not None and self._now_s >= self._reboot_boot_s - 1e-9:
+            self._boot_again()
         if self._battery_low() and not self._low_battery_warned:
             self._low_battery_warned = True
             self._text("Low battery level! Return advised", MAV_SEVERITY_WARNING)
@@ -759,16 +805,119 @@ class FakePx4:
 
     def _apply_one_shot(self, f: Fault) -> None:
         self.counters[f"fault_{f.kind}"] += 1
-        if f.kind == "position_jump":
+        if f.kind == "reboot":
+            self._reboot(float(f.args["down_s"]))
+        elif f.kind == "position_jump":
             self._est_offset_ned_m = self._est_offset_ned_m + np.asarray(f.args["offset_m"])
             self.reset_counter = (self.reset_counter + 1) % 256
             self._hold_ned_m = self._hold_ned_m + np.asarray(f.args["offset_m"])
+        elif f.kind in ("obstacle_appear", "obstacle_fast", "obstacle_burst"):
+            new = self._fault_obstacles(f)
+            self._add_obstacles(new)
+            if f.duration_s is not None:  # they vanish (are no longer published) after it
+                self._obstacle_expiry.append((f.at_s + f.duration_s,
+                                              frozenset(o.obstacle_id for o in new)))
         elif f.kind == "pilot_mode_change":
             # RC override out of OFFBOARD: a pilot flips the mode switch to Position
             self.rc_present = True
             self._intend(pm.POSCTL)
             self._text("Pilot took over: Position mode", MAV_SEVERITY_WARNING)
             self._update_nav_mode()
+
+    def _fault_obstacles(self, f: Fault) -> list[ScenarioObstacle]:
+        """The balls an obstacle fault adds now (constant velocity, laws in boot time)."""
+        t = self.t_boot_s()
+        a = f.args
+        pos, vel = self.position_ned_m.copy(), self.velocity_ned_mps.copy()
+        speed = float(np.linalg.norm(vel))
+        heading = vel / speed if speed > 0.1 else np.array([1.0, 0.0, 0.0])
+
+        def ball(oid: int, centre: FloatArray, v: FloatArray, radius: float) -> ScenarioObstacle:
+            start = centre - v * t  # ConstantVelocity is start + v·t, t since boot
+            return ScenarioObstacle(oid, ObstacleSpec(
+                ConstantVelocity(tuple(map(float, start)), tuple(map(float, v))), radius))
+
+        if f.kind == "obstacle_appear":
+            return [ball(a["obstacle_id"], pos + a["ahead_m"] * heading, np.zeros(3),
+                         a["radius_m"])]
+        if f.kind == "obstacle_fast":
+            # off the heading by offset_deg, turned in the horizontal plane
+            ang = math.radians(a["offset_deg"])
+            c, s_ = math.cos(ang), math.sin(ang)
+            vxy = float(np.hypot(vel[0], vel[1]))
+            hx, hy = (vel[0] / vxy, vel[1] / vxy) if vxy > 0.1 else (1.0, 0.0)
+            side = np.array([c * hx - s_ * hy, s_ * hx + c * hy, 0.0])  # horizontal
+            # aimed at where the vehicle will be, at its present velocity, when the ball
+            # gets there (distance_m / speed_mps from now)
+            meet = pos + vel * (a["distance_m"] / a["speed_mps"])
+            return [ball(a["obstacle_id"], meet + a["distance_m"] * side,
+                         -a["speed_mps"] * side, a["radius_m"])]
+        rng = np.random.default_rng(a["seed"])
+        lo, hi = np.asarray(a["box_min_m"]), np.asarray(a["box_max_m"])
+        centres = rng.uniform(lo, hi, size=(a["count"], 3))
+        return [ball(a["first_id"] + i, centres[i], np.zeros(3), a["radius_m"])
+                for i in range(a["count"])]
+
+    def _add_obstacles(self, new: list[ScenarioObstacle]) -> None:
+        taken = {o.obstacle_id for o in self.obstacles.obstacles}
+        clash = sorted(taken & {o.obstacle_id for o in new})
+        if clash:
+            raise ValueError(f"obstacle fault: ids {clash[:5]} already in the scenario")
+        self.obstacles = ObstacleScript([*self.obstacles.obstacles, *new])
+        self.counters["obstacles_added"] += len(new)
+
+    def _truth_clearance(self) -> None:
+        """Track the true clearance (vehicle point to every ball's surface) for tests."""
+        s = self.obstacles.at(self.t_boot_s())
+        gap = float(np.min(np.linalg.norm(s.centres_m - self.vehicle.position_m, axis=1)
+                           - s.radii_m))
+        if gap < self.truth_min_clearance_m:
+            self.truth_min_clearance_m = gap
+        if gap < 0.0 and self.truth_collision_t_s is None:
+            self.truth_collision_t_s = self._now_s
+
+    def _reboot(self, down_s: float) -> None:
+        """PX4 reboots (watchdog, brown-out): the motors stop at once. A reboot in the air is
+        a crash: the vehicle is put on the ground below where it was, at rest; nothing queued
+        goes out (the server also cuts the link for down_s, faults.link_effects)."""
+        x, y, _z = self.vehicle.position_m
+        ground = self.vehicle.params.ground_z_m
+        self.vehicle.reset((float(x), float(y), 0.0 if ground is None else float(ground)))
+        self.armed = False
+        self.setpoint = None
+        self._out = []
+        self._param_queue = []
+        self._reboot_boot_s = self._now_s + down_s
+
+    def _boot_again(self) -> None:
+        """The end of a reboot: a freshly booted PX4 where the vehicle lies. New boot time
+        (time_boot_ms near 0), default streams, EKF converging again (``ekf_converge_s``),
+        reset counter 0, disarmed in the default mode, landed, no offboard signal. Parameters
+        persist (PX4 saves them); the fake keeps its local origin (PX4 would put a new one at
+        the boot position, from the same GPS home)."""
+        now = self._now_s
+        self._reboot_boot_s = None
+        self._epoch_s = now
+        self.counters["reboots"] += 1
+        self._streams = StreamScheduler(self.cfg.stream_rates_hz, now)
+        self._next_obstacle_s = self._obstacle_cycle_s = now
+        self._obstacle_slice = 0
+        self._obstacles_announced = set()
+        self.armed = False
+        self.user_mode = self.nav_mode = self._mode_after_disarm = pm.AUTO_LOITER
+        self.landed_state = MAV_LANDED_STATE_ON_GROUND
+        self._took_off = False
+        self._landed_s = now
+        self._ground_since_s = None
+        self._last_setpoint_s = None
+        self._last_setpoint_kind = (False, False, False)
+        self._offboard_unavailable_since_s = None
+        self.reset_counter = 0
+        self._loop.reset()
+        self._tilt_xy_mps2 = np.zeros(2)
+        self._last_cmd_ned_mps2 = np.zeros(3)
+        self._low_battery_warned = False
+        self._hold_ned_m = self.estimated_position_ned_m
 
     # ------------------------------------------------------------------ vehicle control
     def _control(self, dt_s: float) -> FloatArray:
@@ -793,6 +942,10 @@ class FakePx4:
             return self._loop.update(pos, vel, sp.position_ned_m, sp.velocity_ned_mps,
                                      sp.accel_ned_mps2, dt_s)
         if mode == pm.AUTO_TAKEOFF:
+            if self._fault("takeoff_stall"):  # weak motors: hangs ~0.3 m up, never done
+                stall = np.array([self._hold_ned_m[0], self._hold_ned_m[1],
+                                  max(self._takeoff_z_m, self._takeoff_z0_m - 0.3)])
+                return self._loop.update(pos, vel, stall, nan3, nan3, dt_s)
             if on_ground and self._takeoff_z_m >= pos[2] - 0.1:
                 return idle
             hold = np.array([self._hold_ned_m[0], self._hold_ned_m[1], self._takeoff_z_m])
@@ -966,6 +1119,8 @@ class FakePx4:
         if self._now_s >= self._next_commander_s:
             self._commander_tick()
             self._next_commander_s = self._now_s + self.cfg.commander_period_s
+        if len(self.obstacles) and self.armed:
+            self._truth_clearance()
         self._telemetry()
         due = [p for p in self._out if p.at_s <= self._now_s + 1e-9]
         self._out = [p for p in self._out if p.at_s > self._now_s + 1e-9]
@@ -1026,7 +1181,7 @@ class FakePx4:
         """Filler NAMED_VALUE_FLOATs at ``traffic_msgs_per_s`` since boot (no burst limit: a
         benchmark wants the rate, and the stepping task calls this at 250 Hz)."""
         due = math.floor(self.t_boot_s() * self.cfg.traffic_msgs_per_s) - self._traffic_sent
-        ms = int(self.t_boot_s() * 1000) & 0xFFFFFFFF
+        ms = int(self.t_wire_s() * 1000) & 0xFFFFFFFF
         for _ in range(max(0, due)):
             self._traffic_sent += 1
             self._emit(self._mav.named_value_float_encode(ms, b"traffic",
@@ -1054,10 +1209,25 @@ class FakePx4:
     def _pose_stream_ok(self) -> bool:
         return self.position_valid and not self._fault("pose_stream_stop")
 
+    def _reported_pose(self, pos: FloatArray, vel: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """The pose LOCAL_POSITION_NED / ODOMETRY carry: the estimate, or under pose_nan
+        non-finite values, under pose_freeze the estimate latched when the window began."""
+        t = self.t_boot_s()
+        for f in self.faults.active("pose_nan", t):
+            bad = np.full(3, float(f.args["value"]))
+            return bad, bad
+        if self.faults.is_active("pose_freeze", t):
+            if self._frozen_pose is None:
+                self._frozen_pose = (pos.copy(), vel.copy())
+                self.counters["fault_pose_freeze"] += 1
+            return self._frozen_pose
+        self._frozen_pose = None
+        return pos, vel
+
     def _build(self, msg_id: int, streaming: bool = False) -> Any:
         """The message PX4 would send for ``msg_id`` now, or None (unknown / not valid)."""
         mav = self._mav
-        t_boot = self.t_boot_s()
+        t_boot = self.t_wire_s()
         ms = int(t_boot * 1000) & 0xFFFFFFFF
         us = int(t_boot * 1e6)
         pos = self.estimated_position_ned_m
@@ -1074,10 +1244,12 @@ class FakePx4:
         if msg_id == LOCAL_POSITION_NED:
             if not self._pose_stream_ok():
                 return None  # streams/LOCAL_POSITION_NED.hpp: only while xy and v_xy valid
+            pos, vel = self._reported_pose(pos, vel)
             return mav.local_position_ned_encode(ms, *map(float, pos), *map(float, vel))
         if msg_id == ODOMETRY:
             if not self._pose_stream_ok():
                 return None
+            pos, vel = self._reported_pose(pos, vel)
             # streams/ODOMETRY.hpp: EKF2's odometry has pose and velocity frame NED; only the
             # diagonal variances are filled, the rest of each covariance is NaN
             _, _, dcm = tilt_attitude(self._last_cmd_ned_mps2, self._yaw_rad)
@@ -1136,7 +1308,7 @@ class FakePx4:
             # mavlink_timesync.cpp: PX4 asks (tc1 = 0, ts1 = its time in ns); a companion
             # answers tc1 = its time, ts1 echoed (stt_offboard.link.protocol does)
             self._timesync_sent += 1
-            return mav.timesync_encode(0, round(self.t_boot_s() * 1e9))
+            return mav.timesync_encode(0, round(self.t_wire_s() * 1e9))
         if msg_id in (ATTITUDE_QUATERNION, ATTITUDE_TARGET):
             _, _, dcm = tilt_attitude(self._last_cmd_ned_mps2, self._yaw_rad)
             q = list(dcm_to_quaternion(dcm))

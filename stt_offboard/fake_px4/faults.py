@@ -51,11 +51,40 @@ _WINDOWED: dict[str, dict[str, tuple[type, object]]] = {
     "battery_low": {"remaining_percent": (float, 12.0), "voltage_v": (float, 14.0)},
     "arming_denied": {},
     "offboard_denied": {},
+    # datagrams delivered twice; one held back by ms so later ones overtake it (server RNG)
+    "duplicate": {"percent": (float, None), "direction": (str, "both")},
+    "reorder": {"percent": (float, None), "ms": (float, 50.0), "direction": (str, "both")},
+    "takeoff_stall": {},  # takeoff accepted, the vehicle never climbs past ~0.3 m
+    "command_refused": {"command": (str, None)},  # COMMAND_ACK DENIED for it (REFUSABLE)
+    # LOCAL_POSITION_NED / ODOMETRY keep coming with fresh stamps but the position and
+    # velocity latched at the window's start (a stuck estimator output)
+    "pose_freeze": {},
+    "pose_nan": {"value": (str, "nan")},  # their position/velocity fields are nan / inf / -inf
 }
 _ONE_SHOT: dict[str, dict[str, tuple[type, object]]] = {
     "position_jump": {"offset_m": (list, None)},
     "pilot_mode_change": {},
+    # silent for down_s, then a freshly booted PX4 (disarmed, on the ground, new boot time)
+    "reboot": {"down_s": (float, 3.0)},
+    # a static ball appears ahead_m ahead of the vehicle (along its velocity; +x NED when
+    # slower than 0.1 m/s), i.e. inside the tube
+    "obstacle_appear": {"ahead_m": (float, 1.0), "radius_m": (float, 0.3),
+                        "obstacle_id": (float, 60000.0)},
+    # a ball starts distance_m from where the vehicle will be in distance_m / speed_mps (at
+    # its present velocity), off its heading by offset_deg (horizontal), and flies straight
+    # there at speed_mps
+    "obstacle_fast": {"speed_mps": (float, 4.0), "distance_m": (float, 5.0),
+                      "offset_deg": (float, 90.0), "radius_m": (float, 0.3),
+                      "obstacle_id": (float, 60001.0)},
+    # count static balls at once, seeded uniform in the box [box_min_m, box_max_m] (NED)
+    "obstacle_burst": {"count": (float, 1000.0), "radius_m": (float, 0.05),
+                       "box_min_m": (list, None), "box_max_m": (list, None),
+                       "seed": (float, 0.0), "first_id": (float, 61000.0)},
 }
+POSE_NAN_VALUES = ("nan", "inf", "-inf")
+# command_refused's ``command``: the app's command names (the MAV_CMD / mode each one uses is
+# in autopilot.FakePx4._refused)
+REFUSABLE = ("arm", "takeoff", "offboard", "hold", "land", "rtl")
 FAULT_KINDS: tuple[str, ...] = tuple(sorted({**_WINDOWED, **_ONE_SHOT}))
 DIRECTIONS = ("in", "out", "both")
 
@@ -91,6 +120,12 @@ class LinkEffects:
     latency_in_s: float = 0.0
     latency_out_s: float = 0.0
     cut: bool = False
+    dup_in: float = 0.0  # probability 0..1 that an inbound datagram is delivered twice
+    dup_out: float = 0.0
+    reorder_in: float = 0.0  # probability 0..1 that a datagram is held back by reorder_*_s
+    reorder_out: float = 0.0
+    reorder_in_s: float = 0.0
+    reorder_out_s: float = 0.0
 
 
 class FaultSchedule:
@@ -131,8 +166,22 @@ class FaultSchedule:
                 lat_in += s
             if d in ("out", "both"):
                 lat_out += s
-        cut = self.is_active("link_cut", t_s)
-        return LinkEffects(loss_in, loss_out, lat_in, lat_out, cut)
+        cut = self.is_active("link_cut", t_s) or any(
+            f.kind == "reboot" and f.at_s <= t_s < f.at_s + float(f.args["down_s"])
+            for f in self.faults)  # a rebooting PX4 neither hears nor speaks
+        dup = {"in": 0.0, "out": 0.0}
+        reo = {"in": 0.0, "out": 0.0}
+        reo_s = {"in": 0.0, "out": 0.0}
+        for kind, prob in (("duplicate", dup), ("reorder", reo)):
+            for f in self.active(kind, t_s):
+                p = float(f.args["percent"]) / 100.0
+                for side in ("in", "out"):
+                    if f.args.get("direction", "both") in (side, "both"):
+                        prob[side] = 1.0 - (1.0 - prob[side]) * (1.0 - p)
+                        if kind == "reorder":
+                            reo_s[side] = max(reo_s[side], float(f.args["ms"]) / 1000.0)
+        return LinkEffects(loss_in, loss_out, lat_in, lat_out, cut, dup["in"], dup["out"],
+                           reo["in"], reo["out"], reo_s["in"], reo_s["out"])
 
 
 @dataclass(frozen=True, slots=True)
@@ -198,10 +247,35 @@ def parse_fault(src: str, key: str, raw: object) -> Fault:
             args[name] = _vec3(src, f"{key}.{name}", value)
         else:
             args[name] = value
-    if kind == "packet_loss" and not 0.0 <= args["percent"] <= 100.0:
+    if kind in ("packet_loss", "duplicate", "reorder") and not 0.0 <= args["percent"] <= 100.0:
         raise ScenarioError(f"{src}: {key}.percent: must be in [0, 100], got {args['percent']!r}")
-    if kind == "latency" and args["ms"] < 0.0:
+    if kind in ("latency", "reorder") and args["ms"] < 0.0:
         raise ScenarioError(f"{src}: {key}.ms: must be ≥ 0, got {args['ms']!r}")
+    if kind == "pose_nan" and isinstance(args["value"], float):  # YAML .nan, --fault value=inf
+        args["value"] = str(args["value"])
+    if kind == "pose_nan" and args["value"] not in POSE_NAN_VALUES:
+        raise ScenarioError(
+            f"{src}: {key}.value: expected one of {POSE_NAN_VALUES}, got {args['value']!r}")
+    for name in ("ahead_m", "radius_m", "speed_mps", "distance_m"):
+        if name in args and not args[name] > 0.0:
+            raise ScenarioError(f"{src}: {key}.{name}: must be > 0, got {args[name]!r}")
+    for name in ("obstacle_id", "first_id", "count", "seed"):
+        if name in args:
+            v = args[name]
+            top = 65535.0 - (args.get("count", 1.0) - 1.0 if name == "first_id" else 0.0)
+            if v != int(v) or not (1.0 if name == "count" else 0.0) <= v <= top:
+                raise ScenarioError(f"{src}: {key}.{name}: must be an integer in "
+                                    f"[{0 if name != 'count' else 1}, {top:g}], got {v!r}")
+            args[name] = int(v)
+    if kind == "obstacle_burst" and not all(
+            lo < hi for lo, hi in zip(args["box_min_m"], args["box_max_m"], strict=True)):
+        raise ScenarioError(f"{src}: {key}.box_max_m: must exceed box_min_m on every axis, "
+                            f"got {args['box_min_m']!r} .. {args['box_max_m']!r}")
+    if kind == "reboot" and not args["down_s"] > 0.0:
+        raise ScenarioError(f"{src}: {key}.down_s: must be > 0, got {args['down_s']!r}")
+    if kind == "command_refused" and args["command"] not in REFUSABLE:
+        raise ScenarioError(
+            f"{src}: {key}.command: expected one of {REFUSABLE}, got {args['command']!r}")
     if "direction" in args and args["direction"] not in DIRECTIONS:
         raise ScenarioError(
             f"{src}: {key}.direction: expected one of {DIRECTIONS}, got {args['direction']!r}"

@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import types
 from dataclasses import dataclass, field
+from operator import itemgetter
 from typing import Any, NamedTuple
 
 from stt_offboard.link.dialect import load_dialect
@@ -63,10 +64,13 @@ except ImportError:  # pragma: no cover - fastcrc is a pymavlink extra
     _mcrf4xx = None
 
 
+_CRC_EXTRA_BYTES = tuple(bytes((i,)) for i in range(256))  # no allocation per frame
+
+
 def _x25(data: bytes, crc_extra: int) -> int:
     """MAVLink's CRC-16/MCRF4XX of ``data`` followed by the CRC_EXTRA byte."""
     if _mcrf4xx is not None:
-        return int(_mcrf4xx(bytes((crc_extra,)), _mcrf4xx(data)))
+        return int(_mcrf4xx(_CRC_EXTRA_BYTES[crc_extra], _mcrf4xx(data)))
     from pymavlink.generator.mavcrc import x25crc
 
     c = x25crc(data)
@@ -91,6 +95,7 @@ class _FastType:
     crc_extra: int
     order: tuple[int, ...]  # fieldnames index -> wire index
     identity: bool
+    pick: Any = None  # operator.itemgetter(*order): wire tuple -> fieldnames order, one call
 
 
 @dataclass(slots=True)
@@ -229,7 +234,7 @@ class MavlinkCodec:
                 if len(payload) < size:
                     payload += bytes(size - len(payload))
                 t = ft.unpacker.unpack(payload[:size])
-                values = t if ft.identity else tuple(t[k] for k in ft.order)
+                values = t if ft.identity else ft.pick(t)
                 self.counters.rx_messages += 1
                 self.counters.rx_message_bytes += n
                 out.append(FastFrame(msg_id, data[5], data[6], data[4], values))
@@ -289,7 +294,7 @@ class MavlinkCodec:
                 if len(payload) < size:
                     payload += bytes(size - len(payload))
                 t = ft.unpacker.unpack(payload[:size])
-                values = t if ft.identity else tuple(t[k] for k in ft.order)
+                values = t if ft.identity else ft.pick(t)
                 c.rx_messages += 1
                 c.rx_message_bytes += end - start
                 out.append(FastFrame(msg_id, sys_id, comp_id, seq, values))
@@ -324,7 +329,7 @@ class MavlinkCodec:
                 raise ValueError(f"message id {msg_id} cannot use the codec's fast path")
             order = tuple(int(i) for i in cls.orders)
             fast[msg_id] = _FastType(cls.unpacker, int(cls.crc_extra), order,
-                                     order == tuple(range(len(order))))
+                                     order == tuple(range(len(order))), itemgetter(*order))
         self._fast = fast
 
     def _parse(self, data: bytes, out: list[Message | BadData]) -> None:

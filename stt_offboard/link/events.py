@@ -330,10 +330,10 @@ class ObstacleReport:
 
 @dataclass(frozen=True, slots=True)
 class LinkLost:
-    """No HEARTBEAT from the vehicle for ``timeout_s``."""
+    """No frame (of any kind) from the vehicle for ``timeout_s``."""
 
     t_s: float
-    last_heartbeat_t_s: float
+    last_heartbeat_t_s: float  # the newest frame from the vehicle (name kept for callers)
     timeout_s: float
 
 

@@ -94,8 +94,28 @@ def from_stt_obstacle(
     radius_rate_mps: float,
     position_std_m: float,
 ) -> ObstacleBall:
+    """One STT_OBSTACLE as a ball (ObstacleRejected with the reason when it cannot be one).
+
+    Called for every received STT_OBSTACLE (10,000/s in the runtime benchmark), so the
+    accepted case is checked first in a few float operations: a finite sum proves every term
+    finite (a NaN or ±inf term makes it NaN or ±inf), and the bounds are plain comparisons;
+    anything that fails them goes through the detailed checks below, which name the
+    reason. Same verdicts as those checks alone."""
     if frame != MAV_FRAME_LOCAL_NED:
         raise ObstacleRejected(f"STT_OBSTACLE {obstacle_id}: frame {frame} is not LOCAL_NED (1)")
+    x, y, z = pos
+    vx, vy, vz = vel
+    if action != 2:
+        total = x + y + z + vx + vy + vz + radius_m + radius_rate_mps
+        if (total - total == 0.0 and 0.0 <= radius_m <= MAX_RADIUS_M
+                and -MAX_ABS_POSITION_M <= x <= MAX_ABS_POSITION_M
+                and -MAX_ABS_POSITION_M <= y <= MAX_ABS_POSITION_M
+                and -MAX_ABS_POSITION_M <= z <= MAX_ABS_POSITION_M
+                and -MAX_SPEED_MPS <= vx <= MAX_SPEED_MPS
+                and -MAX_SPEED_MPS <= vy <= MAX_SPEED_MPS
+                and -MAX_SPEED_MPS <= vz <= MAX_SPEED_MPS
+                and -MAX_SPEED_MPS <= radius_rate_mps <= MAX_SPEED_MPS):
+            return _ball(obstacle_id, pos, vel, radius_m, radius_rate_mps, position_std_m)
     if action != 2:  # REMOVE carries no state to check
         what = f"STT_OBSTACLE {obstacle_id}"
         if not _finite(*pos, *vel, radius_m, radius_rate_mps):
@@ -105,7 +125,29 @@ def from_stt_obstacle(
         _check_bounds(what, pos)
         if max(abs(v) for v in (*vel, radius_rate_mps)) > MAX_SPEED_MPS:
             raise ObstacleRejected(f"{what}: speed above {MAX_SPEED_MPS} m/s")
-    return ObstacleBall(obstacle_id, pos, vel, radius_m, radius_rate_mps, position_std_m)
+    return _ball(obstacle_id, pos, vel, radius_m, radius_rate_mps, position_std_m)
+
+
+# ObstacleBall built through its slot descriptors (as core.types.make_tube_sample builds
+# TubeSample): the same frozen object as its __init__ builds, at about half the cost, once
+# per received obstacle
+(_b_id, _b_c, _b_v, _b_r, _b_rr, _b_std) = (vars(ObstacleBall)[n].__set__
+                                            for n in ObstacleBall.__slots__)
+assert ObstacleBall.__slots__ == ("obstacle_id", "centre_ned_m", "velocity_ned_mps", "radius_m",
+                                  "radius_rate_mps", "position_std_m")
+_new = object.__new__
+
+
+def _ball(obstacle_id: int, pos: tuple[float, float, float], vel: tuple[float, float, float],
+          radius_m: float, radius_rate_mps: float, position_std_m: float) -> ObstacleBall:
+    b: ObstacleBall = _new(ObstacleBall)
+    _b_id(b, obstacle_id)
+    _b_c(b, pos)
+    _b_v(b, vel)
+    _b_r(b, radius_m)
+    _b_rr(b, radius_rate_mps)
+    _b_std(b, position_std_m)
+    return b
 
 
 def _check_bounds(what: str, pos: tuple[float, float, float]) -> None:

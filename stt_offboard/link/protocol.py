@@ -31,8 +31,9 @@ from __future__ import annotations
 import collections
 import itertools
 import math
+import operator
 from collections.abc import Iterable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from stt_offboard.link import commands as cmd
@@ -81,6 +82,11 @@ MAV_STATE_ACTIVE = 4
 MAV_COMP_ID_ONBOARD_COMPUTER = 191
 MAV_FRAME_LOCAL_NED = 1
 MAV_FRAME_BODY_FRD = 12
+# Obstacle ids are per source: the first source to use an id keeps it, the same id from another
+# source becomes OBSTACLE_ALIAS_BASE + n (STT ids are uint16, OBSTACLE_DISTANCE_3D's 100000 +
+# uint16, OBSTACLE_DISTANCE's 200000 + bin), at most OBSTACLE_ALIAS_MAX of them (then rejected).
+OBSTACLE_ALIAS_BASE = 300_000
+OBSTACLE_ALIAS_MAX = 10_000
 _NON_VEHICLE_TYPES = (
     "GENERIC",
     "GCS",
@@ -153,6 +159,8 @@ class SessionConfig:
 class SessionStats:
     rx_ignored: int = 0  # valid frames not from the target (or not for us)
     rx_echo: int = 0  # frames carrying our own ids
+    rx_unhandled: int = 0  # valid frames from the target of an id we have no handler for
+    obstacle_ids_remapped: int = 0  # (source, id) pairs moved off an id another source owns
     obstacles_rejected: int = 0
     last_obstacle_reject: str = ""
     events_dropped: int = 0
@@ -211,6 +219,7 @@ class MavlinkSession:
         self.target_component: int | None = cfg.target_component
         self.vehicle_known = False
         self._last_hb_t_s: float | None = None
+        self._last_rx_t_s: float | None = None  # newest frame of any kind from the target
         self._link_up = False
         self._next_hb_t_s: float | None = None
         self._odom_reset_counter: int | None = None
@@ -239,6 +248,8 @@ class MavlinkSession:
         # Consecutive fast-path STT_OBSTACLE updates of one receive call, emitted as one
         # ObstacleReport before the next other event (so the event order is kept).
         self._pending_balls: list[ObstacleBall] = []
+        self._obstacle_owner: dict[int, tuple[int, int]] = {}  # obstacle id -> first source
+        self._obstacle_alias: dict[tuple[int, int, int], int] = {}  # (sys, comp, id) -> id
         self._pending_t_s = 0.0
         self._pending_sender_us = 0
         self._stt_id: int | None = getattr(d, "MAVLINK_MSG_ID_STT_OBSTACLE", None)
@@ -253,12 +264,23 @@ class MavlinkSession:
                 self.codec.fast_msg_ids = frozenset({self._stt_id})
                 names = d.mavlink_map[self._stt_id].fieldnames
                 self._stt_ix = tuple(names.index(n) for n in _STT_FIELDS)
+                self._stt_pick = operator.itemgetter(*self._stt_ix)
 
     # ================================================================ h11-style surface
     @property
     def state(self) -> TelemetryState:
         """Latest-value telemetry snapshot (updated before each event is queued)."""
         return self._tracker.state
+
+    @property
+    def telemetry_rejected(self) -> int:
+        """Pose / attitude updates dropped as non-finite or implausible (state.py)."""
+        return self._tracker.rejected
+
+    @property
+    def tracker(self) -> TelemetryTracker:
+        """The telemetry tracker (its ``rejected`` / ``out_of_order`` drop counters)."""
+        return self._tracker
 
     def receive_data(self, data: bytes, now_s: float, *, datagram: bool = False) -> None:
         """Feed bytes received at ``now_s``. ``datagram=True`` for UDP (no carry-over)."""
@@ -317,12 +339,12 @@ class MavlinkSession:
             self._next_hb_t_s = nxt if nxt > now_s else now_s + period  # no burst after a stall
         if (
             self._link_up
-            and self._last_hb_t_s is not None
-            and now_s - self._last_hb_t_s > self.config.link_timeout_s
+            and self._last_rx_t_s is not None
+            and now_s - self._last_rx_t_s > self.config.link_timeout_s
         ):
             self._link_up = False
             self.stats.link_losses += 1
-            self._emit(LinkLost(now_s, self._last_hb_t_s, self.config.link_timeout_s))
+            self._emit(LinkLost(now_s, self._last_rx_t_s, self.config.link_timeout_s))
         sends, done = self.commands.poll(now_s)
         self._write_commands(sends)
         for r in done:
@@ -443,7 +465,7 @@ class MavlinkSession:
         if oh is not None:
             allowed = self.config.obstacle_sources
             if allowed is None or src in allowed:
-                oh(m, now_s)
+                oh(m, now_s, src)
             else:
                 self.stats.rx_ignored += 1
             return
@@ -453,9 +475,12 @@ class MavlinkSession:
         if src != (self.target_system, self.target_component):
             self.stats.rx_ignored += 1
             return
+        self._last_rx_t_s = now_s  # any frame from the target keeps the link up (not only HB)
         h = self._handlers.get(mtype)
         if h is not None:
             h(m, now_s)
+        else:
+            self.stats.rx_unhandled += 1
 
     def _discover(self, m: Message, src: tuple[int, int], now_s: float) -> bool:
         if int(m.autopilot) == MAV_AUTOPILOT_INVALID or int(m.type) in self._non_vehicle:
@@ -639,7 +664,30 @@ class MavlinkSession:
         self.stats.obstacles_rejected += 1
         self.stats.last_obstacle_reject = why
 
-    def _on_stt_obstacle(self, m: Message, now_s: float) -> None:
+    def _obstacle_key(self, src: tuple[int, int], oid: int) -> int | None:
+        """The table id of source ``src``'s obstacle ``oid`` (None: too many aliases). Two
+        perception sources both numbering from 0 must not overwrite each other's balls."""
+        owner = self._obstacle_owner.setdefault(oid, src)
+        if owner == src:
+            return oid
+        key = (src[0], src[1], oid)
+        alias = self._obstacle_alias.get(key)
+        if alias is None:
+            if len(self._obstacle_alias) >= OBSTACLE_ALIAS_MAX:
+                return None
+            alias = self._obstacle_alias[key] = OBSTACLE_ALIAS_BASE + len(self._obstacle_alias)
+            self.stats.obstacle_ids_remapped += 1
+        return alias
+
+    def _keyed(self, src: tuple[int, int], ball: ObstacleBall) -> ObstacleBall | None:
+        key = self._obstacle_key(src, ball.obstacle_id)
+        if key is None:
+            self._reject_obstacle(f"obstacle {ball.obstacle_id} from {src}: too many sources "
+                                  "reuse obstacle ids")
+            return None
+        return ball if key == ball.obstacle_id else replace(ball, obstacle_id=key)
+
+    def _on_stt_obstacle(self, m: Message, now_s: float, src: tuple[int, int]) -> None:
         try:
             ball = obs.from_stt_obstacle(
                 int(m.obstacle_id),
@@ -653,6 +701,10 @@ class MavlinkSession:
             )
         except obs.ObstacleRejected as exc:
             return self._reject_obstacle(str(exc))
+        keyed = self._keyed(src, ball)
+        if keyed is None:
+            return None
+        ball = keyed
         if int(m.action) == self.codec.dialect.STT_OBSTACLE_ACTION_REMOVE:
             report = ObstacleReport(
                 now_s, "STT_OBSTACLE", int(m.time_usec), (), (ball.obstacle_id,)
@@ -672,14 +724,17 @@ class MavlinkSession:
         if allowed is not None and src not in allowed:
             self.stats.rx_ignored += 1
             return
-        v, ix = f.values, self._stt_ix
-        t_us, x, y, z, vx, vy, vz, r, rr, std, oid, frame, action = (v[k] for k in ix)
+        t_us, x, y, z, vx, vy, vz, r, rr, std, oid, frame, action = self._stt_pick(f.values)
         try:
             ball = obs.from_stt_obstacle(oid, frame, action, (x, y, z), (vx, vy, vz), r, rr, std)
         except obs.ObstacleRejected as exc:
             return self._reject_obstacle(str(exc))
+        keyed = self._keyed(src, ball)
+        if keyed is None:
+            return None
+        ball = keyed
         if action == self.codec.dialect.STT_OBSTACLE_ACTION_REMOVE:
-            self._emit(ObstacleReport(now_s, "STT_OBSTACLE", t_us, (), (oid,)))
+            self._emit(ObstacleReport(now_s, "STT_OBSTACLE", t_us, (), (ball.obstacle_id,)))
             return
         if self._pending_balls and self._pending_t_s != now_s:
             self._flush_obstacles()
@@ -695,7 +750,8 @@ class MavlinkSession:
         self._emit(ObstacleReport(self._pending_t_s, "STT_OBSTACLE", self._pending_sender_us,
                                   balls))
 
-    def _on_obstacle_distance_3d(self, m: Message, now_s: float) -> None:
+    def _on_obstacle_distance_3d(self, m: Message, now_s: float, src: tuple[int, int]
+                                 ) -> None:
         try:
             ball = obs.from_obstacle_distance_3d(
                 int(m.obstacle_id),
@@ -706,11 +762,14 @@ class MavlinkSession:
             )
         except obs.ObstacleRejected as exc:
             return self._reject_obstacle(str(exc))
+        keyed = self._keyed(src, ball)
+        if keyed is None:
+            return None
         self._emit(
-            ObstacleReport(now_s, "OBSTACLE_DISTANCE_3D", int(m.time_boot_ms) * 1000, (ball,))
+            ObstacleReport(now_s, "OBSTACLE_DISTANCE_3D", int(m.time_boot_ms) * 1000, (keyed,))
         )
 
-    def _on_obstacle_distance(self, m: Message, now_s: float) -> None:
+    def _on_obstacle_distance(self, m: Message, now_s: float, src: tuple[int, int]) -> None:
         try:
             balls = obs.from_obstacle_distance(
                 list(m.distances),

@@ -42,6 +42,11 @@ _NO_FLAGS = EstimatorFlags(0)
 # good value to go stale.
 MAX_ABS_POSITION_M = 1e5
 MAX_SPEED_MPS = 500.0
+# A LOCAL_POSITION_NED whose own time_boot_ms is not newer than the last one taken is a
+# duplicate, reordered or replayed datagram: taking it would put an older pose under a fresh
+# receive stamp. Dropped (``TelemetryTracker.out_of_order``), unless the stamp went back by more
+# than this: then PX4 rebooted (its clock restarts near 0) and the new time base is taken.
+REBOOT_BACKSTEP_MS = 1000
 
 
 def _plausible(pos: tuple[float, ...], vel: tuple[float, ...]) -> bool:
@@ -59,6 +64,9 @@ def is_stale(stamp_s: float | None, now_s: float, max_age_s: float) -> bool:
 class TelemetryState:
     link_up: bool = False
     heartbeat_t_s: float | None = None
+    # newest frame of any kind from the autopilot (link health: a 1 Hz HEARTBEAT alone makes a
+    # 1.5 s threshold fire on two lost beats, ~4 % per beat at 20 % packet loss)
+    rx_t_s: float | None = None
     armed: bool = False
     mode: Px4Mode | None = None
     system_status: int = 0
@@ -68,6 +76,9 @@ class TelemetryState:
     vel_ned_mps: tuple[float, float, float] | None = None
     position_t_s: float | None = None  # when LOCAL_POSITION_NED arrived
     position_time_boot_ms: int = 0  # the vehicle's own stamp
+    # when the position or velocity last differed (bit for bit) from the sample before: a
+    # live EKF never repeats itself exactly, a stuck one does (the pose_frozen trigger)
+    position_changed_t_s: float | None = None
     roll_rad: float = 0.0
     pitch_rad: float = 0.0
     yaw_rad: float | None = None
@@ -89,6 +100,22 @@ class TelemetryState:
     def heartbeat_fresh(self, now_s: float, max_age_s: float) -> bool:
         return self.link_up and not is_stale(self.heartbeat_t_s, now_s, max_age_s)
 
+    @property
+    def last_frame_t_s(self) -> float | None:
+        """Newest frame from the autopilot: ``rx_t_s``, or the HEARTBEAT / pose stamps of a
+        state built without it."""
+        stamps = [t for t in (self.rx_t_s, self.heartbeat_t_s, self.position_t_s) if t is not None]
+        return max(stamps, default=None)
+
+    def link_fresh(self, now_s: float, max_age_s: float) -> bool:
+        """The link is up and some frame from the autopilot arrived within ``max_age_s``."""
+        return self.link_up and not is_stale(self.last_frame_t_s, now_s, max_age_s)
+
+
+# Events that are frames from the autopilot itself (LinkLost / LinkRegained are not).
+_VEHICLE_FRAMES = (Heartbeat, LocalPosition, Attitude, ExtendedSysState, SysStatus,
+                   EstimatorStatus, EkfReset, Odometry)
+
 
 class TelemetryTracker:
     """Folds events into a ``TelemetryState``; ``apply`` ignores event types it does not track."""
@@ -96,9 +123,12 @@ class TelemetryTracker:
     def __init__(self) -> None:
         self.state = TelemetryState()
         self.rejected = 0  # implausible position/attitude updates ignored
+        self.out_of_order = 0  # LOCAL_POSITION_NED not newer than the last (REBOOT_BACKSTEP_MS)
 
     def apply(self, ev: Event) -> None:
         s = self.state
+        if isinstance(ev, _VEHICLE_FRAMES):
+            s = replace(s, rx_t_s=ev.t_s)  # even a rejected sample shows the link is alive
         if isinstance(ev, Heartbeat):
             s = replace(
                 s,
@@ -110,14 +140,19 @@ class TelemetryTracker:
             )
         elif isinstance(ev, LocalPosition):
             if not _plausible(ev.pos_ned_m, ev.vel_ned_mps):
-                self.rejected += 1
+                self.rejected += 1  # NaN / inf / absurd: dropped, the pose goes stale
+            elif (s.position_t_s is not None
+                  and 0 <= s.position_time_boot_ms - ev.time_boot_ms <= REBOOT_BACKSTEP_MS):
+                self.out_of_order += 1
             else:
+                same = ev.pos_ned_m == s.pos_ned_m and ev.vel_ned_mps == s.vel_ned_mps
                 s = replace(
                     s,
                     pos_ned_m=ev.pos_ned_m,
                     vel_ned_mps=ev.vel_ned_mps,
                     position_t_s=ev.t_s,
                     position_time_boot_ms=ev.time_boot_ms,
+                    position_changed_t_s=s.position_changed_t_s if same else ev.t_s,
                 )
         elif isinstance(ev, Attitude):
             angles = (ev.roll_rad, ev.pitch_rad, ev.yaw_rad)
@@ -148,8 +183,6 @@ class TelemetryTracker:
             s = replace(s, link_up=False)
         elif isinstance(ev, LinkRegained):
             s = replace(s, link_up=True)
-        elif isinstance(ev, Odometry):
-            return
         self.state = s
 
 

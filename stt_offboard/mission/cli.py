@@ -3,15 +3,21 @@
 Exit 0 with a one-line summary (plus any notes, e.g. transits that will be flown) on stdout
 when the mission is valid; exit 2 with every problem, located FILE:LINE: key.path, on stderr
 when it is not.
+
+Start-up cost: this module imports nothing heavy at import time (the loader is imported when a
+file is checked), and the ``stt-offboard check`` process runs the paper's assumption checks on
+the core's numpy reference path (:func:`use_reference_kernels`), not the numba kernels: those
+take 1-2 s to import and load from their cache, a check evaluates the tube once. Both paths
+are held equal by the core's equivalence tests; the runtime's per-tick certificate (numba,
+in flight) remains the real gate.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from typing import Any, TextIO
-
-from stt_offboard.mission.loader import MissionError, load_mission
 
 EXIT_OK = 0
 EXIT_INVALID = 2
@@ -25,9 +31,19 @@ def register(sub: Any) -> None:
     p.set_defaults(func=run)
 
 
+def use_reference_kernels() -> None:
+    """Make this process's core use its numpy reference path (``STT_OFFBOARD_NO_NUMBA``),
+    if the core is not imported yet. Only for a process that does nothing but check: the
+    switch is read once, when ``stt_offboard.core._jit`` is first imported."""
+    if "stt_offboard.core._jit" not in sys.modules:
+        os.environ.setdefault("STT_OFFBOARD_NO_NUMBA", "1")
+
+
 def check(path: str, *, quiet: bool = False, out: TextIO | None = None,
           err: TextIO | None = None) -> int:
     """Validate ``path``; print the summary to ``out`` or the problems to ``err``."""
+    from stt_offboard.mission.loader import MissionError, load_mission
+
     out = sys.stdout if out is None else out
     err = sys.stderr if err is None else err
     try:

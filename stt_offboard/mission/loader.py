@@ -32,11 +32,13 @@ fake PX4 booted; the start/target checks evaluate them as if the first leg start
 from __future__ import annotations
 
 import math
+import os
 import re
+import stat
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path, PurePosixPath, PureWindowsPath
-from typing import Any, Union, get_args, get_origin
+from typing import TYPE_CHECKING, Any, Union, get_args, get_origin
 
 import numpy as np
 import yaml
@@ -46,7 +48,6 @@ from stt_offboard.core.assumptions import check_accel_envelope, check_mission_as
 from stt_offboard.core.flight_stack import FlightStackParams
 from stt_offboard.core.profiles import PROFILES, get_profile, with_overrides
 from stt_offboard.core.types import ObstacleSet, ReachAvoidTask, Workspace
-from stt_offboard.fake_px4.obstacles import ScenarioObstacle
 from stt_offboard.mission.frames import box_to_ned, spec_to_ned, to_ned
 from stt_offboard.mission.schema import Mission
 from stt_offboard.sim.obstacles import (
@@ -59,6 +60,10 @@ from stt_offboard.sim.obstacles import (
     parse_obstacle_entry,
 )
 
+if TYPE_CHECKING:  # fake_px4 and link (asyncio, the codec) only when used: `check` is fast
+    from stt_offboard.fake_px4.obstacles import ScenarioObstacle
+    from stt_offboard.link.signing import SigningConfig
+
 __all__ = [
     "MAX_FILE_BYTES",
     "MAX_NODES",
@@ -67,6 +72,7 @@ __all__ = [
     "MissionError",
     "load_mission",
     "load_mission_text",
+    "resolve_declared_path",
 ]
 
 MAX_FILE_BYTES = 1 << 20  # 1 MiB: a dense mission with hundreds of obstacles is ~100 kB
@@ -74,6 +80,8 @@ MAX_NODES = 100_000  # YAML nodes visited, aliases counted at every use
 MAX_DEPTH = 64  # nesting (a mission is < 10 deep)
 _CORE_TAGS = frozenset(f"tag:yaml.org,2002:{t}" for t in (
     "str", "int", "float", "bool", "null", "seq", "map", "merge", "timestamp"))
+_NUMBER_TAGS = frozenset(f"tag:yaml.org,2002:{t}" for t in ("int", "float"))
+MAX_NUMBER_CHARS = 100  # digits of one number literal
 
 Path_ = tuple[str | int, ...]
 
@@ -126,10 +134,16 @@ class LoadedMission:
     dim: int
     altitude_ned_m: float | None = None  # 2D missions: −altitude_m
     notes: tuple[str, ...] = ()  # not errors: transits that will be flown, etc.
+    # MAVLink 2 signing with the key read once here (SigningConfig's repr hides the key); the
+    # app sets initial_unix_time_s at start. None: that link is unsigned.
+    autopilot_signing: SigningConfig | None = None
+    obstacle_signing: SigningConfig | None = None
 
     def simulated_for_fake(self) -> tuple[ScenarioObstacle, ...]:
         """The simulated obstacles as the fake PX4's scenario obstacles (3D NED; a 2D
         mission's are lifted to its altitude, no vertical motion)."""
+        from stt_offboard.fake_px4.obstacles import ScenarioObstacle
+
         specs = self.simulated_obstacles.specs
         ids = [int(i) for i in self.simulated_obstacles.at(0.0).ids]
         if self.dim == 3:
@@ -209,7 +223,12 @@ def _index_nodes(loader: Any, root: yaml.Node, probs: _Problems) -> None:
     stack: list[int] = []  # ids of the nodes being walked (a recursive alias revisits one)
 
     def key_of(k: yaml.Node) -> object:
-        return loader.construct_object(k) if isinstance(k, yaml.ScalarNode) else None
+        if not isinstance(k, yaml.ScalarNode):
+            return None
+        try:
+            return loader.construct_object(k)
+        except ValueError:  # e.g. an int key past Python's digit limit: a bad key, reported
+            return k.value
 
     def walk(node: yaml.Node, path: Path_) -> None:
         nonlocal count
@@ -222,6 +241,11 @@ def _index_nodes(loader: Any, root: yaml.Node, probs: _Problems) -> None:
             probs.add(path, f"YAML tag {tag} is not allowed", node.value
                       if isinstance(node, yaml.ScalarNode) else type(node).__name__,
                       "the safe core tags (str, int, float, bool, null, seq, map)", line=line)
+            return
+        if isinstance(node, yaml.ScalarNode) and node.tag in _NUMBER_TAGS and \
+                len(node.value) > MAX_NUMBER_CHARS:  # int("9" * 5000) raises; no mission needs it
+            probs.add(path, f"number literal longer than {MAX_NUMBER_CHARS} characters",
+                      node.value, "a number that fits a float", line=line)
             return
         if len(stack) >= MAX_DEPTH or id(node) in stack:
             what = ("recursive alias" if id(node) in stack
@@ -246,7 +270,7 @@ def _index_nodes(loader: Any, root: yaml.Node, probs: _Problems) -> None:
                     merged.extend(v.value if isinstance(v, yaml.SequenceNode) else [v])
                     continue
                 key = key_of(k)
-                if not isinstance(key, str | int | float | bool) and key is not None:
+                if not isinstance(key, str | int | float | bool):  # None (`~:`) too
                     probs.add((*path, str(k.value)), "bad mapping key", k.value, line=kl)
                     continue
                 sub = (*path, key if isinstance(key, int) and not isinstance(key, bool)
@@ -303,8 +327,15 @@ def _parse_yaml(raw: bytes, probs: _Problems) -> object:
             what = " ".join(x for x in (exc.context, exc.problem) if x)
             probs.add((), f"YAML syntax error: {what}", has_got=False, line=line)
             probs.raise_if_any()
-        except yaml.YAMLError as exc:
-            probs.add((), f"YAML error: {exc}", has_got=False, line=1)
+        except yaml.YAMLError as exc:  # ReaderError (a control character): no mark, a position
+            pos = getattr(exc, "position", None)
+            line = text.count("\n", 0, pos) + 1 if isinstance(pos, int) else 1
+            what = getattr(exc, "reason", None) or str(exc)
+            char = getattr(exc, "character", None)
+            code = ord(char) if isinstance(char, str) and len(char) == 1 else char
+            probs.add((), f"YAML error: {what}", has_got=code is not None,
+                      got_text=f"character #x{code:04x}" if isinstance(code, int)
+                      else repr(code), line=line)
             probs.raise_if_any()
         if root is None:
             probs.add((), "empty file", has_got=False, allowed="a mission mapping", line=1)
@@ -322,6 +353,10 @@ def _parse_yaml(raw: bytes, probs: _Problems) -> object:
             mark = exc.problem_mark or exc.context_mark
             line = mark.line + 1 if mark is not None else 1
             probs.add((), f"YAML error: {exc.problem}", has_got=False, line=line)
+            probs.raise_if_any()
+            raise AssertionError("unreachable") from exc
+        except ValueError as exc:  # a constructor's own limit; the walk above catches known ones
+            probs.add((), f"YAML value error: {exc}", has_got=False, line=1)
             probs.raise_if_any()
             raise AssertionError("unreachable") from exc
     finally:
@@ -409,6 +444,35 @@ def _report_validation(exc: ValidationError, data: object, probs: _Problems) -> 
                 err["input"].strip().lower() in ("nan", ".nan", "inf", ".inf", "-.inf"):
             allowed = "a finite number"
         probs.add(path, msg, err.get("input"), allowed)
+
+
+def _bools_for_numbers(data: object, ann: Any, path: Path_, probs: _Problems) -> None:
+    """pydantic's lax mode reads ``true`` as 1 for a float or int field (``radius_m: true``
+    would fly a 1 m ball): a YAML boolean where the schema wants a number is refused, located."""
+    ann = _strip_optional(ann)
+    if isinstance(data, bool):
+        if ann in (float, int):
+            probs.add(path, "a boolean where a number is expected", data, "a number")
+        return
+    if isinstance(ann, type) and issubclass(ann, BaseModel):
+        if isinstance(data, Mapping):
+            for name, field in ann.model_fields.items():
+                if name in data:
+                    _bools_for_numbers(data[name], field.annotation, (*path, name), probs)
+        return
+    origin, args = get_origin(ann), get_args(ann)
+    if origin in (list, tuple) and isinstance(data, list) and args:
+        for i, item in enumerate(data):
+            if origin is list or args[-1] is Ellipsis:
+                sub = args[0]
+            elif i < len(args):
+                sub = args[i]
+            else:
+                break
+            _bools_for_numbers(item, sub, (*path, i), probs)
+    elif origin is dict and isinstance(data, Mapping) and len(args) == 2:
+        for k, v in data.items():
+            _bools_for_numbers(v, args[1], (*path, str(k)), probs)
 
 
 # --------------------------------------------------------------------------- semantic checks
@@ -568,6 +632,8 @@ def _check_semantics(m: Mission, data: Mapping[str, Any], probs: _Problems) -> L
             PureWindowsPath(d).drive or ".." in re.split(r"[\\/]", d):
         probs.add(("log", "dir"), "must be a relative path without '..'", d,
                   "a relative directory such as logs or logs/first_flight")
+    # --- signing keys and the obstacle link
+    autopilot_signing, obstacle_signing = _check_links(m, probs)
     # --- profile
     prof = _resolve_profile(m, probs)
     # --- obstacles (the one parser; NED)
@@ -676,7 +742,108 @@ def _check_semantics(m: Mission, data: Mapping[str, Any], probs: _Problems) -> L
         mission=m, source=probs.source, profile=prof, legs_ned=tuple(legs_ned),
         virtual_obstacles=v_field, simulated_obstacles=s_field, geofence_ned=fence_ned,
         takeoff_altitude_m=m.takeoff.altitude_m, dim=dim, altitude_ned_m=alt_ned,
-        notes=tuple(notes))
+        notes=tuple(notes), autopilot_signing=autopilot_signing,
+        obstacle_signing=obstacle_signing)
+
+
+# --------------------------------------------------------------------------- links and keys
+
+def resolve_declared_path(value: str, mission_dir: Path) -> Path:
+    """A path a mission names: relative ones resolve against the mission file's directory and
+    may not climb out of it with ``..`` (checked on the text, symlinks are not followed);
+    absolute ones are taken as written. Raises ValueError saying why (the caller locates it)."""
+    if "\x00" in value:  # os.stat would raise ValueError later, unlocated
+        raise ValueError("a path may not contain a NUL character")
+    if value.startswith("~"):  # not expanded: mission_dir/~/... is never what was meant
+        raise ValueError("'~' is not expanded in a mission; write the absolute path")
+    p = Path(value)
+    if p.is_absolute():
+        return p
+    joined = Path(os.path.normpath(mission_dir / p))
+    base = Path(os.path.normpath(mission_dir))
+    if joined != base and base not in joined.parents:
+        raise ValueError("a relative path may not leave the mission file's directory")
+    return joined
+
+
+def _mission_dir(source: str) -> Path:
+    """The directory relative paths in the mission resolve against (the cwd for text)."""
+    src = Path(source)
+    return src.resolve().parent if src.is_file() else Path.cwd()
+
+
+def _signing_config(sig: Any, base: Path_, mission_dir: Path,
+                    probs: _Problems) -> SigningConfig | None:
+    """Read and check one link's key file (exists, owner-only, 32 bytes / 64 hex) and its
+    unsigned-allowed message names. Never puts the key in a message."""
+    from stt_offboard.link.dialect import load_dialect
+    from stt_offboard.link.signing import SigningConfig, SigningError, load_key
+
+    dialect = load_dialect()
+    ids: set[int] = set()
+    for i, name in enumerate(sig.unsigned_allowed):
+        mid = getattr(dialect, f"MAVLINK_MSG_ID_{name}", None)
+        if not isinstance(mid, int):
+            probs.add((*base, "unsigned_allowed", i), "unknown MAVLink message name", name,
+                      "message names such as RADIO_STATUS, HEARTBEAT")
+        else:
+            ids.add(mid)
+    where: Path_ = (*base, "key_file")
+    try:
+        path = resolve_declared_path(sig.key_file, mission_dir)
+    except ValueError as exc:
+        probs.add(where, str(exc), sig.key_file, "a path inside the mission's directory, or "
+                  "an absolute path")
+        return None
+    try:
+        st = path.stat()  # follows a symlink: the target's mode is what protects the key
+    except OSError as exc:
+        probs.add(where, f"signing key file {path} cannot be read ({exc.strerror or exc})",
+                  sig.key_file, "an existing owner-only file")
+        return None
+    if not stat.S_ISREG(st.st_mode):
+        probs.add(where, f"signing key file {path} is not a regular file", sig.key_file)
+        return None
+    mode = stat.S_IMODE(st.st_mode)
+    if mode & 0o077:
+        link = " (through a symlink)" if path.is_symlink() else ""
+        probs.add(where, f"signing key file {path}{link} is accessible by group or others "
+                  f"(mode {mode:04o})", sig.key_file, "owner-only: chmod 600 (mode & 0o077 == 0)")
+        return None
+    try:
+        key = load_key(path)
+    except SigningError as exc:
+        probs.add(where, str(exc), sig.key_file, "32 raw bytes or 64 hex digits")
+        return None
+    return SigningConfig(key, link_id=sig.link_id, require_signed=sig.require_signed,
+                         unsigned_allowed_msg_ids=frozenset(ids))
+
+
+def _check_links(m: Mission, probs: _Problems
+                 ) -> tuple[SigningConfig | None, SigningConfig | None]:
+    """Signing keys of the autopilot link and of the optional obstacle link, and that link's
+    address (parsable, not the autopilot's)."""
+    mission_dir = _mission_dir(probs.source)
+    conn = m.connection
+    ap = (None if conn.signing is None else
+          _signing_config(conn.signing, ("connection", "signing"), mission_dir, probs))
+    ol = m.obstacles.mavlink.connection
+    if ol is None:
+        return ap, None
+    base: Path_ = ("obstacles", "mavlink", "connection")
+    from stt_offboard.link.transport import parse_address
+
+    try:
+        parse_address(ol.address)
+    except ValueError as exc:
+        probs.add((*base, "address"), f"bad link address ({exc})", ol.address,
+                  "udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, serial:DEVICE:BAUD")
+    if ol.address == conn.address:
+        probs.add((*base, "address"), "the obstacle link must not be the autopilot link "
+                  "(connection.address)", ol.address, "another port or device")
+    ob = (None if ol.signing is None else
+          _signing_config(ol.signing, (*base, "signing"), mission_dir, probs))
+    return ap, ob
 
 
 # --------------------------------------------------------------------------- public API
@@ -689,12 +856,14 @@ def _load(raw: bytes, source: str) -> LoadedMission:
                   ", ".join(Mission.model_fields))
         probs.raise_if_any()
     assert isinstance(data, Mapping)
+    _bools_for_numbers(data, Mission, (), probs)
     try:
         mission = Mission.model_validate(data)
     except ValidationError as exc:
         _report_validation(exc, data, probs)
         probs.raise_if_any()
         raise AssertionError("unreachable") from exc
+    probs.raise_if_any()
     return _check_semantics(mission, data, probs)
 
 

@@ -30,8 +30,19 @@ class _Frozen(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid", strict=False, allow_inf_nan=False)
 
 
+class Signing(_Frozen):
+    """MAVLink 2 signing of one link (docs/security.md). The mission names an owner-only key
+    file (32 raw bytes or 64 hex digits), never the key; the loader reads and checks it once."""
+
+    key_file: str = Field(min_length=1)  # relative: to the mission file's directory
+    link_id: int = Field(0, ge=0, le=255)  # our signature's link id on this link
+    require_signed: bool = True  # drop unsigned incoming frames (wrong signatures: always)
+    unsigned_allowed: list[str] = Field(default_factory=list)  # message names, e.g. RADIO_STATUS
+
+
 class Connection(_Frozen):
     address: str = "udpin:0.0.0.0:14540"  # PX4 SITL onboard link; serial:/dev/ttyTHS1:921600
+    signing: Signing | None = None  # None: unsigned MAVLink 2
     autopilot_sysid: int = Field(1, ge=1, le=255)
     autopilot_compid: int = Field(1, ge=0, le=255)
     sysid: int = Field(1, ge=1, le=255)  # ours: a companion shares its vehicle's system id
@@ -108,11 +119,20 @@ class ScriptedObstacle(_Frozen):
     radius_m: float = Field(gt=0)
 
 
+class ObstacleLink(_Frozen):
+    """A separate MAVLink link for obstacle messages (e.g. a perception computer); when set,
+    obstacle messages on the autopilot link are ignored (counted)."""
+
+    address: str = Field(min_length=1)  # e.g. udpin:0.0.0.0:14541
+    signing: Signing | None = None
+
+
 class MavlinkObstacles(_Frozen):
     enabled: bool = True
     sources: list[tuple[int, int]] | None = None  # (sysid, compid) allowed; None = any
     kinds: list[ObstacleKind] = Field(
         default_factory=lambda: ["STT_OBSTACLE", "OBSTACLE_DISTANCE_3D", "OBSTACLE_DISTANCE"])
+    connection: ObstacleLink | None = None  # None: obstacles come on the autopilot link
 
 
 class Obstacles(_Frozen):
@@ -134,8 +154,10 @@ class Trigger(_Frozen):
 class Failsafe(_Frozen):
     """Per-trigger threshold and action. Units: *_s seconds, *_m metres, *_pct percent."""
 
-    link_loss: Trigger = Trigger(action="land", threshold=1.5)  # s without HEARTBEAT
+    link_loss: Trigger = Trigger(action="land", threshold=1.5)  # s without any autopilot frame
     pose_stale: Trigger = Trigger(action="land", threshold=0.2)  # s since the last pose
+    # s of bit-identical LOCAL_POSITION_NED position + velocity (a stuck estimator; 9 samples)
+    pose_frozen: Trigger = Trigger(action="land", threshold=0.3)
     estimator_reset: Trigger = Trigger(action="hold", threshold=0.5)  # m of position jump
     obstacles_stale: Trigger = Trigger(action="hold", threshold=0.5)  # s (report age)
     certificate: Trigger = Trigger(action="hold", threshold=0.5)  # s of failed certificate

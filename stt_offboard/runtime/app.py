@@ -58,6 +58,7 @@ from stt_offboard.link.events import (
 )
 from stt_offboard.link.obstacles import ObstacleConfig
 from stt_offboard.link.protocol import MavlinkSession, SessionConfig
+from stt_offboard.link.signing import SigningConfig
 from stt_offboard.link.state import ObstacleTable, TelemetryState
 from stt_offboard.link.transport import open_transport
 from stt_offboard.mission.loader import LoadedMission
@@ -109,6 +110,10 @@ class AppOptions:
     status_line: bool | None = None  # None: when stderr is a TTY
     install_signal_handlers: bool = True
     quiet: bool = False  # no progress lines on stderr (``--json`` runs keep them: stderr)
+    obstacle_connect: str | None = None  # None: obstacles.mavlink.connection.address
+    # UTC wall time for the MAVLink signing clock; None: time.time() once at start (the only
+    # wall-clock read; everything else runs on the monotonic loop clock)
+    signing_unix_time_s: float | None = None
 
 
 @dataclass(slots=True)
@@ -142,19 +147,33 @@ class _Run:
     leg_results: list[dict[str, Any]] = field(default_factory=list)
     last_mode: str = ""
     send: Callable[[bytes], None] = lambda b: None
+    link: Any = None  # the autopilot link's transport (its drop counters go to the summary)
     transit_done: bool = False
     kernels_warm: bool = False
     status_text: str = ""
+    # the separate obstacle link (obstacles.mavlink.connection), if the mission has one
+    obs_session: MavlinkSession | None = None
+    obs_send: Callable[[bytes], None] = lambda b: None
+    obstacles_ignored_autopilot_link: int = 0  # balls/removals reported on the autopilot link
+    signing_clock: tuple[float, float] | None = None  # (UTC s, loop s) at start, if signing
 
 
-def _session_config(m: LoadedMission) -> SessionConfig:
+def _session_config(m: LoadedMission, signing: SigningConfig | None = None,
+                    obstacle_link: bool = False) -> SessionConfig:
+    """The autopilot link's session, or (``obstacle_link``) the separate obstacle link's: same
+    identity and source filter; nothing but its obstacle reports is used."""
     c = m.mission.connection
     sources = None
     if m.mission.obstacles.mavlink.sources is not None:
         sources = frozenset((int(s), int(k)) for s, k in m.mission.obstacles.mavlink.sources)
     return SessionConfig(src_system=c.sysid, src_component=c.compid,
                          target_system=c.autopilot_sysid, target_component=c.autopilot_compid,
-                         obstacles=ObstacleConfig(), obstacle_sources=sources)
+                         obstacles=ObstacleConfig(), obstacle_sources=sources, signing=signing,
+                         answer_timesync=not obstacle_link)
+
+
+def _signing_at(cfg: SigningConfig | None, unix_time_s: float) -> SigningConfig | None:
+    return None if cfg is None else dataclasses.replace(cfg, initial_unix_time_s=unix_time_s)
 
 
 def _vec(t: tuple[float, float, float] | None) -> np.ndarray:
@@ -177,7 +196,11 @@ class App:
         loop = asyncio.get_running_loop()
         address = self.options.connect or m.mission.connection.address
         log_root = self.options.log_root or Path(m.mission.log.dir)
-        session = MavlinkSession(_session_config(m))
+        wall_s = self.options.signing_unix_time_s
+        if wall_s is None and (m.autopilot_signing or m.obstacle_signing) is not None:
+            wall_s = time.time()  # once: the signing clock's start (docs/security.md)
+        session = MavlinkSession(_session_config(m, _signing_at(m.autopilot_signing,
+                                                                wall_s or 0.0)))
         controller = MissionController(m)
         supervisor = Supervisor(m.mission)
         text = _mission_text(m.source)
@@ -186,16 +209,36 @@ class App:
         run = _Run(mission=m, session=session, controller=controller, supervisor=supervisor,
                    logw=logw, table=ObstacleTable(dim=3))
         self.run_state = run
+        if wall_s is not None:
+            run.signing_clock = (wall_s, loop.time())
         logw.event(loop.time(), "start", mission=m.mission.name, connect=address,
                    speed=getattr(loop, "speed_name", "realtime"))
         self._warm_up(run)
         link = await open_transport(address)
         run.send = link.send
+        run.link = link
+        obs_link: Any = None
+        obs_conn = m.mission.obstacles.mavlink.connection
+        if obs_conn is not None:
+            try:
+                obs_link = await open_transport(self.options.obstacle_connect
+                                                or obs_conn.address)
+            except BaseException:
+                link.close()
+                raise
+            run.obs_session = MavlinkSession(_session_config(
+                m, _signing_at(m.obstacle_signing, wall_s or 0.0), obstacle_link=True))
+            run.obs_send = obs_link.send
+            logw.event(loop.time(), "obstacle_link", connect=self.options.obstacle_connect
+                       or obs_conn.address, signed=m.obstacle_signing is not None)
         self._install_signals(run)
         try:
             try:
                 async with asyncio.TaskGroup() as tg:
                     tg.create_task(self._rx_task(run, link), name="link-rx")
+                    if obs_link is not None and run.obs_session is not None:
+                        tg.create_task(self._rx_task(run, obs_link, run.obs_session),
+                                       name="obstacle-rx")
                     tg.create_task(self._control_task(run), name="control")
                     tg.create_task(self._housekeeping_task(run), name="housekeeping")
             except* _Finished:
@@ -212,6 +255,8 @@ class App:
             logw.summary(self.result)
             logw.close()
             link.close()
+            if obs_link is not None:
+                obs_link.close()
         return self.result
 
     def _warm_up(self, run: _Run) -> None:
@@ -239,13 +284,16 @@ class App:
                   file=sys.stderr, flush=True)
 
     # ================================================================ tasks
-    async def _rx_task(self, run: _Run, link: Any) -> None:
+    async def _rx_task(self, run: _Run, link: Any, session: MavlinkSession | None = None
+                       ) -> None:
         """Drain everything queued per wake-up: datagrams in batches of ``RX_BATCH`` (one
         session call each, stamped with the time the batch was taken), yielding to the loop
         between batches so a 1,000-datagram obstacle burst cannot hold a control tick back by
-        more than one batch (docs/benchmark.md, "Companion app runtime")."""
+        more than one batch (docs/benchmark.md, "Companion app runtime"). ``session``: the
+        obstacle link's (only its obstacle reports are used); default the autopilot's."""
         loop = asyncio.get_running_loop()
-        session = run.session
+        obstacle_link = session is not None
+        session = session or run.session
         datagram = getattr(link, "datagram", False)
         recv_nowait = getattr(link, "recv_nowait", None) if datagram else None
         def batch_from(first: bytes | None) -> list[bytes]:
@@ -260,7 +308,11 @@ class App:
             if out:
                 link.send(out)
             for ev in session.events():
-                self._on_event(run, ev, now)
+                if obstacle_link:
+                    if isinstance(ev, ObstacleReport):
+                        self._on_obstacles(run, ev)
+                else:
+                    self._on_event(run, ev, now)
 
         while True:
             chunk = await link.recv()
@@ -282,9 +334,10 @@ class App:
     def _on_event(self, run: _Run, ev: Any, now: float) -> None:
         logw = run.logw
         if isinstance(ev, ObstacleReport):
-            kinds = run.mission.mission.obstacles.mavlink
-            if kinds.enabled and ev.source in kinds.kinds:
-                run.table.apply(ev)
+            if run.obs_session is not None:  # obstacles have their own link: not from here
+                run.obstacles_ignored_autopilot_link += len(ev.balls) + len(ev.removed_ids)
+            else:
+                self._on_obstacles(run, ev)
             return
         if isinstance(ev, Heartbeat):
             mode = str(ev.mode) if ev.custom_mode_enabled else "?"
@@ -312,6 +365,11 @@ class App:
             logw.event(now, "statustext", severity=ev.severity, text=ev.text)
         elif isinstance(ev, LinkLost | LinkRegained | VehicleDiscovered):
             logw.event(now, type(ev).__name__)
+
+    def _on_obstacles(self, run: _Run, ev: ObstacleReport) -> None:
+        kinds = run.mission.mission.obstacles.mavlink
+        if kinds.enabled and ev.source in kinds.kinds:
+            run.table.apply(ev)
 
     def _on_param(self, run: _Run, ev: ParamResult, now: float) -> None:
         expected = run.mission.mission.expected_params
@@ -360,9 +418,11 @@ class App:
                 await asyncio.sleep(delay)
             now = loop.time()
             late = now - target
-            if late > dt:  # a stall: skip the missed slots, count one overrun
-                k += int(late // dt)
-                run.stats.overrun()
+            if late > dt:  # a stall: skip the missed slots, one overrun for each
+                missed = int(late // dt)  # (a 500 ms stall is 25 ticks nothing was sent)
+                k += missed
+                for _ in range(missed):
+                    run.stats.overrun()
             k += 1
             if not params_started and run.session.vehicle_known:
                 self._start_params(run, now)
@@ -519,7 +579,14 @@ class App:
         k = 0
         while True:
             now = loop.time()
+            if run.signing_clock is not None:  # keep signing timestamps near UTC (monotonic)
+                utc_s = run.signing_clock[0] + (now - run.signing_clock[1])
+                run.session.codec.advance_signing_clock(utc_s)
+                if run.obs_session is not None:
+                    run.obs_session.codec.advance_signing_clock(utc_s)
             run.send(run.session.tick(now))
+            if run.obs_session is not None:  # our HEARTBEAT there too (a udpin peer learns us)
+                run.obs_send(run.obs_session.tick(now))
             if k % round(HOUSEKEEPING_HZ / NAMED_VALUE_HZ) == 0 and run.session.vehicle_known:
                 self._named_values(run, now)
             if k % 5 == 0 and self._status_line_on():
@@ -665,8 +732,18 @@ class App:
             if dataclasses.is_dataclass(run.session.codec.counters) else None,
             "rx_ignored": run.session.stats.rx_ignored,
             "obstacles_rejected": run.session.stats.obstacles_rejected,
+            "telemetry_rejected": run.session.telemetry_rejected,
+            "drops": _drops(run.session, run.link),
             "log": str(run.logw.path),
         }
+        o = run.obs_session
+        if o is not None:  # keys only with a separate obstacle link (results stay comparable)
+            result["obstacle_link"] = {
+                "codec": dataclasses.asdict(o.codec.counters),
+                "rx_ignored": o.stats.rx_ignored,
+                "obstacles_rejected": o.stats.obstacles_rejected,
+                "ignored_on_autopilot_link": run.obstacles_ignored_autopilot_link,
+            }
         return result
 
     # ================================================================ exits
@@ -732,6 +809,29 @@ class App:
             for ev in run.session.events():
                 if isinstance(ev, Heartbeat | CommandResult):
                     run.logw.event(loop.time(), type(ev).__name__)
+
+
+def _drops(session: MavlinkSession, link: Any) -> dict[str, int | None]:
+    """Every counter that drops received input, in one place of the summary: the transport's
+    (queue overflow, kernel), the codec's (bad bytes, pre-filtered ids), the session's (not
+    from the target, echoes, no handler, obstacles) and the tracker's (implausible or
+    out-of-order poses). ``total`` sums all but the kernel's (docs/faults.md, Hostile input)."""
+    c, st, tr = session.codec.counters, session.stats, session.tracker
+    stats = getattr(link, "stats", None)
+    kernel = getattr(link, "kernel_drops", None)
+    out: dict[str, int | None] = {
+        "transport_queue": getattr(stats, "rx_dropped", 0),
+        "codec_bad": c.rx_bad, "codec_filtered": c.rx_filtered,
+        "rejected_signature": c.rx_rejected_signature,
+        "rejected_unsigned": c.rx_rejected_unsigned,
+        "not_from_target": st.rx_ignored, "echo": st.rx_echo, "unhandled": st.rx_unhandled,
+        "obstacles_rejected": st.obstacles_rejected, "pose_rejected": tr.rejected,
+        "pose_out_of_order": tr.out_of_order,
+    }
+    out["total"] = sum(v or 0 for k, v in out.items()
+                       if k not in ("rejected_signature", "rejected_unsigned"))
+    out["kernel"] = kernel() if callable(kernel) else None
+    return out
 
 
 def _mission_text(source: str) -> str:

@@ -27,8 +27,8 @@ from typing import Literal
 import numpy as np
 
 from stt_offboard.core.altitude_hold import AltitudeHold
-from stt_offboard.core.flight_stack import FlightStack, StackTick
-from stt_offboard.core.types import FloatArray, ObstacleSet, ReachAvoidTask
+from stt_offboard.core.flight_stack import CapSelection, FlightStack, StackTick
+from stt_offboard.core.types import FloatArray, IntArray, ObstacleSet, ReachAvoidTask
 from stt_offboard.mission.loader import LoadedMission
 
 StreamKind = Literal["none", "transit", "leg", "hold_here"]
@@ -69,6 +69,66 @@ def _project_to_plane(obs: ObstacleSet, z_ned_m: float) -> ObstacleSet:
     return ObstacleSet(t_s=obs.t_s, ids=obs.ids[keep], centres_m=obs.centres_m[keep, :2].copy(),
                        velocities_mps=obs.velocities_mps[keep, :2].copy(), radii_m=r2,
                        radius_rates_mps=rate)
+
+
+def _norm(v: FloatArray) -> float:
+    """``float(np.linalg.norm(v))`` of a 1-D vector, bit for bit (numpy computes it as
+    sqrt(v·v)), without its ~5 µs of Python-level dispatch (three calls a tick)."""
+    return math.sqrt(float(v.dot(v)))
+
+
+def _gaps_m(obs: ObstacleSet, point_m: FloatArray) -> FloatArray:
+    """‖o_j − p‖ − r_j for every obstacle: one vectorised O(N) pass (the same arithmetic as
+    ``np.linalg.norm(..., axis=1)``, bit for bit, without its Python-level overhead)."""
+    diff = obs.centres_m - point_m
+    gaps: FloatArray = np.sqrt(np.add.reduce(diff * diff, axis=1)) - obs.radii_m
+    return gaps
+
+
+def _three_nearest(gaps: FloatArray) -> IntArray:
+    """Indices of the (up to) 3 smallest ``gaps``, nearest first, ties by index:
+    ``argsort(gaps, kind="stable")[:3]`` in O(N) (three ``argmin`` passes, ~10x cheaper than
+    sorting all N every tick at N = 1000). NaN or infinite gaps take the sort itself."""
+    m = gaps.shape[0]
+    if m > 3:
+        w = gaps.copy()
+        picked = []
+        for _ in range(3):
+            j = int(w.argmin())
+            g = float(w[j])
+            if not math.isfinite(g):  # NaN in the set (argmin returns it) or ±inf: sort
+                break
+            picked.append(j)
+            w[j] = math.inf
+        else:
+            return np.array(picked, dtype=np.int64)
+    order: IntArray = np.argsort(gaps, kind="stable")[:3]
+    return order
+
+
+# Floating-point slack of the triangle-inequality bound in _nearest_to (metres): far below
+# any distance that matters, far above the rounding of a few additions of metre-sized values.
+_BOUND_SLACK_M = 1e-9
+
+
+def _nearest_to(obs: ObstacleSet, point_m: FloatArray, sel: CapSelection | None
+                ) -> tuple[ObstacleSet, FloatArray, IntArray]:
+    """(set, its gaps to ``point_m``, the 3 nearest rows of it), for the clearance and the
+    logged nearest obstacles. With the cap's selection of this tick (T18): the kept subset's
+    gaps only, when the triangle inequality proves that no left-out obstacle is as near as
+    the subset's third nearest (so its min and its 3 nearest are those of the whole set,
+    same order); otherwise, and without a selection, one pass over all of ``obs``."""
+    if sel is not None and sel.subset.count >= 3:
+        sub = sel.subset
+        gaps = _gaps_m(sub, point_m)
+        idx = _three_nearest(gaps)
+        d = point_m - sel.centre_m
+        bound = sel.dropped_min_gap_m - math.sqrt(float(d @ d)) - _BOUND_SLACK_M
+        third = float(gaps[idx[-1]])
+        if third < bound and math.isfinite(float(gaps.sum())):
+            return sub, gaps, idx
+    gaps = _gaps_m(obs, point_m)
+    return obs, gaps, _three_nearest(gaps)
 
 
 class MissionController:
@@ -158,6 +218,11 @@ class MissionController:
         parts = [p for p in parts if p.count]
         if not parts:
             return ObstacleSet.empty(self.dim, t_task)
+        if len(parts) == 1:  # one source (the common case): re-stamped, not copied
+            p = parts[0]
+            return ObstacleSet(t_s=t_task, ids=p.ids, centres_m=p.centres_m,
+                               velocities_mps=p.velocities_mps, radii_m=p.radii_m,
+                               radius_rates_mps=p.radius_rates_mps)
         return ObstacleSet.concat(parts, t_task)
 
     # ------------------------------------------------------------------ the tick
@@ -181,14 +246,13 @@ class MissionController:
         clearance = math.inf
         nearest = np.full((3, 4), np.nan)
         if obs.count:
-            gaps = np.linalg.norm(obs.centres_m - pos[:d], axis=1) - obs.radii_m
-            clearance = float(gaps.min()) - self.vehicle_radius_m
-            order = np.argsort(gaps)[:3]
-            for row, j in enumerate(order):
-                nearest[row, :d] = obs.centres_m[j]
-                nearest[row, 3] = obs.radii_m[j]
+            near_obs, near_gaps, near_idx = _nearest_to(obs, pos[:d], self.stack.last_selection)
+            clearance = float(near_gaps.min()) - self.vehicle_radius_m
+            for row, j in enumerate(near_idx):
+                nearest[row, :d] = near_obs.centres_m[j]
+                nearest[row, 3] = near_obs.radii_m[j]
         sample = tick.sample
-        tube_exit = max(0.0, float(np.linalg.norm(pos[:d] - sample.centre_m)) - sample.radius_m)
+        tube_exit = max(0.0, _norm(pos[:d] - sample.centre_m) - sample.radius_m)
         fence = self.mission.geofence_ned
         outside = 0.0
         if fence is not None:
@@ -214,4 +278,4 @@ class MissionController:
         else:
             c, r = task.target_m, task.target_radius_m
         p = np.asarray(pos_ned_m, dtype=np.float64)[: self.dim]
-        return float(np.linalg.norm(p - np.asarray(c))) <= r
+        return _norm(p - np.asarray(c)) <= r

@@ -15,13 +15,20 @@ fake booted, e.g. ``link-loss@6+2``, ``packet-loss@10+5:percent=20``, ``pilot-mo
 from __future__ import annotations
 
 import contextlib
+import dataclasses
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 from stt_offboard.fake_px4.autopilot import FakePx4Config
 from stt_offboard.fake_px4.faults import Fault, Scenario, ScenarioError, parse_fault
+from stt_offboard.fake_px4.obstacle_link import (
+    MAV_COMP_ID_OBSTACLE_AVOIDANCE,
+    ObstacleLinkConfig,
+)
 from stt_offboard.fake_px4.server import FakePx4Server
+from stt_offboard.link.signing import SigningConfig
 from stt_offboard.mission.loader import LoadedMission
 from stt_offboard.runtime.app import App, AppOptions
 
@@ -77,6 +84,9 @@ class SimOptions:
     extra_params: tuple[tuple[str, float], ...] = ()
     status_line: bool | None = None
     log_root: Any = None
+    # The fake's signing key; None: the mission's (SITL with that key installed by
+    # SETUP_SIGNING). Tests give another key to show that a wrong key never connects.
+    fake_signing_key: bytes | None = None
 
 
 def fake_config(mission: LoadedMission, opts: SimOptions) -> tuple[FakePx4Config, Scenario]:
@@ -99,19 +109,46 @@ def fake_config(mission: LoadedMission, opts: SimOptions) -> tuple[FakePx4Config
     return cfg, scenario
 
 
+def fake_links(mission: LoadedMission, opts: SimOptions, unix_time_s: float
+               ) -> tuple[SigningConfig | None, ObstacleLinkConfig | None]:
+    """The fake's signing (the mission's key, or ``opts.fake_signing_key``; unsigned frames
+    refused, as PX4 with MAV_SIGN_CFG = 1) and, when the mission has a separate obstacle link,
+    the fake's obstacle publisher: a configured source's ids, that link's key."""
+    ap = mission.autopilot_signing
+    key = opts.fake_signing_key or (ap.key if ap is not None else None)
+    signing = None if key is None else SigningConfig(key, require_signed=True,
+                                                     initial_unix_time_s=unix_time_s)
+    mo = mission.mission.obstacles.mavlink
+    if mo.connection is None:
+        return signing, None
+    sysid, compid = (mo.sources[0] if mo.sources else
+                     (mission.mission.connection.autopilot_sysid, MAV_COMP_ID_OBSTACLE_AVOIDANCE))
+    ob = mission.obstacle_signing
+    link = ObstacleLinkConfig(sysid=int(sysid), compid=int(compid), signing=None if ob is None
+                              else dataclasses.replace(ob, initial_unix_time_s=unix_time_s))
+    return signing, link
+
+
 async def sim_mission(mission: LoadedMission, opts: SimOptions | None = None,
                       on_start: Callable[[App, FakePx4Server], None] | None = None,
                       install_signal_handlers: bool = True) -> tuple[dict[str, Any], Any]:
     """Fly ``mission`` against a fake PX4 on 127.0.0.1; returns (result JSON, the fake)."""
     opts = opts or SimOptions()
     cfg, scenario = fake_config(mission, opts)
-    server = FakePx4Server(listen="udpin:127.0.0.1:0", peer=None, config=cfg, scenario=scenario)
+    signing, obstacle_link = fake_links(mission, opts, time.time())  # the fake's RTC, once
+    server = FakePx4Server(listen="udpin:127.0.0.1:0", peer=None, config=cfg, scenario=scenario,
+                           signing=signing, obstacle_link=obstacle_link)
     await server.start()
     try:
         host, port = server.local_address
+        obstacle_connect = None
+        if server.obstacle_publisher is not None:
+            oh, op = server.obstacle_publisher.local_address
+            obstacle_connect = f"udpout:{oh}:{op}"
         app = App(mission, AppOptions(connect=f"udpout:{host}:{port}", log_root=opts.log_root,
                                       status_line=opts.status_line,
-                                      install_signal_handlers=install_signal_handlers))
+                                      install_signal_handlers=install_signal_handlers,
+                                      obstacle_connect=obstacle_connect))
         if on_start is not None:
             on_start(app, server)
         result = await app.run()

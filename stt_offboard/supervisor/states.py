@@ -94,6 +94,10 @@ class SupervisorConfig:
     """Everything the mission file does not say. Times in s; all limits strict unless noted."""
 
     heartbeat_max_age_s: float = 1.5  # arm gate: HEARTBEAT age ≤ this (PX4 sends 1 Hz)
+    # link_loss also fires when other frames flow but no HEARTBEAT came for this long (the
+    # mode, hence a pilot takeover, is unknown): three lost 1 Hz beats plus jitter, so 20 %
+    # packet loss (0.8 % per beat) rarely trips it; failsafe.link_loss.threshold is for frames.
+    heartbeat_loss_s: float = 3.5
     preflight_timeout_s: float = 60.0  # PREFLIGHT → abort (the EKF needs ~10–15 s in SITL)
     preflight_pose_max_age_s: float = 0.5  # LOCAL_POSITION_NED age ≤ this to arm
     estimator_max_age_s: float = 3.0  # ESTIMATOR_STATUS (1 Hz) age ≤ this to arm

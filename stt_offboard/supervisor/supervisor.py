@@ -24,6 +24,7 @@ from stt_offboard.link.events import EstimatorFlags, LandedState
 from stt_offboard.link.px4_modes import (
     AUTO_LAND,
     AUTO_LOITER,
+    AUTO_MISSION,
     AUTO_RTL,
     AUTO_TAKEOFF,
     OFFBOARD,
@@ -220,14 +221,23 @@ class Supervisor:
         return obs.telemetry.heartbeat_fresh(obs.now_s, self.config.heartbeat_max_age_s)
 
     def _link_up(self, obs: Observation) -> bool:
-        return obs.telemetry.heartbeat_fresh(obs.now_s, self.mission.failsafe.link_loss.threshold)
+        """Frames arrive (any kind, ``link_loss.threshold``) and so do HEARTBEATs, within the
+        longer ``heartbeat_loss_s``: without them the mode (a pilot takeover) is unknown."""
+        tel = obs.telemetry
+        return (tel.link_fresh(obs.now_s, self.mission.failsafe.link_loss.threshold)
+                and tel.heartbeat_fresh(obs.now_s, self.config.heartbeat_loss_s))
 
     @staticmethod
     def _landed(tel: TelemetryState, since_s: float) -> bool:
-        """Disarmed, or on the ground, by telemetry received at or after ``since_s``."""
+        """Disarmed, or on the ground, by telemetry received at or after ``since_s``. On the
+        ground in AUTO.TAKEOFF / AUTO.MISSION is not landed: armed on the ground in its takeoff
+        ramp, PX4 is about to climb by itself (a failsafe in TAKEOFF before lift-off, with the
+        land not yet confirmed or sent into a dead link, once ended the run there)."""
         hb_new = tel.heartbeat_t_s is not None and tel.heartbeat_t_s >= since_s
         ls_new = tel.landed_state_t_s is not None and tel.landed_state_t_s >= since_s
-        return (hb_new and not tel.armed) or (ls_new and tel.landed_state == LandedState.ON_GROUND)
+        on_ground = (ls_new and tel.landed_state == LandedState.ON_GROUND
+                     and tel.mode not in _CLIMBS_BY_ITSELF)
+        return (hb_new and not tel.armed) or on_ground
 
     def _finish(self, success: bool, reason: str, now_s: float) -> list[Action]:
         tel = self._last_tel
@@ -275,9 +285,15 @@ class Supervisor:
     def _check_link(self, obs: Observation) -> str | None:
         if self._link_up(obs):
             return None
-        hb = obs.telemetry.heartbeat_t_s
-        age = "never" if hb is None else f"{obs.now_s - hb:.2f} s ago"
-        return f"no HEARTBEAT for > {self.mission.failsafe.link_loss.threshold} s (last {age})"
+        tel, now = obs.telemetry, obs.now_s
+        rx, hb = tel.last_frame_t_s, tel.heartbeat_t_s
+        age = "never" if rx is None else f"{now - rx:.2f} s ago"
+        if tel.link_fresh(now, self.mission.failsafe.link_loss.threshold):
+            hb_age = "never" if hb is None else f"{now - hb:.2f} s ago"
+            return (f"no HEARTBEAT for > {self.config.heartbeat_loss_s} s (last {hb_age}; other "
+                    f"frames {age}): the vehicle's mode is unknown")
+        return (f"no frame from the autopilot for > {self.mission.failsafe.link_loss.threshold} s"
+                f" (last {age})")
 
     def _check_crashed(self, obs: Observation) -> str | None:
         return None if obs.crashed is None else f"runtime task failed: {obs.crashed}"
@@ -292,6 +308,16 @@ class Supervisor:
             return f"no LOCAL_POSITION_NED for > {thr} s"
         if obs.tick is not None and obs.tick.pose_age_s > thr:
             return f"control tick used a pose {obs.tick.pose_age_s:.3f} s old (> {thr} s)"
+        return None
+
+    def _check_frozen(self, obs: Observation) -> str | None:
+        # A live EKF never repeats its position and velocity bit for bit; a stuck one keeps
+        # sending them with fresh stamps, which pose_stale cannot see.
+        thr = self.mission.failsafe.pose_frozen.threshold
+        since = obs.telemetry.position_changed_t_s
+        if since is not None and obs.now_s - since > thr:
+            return (f"LOCAL_POSITION_NED position and velocity unchanged for "
+                    f"{obs.now_s - since:.3f} s (> {thr} s): estimator stuck")
         return None
 
     def _check_ekf(self, obs: Observation) -> str | None:
@@ -702,6 +728,9 @@ class Supervisor:
         return out
 
 
+# Modes in which PX4, armed on the ground, takes off by itself (so ON_GROUND is not landed)
+_CLIMBS_BY_ITSELF = frozenset({AUTO_TAKEOFF, AUTO_MISSION})
+
 _TRIGGERS: tuple[tuple[str, frozenset[State], Check], ...] = (
     # Fixed order: first what forbids commanding (disarmed, someone else flies, no link), then
     # our own failure, the operator, the validity of the pose, safety margins, resources.
@@ -711,6 +740,8 @@ _TRIGGERS: tuple[tuple[str, frozenset[State], Check], ...] = (
     ("crashed", FLYING, Supervisor._check_crashed),
     ("signal", FLYING, Supervisor._check_signal),
     ("pose_stale", FLYING, Supervisor._check_pose),
+    # STREAMING: on the ground (TAKEOFF's idle ramp) a noise-free estimate may repeat itself
+    ("pose_frozen", STREAMING, Supervisor._check_frozen),
     # STREAMING, not FLYING: during PX4's own takeoff the EKF may reset (v1.16.0 SITL: once,
     # ~5 s into the climb) and PX4 flies on it; what matters is a jump under our tube
     ("estimator_reset", STREAMING, Supervisor._check_ekf),

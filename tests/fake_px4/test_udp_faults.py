@@ -27,6 +27,7 @@ import itertools
 import math
 import statistics
 from collections.abc import AsyncIterator, Awaitable, Callable, Coroutine
+from pathlib import Path
 from typing import Any, TypeVar
 
 import pytest
@@ -721,7 +722,14 @@ CASES: dict[str, tuple[dict[str, Any], SessionConfig | None, Check, bool]] = {
 
 
 def test_every_fault_kind_has_a_udp_case() -> None:
-    assert sorted(CASES) == sorted(FAULT_KINDS)
+    """Each fault kind runs over UDP: a case here, or an end-to-end test (the app against the
+    fake over UDP, tests/runtime/test_e2e_*.py) that injects it by its ``--fault`` spec."""
+    assert set(CASES) <= set(FAULT_KINDS)
+    e2e = "".join(p.read_text() for p in
+                  (Path(__file__).resolve().parents[1] / "runtime").glob("test_e2e_*.py"))
+    missing = [k for k in FAULT_KINDS if k not in CASES
+               and f"{k.replace('_', '-')}@" not in e2e and f"{k}@" not in e2e]
+    assert missing == [], f"fault kinds never injected over UDP: {missing}"
 
 
 @pytest.mark.parametrize(

@@ -87,14 +87,34 @@ def test_trigger_fires_just_past_threshold_only(name: str, action: str, threshol
 
 
 def test_link_loss_boundary_stops_streaming_and_defers_the_command() -> None:
-    m = _mission_with("link_loss", "hold", 1.2)
+    # pose_stale (0.2 s by default) would fire first on a silent link: give it room
+    m = make_mission(n_legs=1, failsafe={"link_loss": {"action": "hold", "threshold": 1.2},
+                                         "pose_stale": {"action": "land", "threshold": 5.0}})
     sup, o = in_leg(m)
-    assert sup.step(tel(o, heartbeat_t_s=o.now_s - 1.2 + EPS)) == []
-    acts = sup.step(tel(o, heartbeat_t_s=o.now_s - 1.2 - EPS))
+
+    def silent_since(t_s: float) -> Observation:  # no frame of any kind after t_s
+        return tel(o, heartbeat_t_s=t_s, position_t_s=t_s, rx_t_s=t_s)
+
+    # one stale stamp alone is no link loss while other frames arrive
+    assert sup.step(tel(o, heartbeat_t_s=o.now_s - 1.2 - EPS, rx_t_s=o.now_s)) == []
+    assert sup.step(silent_since(o.now_s - 1.2 + EPS)) == []
+    acts = sup.step(silent_since(o.now_s - 1.2 - EPS))
     assert acts[0] == Stream("none") and not any(isinstance(a, Command) for a in acts)
     assert sup.failsafe == "link_loss"
     back = fresh_at(o, o.now_s + 0.5)
     assert sup.step(back)[-1] == Command("hold")  # the link is back: now command it
+
+
+def test_heartbeat_loss_while_other_frames_flow_is_link_loss_at_its_own_bound() -> None:
+    """The 50 Hz pose keeps the link alive, but without HEARTBEATs the mode (a takeover) is
+    unknown: link_loss at SupervisorConfig.heartbeat_loss_s (3.5 s), not the 1.5 s frame bound."""
+    sup, o = in_leg(make_mission(n_legs=1))
+    hb_loss_s = sup.config.heartbeat_loss_s
+    assert hb_loss_s > sup.mission.failsafe.link_loss.threshold
+    assert sup.step(tel(o, heartbeat_t_s=o.now_s - hb_loss_s + EPS, rx_t_s=o.now_s)) == []
+    acts = sup.step(tel(o, heartbeat_t_s=o.now_s - hb_loss_s - EPS, rx_t_s=o.now_s))
+    assert acts[0] == Stream("none") and sup.failsafe == "link_loss"
+    assert not any(isinstance(a, Command) for a in acts)  # commands wait for the HEARTBEAT
 
 
 def test_certificate_fails_for_longer_than_threshold() -> None:

@@ -1,0 +1,6 @@
+# expect: 5: legs[0].target.radius_m: duplicate key
+name: corpus
+legs:
+  - start: {centre_m: [1, 1, 1], radius_m: 1}
+    target: {centre_m: [8, 8, 8], radius_m: 1, radius_m: 2}
+    t_c_s: 16

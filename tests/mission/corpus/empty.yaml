@@ -1,0 +1,1 @@
+# expect: 1: (top level): empty file

@@ -1,0 +1,5 @@
+# expect: 2: name: required key missing
+legs:
+  - start: {centre_m: [1, 1, 1], radius_m: 1}
+    target: {centre_m: [8, 8, 8], radius_m: 1}
+    t_c_s: 16

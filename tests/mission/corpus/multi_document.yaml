@@ -1,0 +1,8 @@
+# expect: 7: (top level): YAML syntax error: expected a single document
+name: corpus
+legs:
+  - start: {centre_m: [1, 1, 1], radius_m: 1}
+    target: {centre_m: [8, 8, 8], radius_m: 1}
+    t_c_s: 16
+---
+name: second

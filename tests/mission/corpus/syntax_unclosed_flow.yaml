@@ -1,0 +1,4 @@
+# expect: 5: (top level): YAML syntax error
+name: corpus
+legs: [
+  {a: 1

@@ -1,0 +1,7 @@
+# expect: 7: log: YAML tag !env is not allowed
+name: corpus
+legs:
+  - start: {centre_m: [1, 1, 1], radius_m: 1}
+    target: {centre_m: [8, 8, 8], radius_m: 1}
+    t_c_s: 16
+log: !env {dir: HOME}

@@ -1,0 +1,3 @@
+# expect: 2: (top level): expected a mapping of mission keys at the top level
+- name: corpus
+- legs: []

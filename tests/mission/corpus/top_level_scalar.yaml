@@ -1,0 +1,2 @@
+# expect: 2: (top level): expected a mapping of mission keys at the top level, got 'just a string'
+just a string
