@@ -17,25 +17,17 @@ from typing import Any
 
 import numpy as np
 import pytest
+from fault_helpers import Reactions, common, holding, in_leg, landed_in
 
 from stt_offboard.runtime.controller import MissionController
+
+REACTIONS = Reactions("failsafe reaction times (virtual clock; fault → first command event):")
+reaction = REACTIONS.measure
+reaction_table = REACTIONS.fixture()
 
 DATA = Path(__file__).resolve().parent / "data"
 DENSE = Path(__file__).resolve().parents[2] / "missions" / "dense_60.yaml"
 INTO_LEG_S = 1.0
-REACTIONS: list[tuple[str, str, str, float, str]] = []  # trigger, action, fault, ms, note
-
-
-@pytest.fixture(scope="module", autouse=True)
-def reaction_table() -> Any:
-    yield
-    if REACTIONS:
-        print("\n\nfailsafe reaction times (virtual clock; fault → first command event):")
-        print(f"{'trigger':<18}{'action':<8}{'fault':<34}{'ms':>8}  note")
-        for trig, act, fault, ms, note in REACTIONS:
-            print(f"{trig:<18}{act:<8}{fault:<34}{ms:8.0f}  {note}")
-
-
 def fault_at(leg_start_boot_s: float) -> float:
     return round(leg_start_boot_s + INTO_LEG_S, 3)
 
@@ -44,55 +36,6 @@ def failsafe_t(flight: Any) -> float:
     t = flight.state_t("FAILSAFE")
     assert t is not None, flight.result["reason"]
     return t
-
-
-def in_leg(flight: Any, t_s: float) -> None:
-    """``t_s`` (loop time) fell inside the leg: after its start, before its t_c."""
-    (leg,) = flight.events("leg_start")
-    t_c = flight.app.mission.legs_ned[leg["index"]].task.t_c_s
-    assert leg["t_s"] <= t_s < leg["t_s"] + t_c, (t_s, leg)
-
-
-def reaction(flight: Any, trigger: str, fault: str, t_fault_s: float, action: str,
-             note: str = "") -> float:
-    """Fault → the first command event after it, which must be ``action``; printed, tabled."""
-    cmds = flight.commands(after_s=t_fault_s)
-    assert cmds and cmds[0][1] == action, cmds
-    ms = (cmds[0][0] - t_fault_s) * 1e3
-    REACTIONS.append((trigger, action, fault, ms, note))
-    print(f"\n{trigger}: {fault}: {action} commanded {ms:.0f} ms after the fault {note}")
-    return ms
-
-
-def common(flight: Any, trigger: str) -> None:
-    """Trigger named in the result and the log, streaming stopped for good on the failsafe
-    tick (the fake received no setpoint after it), no OFFBOARD command after it, the log
-    complete (summary present, DONE last)."""
-    r = flight.result
-    assert r["failsafe"] == trigger and not r["success"]
-    t_fs = failsafe_t(flight)
-    (fin,) = flight.events("finish")
-    assert fin["failsafe"] == trigger and fin["success"] is False
-    assert [e["stream"] for e in flight.events("stream") if e["t_s"] >= t_fs] == ["none"]
-    assert flight.tap.setpoints_after(t_fs + 1e-9) == []
-    assert "offboard" not in [n for _, n in flight.commands(after_s=t_fs)]
-    assert all(m != "OFFBOARD" for t, m in flight.tap.modes if t > t_fs + 0.1)
-    assert flight.log.summary is not None and flight.log.summary["failsafe"] == trigger
-    assert flight.events("state")[-1]["state"] == "DONE"
-
-
-def landed_in(flight: Any, mode: str) -> None:
-    r = flight.result
-    assert r["final_mode"] == mode and r["landed"]
-    assert r["truth"]["mode"] == mode
-    assert r["truth"]["position_ned_m"][2] == pytest.approx(0.0, abs=0.05)
-
-
-def holding(flight: Any) -> None:
-    r = flight.result
-    assert r["final_mode"] == "AUTO.LOITER" and not r["landed"]
-    assert r["truth"]["mode"] == "AUTO.LOITER" and r["truth"]["armed"]
-    assert r["truth"]["position_ned_m"][2] < -0.5  # still in the air, holding
 
 
 def stop_on(kind: str, text: str | None = None, after_s: float = 1.0,

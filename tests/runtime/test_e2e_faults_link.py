@@ -14,36 +14,19 @@ from typing import Any
 
 import numpy as np
 import pytest
-from test_e2e_failsafes import common, in_leg
+from fault_helpers import Reactions, common, in_leg
 
-REACTIONS: list[tuple[str, str, str, float, str]] = []  # trigger, action, fault, ms, note
+REACTIONS = Reactions("link / autopilot fault reactions (virtual clock; fault → first command):")
+reaction = REACTIONS.measure
+reaction_table = REACTIONS.fixture()
+
 TICK_S = 0.02
-
-
-@pytest.fixture(scope="module", autouse=True)
-def reaction_table() -> Any:
-    yield
-    if REACTIONS:
-        print("\n\nlink / autopilot fault reactions (virtual clock; fault → first command):")
-        print(f"{'trigger':<18}{'action':<8}{'fault':<44}{'ms':>8}  note")
-        for trig, act, fault, ms, note in REACTIONS:
-            print(f"{trig:<18}{act:<8}{fault:<44}{ms:8.0f}  {note}")
 
 
 @pytest.fixture(scope="module")
 def phases(short_nominal: Any) -> dict[str, float]:
     """Seconds since the fake booted at which each supervisor state began in the nominal run."""
     return {e["state"]: e["t_s"] - short_nominal.boot_s for e in short_nominal.events("state")}
-
-
-def reaction(f: Any, trigger: str, spec: str, t_fault_s: float, action: str,
-             note: str = "") -> float:
-    cmds = f.commands(after_s=t_fault_s)
-    assert cmds and cmds[0][1] == action, cmds
-    ms = (cmds[0][0] - t_fault_s) * 1e3
-    REACTIONS.append((trigger, action, spec, ms, note))
-    print(f"\n{trigger}: {spec}: {action} {ms:.0f} ms after the fault {note}")
-    return ms
 
 
 def no_offboard_after(f: Any, t_s: float) -> None:

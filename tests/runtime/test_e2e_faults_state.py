@@ -20,80 +20,20 @@ from typing import Any
 
 import numpy as np
 import pytest
+from fault_helpers import Reactions, common, holding, landed_in, state_at
 
 from stt_offboard.fake_px4.autopilot import FakePx4
 
+REACTIONS = Reactions("state / obstacle / app fault reactions (virtual clock; fault → command):")
+reaction = REACTIONS.measure
+reaction_table = REACTIONS.fixture()
+
 INTO_LEG_S = 1.0
-REACTIONS: list[tuple[str, str, str, float, str]] = []  # trigger, action, fault, ms, note
-
-
-@pytest.fixture(scope="module", autouse=True)
-def reaction_table() -> Any:
-    yield
-    if REACTIONS:
-        print("\n\nstate / obstacle / app fault reactions (virtual clock; fault → command):")
-        print(f"{'trigger':<18}{'action':<8}{'fault':<44}{'ms':>8}  note")
-        for trig, act, fault, ms, note in REACTIONS:
-            print(f"{trig:<18}{act:<8}{fault:<44}{ms:8.0f}  {note}")
-
-
 # ------------------------------------------------------------------ helpers
 def state_boot_s(flight: Any, state: str) -> float:
     t = flight.state_t(state)
     assert t is not None, (state, flight.result["reason"])
     return float(t - flight.boot_s)
-
-
-def state_at(flight: Any, t_s: float) -> str:
-    """The supervisor state at loop time ``t_s`` (from the log's state events)."""
-    current = "IDLE"
-    for e in flight.events("state"):
-        if e["t_s"] > t_s:
-            break
-        current = e["state"]
-    return current
-
-
-def reaction(flight: Any, trigger: str, fault: str, t_fault_s: float, action: str,
-             note: str = "") -> float:
-    cmds = flight.commands(after_s=t_fault_s)
-    assert cmds and cmds[0][1] == action, cmds
-    ms = (cmds[0][0] - t_fault_s) * 1e3
-    REACTIONS.append((trigger, action, fault, ms, note))
-    print(f"\n{trigger}: {fault}: {action} commanded {ms:.0f} ms after the fault {note}")
-    return ms
-
-
-def common(flight: Any, trigger: str) -> float:
-    """The trigger in the result and the log; streaming stopped for good on the failsafe tick
-    (no setpoint reached the fake after it); no OFFBOARD afterwards; the log complete."""
-    r = flight.result
-    assert r["failsafe"] == trigger and not r["success"], r["reason"]
-    t_fs = flight.state_t("FAILSAFE")
-    assert t_fs is not None
-    streamed = any(e["stream"] != "none" for e in flight.events("stream") if e["t_s"] < t_fs)
-    after = [e["stream"] for e in flight.events("stream") if e["t_s"] >= t_fs]
-    assert after == (["none"] if streamed else [])  # (in TAKEOFF nothing streamed yet)
-    assert flight.tap.setpoints_after(t_fs + 1e-9) == []
-    assert "offboard" not in [n for _, n in flight.commands(after_s=t_fs)]
-    assert all(m != "OFFBOARD" for t, m in flight.tap.modes if t > t_fs + 0.1)
-    assert flight.log.summary is not None and flight.log.summary["failsafe"] == trigger
-    assert flight.events("state")[-1]["state"] == "DONE"
-    return float(t_fs)
-
-
-def landed_in(flight: Any, mode: str) -> None:
-    r = flight.result
-    assert r["final_mode"] == mode and r["landed"], r
-    assert r["truth"]["mode"] == mode
-    assert r["truth"]["position_ned_m"][2] == pytest.approx(0.0, abs=0.05)
-
-
-def holding(flight: Any) -> None:
-    r = flight.result
-    assert r["final_mode"] == "AUTO.LOITER" and not r["landed"], r
-    assert r["truth"]["mode"] == "AUTO.LOITER" and r["truth"]["armed"]
-    assert r["truth"]["position_ned_m"][2] < -0.5
 
 
 def streamed_commands_finite(flight: Any) -> None:
