@@ -32,6 +32,7 @@ from stt_offboard.core.guard import validate_guard_params
 from stt_offboard.core.lookahead import LookaheadParams, validate_lookahead
 from stt_offboard.core.target_approach import TargetApproachParams, validate_target_approach
 from stt_offboard.core.tube import validate_params
+from stt_offboard.core.tube_constants import VEHICLE_TUBE
 from stt_offboard.core.types import FunnelParams, GuardParams, TubeParams, VehicleLimits
 
 __all__ = [
@@ -136,17 +137,9 @@ FLIGHT_MAX_OBSTACLES = 64
 FLIGHT_MAX_OBSTACLES_2D = 16
 
 # --- First real flight ----------------------------------------------------------------------
-# The tube author's vehicle-mode preset (docs/tube.md, "Recommended vehicle-mode parameters",
-# formerly core.tube.VEHICLE_PARAMS): k1·t_c ≈ 2 for t_c = 16-18 s (the goal term starts at
-# k1·‖η − s‖ ≈ 1.2-1.5 m/s and decays to 0 at t_c), repulsion dominating within ~0.7 m of an
-# obstacle, tangential steering from the 1.5 m activation distance on, ν = 16 (ρ > 0 with up
-# to 4 obstacles at the margin), and the centre acceleration limit (T11) a_c = 2 m/s² (about
-# 0.4 of the reference quad's 5 m/s²). The base of ``first_flight``; the tube tests fly it.
-VEHICLE_TUBE = TubeParams(
-    rho_max_m=0.9, rho_min_m=0.1, nu_per_m=16.0, k1=0.125, k2=1.0, k3=1.5, mode="vehicle",
-    centre_speed_max_mps=2.0, activation_distance_m=1.5, vehicle_radius_m=0.0,
-    centre_accel_max_mps2=2.0, tangent_relative_weight=1.0, stiffness_step_factor=1.0,
-)
+# VEHICLE_TUBE, the tube author's vehicle-mode preset and the base of ``first_flight``, is
+# defined (with its reasons) in tube_constants.py, below the tube, whose warm-up flies it.
+
 # first_flight: slow and smooth, with every safety layer on; not tuned in the simulator for
 # success rates (none of these values is), chosen so that a first flight stays well inside
 # what the airframe and the pilot can follow:

@@ -41,7 +41,26 @@ from typing import Any
 
 import numpy as np
 
+from stt_offboard.core import tube_kernel as _tube_kernel
 from stt_offboard.core._jit import HAVE_NUMBA, KernelChoice, resolve_kernel
+from stt_offboard.core.tube_constants import (
+    _DEGENERATE_SIN,
+    _DIST_FLOOR_M,
+    _FAST_PATH_SKIP_M,
+    _GAP_FLOOR_M,
+    _GOAL_FLOOR_M,
+    _KEEP_SIDE_SIN,
+    _MAX_HALVINGS,
+    _PAPER_FALLBACK_SPEED_MPS,
+    _PRUNE_MIN,
+    _REL_MIN_NORM,
+    _REL_SPEED_FULL_MPS,
+    _T_EPS_S,
+    VEHICLE_TUBE,
+    _activation,
+    _check_obstacles,
+    _inflation,
+)
 from stt_offboard.core.types import (
     FloatArray,
     IntArray,
@@ -79,29 +98,7 @@ PAPER_PARAMS_2D = TubeParams(
 PAPER_PARAMS_3D = TubeParams(
     rho_max_m=0.9, rho_min_m=0.1, nu_per_m=8.0, k1=300.0, k2=1000.0, k3=300.0, mode="paper"
 )
-_GAP_FLOOR_M = 1e-9  # denominator floor of m_j and θ_j when the centre is at/inside a margin
-_DIST_FLOOR_M = 1e-12  # ‖σ − o_j‖ floor for the unit normal
-_GOAL_FLOOR_M = 1e-9  # below this ‖η − σ‖ the goal direction is undefined
-# v_j memory: while the goal's share orthogonal to m_j is below this (|sin| of the angle
-# between the goal direction and m_j; in 2D |cos(R90 m̂_j, ĝ)|), keep the previous v_j
-# (re-projected) instead of following the goal. Hysteresis against side flips when the
-# goal is straight behind the obstacle.
-_KEEP_SIDE_SIN = 0.2
-_DEGENERATE_SIN = 1e-6
-# Relative-velocity side choice of v_j (TubeParams.tangent_relative_weight): the relative
-# direction counts fully from this relative speed on, proportionally below it; and the blended
-# preference must keep at least this norm after projection ⊥ m_j, else the goal/hysteresis
-# tangent of _tangents is used (the preference points straight at or away from the obstacle).
-_REL_SPEED_FULL_MPS = 0.5
-_REL_MIN_NORM = 0.2  # below this the projection has no usable direction at all
-_MAX_HALVINGS = 6  # a rejected sub-step is retried at most this many times at half length
-_PAPER_FALLBACK_SPEED_MPS = 1.0  # last-resort repulsion speed floor in paper mode
-_T_EPS_S = 1e-12
-_PRUNE_MIN = 128  # radius (15): prune far obstacles only in sets larger than this
 _BRAKES_WHOLE_MAX = 64  # braking envelope: whole-array evaluation up to this many obstacles
-# Skip the fast-path attempt next tick when this one ended within d_act + this of an obstacle
-# (pure performance heuristic: the general path is correct everywhere).
-_FAST_PATH_SKIP_M = 0.3
 
 
 @dataclass(frozen=True, slots=True)
@@ -181,26 +178,6 @@ def validate_params(params: TubeParams) -> None:
     if not 0.0 < params.substep_gap_fraction < 1.0:
         raise ValueError(
             f"params.substep_gap_fraction must be in (0, 1), got {params.substep_gap_fraction!r}"
-        )
-
-
-def _check_obstacles(obstacles: ObstacleSet, dim: int) -> None:
-    """Shapes (every tick); values: _check_obstacle_values."""
-    c = obstacles.centres_m
-    m = obstacles.ids.shape[0]
-    if c.ndim != 2 or c.shape[1] != dim or c.shape[0] != m:
-        raise ValueError(
-            f"obstacles.centres_m must have shape ({m}, {dim}), got {c.shape}"
-        )
-    if obstacles.velocities_mps.shape != c.shape:
-        raise ValueError(
-            f"obstacles.velocities_mps must have shape {c.shape}, "
-            f"got {obstacles.velocities_mps.shape}"
-        )
-    if obstacles.radii_m.shape != (m,) or obstacles.radius_rates_mps.shape != (m,):
-        raise ValueError(
-            f"obstacles.radii_m and radius_rates_mps must have shape ({m},), got "
-            f"{obstacles.radii_m.shape} and {obstacles.radius_rates_mps.shape}"
         )
 
 
@@ -409,14 +386,6 @@ def _stiffness(theta: FloatArray, gap: FloatArray, g3: FloatArray, dh: FloatArra
     lj = p.k2 * (theta * 3.0 * di / (g3 * gap) + di / (g3 * dh * dh)) + p.k3 * (
         theta / di + 1.0 / (dh * dh))
     return float(_ADD_REDUCE(lj))
-
-
-def _inflation(params: TubeParams) -> float:
-    return params.vehicle_radius_m if params.mode == "vehicle" else 0.0
-
-
-def _activation(params: TubeParams) -> float:
-    return params.activation_distance_m if params.mode == "vehicle" else params.rho_max_m
 
 
 def _geometry(
@@ -1765,18 +1734,17 @@ class _Obs:
         return so
 
 
-_TK: Any = None  # stt_offboard.core.tube_kernel, imported on first use (circular import)
+_TK: Any = None  # stt_offboard.core.tube_kernel once its kernels are loaded (first use)
 _TUBE_STEP: Any = None
 
 
 def _tk() -> Any:
-    """The compiled-kernel module (imported lazily: it imports this module's constants)."""
+    """The compiled-kernel module, its kernels loaded from the disk cache (or compiled, the
+    first time) on first use rather than at import: numpy-only users never pay for it."""
     global _TK, _TUBE_STEP
     if _TK is None:
-        from stt_offboard.core import tube_kernel
-
-        tube_kernel.load()  # compile or load from the disk cache, then lock the types
-        _TK, _TUBE_STEP = tube_kernel, tube_kernel.STEP_ENTRY
+        _tube_kernel.load()  # compile or load from the disk cache, then lock the types
+        _TK, _TUBE_STEP = _tube_kernel, _tube_kernel.STEP_ENTRY
     return _TK
 
 
@@ -1877,10 +1845,8 @@ def warm_up() -> None:
     too; call this to move that before arming."""
     if not HAVE_NUMBA:
         return
-    # the conservative flight profile's tube has every vehicle option on (centre acceleration
-    # limit, relative side choice, stiffness cap), so the warm-up runs the paths a flight runs
-    from stt_offboard.core.profiles import VEHICLE_TUBE
-
+    # VEHICLE_TUBE (the conservative flight profile's base) has every vehicle option on (centre
+    # acceleration limit, relative side choice, stiffness cap): the warm-up runs a flight's paths
     for dim in (2, 3):
         target = (6.0,) + (0.0,) * (dim - 1)
         task = ReachAvoidTask((0.0,) * dim, 1.0, target, 1.0, 1.0)

@@ -19,9 +19,9 @@ What differs, by design:
 * errors are returned as status codes; tube.py raises the same ``ValueError`` s as the
   numpy path (it calls the same validation functions, which build the messages).
 
-The tube's constants (``_GAP_FLOOR_M`` ...) are imported from tube.py and passed in the
-parameter vector at run time (not frozen into the compiled code), so the on-disk cache can
-never hold stale constants. State in/out is plain arrays/scalars; tube.py builds the
+The tube's constants (``_GAP_FLOOR_M`` ...) are imported from tube_constants.py and passed in
+the parameter vector at run time (not frozen into the compiled code), so the on-disk cache
+can never hold stale constants. State in/out is plain arrays/scalars; tube.py builds the
 TubeSample / TubeCertificate dataclasses.
 """
 
@@ -36,7 +36,9 @@ from typing import Any
 
 import numpy as np
 
+from stt_offboard.core import tube_constants as T
 from stt_offboard.core._jit import HAVE_NUMBA, kernel
+from stt_offboard.core.workspace import _EPS_CAP_M
 
 __all__ = ["HAVE_NUMBA", "param_vector", "state_vector", "tube_rollouts", "tube_sample",
            "tube_step"]
@@ -115,8 +117,6 @@ F_OVERRIDDEN = 16
 def param_vector(params: object, t_c: float, walls: object | None = None) -> np.ndarray:
     """The float64 parameter vector of the kernels, built once per tube (tube.py constants
     included, see the module docstring). ``walls``: the tube's workspace.Walls, or None."""
-    from stt_offboard.core import tube as T  # (circular at import time)
-
     p = params
     vehicle = p.mode == "vehicle"  # type: ignore[attr-defined]
     a_c = p.centre_accel_max_mps2  # type: ignore[attr-defined]
@@ -154,12 +154,10 @@ def param_vector(params: object, t_c: float, walls: object | None = None) -> np.
     out[P_DACT_W] = out[P_DACT] if walls is None else p.wall_activation_distance_m  # type: ignore[attr-defined]
     out[P_DACT_MAX] = max(out[P_DACT], out[P_DACT_W])
     if walls is not None:
-        from stt_offboard.core import workspace as W
-
         out[P_WS] = 1.0
         out[P_WALL_R] = walls._r  # type: ignore[attr-defined]
         out[P_WALL_REACH] = walls._reach  # type: ignore[attr-defined]
-        out[P_WALL_EPS_CAP] = W._EPS_CAP_M
+        out[P_WALL_EPS_CAP] = _EPS_CAP_M
     return out
 
 

@@ -36,6 +36,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from stt_offboard.core.tube_constants import _check_obstacles
 from stt_offboard.core.types import (
     FloatArray,
     ObstacleSet,
@@ -139,8 +140,6 @@ class Walls:
         n = self._dim
         if (obstacles.centres_m.shape != (m, n) or obstacles.velocities_mps.shape != (m, n)
                 or obstacles.radii_m.shape != (m,) or obstacles.radius_rates_mps.shape != (m,)):
-            from stt_offboard.core.tube import _check_obstacles  # (circular at import time)
-
             _check_obstacles(obstacles, n)  # the tube's own shape error
         if m and int(_MIN_REDUCE(ids)) < 0:
             raise ValueError(

@@ -1,7 +1,9 @@
 #!/usr/bin/env python3
 """Micro-benchmark of FunnelController.update per kernel (a tool for the funnel's author).
 
-    python3 tools/_time_funnel.py [--repeats 7] [--json] [--parts]
+    python3 tools/bench_funnel.py [--repeats 7] [--json] [--parts]
+
+A few seconds of CPU either way; results and how to read them: docs/funnel.md ("Performance").
 
 Inputs are recorded from flown missions: the paper's case studies (``paper_case_2d`` /
 ``paper_case_3d``) flown in closed loop by the STT (tube + reference funnel, the scenario's
