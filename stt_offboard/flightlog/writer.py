@@ -120,6 +120,7 @@ class FlightLogWriter:
         self.path = Path(dir_path)
         self.columns: tuple[str, ...] = tuple(cols)
         self._colset = frozenset(cols)
+        self._ncols = len(cols)
         self._template = ",".join([f"%.{decimals}f"] * len(cols)) + "\n"
         self._nan = math.nan
         self.rows = 0
@@ -146,9 +147,17 @@ class FlightLogWriter:
             raise ValueError(f"{self.path / TICKS_FILE}: row {self.rows + 1}: unknown columns "
                              f"{unknown} (known: {', '.join(self.columns)})")
         get, nan = row.get, self._nan
-        values = tuple([get(c, nan) for c in self.columns])
+        self.tick_values([get(c, nan) for c in self.columns])
+
+    def tick_values(self, values: Sequence[float]) -> None:
+        """One control tick as its values in column order (NaN → empty cell): the 50 Hz
+        loop's path, without building and checking a 41-key dict per row. Writes the very
+        bytes ``tick`` writes for the same values."""
+        if len(values) != self._ncols:
+            raise ValueError(f"{self.path / TICKS_FILE}: row {self.rows + 1}: {len(values)} "
+                             f"values for {self._ncols} columns ({', '.join(self.columns)})")
         try:
-            line = self._template % values
+            line = self._template % tuple(values)
         except TypeError:
             bad = [(c, v) for c, v in zip(self.columns, values, strict=True)
                    if not isinstance(v, int | float | np.number)]

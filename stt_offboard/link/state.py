@@ -201,10 +201,12 @@ class ObstacleTable:
     Storage is one preallocated float64 row per ball (id → row, live rows packed at the front,
     grown by doubling), written in place by ``apply``: the 50 Hz snapshot of 1,000 balls is a
     few vectorised numpy operations instead of rebuilding arrays from Python objects (3.9 ms
-    per tick before). Removal moves the last row into the hole.
+    per tick before). Removal moves the last row into the hole. Reports come at ~10 Hz and
+    the loop ticks at 50 Hz, so the id-ordered columns are gathered once per change
+    (``_cols``) and the ticks in between only extrapolate them.
     """
 
-    __slots__ = ("_f", "_ids", "_n", "_order", "_row", "_sources", "_src", "dim")
+    __slots__ = ("_cols", "_f", "_ids", "_n", "_order", "_row", "_sources", "_src", "dim")
 
     def __init__(self, dim: int = 3, capacity: int = 64) -> None:
         self.dim = dim
@@ -215,6 +217,9 @@ class ObstacleTable:
         self._row: dict[int, int] = {}
         self._n = 0
         self._order: np.ndarray | None = None  # argsort of ids[:n]; None after add/remove
+        # the live rows in id order, as separate contiguous columns (receive time, ids,
+        # centres, velocities, radii, radius rates); None after any change to the rows
+        self._cols: tuple[np.ndarray, ...] | None = None
         self._sources: dict[str, int] = {}
 
     def _source_code(self, source: str) -> int:
@@ -245,6 +250,7 @@ class ObstacleTable:
             self._row[moved] = row
         self._n = last
         self._order = None
+        self._cols = None
 
     def _keep(self, keep: np.ndarray) -> None:
         """Compact to the rows where ``keep`` (over the live rows) is true."""
@@ -258,8 +264,10 @@ class ObstacleTable:
         self._n = k
         self._row = dict(zip(self._ids[:k].tolist(), range(k), strict=True))
         self._order = None
+        self._cols = None
 
     def apply(self, report: ObstacleReport) -> None:
+        self._cols = None
         code = self._source_code(report.source)
         if report.source == "OBSTACLE_DISTANCE" and self._n:
             self._keep(self._src[: self._n] != code)
@@ -292,28 +300,39 @@ class ObstacleTable:
 
     def oldest_age_s(self, now_s: float) -> float | None:
         """``max(ages_s(now_s))`` without the list; None when the table is empty."""
-        return float(now_s - self._f[: self._n, _T].min()) if self._n else None
+        return float(now_s - self._t_min()) if self._n else None
+
+    def _t_min(self) -> float:
+        """Oldest receive time of the live rows (n > 0): from the contiguous id-ordered
+        column when it is current (the same values, so the same minimum)."""
+        cols = self._cols
+        t = cols[0] if cols is not None else self._f[: self._n, _T]
+        return float(t.min())
 
     def snapshot(self, now_s: float, max_age_s: float) -> ObstacleSet:
         """Balls no older than ``max_age_s`` at ``now_s`` (older ones are dropped for good)."""
-        if self._n:
-            stale = (now_s - self._f[: self._n, _T]) > max_age_s  # is_stale, vectorised
-            if stale.any():
-                self._keep(~stale)
+        # any ball stale ⇔ the oldest is (now − t is monotone in t): the mask only then
+        if self._n and now_s - self._t_min() > max_age_s:
+            self._keep(~((now_s - self._f[: self._n, _T]) > max_age_s))  # is_stale, vectorised
         n, d = self._n, self.dim
         if n == 0:
             return ObstacleSet.empty(d, now_s)
-        if self._order is None:
-            self._order = np.argsort(self._ids[:n], kind="stable")
-        rows = self._f[self._order]  # (n, 9) copy, in id order
-        dt = now_s - rows[:, _T]
-        vels = rows[:, 4 : 4 + d]
-        rates = rows[:, _RR]
+        cols = self._cols
+        if cols is None:
+            if self._order is None:
+                self._order = np.argsort(self._ids[:n], kind="stable")
+            rows = self._f[self._order]  # (n, 9) copy, in id order
+            cols = self._cols = (
+                rows[:, _T].copy(), self._ids[self._order],
+                np.ascontiguousarray(rows[:, 1 : 1 + d]), np.ascontiguousarray(rows[:, 4 : 4 + d]),
+                rows[:, _R].copy(), rows[:, _RR].copy())
+        t, ids, centres, vels, radii, rates = cols
+        dt = now_s - t
         return ObstacleSet(
             t_s=now_s,
-            ids=self._ids[self._order],
-            centres_m=rows[:, 1 : 1 + d] + dt[:, None] * vels,
-            velocities_mps=np.ascontiguousarray(vels),
-            radii_m=np.maximum(rows[:, _R] + dt * rates, 0.0),
-            radius_rates_mps=np.ascontiguousarray(rates),
+            ids=ids,
+            centres_m=centres + dt[:, None] * vels,
+            velocities_mps=vels,
+            radii_m=np.maximum(radii + dt * rates, 0.0),
+            radius_rates_mps=rates,
         )

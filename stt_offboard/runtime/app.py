@@ -58,11 +58,12 @@ from stt_offboard.link.events import (
 )
 from stt_offboard.link.obstacles import ObstacleConfig
 from stt_offboard.link.protocol import MavlinkSession, SessionConfig
+from stt_offboard.link.setpoints import accel_setpoint
 from stt_offboard.link.signing import SigningConfig
 from stt_offboard.link.state import ObstacleTable, TelemetryState
 from stt_offboard.link.transport import open_transport
 from stt_offboard.mission.loader import LoadedMission
-from stt_offboard.runtime.controller import ControlTick, MissionController, StreamKind
+from stt_offboard.runtime.controller import ControlTick, MissionController, StreamKind, _norm
 from stt_offboard.runtime.stats import LoopStats
 from stt_offboard.supervisor import (
     Command,
@@ -96,6 +97,10 @@ TICK_COLUMNS: tuple[str, ...] = (
 )
 STATE_CODES = {s: i for i, s in enumerate(State)}
 STREAM_CODES: dict[StreamKind, int] = {"none": 0, "hold_here": 1, "transit": 2, "leg": 3}
+# _log_row writes TICK_COLUMNS positionally: the tube/funnel/setpoint cells (centre_n_m …
+# obstacles) and the nearest-obstacle cells (obs0_n_m …) are empty on ticks that fly nothing.
+_NO_TICK_COLS = (math.nan,) * (TICK_COLUMNS.index("period_ms") - TICK_COLUMNS.index("centre_n_m"))
+_NO_NEAREST_COLS = (math.nan,) * (len(TICK_COLUMNS) - TICK_COLUMNS.index("obs0_n_m"))
 
 
 # Datagrams per session call in the receive task (~1 ms of decoding under the benchmark's
@@ -446,7 +451,7 @@ class App:
         pose_age = math.inf if s.position_t_s is None else now - s.position_t_s
         ctick: ControlTick | None = None
         sent = False
-        if run.stream != "none" and s.pos_ned_m is not None and np.all(np.isfinite(pos)):
+        if run.stream != "none" and s.pos_ned_m is not None and np.isfinite(pos).all():
             ctick = run.controller.step(now, pos, vel, mav_obs)
             run.last_tick = ctick
         obs = self._observation(run, now, s, ctick, pose_age, table_age)
@@ -454,9 +459,7 @@ class App:
         # Exactly one setpoint per tick, from this loop, while the supervisor streams.
         if run.stream != "none" and ctick is not None and run.controller.kind == run.stream:
             accel = ctick.accel_ned_mps2
-            if np.all(np.isfinite(accel)):
-                from stt_offboard.link.setpoints import accel_setpoint
-
+            if np.isfinite(accel).all():
                 run.send(run.session.encode_setpoint(accel_setpoint(now, tuple(accel))))
                 sent = True
         tick_us = (time.perf_counter() - c0) * 1e6
@@ -655,8 +658,7 @@ class App:
         pos = run.session.state.pos_ned_m
         if pos is None:
             return
-        d = float(np.linalg.norm(np.asarray(pos[: run.mission.dim])
-                                 - np.asarray(leg.task.target_m)))
+        d = _norm(np.asarray(pos[: run.mission.dim]) - np.asarray(leg.task.target_m))
         inside = d <= leg.task.target_radius_m
         if inside and r["t_reach_s"] is None:
             r["t_reach_s"] = round(ct.mission_t_s, 3)
@@ -667,36 +669,27 @@ class App:
     def _log_row(self, run: _Run, now: float, s: TelemetryState, pos: np.ndarray,
                  vel: np.ndarray, ct: ControlTick | None, pose_age: float,
                  tick_us: float) -> None:
+        """The tick's row, built straight in ``TICK_COLUMNS`` order (no per-tick dict)."""
         nan = math.nan
-        row: dict[str, float] = {
-            "t_s": now, "state": STATE_CODES[run.supervisor.state],
-            "leg": -1 if ct is None or ct.kind != "leg" else ct.leg_index,
-            "stream": STREAM_CODES[run.stream],
-            "pos_n_m": pos[0], "pos_e_m": pos[1], "pos_d_m": pos[2],
-            "vel_n_mps": vel[0], "vel_e_mps": vel[1], "vel_d_mps": vel[2],
-            "period_ms": run.stats.last_period_ms, "pose_age_ms": pose_age * 1e3,
-            "link_age_ms": nan if s.heartbeat_t_s is None else (now - s.heartbeat_t_s) * 1e3,
-            "tick_us": tick_us,
-        }
-        if ct is not None:
-            st = ct.stack
-            centre = np.full(3, nan)
-            centre[: st.sample.centre_m.shape[0]] = st.sample.centre_m
-            row.update({
-                "mission_t_s": ct.mission_t_s, "centre_n_m": centre[0], "centre_e_m": centre[1],
-                "centre_d_m": centre[2], "radius_m": st.sample.radius_m,
-                "clearance_m": ct.clearance_m if math.isfinite(ct.clearance_m) else nan,
-                "certificate_ok": float(st.sample.certificate.ok),
-                "tube_exit_m": ct.tube_exit_m, "e1": st.funnel.e1, "e2_max": st.funnel.e2_max,
-                "accel_n_mps2": ct.accel_ned_mps2[0], "accel_e_mps2": ct.accel_ned_mps2[1],
-                "accel_d_mps2": ct.accel_ned_mps2[2], "guard_active": float(st.guard_active),
-                "obstacles": float(ct.obstacles.count),
-            })
-            for i in range(3):
-                n, e, d, r = ct.nearest[i]
-                row.update({f"obs{i}_n_m": n, f"obs{i}_e_m": e, f"obs{i}_d_m": d,
-                            f"obs{i}_r_m": r})
-        run.logw.tick(row)
+        link_age = nan if s.heartbeat_t_s is None else (now - s.heartbeat_t_s) * 1e3
+        loop = (run.stats.last_period_ms, pose_age * 1e3, link_age, tick_us)
+        state = STATE_CODES[run.supervisor.state]
+        stream = STREAM_CODES[run.stream]
+        if ct is None:
+            run.logw.tick_values((now, nan, state, -1, stream, *pos, *vel, *_NO_TICK_COLS,
+                                  *loop, *_NO_NEAREST_COLS))
+            return
+        st = ct.stack
+        sample = st.sample
+        c = sample.centre_m
+        centre = (c[0], c[1], c[2] if c.shape[0] > 2 else nan)
+        a = ct.accel_ned_mps2
+        clearance = ct.clearance_m if math.isfinite(ct.clearance_m) else nan
+        run.logw.tick_values((
+            now, ct.mission_t_s, state, ct.leg_index if ct.kind == "leg" else -1, stream,
+            *pos, *vel, *centre, sample.radius_m, clearance, float(sample.certificate.ok),
+            ct.tube_exit_m, st.funnel.e1, st.funnel.e2_max, a[0], a[1], a[2],
+            float(st.guard_active), float(ct.obstacles.count), *loop, *ct.nearest.flat))
 
     def _summary(self, run: _Run) -> dict[str, Any]:
         out = run.finished

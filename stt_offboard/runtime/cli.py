@@ -40,20 +40,20 @@ def _finish(result: dict[str, Any], as_json: bool) -> int:
 
 
 def run_fly(args: argparse.Namespace) -> int:
+    mission = _load(args.mission)  # first: a bad mission exits 2 before the app is imported
     from stt_offboard.runtime.app import AppOptions, fly_mission
     from stt_offboard.runtime.clock import run as run_loop
 
-    mission = _load(args.mission)
     opts = AppOptions(connect=args.connect, log_root=Path(args.log_dir) if args.log_dir else None)
     result = run_loop(fly_mission(mission, opts), "realtime")
     return _finish(result, args.json)
 
 
 def run_sim(args: argparse.Namespace) -> int:
+    mission = _load(args.mission)  # first: a bad mission exits 2 before the app is imported
     from stt_offboard.runtime.clock import run as run_loop
     from stt_offboard.runtime.sim import SimOptions, parse_faults, sim_mission
 
-    mission = _load(args.mission)
     try:
         faults = parse_faults(args.fault)
     except ValueError as exc:
