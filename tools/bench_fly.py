@@ -4,6 +4,7 @@ fake PX4 (in a third process) over UDP loopback, in real time, under load.
 
     python3 tools/bench_fly.py [--mission tools/bench_missions/bench_1000.yaml]
                                [--traffic 5000] [--ekf-converge-s 0.5] [--json]
+                               [--trace OUT.json]
 
 A benchmark, not a test: it prints each figure with its target and PASS/FAIL. The load: the
 mission's 1,000 simulated obstacles, published by the fake as STT_OBSTACLE at the mission's
@@ -27,6 +28,10 @@ log; the app's own whole-run summary is printed next to them):
   events.jsonl; the child's event clock is CLOCK_MONOTONIC like ours). PREFLIGHT also waits
   for the fake's EKF: ``--ekf-converge-s`` (default 0.5 s, not SITL's 10-15 s) since the
   fake booted, which is just before the process is started.
+
+Context printed with them: the machine's steal time over the legs (/proc/stat: the hypervisor
+running something else on our vCPUs) and the run-queue delay of the app's loop thread
+(/proc/<pid>/schedstat). ``--trace``: the tail's diagnosis (see ``_traced_child``).
 """
 
 from __future__ import annotations
@@ -35,6 +40,7 @@ import argparse
 import asyncio
 import contextlib
 import json
+import math
 import multiprocessing as mp
 import os
 import resource
@@ -78,13 +84,33 @@ def _proc_kb(pid: int, key: str) -> int | None:
     return None
 
 
-async def _sample(pid: int, out: list[tuple[float, float, int]], stop: asyncio.Event) -> None:
-    """(monotonic s, CPU s, VmHWM kB) of the child every 0.25 s until it exits."""
+def _steal_s() -> float:
+    """The machine's steal time so far (all CPUs, /proc/stat): time the hypervisor ran
+    something else while a vCPU of this VM had work; the guest cannot see it as preemption."""
+    fields = Path("/proc/stat").read_text().split("\n", 1)[0].split()
+    return int(fields[8]) / CLK_TCK if len(fields) > 8 else math.nan
+
+
+def _run_delay_s(pid: int) -> float:
+    """Time the app's main thread (the event loop) spent runnable but waiting for a CPU
+    (/proc/<pid>/schedstat, field 2): preemption by other tasks of this VM."""
+    try:
+        return int(Path(f"/proc/{pid}/schedstat").read_text().split()[1]) / 1e9
+    except (OSError, IndexError, ValueError):
+        return math.nan
+
+
+Sample = tuple[float, float, int, float, float]  # monotonic s, CPU s, VmHWM kB, steal s, delay s
+
+
+async def _sample(pid: int, out: list[Sample], stop: asyncio.Event) -> None:
+    """(monotonic s, CPU s, VmHWM kB, machine steal s, run-queue delay s) of the child every
+    0.25 s until it exits."""
     while not stop.is_set():
         cpu = _proc_cpu_s(pid)
         hwm = _proc_kb(pid, "VmHWM")
         if cpu is not None and hwm is not None:
-            out.append((time.monotonic(), cpu, hwm))
+            out.append((time.monotonic(), cpu, hwm, _steal_s(), _run_delay_s(pid)))
         with contextlib.suppress(TimeoutError):
             await asyncio.wait_for(stop.wait(), 0.25)
 
@@ -129,7 +155,7 @@ def _fake_process(mission_path: str, traffic: float, ekf_s: float, conn: Any) ->
 
 
 async def run_once(mission_path: Path, traffic: float, ekf_s: float, log_root: Path,
-                   timeout_s: float) -> dict[str, Any]:
+                   timeout_s: float, trace: str | None = None) -> dict[str, Any]:
     loop = asyncio.get_running_loop()
     ctx = mp.get_context("spawn")
     conn, child_conn = ctx.Pipe()
@@ -142,13 +168,15 @@ async def run_once(mission_path: Path, traffic: float, ekf_s: float, log_root: P
             raise SystemExit(f"bench_fly: the fake PX4 process did not answer in {wait_s:g} s")
         return conn.recv()
 
-    samples: list[tuple[float, float, int]] = []
+    samples: list[Sample] = []
     counters: dict[str, Any] = {}
     try:
         host, port = await loop.run_in_executor(None, recv, 120.0)
+        app_cmd = ["-m", "stt_offboard"] if trace is None else [
+            str(ROOT / "tools" / "bench_fly.py"), "--child-trace", trace]
         t_spawn = time.monotonic()
         proc = await asyncio.create_subprocess_exec(
-            sys.executable, "-m", "stt_offboard", "fly", str(mission_path), "--connect",
+            sys.executable, *app_cmd, "fly", str(mission_path), "--connect",
             f"udpout:{host}:{port}", "--json", "--log-dir", str(log_root),
             stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE, env=_child_env())
         stop = asyncio.Event()
@@ -178,7 +206,7 @@ async def run_once(mission_path: Path, traffic: float, ekf_s: float, log_root: P
     return _figures(result, samples, t_spawn, fake_s, counters, proc.returncode or 0)
 
 
-def _figures(result: dict[str, Any], samples: list[tuple[float, float, int]], t_spawn: float,
+def _figures(result: dict[str, Any], samples: list[Sample], t_spawn: float,
              fake_s: float, counters: dict[str, Any], code: int) -> dict[str, Any]:
     log = read_flight_log(result["log"])
     tk = log.ticks
@@ -193,10 +221,13 @@ def _figures(result: dict[str, Any], samples: list[tuple[float, float, int]], t_
               if e.get("state") == "ARMING" and e.get("previous") == "PREFLIGHT"]
     kernels = log.events_of("kernels")
     # CPU over the leg window: the samples nearest inside it
-    cpu_pct = np.nan
+    cpu_pct = steal_pct = delay_pct = np.nan
     inside = [s for s in samples if window[0] <= s[0] <= window[1]]
     if len(inside) >= 2:
-        cpu_pct = 100.0 * (inside[-1][1] - inside[0][1]) / (inside[-1][0] - inside[0][0])
+        span = inside[-1][0] - inside[0][0]
+        cpu_pct = 100.0 * (inside[-1][1] - inside[0][1]) / span
+        steal_pct = 100.0 * (inside[-1][3] - inside[0][3]) / span / (os.cpu_count() or 1)
+        delay_pct = 100.0 * (inside[-1][4] - inside[0][4]) / span
     whole_cpu = samples[-1][1] if samples else np.nan
     ru = resource.getrusage(resource.RUSAGE_CHILDREN)
     n = t.size
@@ -215,6 +246,7 @@ def _figures(result: dict[str, Any], samples: list[tuple[float, float, int]], t_
         "pose_age_p99_ms": float(np.nanpercentile(pose_age, 99)) if n else np.nan,
         "cpu_pct_legs": cpu_pct,
         "cpu_s_whole_run": whole_cpu,
+        "steal_pct_legs": steal_pct, "run_delay_pct_legs": delay_pct,
         "rss_peak_mb": (samples[-1][2] / 1024.0) if samples else np.nan,
         "ru_maxrss_mb": ru.ru_maxrss / 1024.0,
         "startup_s": (arming[0] - t_spawn) if arming else np.nan,
@@ -258,6 +290,8 @@ def report(fig: dict[str, Any], ekf_s: float, traffic: float) -> bool:
     print(f"load: fake traffic {fig['fake_tx_traffic_per_s']:.0f} msg/s (asked {traffic:g}) + "
           f"STT_OBSTACLE; EKF converge {ekf_s:g} s; machine load average "
           f"{load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} cores")
+    print(f"machine steal over the legs {fig['steal_pct_legs']:.1f} % of each CPU; the app's "
+          f"loop thread runnable but not running {fig['run_delay_pct_legs']:.2f} % of the time")
     print(f"fake PX4 (own process): CPU {fig['fake_cpu_pct']:.0f} % of a core, late steps "
           f"{fig['fake_late_steps']}; app: LinkLost events {fig['link_lost_events']}, "
           f"process start -> app 'start' event (imports) {fig['first_start_event_s']:.2f} s")
@@ -277,7 +311,142 @@ def report(fig: dict[str, Any], ekf_s: float, traffic: float) -> bool:
     return ok_all
 
 
+# ------------------------------------------------------------------ --trace (diagnosis only)
+# The app's process run with timers wrapped round the parts of App._tick (and gc callbacks),
+# to find which ticks are slow and why: wall vs thread CPU time per tick (preemption shows as
+# wall >> CPU), involuntary context switches, collections inside the tick, whether the
+# obstacle table changed since the last tick, and the time in each layer. It imports the app
+# before the mission is loaded and adds ~10 us per tick, so a traced run's RSS, start-up and
+# CPU figures are not the untraced ones: use it to explain the tail, not to quote figures.
+
+TRACE_PARTS = (  # (module, attribute path, key): wrapped callables, time summed per tick
+    ("stt_offboard.link.state", "ObstacleTable.snapshot", "snapshot"),
+    ("stt_offboard.runtime.controller", "MissionController.step", "controller"),
+    ("stt_offboard.core.flight_stack", "_nearest", "cap_nearest"),
+    ("stt_offboard.core.flight_stack", "certify_all_obstacles", "certify_all"),
+    ("stt_offboard.core.lookahead", "SideSelector.before_step", "lookahead"),
+    ("stt_offboard.core.tube", "SpatiotemporalTube.step", "tube"),
+    ("stt_offboard.core.funnel", "FunnelController.update", "funnel"),
+    ("stt_offboard.core.guard", "CollisionGuard.filter", "guard"),
+    ("stt_offboard.runtime.controller", "_nearest_to", "clearance"),
+    ("stt_offboard.supervisor.supervisor", "Supervisor.step", "supervisor"),
+    ("stt_offboard.link.protocol", "MavlinkSession.encode_setpoint", "encode"),
+    ("stt_offboard.flightlog.writer", "FlightLogWriter.tick_values", "log_row"),
+)
+
+
+def _traced_child(out_path: str, cli_args: list[str]) -> int:
+    """Run ``stt-offboard <cli_args>`` in this process with the trace hooks; write the trace
+    (JSON: one dict per tick, one per collection, one per receive call) at exit."""
+    import atexit
+    import gc
+    import importlib
+    from time import perf_counter, thread_time
+
+    acc: dict[str, float] = {}
+    ticks: list[dict[str, Any]] = []
+    gcs: list[tuple[float, int, float, bool]] = []
+    rx: list[tuple[float, float, int]] = []
+    in_tick = [False]
+    gc_t0 = [0.0]
+
+    def wrap(mod_name: str, path: str, key: str) -> None:
+        owner: Any = importlib.import_module(mod_name)
+        *parents, name = path.split(".")
+        for p in parents:
+            owner = getattr(owner, p)
+        orig = getattr(owner, name)
+
+        def timed(*a: Any, **k: Any) -> Any:
+            c = perf_counter()
+            try:
+                return orig(*a, **k)
+            finally:
+                acc[key] = acc.get(key, 0.0) + perf_counter() - c
+                acc[key + "_n"] = acc.get(key + "_n", 0.0) + 1.0
+        setattr(owner, name, timed)
+
+    for mod_name, path, key in TRACE_PARTS:
+        wrap(mod_name, path, key)
+    from stt_offboard.core import flight_stack
+    from stt_offboard.link.protocol import MavlinkSession
+    from stt_offboard.runtime import app as app_mod
+
+    orig_nearest = flight_stack._nearest
+    last_ids: list[bytes] = [b""]
+
+    def nearest(*a: Any, **k: Any) -> Any:
+        sub, dropped = orig_nearest(*a, **k)
+        b = sub.ids.tobytes()
+        if b != last_ids[0]:
+            acc["subset_changed"] = 1.0
+            last_ids[0] = b
+        return sub, dropped
+    flight_stack._nearest = nearest
+
+    orig_rx = MavlinkSession.receive_datagrams
+
+    def receive(self: Any, datagrams: Any, now_s: float) -> None:
+        c = perf_counter()
+        dg = list(datagrams)
+        orig_rx(self, dg, now_s)
+        rx.append((c, perf_counter() - c, len(dg)))
+    MavlinkSession.receive_datagrams = receive  # type: ignore[method-assign]
+
+    def on_gc(phase: str, info: dict[str, Any]) -> None:
+        if phase == "start":
+            gc_t0[0] = perf_counter()
+            return
+        d = perf_counter() - gc_t0[0]
+        gcs.append((gc_t0[0], int(info["generation"]), d, in_tick[0]))
+        if in_tick[0]:
+            acc["gc"] = acc.get("gc", 0.0) + d
+            acc["gc_gen"] = max(acc.get("gc_gen", -1.0), float(info["generation"]))
+    gc.callbacks.append(on_gc)
+
+    orig_tick = app_mod.App._tick
+
+    sched = open("/proc/thread-self/schedstat", "rb", buffering=0)  # noqa: SIM115 - to exit
+
+    def run_delay_ns() -> int:
+        sched.seek(0)
+        return int(sched.read().split()[1])
+
+    def tick(self: Any, run: Any, now: float) -> None:
+        acc.clear()
+        changed = run.table._cols is None
+        d0 = run_delay_ns()
+        ru0 = resource.getrusage(resource.RUSAGE_THREAD)
+        w0, c0 = perf_counter(), thread_time()
+        in_tick[0] = True
+        try:
+            orig_tick(self, run, now)
+        finally:
+            in_tick[0] = False
+            w1, c1 = perf_counter(), thread_time()
+            ru1 = resource.getrusage(resource.RUSAGE_THREAD)
+            acc["run_delay"] = (run_delay_ns() - d0) / 1e9
+            row = {k: round(v * 1e6, 1) if not k.endswith("_n") and k not in (
+                "gc_gen", "subset_changed") else v for k, v in acc.items()}
+            row.update(now=now, wall0=w0, wall_us=round((w1 - w0) * 1e6, 1),
+                       cpu_us=round((c1 - c0) * 1e6, 1), table_changed=changed,
+                       table_n=len(run.table), stream=run.stream,
+                       nivcsw=ru1.ru_nivcsw - ru0.ru_nivcsw, nvcsw=ru1.ru_nvcsw - ru0.ru_nvcsw)
+            ticks.append(row)
+    app_mod.App._tick = tick  # type: ignore[method-assign]
+
+    def dump() -> None:
+        Path(out_path).write_text(json.dumps({"ticks": ticks, "gc": gcs, "rx": rx}))
+    atexit.register(dump)
+    from stt_offboard.cli import main as cli_main
+
+    return cli_main(cli_args)
+
+
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["--child-trace"]:  # the app's process of a --trace run
+        return _traced_child(argv[1], argv[2:])
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--mission", default=str(DEFAULT_MISSION))
     ap.add_argument("--traffic", type=float, default=5000.0, help="filler msg/s from the fake")
@@ -285,11 +454,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--timeout-s", type=float, default=300.0)
     ap.add_argument("--log-dir", default=None, help="flight-log root (default: a temp dir)")
     ap.add_argument("--json", action="store_true", help="last line: the figures as JSON")
+    ap.add_argument("--trace", default=None, metavar="OUT.json",
+                    help="diagnosis: time the parts of every tick in the app (see _traced_child)"
+                         "; its figures are not the untraced ones")
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory(prefix="bench_fly_") as tmp:
         root = Path(args.log_dir) if args.log_dir else Path(tmp)
         fig = asyncio.run(run_once(Path(args.mission), args.traffic, args.ekf_converge_s,
-                                   root, args.timeout_s))
+                                   root, args.timeout_s,
+                                   str(Path(args.trace).resolve()) if args.trace else None))
         ok = report(fig, args.ekf_converge_s, args.traffic)
         fig["pass"] = ok
         fig["load_average"] = os.getloadavg()

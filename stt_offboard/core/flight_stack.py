@@ -143,11 +143,12 @@ def _nearest(obstacles: ObstacleSet, centre_m: FloatArray, t_s: float,
     dropped_min = float(gap[part[k]])
     idx = part[:k]
     idx.sort()
-    sub = ObstacleSet(t_s=obstacles.t_s, ids=obstacles.ids[idx],
-                      centres_m=obstacles.centres_m[idx],
-                      velocities_mps=obstacles.velocities_mps[idx],
-                      radii_m=obstacles.radii_m[idx],
-                      radius_rates_mps=obstacles.radius_rates_mps[idx])
+    # ``take``: the same copies as fancy indexing, without its per-call overhead (every tick)
+    sub = ObstacleSet(t_s=obstacles.t_s, ids=obstacles.ids.take(idx),
+                      centres_m=obstacles.centres_m.take(idx, axis=0),
+                      velocities_mps=obstacles.velocities_mps.take(idx, axis=0),
+                      radii_m=obstacles.radii_m.take(idx),
+                      radius_rates_mps=obstacles.radius_rates_mps.take(idx))
     return sub, dropped_min
 
 

@@ -321,9 +321,11 @@ class ObstacleTable:
         if cols is None:
             if self._order is None:
                 self._order = np.argsort(self._ids[:n], kind="stable")
-            rows = self._f[self._order]  # (n, 9) copy, in id order
+            # (n, 9) copy in id order: ``take`` is the fancy index's copy at a quarter of its
+            # cost; this runs on most ticks in flight (reports arrive in slices between ticks)
+            rows = self._f.take(self._order, axis=0)
             cols = self._cols = (
-                rows[:, _T].copy(), self._ids[self._order],
+                rows[:, _T].copy(), self._ids.take(self._order),
                 np.ascontiguousarray(rows[:, 1 : 1 + d]), np.ascontiguousarray(rows[:, 4 : 4 + d]),
                 rows[:, _R].copy(), rows[:, _RR].copy())
         t, ids, centres, vels, radii, rates = cols
