@@ -273,11 +273,6 @@ class MavlinkSession:
         return self._tracker.state
 
     @property
-    def telemetry_rejected(self) -> int:
-        """Pose / attitude updates dropped as non-finite or implausible (state.py)."""
-        return self._tracker.rejected
-
-    @property
     def tracker(self) -> TelemetryTracker:
         """The telemetry tracker (its ``rejected`` / ``out_of_order`` drop counters)."""
         return self._tracker

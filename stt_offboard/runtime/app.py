@@ -426,8 +426,7 @@ class App:
             if late > dt:  # a stall: skip the missed slots, one overrun for each
                 missed = int(late // dt)  # (a 500 ms stall is 25 ticks nothing was sent)
                 k += missed
-                for _ in range(missed):
-                    run.stats.overrun()
+                run.stats.overrun(missed)
             k += 1
             if not params_started and run.session.vehicle_known:
                 self._start_params(run, now)
@@ -725,7 +724,6 @@ class App:
             if dataclasses.is_dataclass(run.session.codec.counters) else None,
             "rx_ignored": run.session.stats.rx_ignored,
             "obstacles_rejected": run.session.stats.obstacles_rejected,
-            "telemetry_rejected": run.session.telemetry_rejected,
             "drops": _drops(run.session, run.link),
             "log": str(run.logw.path),
         }
@@ -808,7 +806,8 @@ def _drops(session: MavlinkSession, link: Any) -> dict[str, int | None]:
     """Every counter that drops received input, in one place of the summary: the transport's
     (queue overflow, kernel), the codec's (bad bytes, pre-filtered ids), the session's (not
     from the target, echoes, no handler, obstacles) and the tracker's (implausible or
-    out-of-order poses). ``total`` sums all but the kernel's (docs/faults.md, Hostile input)."""
+    out-of-order poses). ``total`` sums them all but the kernel's and the two signing
+    rejects, which are a part of ``codec_bad`` (docs/faults.md, Hostile input)."""
     c, st, tr = session.codec.counters, session.stats, session.tracker
     stats = getattr(link, "stats", None)
     kernel = getattr(link, "kernel_drops", None)

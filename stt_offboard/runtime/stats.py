@@ -40,10 +40,11 @@ class LoopStats:
         if len(q) > self.keep:
             q.popleft()
 
-    def overrun(self) -> None:
-        """A tick started more than one period late (the schedule skipped ahead)."""
-        self.overruns += 1
-        self.overruns_in_row += 1
+    def overrun(self, missed_ticks: int = 1) -> None:
+        """A tick started more than one period late (the schedule skipped ``missed_ticks``
+        slots; each is one overrun: nothing was sent in any of them)."""
+        self.overruns += missed_ticks
+        self.overruns_in_row += missed_ticks
 
     def tick(self, now_s: float, tick_us: float, pose_age_s: float, sent: bool) -> None:
         if self._last_t_s is not None:

@@ -80,11 +80,15 @@ def common(flight: Any, trigger: str) -> float:
     return float(t_fs)
 
 
-def landed_in(flight: Any, mode: str) -> None:
+def landed_in(flight: Any, mode: str, *, armed: bool | None = None) -> None:
+    """Landed in ``mode`` by the app's view and the fake's truth (on the ground; ``armed``, if
+    given, the fake's armed state)."""
     r = flight.result
     assert r["final_mode"] == mode and r["landed"], r
     assert r["truth"]["mode"] == mode
     assert r["truth"]["position_ned_m"][2] == pytest.approx(0.0, abs=0.05)
+    if armed is not None:
+        assert r["truth"]["armed"] is armed
 
 
 def holding(flight: Any) -> None:

@@ -28,6 +28,8 @@ reaction_table = REACTIONS.fixture()
 DATA = Path(__file__).resolve().parent / "data"
 DENSE = Path(__file__).resolve().parents[2] / "missions" / "dense_60.yaml"
 INTO_LEG_S = 1.0
+
+
 def fault_at(leg_start_boot_s: float) -> float:
     return round(leg_start_boot_s + INTO_LEG_S, 3)
 

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from fault_helpers import Reactions, common, in_leg
+from fault_helpers import Reactions, common, in_leg, landed_in
 
 REACTIONS = Reactions("link / autopilot fault reactions (virtual clock; fault → first command):")
 reaction = REACTIONS.measure
@@ -37,15 +37,6 @@ def no_offboard_after(f: Any, t_s: float) -> None:
     assert all(m != "OFFBOARD" for t, m in f.tap.modes if t > t_s + 0.1), f.tap.modes
 
 
-def landed_truth(f: Any, mode: str, *, armed: bool | None = None) -> None:
-    r = f.result
-    assert r["final_mode"] == mode and r["landed"], r
-    assert r["truth"]["mode"] == mode
-    assert r["truth"]["position_ned_m"][2] == pytest.approx(0.0, abs=0.05)
-    if armed is not None:
-        assert r["truth"]["armed"] is armed
-
-
 def takeoff_failsafe(f: Any, trigger: str) -> None:
     """A failsafe in TAKEOFF: named in the result and the log, no setpoint ever streamed (so
     none after it), no leg, the log complete (summary, DONE last)."""
@@ -65,7 +56,7 @@ def mission_ok(f: Any) -> None:
     assert r["collisions"] == 0 and r["tube_exits"] == 0
     assert f.log.summary is not None and f.log.summary["success"] is True
     assert f.events("state")[-1]["state"] == "DONE"
-    landed_truth(f, "AUTO.LAND")
+    landed_in(f, "AUTO.LAND")
 
 
 # ====================================================================== link loss by phase
@@ -83,7 +74,7 @@ def test_link_cut_half_a_second_in_the_leg_lands(e2e: Any, phases: dict[str, flo
     assert 200 <= ms <= 260
     no_offboard_after(f, t_fault)
     assert f.tap.first_mode_after(t_fault, "AUTO.LAND") >= t_fault + 0.5  # after the cut
-    landed_truth(f, "AUTO.LAND")
+    landed_in(f, "AUTO.LAND")
 
 
 @pytest.mark.slow
@@ -104,7 +95,7 @@ def test_link_cut_during_takeoff_lands_once_back(e2e: Any, phases: dict[str, flo
     assert len(lands) == 2 and lands[1] >= t_fault + 1.5  # re-sent once the link is back
     no_offboard_after(f, t_fault)
     assert f.tap.first_mode_after(t_fault, "AUTO.LAND") is not None
-    landed_truth(f, "AUTO.LAND")
+    landed_in(f, "AUTO.LAND")
     assert f.result["reason"] == "pose_stale: landed"
 
 
@@ -123,7 +114,7 @@ def test_link_cut_during_offboard_entry_lands(e2e: Any, phases: dict[str, float]
     assert "offboard" not in [n for _, n in f.commands()]
     assert all(m != "OFFBOARD" for _, m in f.tap.modes)
     no_offboard_after(f, t_fault)
-    landed_truth(f, "AUTO.LAND")
+    landed_in(f, "AUTO.LAND")
 
 
 @pytest.mark.slow
@@ -243,7 +234,7 @@ def test_takeoff_never_completes_times_out_and_lands(e2e: Any, tmp_path: Path) -
     heights = -f.log.ticks["pos_d_m"]
     top = np.nanmax(heights[(f.log.ticks["t_s"] < f.state_t("FAILSAFE"))])
     assert 0.1 < top < 0.35, top  # it did climb, a little
-    landed_truth(f, "AUTO.LAND")
+    landed_in(f, "AUTO.LAND")
 
 
 @pytest.mark.slow
@@ -268,4 +259,4 @@ def test_hold_refused_escalates_to_land(e2e: Any, phases: dict[str, float]) -> N
     assert f.fake.counters["cmd_refused"] == 1
     assert "AUTO.LOITER" not in [m for t, m in f.tap.modes if t > t_fault]
     no_offboard_after(f, t_fault)
-    landed_truth(f, "AUTO.LAND")
+    landed_in(f, "AUTO.LAND")

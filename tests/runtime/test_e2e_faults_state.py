@@ -85,7 +85,7 @@ def test_pose_nan_in_leg_is_dropped_and_goes_stale(e2e: Any, at_leg: float) -> N
     common(f, "pose_stale")
     ms = reaction(f, "pose_stale", spec, t_fault, "land", "(samples dropped)")
     assert 200 <= ms <= 260
-    assert f.result["telemetry_rejected"] >= 40  # ~50 Hz for the second of the window
+    assert f.result["drops"]["pose_rejected"] >= 40  # ~50 Hz for the second of the window
     rows = f.log.ticks
     pos = np.stack([rows[c] for c in ("pos_n_m", "pos_e_m", "pos_d_m")], axis=1)
     assert np.isfinite(pos[rows["t_s"] >= f.at(5.0)]).all()
@@ -115,7 +115,7 @@ def test_pose_loss_in_takeoff_and_offboard_entry_lands(e2e: Any, short_nominal: 
     t_fault = f.at(at)
     assert state_at(f, t_fault) == state
     if kind == "pose-nan":
-        assert f.result["telemetry_rejected"] >= 10
+        assert f.result["drops"]["pose_rejected"] >= 10
     streamed_commands_finite(f)
     common(f, "pose_stale")
     ms = reaction(f, "pose_stale", f"{spec} [{phase}]", t_fault, "land")
@@ -135,7 +135,7 @@ def test_pose_loss_and_nan_while_landing_px4_lands(e2e: Any, short_nominal: Any)
     assert state_at(f, f.at(stop)) == state_at(f, f.at(nan) + 1.0) == "LANDING"
     r = f.result
     assert r["success"] and r["failsafe"] is None, r["reason"]
-    assert r["telemetry_rejected"] >= 40
+    assert r["drops"]["pose_rejected"] >= 40
     t_fault = f.at(stop)
     assert f.commands(after_s=t_fault) == [] and f.tap.setpoints_after(t_fault) == []
     streamed_commands_finite(f)

@@ -270,6 +270,21 @@ class Harness:
         return fins[0]
 
 
+HEALTHY = TickHealth(certificate_ok=True, tube_exit_m=0.0, outside_geofence_m=0.0,
+                     pose_age_s=0.01)
+
+
+def in_leg(mission: Mission) -> tuple[Supervisor, Observation]:
+    """A supervisor flying leg 0 and a healthy observation 1 s into it (all stamps fresh)."""
+    h = Harness(mission)
+    h.tick_health = HEALTHY
+    h.run_until(lambda h: h.sup.state is State.LEG)
+    assert h.sup.leg_t0_s is not None
+    o = fresh_at(replace(h.observation(), obstacle_age_s=0.0), h.sup.leg_t0_s + 1.0)
+    assert h.sup.step(o) == []
+    return h.sup, o
+
+
 def fresh_at(o: Observation, t_s: float) -> Observation:
     """``o`` moved to ``t_s`` with every telemetry stamp fresh (for boundary tests)."""
     tel = replace(o.telemetry, heartbeat_t_s=t_s, position_t_s=t_s, landed_state_t_s=t_s,

@@ -5,8 +5,9 @@ pose_stale in the fixed order."""
 from __future__ import annotations
 
 from dataclasses import replace
+from typing import Any
 
-from supervisor_sim import Harness, fresh_at, make_mission
+from supervisor_sim import HEALTHY, Harness, in_leg, make_mission
 
 from stt_offboard.supervisor import (
     TRIGGER_ORDER,
@@ -14,23 +15,14 @@ from stt_offboard.supervisor import (
     Notify,
     State,
     Stream,
-    TickHealth,
 )
 
 EPS = 1e-9
-HEALTHY = TickHealth(certificate_ok=True, tube_exit_m=0.0, outside_geofence_m=0.0,
-                     pose_age_s=0.01)
 
 
-def in_leg(threshold: float = 0.3, action: str = "hold"):
-    h = Harness(make_mission(n_legs=1, failsafe={
+def leg_with(threshold: float = 0.3, action: str = "hold") -> tuple[Any, Any]:
+    return in_leg(make_mission(n_legs=1, failsafe={
         "pose_frozen": {"action": action, "threshold": threshold}}))
-    h.tick_health = HEALTHY
-    h.run_until(lambda h: h.sup.state is State.LEG)
-    assert h.sup.leg_t0_s is not None
-    o = fresh_at(replace(h.observation(), obstacle_age_s=0.0), h.sup.leg_t0_s + 1.0)
-    assert h.sup.step(o) == []
-    return h.sup, o
 
 
 def frozen_since(o, age_s: float):
@@ -43,9 +35,9 @@ def test_order_puts_pose_frozen_right_after_pose_stale() -> None:
 
 
 def test_fires_just_past_the_threshold_with_its_action() -> None:
-    sup, o = in_leg(0.25, "hold")
+    sup, o = leg_with(0.25, "hold")
     assert sup.step(frozen_since(o, 0.25 - EPS)) == []
-    sup, o = in_leg(0.25, "hold")
+    sup, o = leg_with(0.25, "hold")
     acts = sup.step(frozen_since(o, 0.25 + EPS))
     assert acts[0] == Stream("none")
     assert [a for a in acts if isinstance(a, Command)] == [Command("hold")]
@@ -59,10 +51,10 @@ def test_default_is_land_after_0_3_s() -> None:
 
 
 def test_never_seen_changing_does_not_fire_and_stale_wins() -> None:
-    sup, o = in_leg()
+    sup, o = leg_with()
     assert sup.step(replace(o, telemetry=replace(o.telemetry, position_changed_t_s=None))) == []
     # a pose both stale and frozen is pose_stale (first in the order), frozen named in also
-    sup, o = in_leg()
+    sup, o = leg_with()
     bad = frozen_since(o, 5.0)
     bad = replace(bad, telemetry=replace(bad.telemetry, position_t_s=o.now_s - 1.0))
     acts = sup.step(bad)

@@ -6,7 +6,7 @@ from collections.abc import Callable
 from dataclasses import replace
 
 import pytest
-from supervisor_sim import Harness, fresh_at, make_mission
+from supervisor_sim import HEALTHY, Harness, fresh_at, in_leg, make_mission
 
 from stt_offboard.mission.schema import Mission
 from stt_offboard.supervisor import (
@@ -16,24 +16,9 @@ from stt_offboard.supervisor import (
     Observation,
     State,
     Stream,
-    Supervisor,
-    TickHealth,
 )
 
 EPS = 1e-9
-HEALTHY = TickHealth(certificate_ok=True, tube_exit_m=0.0, outside_geofence_m=0.0,
-                     pose_age_s=0.01)
-
-
-def in_leg(mission: Mission) -> tuple[Supervisor, Observation]:
-    """A supervisor flying leg 0 and a healthy observation 1 s into it (all stamps fresh)."""
-    h = Harness(mission)
-    h.tick_health = HEALTHY
-    h.run_until(lambda h: h.sup.state is State.LEG)
-    assert h.sup.leg_t0_s is not None
-    o = fresh_at(replace(h.observation(), obstacle_age_s=0.0), h.sup.leg_t0_s + 1.0)
-    assert h.sup.step(o) == []
-    return h.sup, o
 
 
 def tel(o: Observation, **kw: object) -> Observation:
