@@ -391,3 +391,34 @@ def test_statustext_and_named_value_float_frames_decode() -> None:
         s.statustext(9, "x")
     with pytest.raises(LocalProtocolError):
         s.named_value_float("much_too_long_name", 1.0, 0.0)
+
+
+def test_obstacle_ids_are_per_source_and_the_alias_cap_rejects(
+        pair: Pair, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Two perception sources both using id 5 keep separate balls: the first keeps 5, the other
+    gets OBSTACLE_ALIAS_BASE + n, stable across reports; past OBSTACLE_ALIAS_MAX aliases a new
+    one is rejected and counted, with the reason."""
+    import stt_offboard.link.protocol as proto
+
+    monkeypatch.setattr(proto, "OBSTACLE_ALIAS_MAX", 2)
+    srcs = [FakeVehicle(1, 195 + k) for k in range(4)]
+
+    def report(src: FakeVehicle, oid: int) -> list[ev.Event]:
+        return pair.feed(src.enc(src.mav.stt_obstacle_encode(
+            1, 1.0, 2.0, -1.5, 0.0, 0.0, 0.0, 0.4, 0.0, 0.0, oid, 1, 0)))
+
+    def ids(events: list[ev.Event]) -> list[int]:
+        return [b.obstacle_id for e in events if isinstance(e, ev.ObstacleReport)
+                for b in e.balls]
+
+    base = proto.OBSTACLE_ALIAS_BASE
+    assert ids(report(srcs[0], 5)) == [5]
+    assert ids(report(srcs[1], 5)) == [base]
+    assert ids(report(srcs[1], 6)) == [6]  # id 6 is nobody else's: kept
+    assert ids(report(srcs[1], 5)) == [base]  # the alias is stable
+    assert ids(report(srcs[2], 5)) == [base + 1]
+    assert pair.session.stats.obstacle_ids_remapped == 2
+    assert report(srcs[3], 5) == []  # a third alias: over the cap
+    assert pair.session.stats.obstacles_rejected == 1
+    assert "reuse obstacle ids" in pair.session.stats.last_obstacle_reject
+    assert ids(report(srcs[0], 5)) == [5]  # the owner is unaffected
