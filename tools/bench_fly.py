@@ -4,7 +4,7 @@ fake PX4 (in a third process) over UDP loopback, in real time, under load.
 
     python3 tools/bench_fly.py [--mission tools/bench_missions/bench_1000.yaml]
                                [--traffic 5000] [--ekf-converge-s 0.5] [--json]
-                               [--trace OUT.json]
+                               [--trace OUT.json] [--rt-priority N]
 
 A benchmark, not a test: it prints each figure with its target and PASS/FAIL. The load: the
 mission's 1,000 simulated obstacles, published by the fake as STT_OBSTACLE at the mission's
@@ -32,6 +32,10 @@ log; the app's own whole-run summary is printed next to them):
 Context printed with them: the machine's steal time over the legs (/proc/stat: the hypervisor
 running something else on our vCPUs) and the run-queue delay of the app's loop thread
 (/proc/<pid>/schedstat). ``--trace``: the tail's diagnosis (see ``_traced_child``).
+``--rt-priority N``: the app under SCHED_FIFO (``chrt --fifo N``), as a companion computer
+runs it (docs/companion.md): other tasks of the machine no longer preempt the loop; the
+hypervisor's steal still can. The fake PX4 then runs at FIFO N − 1: it stands in for the
+flight controller, whose CPU the companion's other work does not share.
 """
 
 from __future__ import annotations
@@ -150,17 +154,22 @@ async def _fake_main(mission_path: str, traffic: float, ekf_s: float, conn: Any)
         conn.send(counters)
 
 
-def _fake_process(mission_path: str, traffic: float, ekf_s: float, conn: Any) -> None:
+def _fake_process(mission_path: str, traffic: float, ekf_s: float, conn: Any,
+                  rt_priority: int | None = None) -> None:
+    if rt_priority is not None:  # the fake stands in for the flight controller's own CPU
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))
     asyncio.run(_fake_main(mission_path, traffic, ekf_s, conn))
 
 
 async def run_once(mission_path: Path, traffic: float, ekf_s: float, log_root: Path,
-                   timeout_s: float, trace: str | None = None) -> dict[str, Any]:
+                   timeout_s: float, trace: str | None = None,
+                   rt_priority: int | None = None) -> dict[str, Any]:
     loop = asyncio.get_running_loop()
     ctx = mp.get_context("spawn")
     conn, child_conn = ctx.Pipe()
     fake_proc = ctx.Process(target=_fake_process, name="bench-fake-px4", daemon=True,
-                            args=(str(mission_path), traffic, ekf_s, child_conn))
+                            args=(str(mission_path), traffic, ekf_s, child_conn,
+                                  None if rt_priority is None else max(1, rt_priority - 1)))
     fake_proc.start()
 
     def recv(wait_s: float) -> Any:
@@ -175,8 +184,9 @@ async def run_once(mission_path: Path, traffic: float, ekf_s: float, log_root: P
         app_cmd = ["-m", "stt_offboard"] if trace is None else [
             str(ROOT / "tools" / "bench_fly.py"), "--child-trace", trace]
         t_spawn = time.monotonic()
+        rt = [] if rt_priority is None else ["chrt", "--fifo", str(rt_priority)]
         proc = await asyncio.create_subprocess_exec(
-            sys.executable, *app_cmd, "fly", str(mission_path), "--connect",
+            *rt, sys.executable, *app_cmd, "fly", str(mission_path), "--connect",
             f"udpout:{host}:{port}", "--json", "--log-dir", str(log_root),
             stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE, env=_child_env())
         stop = asyncio.Event()
@@ -290,6 +300,7 @@ def report(fig: dict[str, Any], ekf_s: float, traffic: float) -> bool:
     print(f"load: fake traffic {fig['fake_tx_traffic_per_s']:.0f} msg/s (asked {traffic:g}) + "
           f"STT_OBSTACLE; EKF converge {ekf_s:g} s; machine load average "
           f"{load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} cores")
+    print(f"app scheduler: {fig.get('scheduler')}")
     print(f"machine steal over the legs {fig['steal_pct_legs']:.1f} % of each CPU; the app's "
           f"loop thread runnable but not running {fig['run_delay_pct_legs']:.2f} % of the time")
     print(f"fake PX4 (own process): CPU {fig['fake_cpu_pct']:.0f} % of a core, late steps "
@@ -457,12 +468,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--trace", default=None, metavar="OUT.json",
                     help="diagnosis: time the parts of every tick in the app (see _traced_child)"
                          "; its figures are not the untraced ones")
+    ap.add_argument("--rt-priority", type=int, default=None, metavar="N",
+                    help="run the app under SCHED_FIFO priority N (chrt --fifo N), as the "
+                         "systemd unit of docs/companion.md does; default: the normal scheduler")
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory(prefix="bench_fly_") as tmp:
         root = Path(args.log_dir) if args.log_dir else Path(tmp)
         fig = asyncio.run(run_once(Path(args.mission), args.traffic, args.ekf_converge_s,
                                    root, args.timeout_s,
-                                   str(Path(args.trace).resolve()) if args.trace else None))
+                                   str(Path(args.trace).resolve()) if args.trace else None,
+                                   args.rt_priority))
+        fig["scheduler"] = ("normal (SCHED_OTHER)" if args.rt_priority is None
+                            else f"SCHED_FIFO {args.rt_priority}")
         ok = report(fig, args.ekf_converge_s, args.traffic)
         fig["pass"] = ok
         fig["load_average"] = os.getloadavg()

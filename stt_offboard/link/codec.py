@@ -503,16 +503,23 @@ class MavlinkCodec:
         self._track_seq_ids(int(m.get_srcSystem()), int(m.get_srcComponent()), int(m.get_seq()))
 
     def _track_seq_ids(self, sys_id: int, comp_id: int, seq: int) -> None:
+        # Invariant: the missing set holds only numbers within 128 behind the newest, kept in
+        # O(1) per frame (numbers age out one by one as the newest advances), so a link with
+        # ongoing loss costs what a clean one does (it used to rebuild the set every frame).
         key = (sys_id, comp_id)
         last = self._last_seq.get(key)
-        if last is not None and seq == (last + 1) & 0xFF and not self._seq_missing.get(key):
-            self._last_seq[key] = seq  # in order, nothing outstanding: the common case
-            return
         if last is None:
             self._last_seq[key] = seq
             return
+        missing = self._seq_missing.get(key)
+        if seq == (last + 1) & 0xFF:  # in order: the common case
+            self._last_seq[key] = seq
+            if missing:
+                missing.discard((seq - 128) & 0xFF)  # now 128 behind the newest: forget it
+            return
         c = self.counters
-        missing = self._seq_missing.setdefault(key, set())
+        if missing is None:
+            missing = self._seq_missing[key] = set()
         if seq == last or seq in missing:  # a duplicate, or late after its successor
             c.rx_seq_late += 1
             if seq in missing:
@@ -525,9 +532,10 @@ class MavlinkCodec:
         if gap >= 128:
             missing.clear()  # outage: too far back to recognise late frames
             return
-        missing.update((last + 1 + i) % 256 for i in range(gap))
-        if missing:  # forget numbers 128 or more behind the newest (they will wrap around)
-            self._seq_missing[key] = {s for s in missing if (seq - s) % 256 < 128}
+        if missing:  # forget what the jump moved 128 or more behind the newest
+            for i in range(gap + 1):
+                missing.discard((last - 127 + i) & 0xFF)
+        missing.update((last + 1 + i) & 0xFF for i in range(gap))
 
     # ------------------------------------------------------------------ send
     def encode(self, msg: Message) -> bytes:

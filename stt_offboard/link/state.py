@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -126,18 +127,14 @@ class TelemetryTracker:
         self.out_of_order = 0  # LOCAL_POSITION_NED not newer than the last (REBOOT_BACKSTEP_MS)
 
     def apply(self, ev: Event) -> None:
+        """One ``replace`` per event (the state is frozen; ~300 autopilot frames a second)."""
         s = self.state
-        if isinstance(ev, _VEHICLE_FRAMES):
-            s = replace(s, rx_t_s=ev.t_s)  # even a rejected sample shows the link is alive
+        # even a rejected sample shows the link is alive
+        ch: dict[str, Any] = {"rx_t_s": ev.t_s} if isinstance(ev, _VEHICLE_FRAMES) else {}
         if isinstance(ev, Heartbeat):
-            s = replace(
-                s,
-                link_up=True,
-                heartbeat_t_s=ev.t_s,
-                armed=ev.armed,
-                mode=ev.mode if ev.custom_mode_enabled else None,
-                system_status=ev.system_status,
-            )
+            ch.update(link_up=True, heartbeat_t_s=ev.t_s, armed=ev.armed,
+                      mode=ev.mode if ev.custom_mode_enabled else None,
+                      system_status=ev.system_status)
         elif isinstance(ev, LocalPosition):
             if not _plausible(ev.pos_ned_m, ev.vel_ned_mps):
                 self.rejected += 1  # NaN / inf / absurd: dropped, the pose goes stale
@@ -146,44 +143,31 @@ class TelemetryTracker:
                 self.out_of_order += 1
             else:
                 same = ev.pos_ned_m == s.pos_ned_m and ev.vel_ned_mps == s.vel_ned_mps
-                s = replace(
-                    s,
-                    pos_ned_m=ev.pos_ned_m,
-                    vel_ned_mps=ev.vel_ned_mps,
-                    position_t_s=ev.t_s,
-                    position_time_boot_ms=ev.time_boot_ms,
-                    position_changed_t_s=s.position_changed_t_s if same else ev.t_s,
-                )
+                ch.update(pos_ned_m=ev.pos_ned_m, vel_ned_mps=ev.vel_ned_mps,
+                          position_t_s=ev.t_s, position_time_boot_ms=ev.time_boot_ms,
+                          position_changed_t_s=s.position_changed_t_s if same else ev.t_s)
         elif isinstance(ev, Attitude):
             angles = (ev.roll_rad, ev.pitch_rad, ev.yaw_rad)
             if not all(math.isfinite(v) and abs(v) <= 2 * math.pi for v in angles):
                 self.rejected += 1
             else:
-                s = replace(
-                    s,
-                    roll_rad=ev.roll_rad,
-                    pitch_rad=ev.pitch_rad,
-                    yaw_rad=ev.yaw_rad,
-                    attitude_t_s=ev.t_s,
-                )
+                ch.update(roll_rad=ev.roll_rad, pitch_rad=ev.pitch_rad, yaw_rad=ev.yaw_rad,
+                          attitude_t_s=ev.t_s)
         elif isinstance(ev, ExtendedSysState):
-            s = replace(s, landed_state=ev.landed_state, landed_state_t_s=ev.t_s)
+            ch.update(landed_state=ev.landed_state, landed_state_t_s=ev.t_s)
         elif isinstance(ev, SysStatus):
-            s = replace(
-                s,
-                battery_voltage_v=ev.voltage_v,
-                battery_remaining_pct=ev.remaining_pct,
-                battery_t_s=ev.t_s,
-            )
+            ch.update(battery_voltage_v=ev.voltage_v, battery_remaining_pct=ev.remaining_pct,
+                      battery_t_s=ev.t_s)
         elif isinstance(ev, EstimatorStatus):
-            s = replace(s, estimator_flags=ev.flags, estimator_t_s=ev.t_s)
+            ch.update(estimator_flags=ev.flags, estimator_t_s=ev.t_s)
         elif isinstance(ev, EkfReset):
-            s = replace(s, ekf_reset_count=s.ekf_reset_count + ev.resets, ekf_reset_t_s=ev.t_s)
+            ch.update(ekf_reset_count=s.ekf_reset_count + ev.resets, ekf_reset_t_s=ev.t_s)
         elif isinstance(ev, LinkLost):
-            s = replace(s, link_up=False)
+            ch["link_up"] = False
         elif isinstance(ev, LinkRegained):
-            s = replace(s, link_up=True)
-        self.state = s
+            ch["link_up"] = True
+        if ch:
+            self.state = replace(s, **ch)
 
 
 # Columns of ObstacleTable's row matrix: receive time, centre (3), velocity (3), radius, rate.

@@ -211,6 +211,21 @@ class _RxQueue:
         self._stats.rx_bytes += len(data)
         self._wake()
 
+    def put_many(self, chunks: list[bytes]) -> None:
+        """``put`` of each chunk in order, with one wake-up (a socket read's whole batch)."""
+        if self.closed or not chunks:
+            return
+        items = self._items
+        items.extend(chunks)
+        over = len(items) - self._maxlen
+        if over > 0:  # drop the oldest, as put would have one by one
+            for _ in range(over):
+                items.popleft()
+            self._stats.rx_dropped += over
+        self._stats.rx_chunks += len(chunks)
+        self._stats.rx_bytes += sum(map(len, chunks))
+        self._wake()
+
     def close(self) -> None:
         self.closed = True
         self._wake()
@@ -264,7 +279,6 @@ class UdpTransport:
         self._transport: asyncio.DatagramTransport | None = None  # fallback path only
         self._sock: socket.socket | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
-        self._buf = bytearray(_UDP_MAX_DATAGRAM)
         self._closed = False
         self.peer: Any = (address.host, address.port) if address.scheme == "udpout" else None
 
@@ -318,21 +332,38 @@ class UdpTransport:
         return (str(sockname[0]), int(sockname[1]))
 
     def _on_readable(self) -> None:
-        """Read up to UDP_READ_BATCH datagrams (what is queued in the kernel, usually)."""
-        sock, buf = self._sock, self._buf
+        """Read up to UDP_READ_BATCH datagrams (what is queued in the kernel, usually) and queue
+        them with one wake-up. At 15,000 datagrams/s (tools/bench_rx.py) the per-datagram
+        Python around the syscall is what costs: one loop, peers counted per run of one
+        address, the queue fed once per read."""
+        sock = self._sock
         if sock is None:
             return
         self.stats.rx_wakeups += 1
-        view = memoryview(buf)
-        for _ in range(UDP_READ_BATCH):
-            try:
-                n, addr = sock.recvfrom_into(buf)
-            except (BlockingIOError, InterruptedError):
-                return
-            except OSError as exc:  # ICMP port unreachable from an earlier send, etc.
-                self._on_error(exc)
-                return
-            self._on_datagram(bytes(view[:n]), addr)
+        recvfrom = sock.recvfrom
+        got: list[bytes] = []
+        addr: Any = None
+        run_addr: Any = None
+        run = 0
+        peers = self.stats.peers
+        try:
+            for _ in range(UDP_READ_BATCH):
+                data, addr = recvfrom(_UDP_MAX_DATAGRAM)
+                got.append(data)
+                if addr != run_addr:
+                    if run:
+                        peers[run_addr] = peers.get(run_addr, 0) + run
+                    run_addr, run = addr, 0
+                run += 1
+        except (BlockingIOError, InterruptedError):
+            pass
+        except OSError as exc:  # ICMP port unreachable from an earlier send, etc.
+            self._on_error(exc)
+        if run:
+            peers[run_addr] = peers.get(run_addr, 0) + run
+            if self.address.scheme == "udpin":
+                self.peer = run_addr  # the last sender
+        self._rx.put_many(got)
 
     def _on_error(self, exc: Exception) -> None:
         self.stats.tx_errors += 1

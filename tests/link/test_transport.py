@@ -116,6 +116,37 @@ def test_rx_queue_drops_oldest_when_consumer_stalls() -> None:
     asyncio.run(main())
 
 
+def test_udpin_counts_datagrams_per_sender_and_replies_to_the_last() -> None:
+    """Two senders interleaved in one socket read: per-address counts, order kept, and a udpin
+    reply goes to whoever sent last (the read batches datagrams and counts runs per address)."""
+    async def main() -> None:
+        server = await UdpTransport(parse_address("udpin:127.0.0.1:0")).open()
+        port = server.local_address[1]
+        a = await open_transport(f"udpout:127.0.0.1:{port}")
+        b = await open_transport(f"udpout:127.0.0.1:{port}")
+        try:
+            sends = [(a, 0), (a, 1), (b, 2), (a, 3), (b, 4), (b, 5), (b, 6)]
+            for link, i in sends:
+                link.send(bytes([i]))
+            async with asyncio.timeout(2):
+                got = [await server.recv() for _ in sends]
+            assert got == [bytes([i]) for _, i in sends]
+            a_addr = ("127.0.0.1", a.local_address[1])
+            b_addr = ("127.0.0.1", b.local_address[1])
+            assert server.stats.peers == {a_addr: 3, b_addr: 4}
+            assert server.peer == b_addr and server.stats.rx_chunks == 7
+            assert server.stats.rx_bytes == 7
+            server.send(b"hi")
+            async with asyncio.timeout(2):
+                assert await b.recv() == b"hi"
+        finally:
+            a.close()
+            b.close()
+            server.close()
+
+    asyncio.run(main())
+
+
 def test_bind_failure_names_the_address() -> None:
     async def main() -> None:
         a = await UdpTransport(parse_address("udpin:127.0.0.1:0")).open()
