@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Micro-benchmark of FunnelController.update per kernel (a tool for the funnel's author).
+"""Micro-benchmark of FunnelController.update, compiled and as plain Python (a tool for the
+funnel's author).
 
     python3 tools/bench_funnel.py [--repeats 7] [--json] [--parts]
 
@@ -10,15 +11,17 @@ Inputs are recorded from flown missions: the paper's case studies (``paper_case_
 own conditions: lag, bias, disturbance, seed 0), once per vehicle kind, so that each
 (dim, order) pair gets its own real sequence of (t, x, v, Γ(t)): 2D/3D × order 1 (first-order
 robot, velocity command) and order 2 (quad, acceleration command), ~900-1000 ticks each.
-Timing replays a recorded sequence through a fresh controller of each kernel, end to end
+Timing replays a recorded sequence through a fresh controller of each kind, end to end
 (``update(...)`` returning its ``FunnelOutput``; the arrays are the recorded float64 ones),
 ``--repeats`` times; the garbage collector is off while timing. Reported per update:
 ``best`` = the fastest replay's mean, ``median`` = the median replay's mean (wall clock,
 ``time.perf_counter_ns`` around the whole replay, divided by the tick count). ``loop`` is
 the same replay loop with no update call (its overhead is included in the figures above).
-The two kernels' outputs are compared on every replayed tick (max |Δcommand|, flags equal).
-The first controller built with the numba kernel compiles it (or loads numba's disk cache):
-that time is printed as ``warm-up``.
+Kinds: ``numba`` = the compiled kernel (funnel_kernel.py), ``python`` = the same source run
+uncompiled (``tests/core/_plain_kernel.uncompiled``: what a tick costs without numba). Their
+outputs are compared on every replayed tick (max |Δcommand|, flags and e equal; expected bit
+for bit). The first controller built compiles the kernel (or loads numba's disk cache): that
+time is printed as ``warm-up``.
 
 ``--parts``: where a numba update's time goes (3D order 2, one fixed input): each part alone,
 ``timeit`` of 20 000 calls, min and median of 15 rounds with the parts interleaved, the cost
@@ -39,29 +42,48 @@ from typing import Any
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests" / "core"))  # _plain_kernel (test/tool helper)
 
 import numpy as np  # noqa: E402
+from _plain_kernel import uncompiled  # noqa: E402
 
 from stt_offboard.core import funnel as funnel_module  # noqa: E402
+from stt_offboard.core import funnel_kernel  # noqa: E402
 from stt_offboard.core.funnel import FunnelController  # noqa: E402
 from stt_offboard.core.tube import SpatiotemporalTube  # noqa: E402
-from stt_offboard.core.types import FloatArray, FunnelOutput, TubeSample  # noqa: E402
+from stt_offboard.core.types import (  # noqa: E402
+    FloatArray,
+    FunnelOutput,
+    FunnelParams,
+    TubeSample,
+    VehicleLimits,
+)
 from stt_offboard.sim.runner import build_vehicle  # noqa: E402
 from stt_offboard.sim.scenarios import Scenario, paper_case_2d, paper_case_3d  # noqa: E402
 
 Ticks = list[tuple[float, FloatArray, FloatArray, TubeSample]]
-KERNELS = ("numpy", "numba")
+KERNELS = ("python", "numba")
+_PLAIN = uncompiled(funnel_kernel)
+
+
+def controller(kernel: str, params: FunnelParams, limits: VehicleLimits,
+               dim: int) -> FunnelController:
+    """A fresh controller; ``kernel="python"``: on the uncompiled kernel source."""
+    f = FunnelController(params, limits, dim)
+    if kernel == "python":
+        f._entry = _PLAIN.funnel_update
+    return f
 
 
 def record(sc: Scenario) -> Ticks:
-    """(t, x, v, Γ(t)) of every tick of one closed-loop mission (reference funnel)."""
+    """(t, x, v, Γ(t)) of every tick of one closed-loop mission."""
     cfg = sc.sim_config
     dt = cfg.control_dt_s
     n = round((sc.task.t_c_s + 2.0) / dt)
     vehicle = build_vehicle(sc, cfg)
     vehicle.reset(np.asarray(sc.task.start_m, float), np.zeros(sc.task.dim))
     tube = SpatiotemporalTube(sc.task, sc.tube_params)
-    funnel = FunnelController(sc.funnel_params, sc.limits, sc.task.dim, kernel="numpy")
+    funnel = FunnelController(sc.funnel_params, sc.limits, sc.task.dim)
     ticks: Ticks = []
     for k in range(n):
         t = k * dt
@@ -95,7 +117,6 @@ def parts() -> None:
     """Per-part cost of one numba update (see the module docstring)."""
     import timeit
 
-    from stt_offboard.core import funnel_kernel
     from stt_offboard.core.types import TubeCertificate
     from stt_offboard.sim.scenarios import FUNNEL_ORDER2, QUAD_LIMITS
 
@@ -103,8 +124,8 @@ def parts() -> None:
     s = TubeSample(0.0, np.zeros(3), np.array([0.3, 0.1, 0.0]), 0.9, 0.0, "reach", 0, cert)
     x, v = np.array([0.2, -0.1, 0.3]), np.array([0.5, 0.0, -0.2])
     c, cv = s.centre_m, s.centre_velocity_mps
-    f = FunnelController(FUNNEL_ORDER2, QUAD_LIMITS, 3, kernel="numba")
-    fn = FunnelController(FUNNEL_ORDER2, QUAD_LIMITS, 3, kernel="numpy")
+    f = controller("numba", FUNNEL_ORDER2, QUAD_LIMITS, 3)
+    fn = controller("python", FUNNEL_ORDER2, QUAD_LIMITS, 3)
     buf, cmd, entry, dispatcher = f._buf, np.empty(3), f._entry, funnel_kernel.funnel_update
     nd, f64 = np.ndarray, np.dtype(np.float64)
     fm = funnel_module
@@ -133,7 +154,7 @@ def parts() -> None:
         "np.empty(3)": lambda: np.empty(3),
         "FunnelOutput via its slots": slots,
         "FunnelOutput(...)": lambda: FunnelOutput(cmd, 0.1, 0.2, False, False, False, False),
-        "update, float path (reference)": lambda: fn.update(1.0, x, v, s),
+        "update, plain-Python kernel": lambda: fn.update(1.0, x, v, s),
         "empty lambda": lambda: None,
     }
     n = 20000
@@ -173,7 +194,7 @@ def main(argv: list[str] | None = None) -> int:
             for kernel in KERNELS:
                 times = []
                 for _ in range(args.repeats):
-                    f = FunnelController(sc.funnel_params, sc.limits, dim, kernel=kernel)
+                    f = controller(kernel, sc.funnel_params, sc.limits, dim)
                     ns, outs = replay(f, ticks)
                     times.append(ns / n / 1e3)
                 results[kernel] = outs
@@ -183,7 +204,7 @@ def main(argv: list[str] | None = None) -> int:
                              "loop_us": round(loop_ns / n / 1e3, 3)})
         finally:
             gc.enable()
-        a, b = results["numpy"], results["numba"]
+        a, b = results["python"], results["numba"]
         diff = max(float(np.max(np.abs(p.command - q.command))) for p, q in zip(a, b, strict=True))
         same_flags = all(
             (p.outside_tube, p.velocity_funnel_violated, p.reference_saturated,
@@ -196,7 +217,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         print(json.dumps({"warm_up_s": round(warm_s, 3), "rows": rows}))
         return 0
-    print(f"warm-up (compile or cache load of the numba kernel): {warm_s:.2f} s")
+    print(f"warm-up (compile or cache load of the kernel): {warm_s:.2f} s")
     print("kernel dim order ticks   best µs  median µs  (loop µs)  max|Δcmd|  flags/e equal")
     for r in rows:
         print(f"{r['kernel']:6s} {r['dim']:3d} {r['order']:5d} {r['ticks']:5d}  "

@@ -2,7 +2,7 @@
 """Per-tick cost of the STT (look-ahead + tube.step + funnel.update) against a simple APF step.
 
     python3 tools/bench_tick.py [--json] [--ticks N] [--counts 1 10 50 100 1000] [--dims 2 3]
-                                [--kernel {auto,numba,numpy}] [--profile DIM:N_O]
+                                [--profile DIM:N_O]
 
 Scenes: the case-study mission (2D: first-order robot, (1,1) → (8,8), t_c = 18 s; 3D:
 second-order quad, (1,1,1) → (8,8,8), t_c = 16 s) with n_o random moving obstacles from the
@@ -20,9 +20,9 @@ The APF step (``tools.baselines.apf.apf_step``) is timed on exactly the same rec
 inputs (state and obstacle set of each tick). Both know the scenario's arena [0, 9]^n: the
 tube as its workspace X (T13, the faces as virtual obstacles), the APF as wall repulsion.
 
-``--kernel``: the tube implementation (``SpatiotemporalTube(..., kernel=...)``; default
-auto = numba when importable); every row carries the one in use as "kernel". The untimed
-warm-up mission also compiles (or loads) the numba kernels, outside the timed region.
+Every row carries how the tube's kernels ran, "kernel" (numba, or python with
+STT_OFFBOARD_NO_NUMBA=1). The untimed warm-up mission also compiles (or loads) the numba
+kernels, outside the timed region.
 ``--json``: one line, a JSON list of {"method", "dim", "n_obstacles", "kernel", "mean_us",
 "p99_us", ...}.
 ``--profile 3:50``: cProfile of the STT tick for that case (top functions by own time).
@@ -53,7 +53,7 @@ from stt_offboard.core.funnel import FunnelController  # noqa: E402
 from stt_offboard.core.guard import CollisionGuard  # noqa: E402
 from stt_offboard.core.lookahead import SideSelector  # noqa: E402
 from stt_offboard.core.target_approach import TargetApproach  # noqa: E402
-from stt_offboard.core.tube import KernelChoice, SpatiotemporalTube  # noqa: E402
+from stt_offboard.core.tube import SpatiotemporalTube  # noqa: E402
 from stt_offboard.core.types import FloatArray, ObstacleSet  # noqa: E402
 from stt_offboard.sim.runner import build_vehicle  # noqa: E402
 from stt_offboard.sim.scenarios import Scenario, random_scenario  # noqa: E402
@@ -75,7 +75,6 @@ Inputs = list[tuple[float, FloatArray, FloatArray, ObstacleSet]]
 
 def _fly(
     sc: Scenario, timed: bool, profiler: cProfile.Profile | None = None,
-    kernel: KernelChoice = "auto",
 ) -> tuple[list[tuple[int, int, int, int]], Inputs, list[bool]]:
     """One closed-loop STT mission.
 
@@ -96,7 +95,7 @@ def _fly(
     obs_sets = [sc.obstacles.at(k * dt) for k in range(n)]
     vehicle = build_vehicle(sc, cfg)
     vehicle.reset(np.asarray(sc.task.start_m, float), np.zeros(sc.task.dim))
-    tube = SpatiotemporalTube(sc.task, sc.tube_params, kernel=kernel)
+    tube = SpatiotemporalTube(sc.task, sc.tube_params)
     funnel = FunnelController(sc.funnel_params, sc.limits, sc.task.dim)
     # the collision guard (C7) on the funnel's command, as in every scenario's SttMethod
     guard = None if sc.guard is None else CollisionGuard(
@@ -188,14 +187,12 @@ def _row(
     }
 
 
-def bench_case(
-    dim: int, n_o: int, ticks: int, kernel: KernelChoice = "auto"
-) -> list[dict[str, Any]]:
+def bench_case(dim: int, n_o: int, ticks: int) -> list[dict[str, Any]]:
     """STT and APF rows for one (dim, n_o)."""
     sc0 = _scene(dim, n_o, SEED0 - 1)
     # warm-up mission (caches, branch paths, numba compile/load)
-    _fly(sc0, timed=False, kernel=kernel)
-    used = SpatiotemporalTube(sc0.task, sc0.tube_params, kernel=kernel).kernel
+    _fly(sc0, timed=False)
+    used = SpatiotemporalTube(sc0.task, sc0.tube_params).kernel
     gc.collect()
     stt_ns: list[tuple[int, int, int, int, int]] = []
     apf_ns: list[tuple[int, int]] = []
@@ -203,7 +200,7 @@ def bench_case(
     seed = SEED0
     while len(stt_ns) < ticks:
         sc = _scene(dim, n_o, seed)
-        ns, inputs, act = _fly(sc, timed=True, kernel=kernel)
+        ns, inputs, act = _fly(sc, timed=True)
         keep = min(len(ns), ticks - len(stt_ns))
         stt_ns += ns[:keep]
         active += act[:keep]
@@ -228,14 +225,14 @@ def bench_case(
     ]
 
 
-def profile_case(dim: int, n_o: int, ticks: int, kernel: KernelChoice = "auto") -> str:
+def profile_case(dim: int, n_o: int, ticks: int) -> str:
     """cProfile of the timed region only (tube.step + funnel.update), top 30 by own time."""
-    _fly(_scene(dim, n_o, SEED0 - 1), timed=False, kernel=kernel)
+    _fly(_scene(dim, n_o, SEED0 - 1), timed=False)
     prof = cProfile.Profile()
     done = 0
     seed = SEED0
     while done < ticks:
-        ns, _, _ = _fly(_scene(dim, n_o, seed), timed=True, profiler=prof, kernel=kernel)
+        ns, _, _ = _fly(_scene(dim, n_o, seed), timed=True, profiler=prof)
         done += len(ns)
         seed += 1
     buf = io.StringIO()
@@ -249,20 +246,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--ticks", type=int, default=2000, help="timed ticks per case")
     p.add_argument("--counts", type=int, nargs="+", default=list(COUNTS))
     p.add_argument("--dims", type=int, nargs="+", default=[2, 3], choices=[2, 3])
-    p.add_argument("--kernel", choices=["auto", "numba", "numpy"], default="auto",
-                   help="tube implementation (default: auto = numba when importable)")
     p.add_argument("--profile", metavar="DIM:N_O", help="cProfile one case instead")
     args = p.parse_args(argv)
     if args.ticks < 1:
         p.error(f"--ticks must be ≥ 1, got {args.ticks}")
     if args.profile:
         dim_s, n_s = args.profile.split(":")
-        print(profile_case(int(dim_s), int(n_s), args.ticks, args.kernel))
+        print(profile_case(int(dim_s), int(n_s), args.ticks))
         return 0
     rows: list[dict[str, Any]] = []
     for dim in args.dims:
         for n_o in args.counts:
-            rows += bench_case(dim, n_o, args.ticks, args.kernel)
+            rows += bench_case(dim, n_o, args.ticks)
     if args.json:
         print(json.dumps(rows))
         return 0

@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
 """Timing of SpatiotemporalTube.step alone, per scene and obstacle count (for the tube's author).
 
-    python3 tools/bench_tube.py [--kernel auto|numba|numpy] [--dims 2 3]
-                                [--counts 1 10 50 100 1000] [--kinds quiet near busy]
+    python3 tools/bench_tube.py [--dims 2 3] [--counts 1 10 50 100 1000]
+                                [--kinds quiet near busy]
                                 [--ticks 400] [--json]
 
 What it measures: the CPU time of one ``tube.step`` (no funnel, no look-ahead, no app), with
@@ -17,8 +17,9 @@ Times are CPU time of this process (time.process_time: robust to other jobs on a
 machine, though cache contention still inflates it). "mean" is over all ticks, "best" is the
 best 20-tick block; each case runs twice and the run with the better best block is shown.
 Seeded (numpy generator seed 1), so the sub-step and activity columns are reproducible; the
-times are not. ``--kernel numpy`` times the numpy reference path (docs/tube.md "Before the
-kernel"), the default the compiled kernel a flight uses. A few seconds of CPU with the defaults.
+times are not. It times the tube's kernels as they run in this process: compiled (numba), or
+plain Python with STT_OFFBOARD_NO_NUMBA=1 (every row says which, "kernel"). A few seconds of
+CPU with the defaults (compiled).
 The whole 50 Hz tick (tube + look-ahead + funnel + guard) is ``tools/bench_tick.py``.
 """
 
@@ -27,12 +28,12 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from typing import Any
 
 import numpy as np
 
-from stt_offboard.core._jit import KERNELS
 from stt_offboard.core.profiles import VEHICLE_TUBE
-from stt_offboard.core.tube import KernelChoice, SpatiotemporalTube
+from stt_offboard.core.tube import SpatiotemporalTube
 from stt_offboard.core.types import ObstacleSet, ReachAvoidTask
 
 
@@ -65,12 +66,11 @@ def scene(dim: int, m: int, kind: str, rng: np.random.Generator) -> ObstacleSet:
     )
 
 
-def run(dim: int, m: int, kind: str, ticks: int = 400, kernel: KernelChoice = "auto"
-        ) -> dict[str, float]:
+def run(dim: int, m: int, kind: str, ticks: int = 400) -> dict[str, Any]:
     rng = np.random.default_rng(1)
     task = ReachAvoidTask((1.0,) * dim, 1.0, (8.0,) * dim, 1.0, 16.0)
     obs = scene(dim, m, kind, rng)
-    tube = SpatiotemporalTube(task, VEHICLE_TUBE, kernel=kernel)
+    tube = SpatiotemporalTube(task, VEHICLE_TUBE)
     tube.sample(obs)
     frames = [obs.extrapolated(0.02 * k) for k in range(1, ticks + 1)]
     subs = 0
@@ -92,12 +92,12 @@ def run(dim: int, m: int, kind: str, ticks: int = 400, kernel: KernelChoice = "a
         "max_subs": max_subs,
         "active": active / ticks,
         "m": obs.count,
+        "kernel": tube.kernel,
     }
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
-    ap.add_argument("--kernel", choices=KERNELS, default="auto")
     ap.add_argument("--dims", type=int, nargs="+", default=[2, 3], choices=(2, 3))
     ap.add_argument("--counts", type=int, nargs="+", default=[1, 10, 50, 100, 1000])
     ap.add_argument("--kinds", nargs="+", default=["quiet", "near", "busy"],
@@ -111,7 +111,7 @@ def main(argv: list[str] | None = None) -> int:
     for kind in args.kinds:
         for dim in args.dims:
             for m in args.counts:
-                r = min((run(dim, m, kind, args.ticks, args.kernel) for _ in range(2)),
+                r = min((run(dim, m, kind, args.ticks) for _ in range(2)),
                         key=lambda r: r["best"])
                 rows.append({"kind": kind, "dim": dim, **r})
                 if not args.json:

@@ -86,10 +86,9 @@ BUGS: tuple[PlantedBug, ...] = (
     PlantedBug(
         "certificate_margin_1mm",
         "centre margin ok with d̂ − ρ_min > −1 mm (Theorem 3.1's margin loosened), everywhere "
-        "a certificate is built (numpy, compiled-path helpers, T18 re-check, the reference)",
-        (Edit("stt_offboard/core/tube.py", "centre_margin_ok=margin > 0.0,",
-              "centre_margin_ok=margin > -1e-3,"),
-         Edit("stt_offboard/core/tube.py", "c2(cert, margin > 0.0)", "c2(cert, margin > -1e-3)"),
+        "a certificate is built (tube.py's builders from the kernel's numbers, the T18 "
+        "re-check, the reference)",
+        (Edit("stt_offboard/core/tube.py", "c2(cert, margin > 0.0)", "c2(cert, margin > -1e-3)"),
          Edit("stt_offboard/core/tube.py", "s2(c, margin > 0.0)", "s2(c, margin > -1e-3)"),
          Edit("stt_offboard/core/flight_stack.py", "centre_margin_ok=margin > 0.0,",
               "centre_margin_ok=margin > -1e-3,"),
@@ -99,13 +98,8 @@ BUGS: tuple[PlantedBug, ...] = (
     ),
     PlantedBug(
         "swept_gap_removed",
-        "sub-step acceptance checks gaps at sub-step ends only (both kernels and the reference)",
-        (Edit("stt_offboard/core/tube.py",
-              "        gaps_swept = closest - r_hi - rho_min\n"
-              "        return bool(_ALL((gaps_swept > 0.0) | not_worse))",
-              "        gaps_swept = closest - r_hi - rho_min\n"
-              "        return bool(_ALL((gaps_swept > -1e300) | not_worse))"),
-         Edit("stt_offboard/core/tube_kernel.py", "        if not closest - r_hi - rho_min > 0.0:",
+        "sub-step acceptance checks gaps at sub-step ends only (the kernel and the reference)",
+        (Edit("stt_offboard/core/tube_kernel.py", "        if not closest - r_hi - rho_min > 0.0:",
               "        if not closest - r_hi - rho_min > -1e300:"),
          Edit("tests/core/_tube_reference.py", "return bool(_ALL((gaps_swept > 0.0) | not_worse))",
               "return bool(_ALL((gaps_swept > -1e300) | not_worse))")),
@@ -114,15 +108,26 @@ BUGS: tuple[PlantedBug, ...] = (
     PlantedBug(
         "tube_end_gap_strict",
         "a sub-step may end exactly on a margin (gap ≥ 0 instead of > 0 at the end)",
-        (Edit("stt_offboard/core/tube.py",
+        (Edit("stt_offboard/core/tube_kernel.py",
+              "    if c_dmin - rho_min <= 0.0:\n"
+              "        for j in range(m):\n"
+              "            ge = c_dhat[j] - rho_min\n"
+              "            gs = g_dhat[j] - rho_min\n"
+              "            if not (ge > 0.0 or (gs <= 0.0 and ge >= gs)):",
+              "    if c_dmin - rho_min < 0.0:\n"
+              "        for j in range(m):\n"
+              "            ge = c_dhat[j] - rho_min\n"
+              "            gs = g_dhat[j] - rho_min\n"
+              "            if not (ge >= 0.0 or (gs <= 0.0 and ge >= gs)):"),
+         Edit("tests/core/_tube_reference.py",
               "if cgeo[3] - rho_min <= 0.0 and not bool(_ALL((gaps_end > 0.0) | not_worse)):",
-              "if cgeo[3] - rho_min < 0.0 and not bool(_ALL((gaps_end >= 0.0) | not_worse)):"),),
+              "if cgeo[3] - rho_min < 0.0 and not bool(_ALL((gaps_end >= 0.0) | not_worse)):")),
         TUBE_TESTS,
     ),
     PlantedBug(
         "tube_clear_loosened",
         "Γ ∩ U = ∅ certified with ρ up to 1 mm over the nearest obstacle",
-        (Edit("stt_offboard/core/tube.py", "tube_clear=rho <= dmin,",
+        (Edit("tests/core/_tube_reference.py", "tube_clear=rho <= dmin,",
               "tube_clear=rho <= dmin + 1e-3,"),
          Edit("stt_offboard/core/tube.py", "c0(cert, rho <= dmin)", "c0(cert, rho <= dmin + 1e-3)"),
          Edit("stt_offboard/core/tube.py", "s0(c, rho <= dmin)", "s0(c, rho <= dmin + 1e-3)")),
@@ -130,21 +135,22 @@ BUGS: tuple[PlantedBug, ...] = (
     ),
     PlantedBug(
         "guard_trigger_doubled",
-        "the collision guard (C7) acts only at twice its trigger fraction (order 2)",
-        (Edit("stt_offboard/core/guard.py",
-              "idx = np.flatnonzero(need > c[_C_TRIGGER] * brake)",
-              "idx = np.flatnonzero(need > 2.0 * c[_C_TRIGGER] * brake)"),
-         Edit("stt_offboard/core/guard.py", "thr = c[_C_TRIGGER] * brake",
-              "thr = 2.0 * c[_C_TRIGGER] * brake")),
+        "the collision guard (C7) acts only at twice its trigger fraction (order 2; the kernel and"
+        " the oracle)",
+        (Edit("stt_offboard/core/guard.py", "thr = c[_C_TRIGGER] * brake",
+              "thr = 2.0 * c[_C_TRIGGER] * brake"),
+         Edit("tests/core/_guard_reference.py",
+              "idx = np.flatnonzero(need > self.p.trigger_fraction * brake)",
+              "idx = np.flatnonzero(need > 2.0 * self.p.trigger_fraction * brake)")),
         GUARD_TESTS,
     ),
     PlantedBug(
         "guard_order1_slack",
-        "the order-1 guard lets the closing speed exceed its cap by 0.05 m/s",
-        (Edit("stt_offboard/core/guard.py", "idx = np.flatnonzero(excess > 0.0)",
-              "idx = np.flatnonzero(excess > 0.05)"),
-         Edit("stt_offboard/core/guard.py", "            if ex > 0.0:\n",
-              "            if ex > 0.05:\n")),
+        "the order-1 guard lets the closing speed exceed its cap by 0.05 m/s (the kernel and the "
+        "oracle)",
+        (Edit("stt_offboard/core/guard.py", "        if ex > 0.0:\n", "        if ex > 0.05:\n"),
+         Edit("tests/core/_guard_reference.py", "idx = np.flatnonzero(excess > 0.0)",
+              "idx = np.flatnonzero(excess > 0.05)")),
         GUARD_TESTS,
     ),
     PlantedBug(

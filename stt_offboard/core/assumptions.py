@@ -10,7 +10,6 @@ import math
 
 import numpy as np
 
-from stt_offboard.core._jit import KernelChoice
 from stt_offboard.core.tube import SpatiotemporalTube, validate_params, validate_task
 from stt_offboard.core.types import MissionAssumptions, ObstacleSet, ReachAvoidTask, TubeParams
 from stt_offboard.core.workspace import face_distance_m
@@ -63,7 +62,6 @@ def check_mission_assumptions(
     params: TubeParams,
     obstacles0: ObstacleSet,
     speed_margin: float = 0.7,
-    kernel: KernelChoice = "auto",
 ) -> MissionAssumptions:
     """Check k1·t_c > 1, ρ_max ≤ min(d_S, d_T), a clear start (inside the workspace too),
     (vehicle mode) that the straight-line average speed ‖η − s‖/t_c fits ``speed_margin`` of
@@ -72,9 +70,8 @@ def check_mission_assumptions(
 
     ``obstacles0`` are the obstacles known at t = 0 (extrapolated to t = 0 if reported at
     another time). Raises ValueError for unusable inputs; returns the verdicts otherwise.
-    ``kernel``: the tube's path for the Γ(0) sample ("numpy": the reference path, which loads
-    no compiled kernel; the mission loader uses it, so validating a mission costs no numba
-    kernel load before the flight's own warm-up).
+    Γ(0) is the tube kernel's sample: compiled where numba is loaded (fly, sim), plain Python
+    in the ``stt-offboard check`` process (mission/cli.py use_reference_kernels).
     """
     validate_task(task)
     validate_params(params)
@@ -98,7 +95,7 @@ def check_mission_assumptions(
             "Γ(0) ⊄ Ŝ or Γ(t_c) ⊄ T̂"
         )
 
-    cert = SpatiotemporalTube(task, params, kernel=kernel).sample(obstacles0).certificate
+    cert = SpatiotemporalTube(task, params).sample(obstacles0).certificate
     start_ok = cert.ok
     if not start_ok:
         messages.append(

@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from stt_offboard.core.assumptions import check_mission_assumptions
-from stt_offboard.core.funnel import FunnelController
+from stt_offboard.core.funnel import FunnelController, validate_funnel_params
 from stt_offboard.core.guard import CollisionGuard, validate_guard_params
 from stt_offboard.core.lookahead import LookaheadParams, SideSelector, validate_lookahead
 from stt_offboard.core.target_approach import (
@@ -101,8 +101,7 @@ def validate_stack_params(params: FlightStackParams) -> None:
         raise ValueError(f"FlightStackParams.max_obstacles must be an integer >= 0 (0 = no cap),"
                          f" got {k!r}")
     validate_params(params.tube)
-    # the funnel's checks live in its constructor (the numpy path allocates nothing compiled)
-    FunnelController(params.funnel, params.limits, 2, kernel="numpy")
+    validate_funnel_params(params.funnel, params.limits)
     if params.lookahead is not None:
         validate_lookahead(params.lookahead)
     if params.guard is not None:

@@ -37,11 +37,10 @@ k_v = 8 κ₂ / γ² [1/s]; stage 1 is a position loop with local gain κ₁ (ε
 ε₁′ = 2/(1 − e₁²) (≈ 2.4 κ₁ at e₁ = 0.5). Gains must keep k_v·dt ≪ 1, k_v·τ_lag ≲ 0.3 and the
 position loop a few times slower than the velocity loop (docs/funnel.md).
 
-Performance (docs/funnel.md, "Performance"): two implementations of the same tick, chosen by
-``FunnelController(..., kernel=...)``. ``"numba"`` (the default when numba imports) runs the law
-in a compiled kernel (``stt_offboard/core/funnel_kernel.py``, a line-by-line translation of the
-float path below, which any change to the law must mirror). ``"numpy"`` is the reference: the
-law on Python floats with the ``math`` module, component by component, one numpy array out.
+One implementation: the law is ``stt_offboard/core/funnel_kernel.py`` (compiled with numba,
+plain Python without it); this module validates and converts the inputs, keeps the kernel's
+constants and state, low-passes σ̇ (C6) and builds the output. Its test oracle is
+``tests/core/_funnel_reference.py`` (docs/funnel.md, "Performance").
 """
 
 from __future__ import annotations
@@ -49,13 +48,13 @@ from __future__ import annotations
 import math
 import sys
 from dataclasses import fields
-from math import copysign, exp, hypot, isfinite, log
+from math import exp, isfinite
 from typing import Literal
 
 import numpy as np
 
 from stt_offboard.core import funnel_kernel as _fk
-from stt_offboard.core._jit import KernelChoice, resolve_kernel
+from stt_offboard.core._jit import HAVE_NUMBA
 from stt_offboard.core.types import (
     FloatArray,
     FunnelOutput,
@@ -76,13 +75,9 @@ _P_MAX = 0.25 * sys.float_info.max
 _ND = np.ndarray
 _F64 = np.dtype(np.float64)
 
-# Performance: the float path works on Python floats with the math module, component by
-# component. On 2-/3-vectors numpy's per-call overhead (0.3–1 µs a call) was the whole cost of the
-# controller (~40–65 µs a tick); builtin min/max calls cost ~10× a conditional expression,
-# hence the spelled-out clips. tests/core/_funnel_reference.py keeps the numpy version, and
-# tests/core/test_funnel.py checks the two agree. The numba kernel (funnel_kernel.py) removes
-# the interpreter from the law itself; what is left of a tick is the call, one array for the
-# command and the FunnelOutput (docs/funnel.md, "Performance").
+# Performance: the kernel (funnel_kernel.py) removes the interpreter from the law itself; what is
+# left of a tick is the call, one array for the command and the FunnelOutput (docs/funnel.md,
+# "Performance").
 
 
 # FunnelOutput without its generated __init__: the frozen dataclass's __init__ costs ~0.85 µs
@@ -103,14 +98,13 @@ _new_output = object.__new__
  _set_cmd_sat) = (vars(FunnelOutput)[n].__set__ for n in _OUTPUT_FIELDS) if _FAST_OUTPUT else (
     (lambda o, v: None,) * 7)
 _empty = np.empty
-_kernel_update = _fk.funnel_update
 
 
 def warm_up() -> None:
     """Compile the funnel's numba kernel (or load it from numba's disk cache) now.
 
-    The runtime calls this before arming; ``FunnelController(kernel="numba"/"auto")`` also calls
-    it (idempotent), so no update ever compiles. A no-op without numba.
+    The runtime calls this before arming; ``FunnelController`` also calls it (idempotent), so
+    no update ever compiles. A no-op without numba.
     """
     _fk.warm_up()
 
@@ -126,77 +120,70 @@ def _validated(name: str, v: FloatArray, dim: int) -> list[float]:
     return vals
 
 
+def validate_funnel_params(params: FunnelParams, limits: VehicleLimits) -> None:
+    """ValueError naming the field for gains, funnel shape or vehicle limits the law cannot use
+    (the constructor's checks, without building a controller)."""
+    if params.order not in (1, 2):
+        raise ValueError(f"funnel order must be 1 or 2, got {params.order}")
+    for name in ("kappa1", "kappa2", "gamma_p_mps", "gamma_q_mps"):
+        value = getattr(params, name)
+        if not (math.isfinite(value) and value > 0.0):
+            raise ValueError(f"funnel {name} must be finite and > 0, got {value}")
+    if params.gamma_p_mps <= params.gamma_q_mps:
+        raise ValueError(
+            f"funnel needs gamma_p_mps > gamma_q_mps, got p={params.gamma_p_mps} "
+            f"q={params.gamma_q_mps}")
+    if not (math.isfinite(params.gamma_mu_per_s) and params.gamma_mu_per_s >= 0.0):
+        raise ValueError(f"funnel gamma_mu_per_s must be ≥ 0, got {params.gamma_mu_per_s}")
+    if not (0.0 < params.boundary_eps < 0.5):
+        raise ValueError(f"funnel boundary_eps must be in (0, 0.5), got {params.boundary_eps}")
+    alpha = params.feedforward_smoothing
+    if not (math.isfinite(alpha) and 0.0 < alpha <= 1.0):
+        raise ValueError(f"funnel feedforward_smoothing must be in (0, 1], got {alpha}")
+    for name in ("accel_max_xy_mps2", "accel_max_up_mps2", "accel_max_down_mps2",
+                 "speed_max_xy_mps", "speed_max_z_mps"):
+        value = getattr(limits, name)
+        if not (math.isfinite(value) and value > 0.0):
+            raise ValueError(f"vehicle limit {name} must be finite and > 0, got {value}")
+
+
 class FunnelController:
     """Eq. (18) for N ∈ {1, 2} in 2D or 3D, with saturation and violation reporting.
 
-    ``params``, ``limits`` and ``dim`` are fixed at construction (read-only). ``kernel``:
-    ``"numba"`` the compiled kernel (``funnel_kernel.py``), ``"numpy"`` the reference float path,
-    ``"auto"`` numba when it is available; ``.kernel`` says which one runs.
+    ``params``, ``limits`` and ``dim`` are fixed at construction (read-only). The law runs in
+    ``funnel_kernel.funnel_update`` (compiled, or plain Python without numba: ``.kernel``).
     """
 
-    def __init__(self, params: FunnelParams, limits: VehicleLimits, dim: int,
-                 kernel: KernelChoice = "auto") -> None:
-        use_numba = resolve_kernel(kernel, "funnel") == "numba"
+    def __init__(self, params: FunnelParams, limits: VehicleLimits, dim: int) -> None:
         if dim not in (2, 3):
             raise ValueError(f"funnel dim must be 2 or 3, got {dim}")
-        if params.order not in (1, 2):
-            raise ValueError(f"funnel order must be 1 or 2, got {params.order}")
-        for name in ("kappa1", "kappa2", "gamma_p_mps", "gamma_q_mps"):
-            value = getattr(params, name)
-            if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(f"funnel {name} must be finite and > 0, got {value}")
-        if params.gamma_p_mps <= params.gamma_q_mps:
-            raise ValueError(
-                f"funnel needs gamma_p_mps > gamma_q_mps, got p={params.gamma_p_mps} "
-                f"q={params.gamma_q_mps}")
-        if not (math.isfinite(params.gamma_mu_per_s) and params.gamma_mu_per_s >= 0.0):
-            raise ValueError(f"funnel gamma_mu_per_s must be ≥ 0, got {params.gamma_mu_per_s}")
-        if not (0.0 < params.boundary_eps < 0.5):
-            raise ValueError(f"funnel boundary_eps must be in (0, 0.5), got {params.boundary_eps}")
-        alpha = params.feedforward_smoothing
-        if not (math.isfinite(alpha) and 0.0 < alpha <= 1.0):
-            raise ValueError(f"funnel feedforward_smoothing must be in (0, 1], got {alpha}")
-        for name in ("accel_max_xy_mps2", "accel_max_up_mps2", "accel_max_down_mps2",
-                     "speed_max_xy_mps", "speed_max_z_mps"):
-            value = getattr(limits, name)
-            if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(f"vehicle limit {name} must be finite and > 0, got {value}")
+        validate_funnel_params(params, limits)
         self._params = params
         self._limits = limits
         self._dim = dim
         self._shape = (dim,)
-        self._e_max = 1.0 - params.boundary_eps
-        # everything a tick reads from params / limits, unpacked in one go by update()
-        self._constants = (
-            dim, params.order, params.feedforward, params.kappa1, -params.kappa2,
-            params.gamma_q_mps, params.gamma_mu_per_s, self._e_max,
-            _CAP_FACTOR * max(limits.speed_max_xy_mps, limits.speed_max_z_mps),
-            limits.speed_max_xy_mps, limits.speed_max_z_mps, limits.accel_max_xy_mps2,
-            -limits.accel_max_up_mps2, limits.accel_max_down_mps2)
-        self._t0_s: float | None = None
-        self._p_eff = params.gamma_p_mps
-        # r₂ of the last update; order 2 keeps the floats and builds the array when asked
-        self._last_reference: FloatArray | tuple[float, ...] = np.zeros(dim)
-        self._last_gamma_mps: float = params.gamma_p_mps
-        self._numba = use_numba
         # feedforward low-pass (C6): α and the filtered σ̇ (None until the first update)
         self._ff_alpha = float(params.feedforward_smoothing)
         self._ff_prev: FloatArray | None = None
-        # the numba kernel's constants and state (layout: funnel_kernel.py); the float path
-        # keeps its state in the attributes above
+        # the kernel's constants and state (layout: funnel_kernel.py)
         buf = np.zeros(_fk.BUF_SIZE)
-        (buf[_fk.DIM], buf[_fk.ORDER], buf[_fk.FEEDFORWARD], buf[_fk.KAPPA1],
-         buf[_fk.NEG_KAPPA2], buf[_fk.GAMMA_Q], buf[_fk.GAMMA_MU], buf[_fk.E_MAX], buf[_fk.CAP],
-         buf[_fk.SPEED_XY], buf[_fk.SPEED_Z], buf[_fk.ACCEL_XY], buf[_fk.ACCEL_UP],
-         buf[_fk.ACCEL_DOWN]) = (float(c) for c in self._constants)
+        buf[_fk.DIM], buf[_fk.ORDER] = float(dim), float(params.order)
+        buf[_fk.FEEDFORWARD] = float(params.feedforward)
+        buf[_fk.KAPPA1], buf[_fk.NEG_KAPPA2] = params.kappa1, -params.kappa2
+        buf[_fk.GAMMA_Q], buf[_fk.GAMMA_MU] = params.gamma_q_mps, params.gamma_mu_per_s
+        buf[_fk.E_MAX] = 1.0 - params.boundary_eps
+        buf[_fk.CAP] = _CAP_FACTOR * max(limits.speed_max_xy_mps, limits.speed_max_z_mps)
+        buf[_fk.SPEED_XY], buf[_fk.SPEED_Z] = limits.speed_max_xy_mps, limits.speed_max_z_mps
+        buf[_fk.ACCEL_XY] = limits.accel_max_xy_mps2
+        buf[_fk.ACCEL_UP] = -limits.accel_max_up_mps2  # NED: up is −z
+        buf[_fk.ACCEL_DOWN] = limits.accel_max_down_mps2
         buf[_fk.GAMMA_P] = params.gamma_p_mps
         buf[_fk.P_MARGIN] = _P_MARGIN
         buf[_fk.P_MAX] = _P_MAX
         buf[_fk.P_EFF] = params.gamma_p_mps
         buf[_fk.LAST_GAMMA] = params.gamma_p_mps
         self._buf = buf
-        if self._numba:
-            _fk.warm_up()
+        _fk.warm_up()
         self._entry = _fk.fast_entry()
 
     def __getstate__(self) -> dict[str, object]:
@@ -207,8 +194,7 @@ class FunnelController:
 
     def __setstate__(self, state: dict[str, object]) -> None:
         self.__dict__.update(state)
-        if self._numba:
-            _fk.warm_up()
+        _fk.warm_up()
         self._entry = _fk.fast_entry()
 
     @property
@@ -224,32 +210,24 @@ class FunnelController:
         return self._dim
 
     @property
-    def kernel(self) -> Literal["numba", "numpy"]:
-        """The implementation that runs: the compiled kernel or the reference float path."""
-        return "numba" if self._numba else "numpy"
+    def kernel(self) -> Literal["numba", "python"]:
+        """How the law runs: compiled, or as plain Python (no numba)."""
+        return "numba" if HAVE_NUMBA else "python"
 
     @property
     def last_reference_mps(self) -> FloatArray:
         """The velocity reference r₂ of the last update (after speed saturation)."""
-        if self._numba:
-            return self._buf[_fk.REF:_fk.REF + self._dim].copy()
-        ref = self._last_reference
-        if isinstance(ref, tuple):
-            ref = self._last_reference = np.array(ref)
-        return ref
+        return self._buf[_fk.REF:_fk.REF + self._dim].copy()
 
     @property
     def last_gamma_mps(self) -> float:
         """γ of the last order-2 update (p before the first one)."""
-        return float(self._buf[_fk.LAST_GAMMA]) if self._numba else self._last_gamma_mps
+        return float(self._buf[_fk.LAST_GAMMA])
 
     def reset(self) -> None:
         """Forget the velocity funnel's origin (the next update starts γ at p) and the
         feedforward filter's state."""
         self._ff_prev = None
-        self._t0_s = None
-        self._p_eff = self._params.gamma_p_mps
-        self._last_reference = np.zeros(self._dim)
         buf = self._buf
         buf[_fk.T0_SET] = 0.0
         buf[_fk.P_EFF] = self._params.gamma_p_mps
@@ -257,11 +235,9 @@ class FunnelController:
 
     def gamma(self, t_s: float) -> float:
         """γ(t) = (p − q) e^{−μ (t − t₀)} + q (same for every axis)."""
-        t0_s, p = self._t0_s, self._p_eff
-        if self._numba:
-            buf = self._buf
-            t0_s = float(buf[_fk.T0]) if buf[_fk.T0_SET] else None
-            p = float(buf[_fk.P_EFF])
+        buf = self._buf
+        t0_s = float(buf[_fk.T0]) if buf[_fk.T0_SET] else None
+        p = float(buf[_fk.P_EFF])
         q, mu = self._params.gamma_q_mps, self._params.gamma_mu_per_s
         elapsed = 0.0 if t0_s is None else max(0.0, t_s - t0_s)
         # μ = 0 is a constant funnel; the guard keeps 0·inf (t − t₀ overflowing) from NaN.
@@ -271,30 +247,8 @@ class FunnelController:
     def _inputs(
         self, x: FloatArray, v: FloatArray, c: FloatArray, cv: FloatArray
     ) -> tuple[float, float, float, float, float, float, float, float, float, float, float, float]:
-        """x, v, σ, σ̇ as 12 floats (2D: z ≡ 0), validated; errors name the first bad input."""
-        shape = self._shape
-        if (type(x) is _ND and type(v) is _ND and type(c) is _ND and type(cv) is _ND
-                and x.dtype is _F64 and v.dtype is _F64 and c.dtype is _F64 and cv.dtype is _F64
-                and x.shape == shape and v.shape == shape and c.shape == shape
-                and cv.shape == shape):  # the usual case: float64 vectors, converted directly
-            if self._dim == 3:
-                x0, x1, x2 = x.tolist()
-                v0, v1, v2 = v.tolist()
-                s0, s1, s2 = c.tolist()
-                d0, d1, d2 = cv.tolist()
-            else:
-                x0, x1 = x.tolist()
-                v0, v1 = v.tolist()
-                s0, s1 = c.tolist()
-                d0, d1 = cv.tolist()
-                x2 = v2 = s2 = d2 = 0.0
-            # One check for all twelve: an inf or NaN makes the sum inf or NaN, and then
-            # total − total is NaN. (A sum of huge finite values that overflows takes the
-            # slow path below, which accepts it.)
-            total = x0 + x1 + x2 + v0 + v1 + v2 + s0 + s1 + s2 + d0 + d1 + d2
-            if total - total == 0.0:
-                return x0, x1, x2, v0, v1, v2, s0, s1, s2, d0, d1, d2
-        # anything else (lists, other dtypes or shapes, a non-finite value): checked in order
+        """x, v, σ, σ̇ as 12 floats (2D: z ≡ 0), validated in order; errors name the first bad
+        input."""
         dim = self._dim
         vals = (_validated("position_m", x, dim) + _validated("velocity_mps", v, dim)
                 + _validated("tube centre_m", c, dim)
@@ -311,7 +265,7 @@ class FunnelController:
     ) -> FunnelOutput:
         """One tick of eq. (18): command for the measured state and the current tube sample.
 
-        Non-finite or malformed input raises ``ValueError`` naming it (both kernels alike).
+        Non-finite or malformed input raises ``ValueError`` naming it.
         With ``feedforward_smoothing`` α < 1 the tube's σ̇ is low-passed first (C6; the
         filter state advances only on a successful update).
         """
@@ -345,8 +299,6 @@ class FunnelController:
     def _update(
         self, t_s: float, position_m: FloatArray, velocity_mps: FloatArray, tube: TubeSample
     ) -> FunnelOutput:
-        if not self._numba:
-            return self._update_float(t_s, position_m, velocity_mps, tube)
         command = _empty(self._dim)
         c, cv = tube.centre_m, tube.centre_velocity_mps
         x, v = position_m, velocity_mps
@@ -362,15 +314,15 @@ class FunnelController:
                 status, e1, e2_max, outside, violated, ref_sat, cmd_sat = self._entry(
                     t_s, x, v, c, cv, tube.radius_m, self._buf, command)
             except Exception:  # t_s or ρ not convertible to float (raised before the kernel
-                # runs: nothing changed): converted, or rejected, as the float path does
+                # changes anything): converted, or rejected, by _converted
                 status, e1, e2_max, outside, violated, ref_sat, cmd_sat = (
                     self._kernel_converted(t_s, x, v, tube, command))
-        else:  # lists, other dtypes or shapes: converted (or rejected) as the float path does
+        else:  # lists, other dtypes or shapes: converted (or rejected) by _converted
             status, e1, e2_max, outside, violated, ref_sat, cmd_sat = self._kernel_converted(
                 t_s, x, v, tube, command)
-        if status != _fk.STATUS_OK:  # rejected by the kernel: the float path's error message
+        if status != _fk.STATUS_OK:  # rejected by the kernel: _converted's error message
             self._converted(t_s, position_m, velocity_mps, tube)
-            raise AssertionError("funnel kernel rejected an input the float path accepts")
+            raise AssertionError("funnel kernel rejected an input _converted accepts")
         if _FAST_OUTPUT:
             out: FunnelOutput = _new_output(FunnelOutput)
             _set_command(out, command)
@@ -386,8 +338,8 @@ class FunnelController:
     def _converted(
         self, t_s: float, position_m: FloatArray, velocity_mps: FloatArray, tube: TubeSample
     ) -> tuple[float, FloatArray, FloatArray, FloatArray, FloatArray, float]:
-        """The kernel's arguments validated and converted as the float path does (same checks
-        in the same order, same errors): t_s, x, v, σ, σ̇ (float64 (dim,) arrays), ρ."""
+        """The kernel's arguments validated (in order, the first bad one named) and converted:
+        t_s, x, v, σ, σ̇ (float64 (dim,) arrays), ρ."""
         if not isfinite(t_s):
             raise ValueError(f"funnel t_s must be finite, got {t_s}")
         vals = self._inputs(position_m, velocity_mps, tube.centre_m, tube.centre_velocity_mps)
@@ -401,119 +353,7 @@ class FunnelController:
         command: FloatArray,
     ) -> tuple[int, float, float, bool, bool, bool, bool]:
         """The kernel for anything it does not take as it is (lists, other dtypes, shapes or
-        layouts, ints beyond float range, ...): on the float path's conversion of it."""
+        layouts, ints beyond float range, ...): on ``_converted``'s float64 (dim,) arrays, which
+        the fast entry point takes."""
         t, x, v, c, cv, rho = self._converted(t_s, position_m, velocity_mps, tube)
-        return _kernel_update(t, x, v, c, cv, rho, self._buf, command)
-
-    def _update_float(
-        self, t_s: float, position_m: FloatArray, velocity_mps: FloatArray, tube: TubeSample
-    ) -> FunnelOutput:
-        """The reference implementation (``kernel="numpy"``); funnel_kernel.py mirrors it.
-
-        Per component on Python floats; 2D runs as 3D with z ≡ 0, which leaves x and y as they
-        are (its z terms are exact zeros). Clips are min(max(a, lo), hi) written out.
-        """
-        if not isfinite(t_s):
-            raise ValueError(f"funnel t_s must be finite, got {t_s}")
-        x0, x1, x2, v0, v1, v2, s0, s1, s2, d0, d1, d2 = self._inputs(
-            position_m, velocity_mps, tube.centre_m, tube.centre_velocity_mps)
-        (dim, order, feedforward, k1, neg_k2, q, mu, e_max, cap, v_xy, v_z, a_xy, a_up,
-         a_down) = self._constants  # a_up < 0: NED, up is −z
-
-        # Stage 1: ball funnel on the position error, r₂ = −κ₁ ε₁ (x − σ) [+ σ̇].
-        err0, err1, err2 = x0 - s0, x1 - s1, x2 - s2
-        dist = hypot(err0, err1, err2)
-        if dist == math.inf:  # x − σ overflowed: its direction from the halved inputs
-            err0, err1, err2 = 0.5 * x0 - 0.5 * s0, 0.5 * x1 - 0.5 * s1, 0.5 * x2 - 0.5 * s2
-            unit = hypot(err0, err1, err2)
-        else:
-            unit = dist
-        rho = float(tube.radius_m)
-        if feedforward:
-            f0 = -cap if d0 < -cap else (cap if d0 > cap else d0)
-            f1 = -cap if d1 < -cap else (cap if d1 > cap else d1)
-            f2 = -cap if d2 < -cap else (cap if d2 > cap else d2)
-        else:
-            f0 = f1 = f2 = 0.0
-        if not (isfinite(rho) and rho > 0.0):  # degenerate tube: "outside", full speed to σ
-            e1 = math.inf
-            magnitude = cap
-        else:
-            e1 = dist / rho
-            e1c = e_max if e1 > e_max else e1
-            eps1 = log((1.0 + e1c) / (1.0 - e1c))
-            magnitude = k1 * eps1 * dist
-            if magnitude > cap:
-                magnitude = cap
-        if unit > 0.0:
-            r0 = f0 + magnitude * (-err0 / unit)
-            r1 = f1 + magnitude * (-err1 / unit)
-            r2 = f2 + magnitude * (-err2 / unit)
-        else:  # x = σ: no direction, r₂ = σ̇ (or 0)
-            r0, r1, r2 = f0, f1, f2
-
-        # Speed saturation of r₂: horizontal norm, then |v_z| (3D).
-        ref_sat = False
-        nxy = hypot(r0, r1)
-        if nxy > v_xy:
-            scale = v_xy / nxy
-            r0 *= scale
-            r1 *= scale
-            ref_sat = True
-        if dim == 3 and abs(r2) > v_z:
-            r2 = copysign(v_z, r2)
-            ref_sat = True
-        outside = e1 >= e_max
-
-        if order == 1:
-            command = np.array((r0, r1, r2) if dim == 3 else (r0, r1))
-            self._last_reference = command
-            # positional, in FunnelOutput's field order: command, e1, e2_max, outside_tube,
-            # velocity_funnel_violated, reference_saturated, command_saturated
-            return FunnelOutput(command, e1, 0.0, outside, False, ref_sat, ref_sat)
-
-        self._last_reference = (r0, r1, r2) if dim == 3 else (r0, r1)
-        # Stage 2: box funnel on the velocity error, per axis.
-        w0, w1, w2 = v0 - r0, v1 - r1, v2 - r2
-        t0_s = self._t0_s
-        if t0_s is None:  # γ's origin; p re-seeded so that |x₂(0) − r₂(0)| ≤ p holds
-            t0_s = self._t0_s = t_s
-            worst = max(abs(w0), abs(w1), abs(w2))
-            self._p_eff = min(max(self._params.gamma_p_mps, _P_MARGIN * worst), _P_MAX)
-        # γ(t) = (p − q) e^{−μ (t − t₀)} + q, as gamma()
-        elapsed = t_s - t0_s
-        decay = exp(-mu * elapsed) if mu > 0.0 and elapsed > 0.0 else 1.0
-        g = (self._p_eff - q) * decay + q
-        self._last_gamma_mps = g
-        e20, e21, e22 = w0 / g, w1 / g, w2 / g
-        m0, m1, m2 = abs(e20), abs(e21), abs(e22)
-        e2_max = m0 if m0 >= m1 and m0 >= m2 else (m1 if m1 >= m2 else m2)
-        lo = -e_max
-        c0 = lo if e20 < lo else (e_max if e20 > e_max else e20)
-        c1 = lo if e21 < lo else (e_max if e21 > e_max else e21)
-        c2 = lo if e22 < lo else (e_max if e22 > e_max else e22)
-        # u = −κ₂ ξ₂ ε₂ per axis, ξ₂ = 4 / (γ (1 − e²)), ε₂ = ln((1 + e) / (1 − e))
-        u0 = neg_k2 * (4.0 / (g * (1.0 - c0 * c0))) * log((1.0 + c0) / (1.0 - c0))
-        u1 = neg_k2 * (4.0 / (g * (1.0 - c1 * c1))) * log((1.0 + c1) / (1.0 - c1))
-        u2 = neg_k2 * (4.0 / (g * (1.0 - c2 * c2))) * log((1.0 + c2) / (1.0 - c2))
-
-        # Acceleration saturation. Per-axis clip first, then the horizontal norm: when one
-        # axis' velocity error sits at its funnel boundary its raw command is ~10⁴ m/s², and
-        # scaling the raw vector would zero the other horizontal axis even if its error is
-        # large too. Then up/down separately (NED: up is −z), 3D only.
-        a0 = -a_xy if u0 < -a_xy else (a_xy if u0 > a_xy else u0)
-        a1 = -a_xy if u1 < -a_xy else (a_xy if u1 > a_xy else u1)
-        cmd_sat = a0 != u0 or a1 != u1
-        nxy = hypot(a0, a1)
-        if nxy > a_xy:
-            scale = a_xy / nxy
-            a0 *= scale
-            a1 *= scale
-            cmd_sat = True
-        if dim == 3:
-            a2 = a_up if u2 < a_up else (a_down if u2 > a_down else u2)
-            cmd_sat = cmd_sat or a2 != u2
-            command = np.array((a0, a1, a2))
-        else:
-            command = np.array((a0, a1))
-        return FunnelOutput(command, e1, e2_max, outside, e2_max >= e_max, ref_sat, cmd_sat)
+        return self._entry(t, x, v, c, cv, rho, self._buf, command)

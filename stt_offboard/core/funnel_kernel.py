@@ -1,27 +1,31 @@
-"""Compiled (numba) kernel of ``FunnelController.update`` (paper §4, eq. (18)).
+"""The funnel law, ``FunnelController.update``'s one implementation (paper §4, eq. (18)).
 
-A line-by-line translation of the float path in ``stt_offboard/core/funnel.py``
-(``FunnelController._update_float``): same order of operations, same clamps, caps, guards and
-saturation order, so that the two agree to the last bit wherever libm's ``log``/``exp`` do (the
-equivalence tests allow 1e-12). **Any change to the law in funnel.py must be mirrored here**;
-the comments name the place in funnel.py each block translates.
+Compiled with numba when it imports (``_jit.kernel``); without numba
+(``STT_OFFBOARD_NO_NUMBA=1`` or not installed) the same functions run as plain Python on
+Python floats, with the same results (tests/core/test_funnel_kernel.py, the subprocess
+test). ``funnel.py`` wraps it: validation and conversion of odd inputs, the output object,
+the feedforward filter (C6). The test oracle is ``tests/core/_funnel_reference.py`` (numpy,
+independent); a change to the law goes here and is checked against it.
+
+The pieces, in the order of a tick: ``_all_finite`` (the inputs), ``_position_reference``
+(stage 1), ``_speed_limits``, ``_reseeded_p`` and ``_gamma`` (the velocity funnel γ(t)),
+``_box_funnel_axis`` (stage 2 per axis), ``_accel_limits``.
 
 Everything the kernel reads about the controller lives in one float64 array ``buf`` built by
-``FunnelController`` (layout below): the constants of a tick (funnel.py ``self._constants`` plus
-p, the p margin and the p cap, so that a change in funnel.py cannot leave a stale value in
-numba's on-disk cache) and the state the float path keeps in attributes (γ's time origin t₀,
-the re-seeded p, the last γ and the last velocity reference r₂). The kernel writes the command
-into ``out`` (allocated by the caller: cheaper than returning a numba-allocated array) and
-returns ``(status, e1, e2_max, outside_tube, velocity_funnel_violated, reference_saturated,
-command_saturated)``. ``status`` ≠ 0 means an input the float path rejects (t_s or a vector
-component non-finite, a vector without ``dim`` components): nothing was computed or changed,
-and the caller re-runs the float path's validation for its error message.
+``FunnelController`` (layout below): the constants of a tick (the gains, limits, p, the p
+margin and the p cap: passed in, so that a change in funnel.py cannot leave a stale value in
+numba's on-disk cache) and the state (γ's time origin t₀, the re-seeded p, the last γ and the
+last velocity reference r₂). The kernel writes the command into ``out`` (allocated by the
+caller: cheaper than returning a numba-allocated array) and returns ``(status, e1, e2_max,
+outside_tube, velocity_funnel_violated, reference_saturated, command_saturated)``.
+``status`` ≠ 0 means an input the controller rejects (t_s or a vector component non-finite, a
+vector without ``dim`` components): nothing was computed or changed, and the caller runs its
+validation for the error message.
 
-Norms: ``math.hypot`` in the float path is CPython's ``vector_norm`` (correctly rounded in
-nearly every case); numba's ``math.hypot`` is libm's and can differ in the last bit, which
-could flip a flag exactly at a threshold. ``_hypot3`` is CPython 3.11's algorithm
-(Modules/mathmodule.c, ``vector_norm``), ported: bit-identical on 3.11 (tested), within an ulp
-of later versions' variant.
+Norms: ``_hypot3`` is CPython 3.11's ``math.hypot`` (Modules/mathmodule.c, ``vector_norm``),
+ported: numba's ``math.hypot`` is libm's and can differ in the last bit, which could flip a
+flag exactly at a threshold; the port gives the compiled and the plain-Python run the same
+norm (bit-identical to ``math.hypot`` on 3.11, tested, within an ulp of later versions).
 """
 
 from __future__ import annotations
@@ -36,7 +40,7 @@ from stt_offboard.core._jit import HAVE_NUMBA, kernel
 from stt_offboard.core.types import FloatArray
 
 # --- layout of ``buf`` ----------------------------------------------------------------------
-# constants (written once by FunnelController.__init__), funnel.py ``self._constants`` order
+# constants (written once by FunnelController.__init__)
 DIM = 0  # 2.0 or 3.0
 ORDER = 1  # 1.0 or 2.0
 FEEDFORWARD = 2  # 1.0 / 0.0
@@ -54,10 +58,10 @@ ACCEL_DOWN = 13
 GAMMA_P = 14  # params.gamma_p_mps
 P_MARGIN = 15  # funnel.py _P_MARGIN
 P_MAX = 16  # funnel.py _P_MAX
-# state (funnel.py: self._t0_s, self._p_eff, self.last_gamma_mps, self._last_reference)
-T0_SET = 17  # 0.0: self._t0_s is None
-T0 = 18
-P_EFF = 19
+# state (reset by FunnelController.reset)
+T0_SET = 17  # 0.0: no update since the reset (γ's origin t₀ not set)
+T0 = 18  # t₀
+P_EFF = 19  # p, re-seeded on the first update (C4)
 LAST_GAMMA = 20
 REF = 21  # r₂ of the last update: REF, REF + 1, REF + 2 (z = 0 in 2D)
 BUF_SIZE = 24
@@ -137,42 +141,22 @@ def _hypot3(a: float, b: float, c: float) -> float:
 
 
 @kernel
-def funnel_update(
-    t_s: float, x: FloatArray, v: FloatArray, c: FloatArray, cv: FloatArray, rho: float,
-    buf: FloatArray, out: FloatArray,
-) -> tuple[int, float, float, bool, bool, bool, bool]:
-    """One tick of eq. (18); see the module docstring for the arguments and the result."""
-    # --- funnel.py update: isfinite(t_s), then _inputs (shape, finiteness; 2D: z ≡ 0) ------
-    dim = 3 if buf[DIM] == 3.0 else 2
-    bad = (STATUS_BAD_INPUT, 0.0, 0.0, False, False, False, False)
-    if not isfinite(t_s):
-        return bad
-    if (x.shape[0] != dim or v.shape[0] != dim or c.shape[0] != dim or cv.shape[0] != dim
-            or out.shape[0] != dim):
-        return bad
-    x0, x1, v0, v1, s0, s1, d0, d1 = x[0], x[1], v[0], v[1], c[0], c[1], cv[0], cv[1]
-    if dim == 3:
-        x2, v2, s2, d2 = x[2], v[2], c[2], cv[2]
-    else:
-        x2 = v2 = s2 = d2 = 0.0
-    if not (isfinite(x0) and isfinite(x1) and isfinite(x2) and isfinite(v0) and isfinite(v1)
+def _all_finite(x0: float, x1: float, x2: float, v0: float, v1: float, v2: float, s0: float,
+                s1: float, s2: float, d0: float, d1: float, d2: float) -> bool:
+    """Whether x, v, σ, σ̇ (12 components) are all finite."""
+    return (isfinite(x0) and isfinite(x1) and isfinite(x2) and isfinite(v0) and isfinite(v1)
             and isfinite(v2) and isfinite(s0) and isfinite(s1) and isfinite(s2)
-            and isfinite(d0) and isfinite(d1) and isfinite(d2)):
-        return bad
-    feedforward = buf[FEEDFORWARD] != 0.0
-    k1 = buf[KAPPA1]
-    neg_k2 = buf[NEG_KAPPA2]
-    q = buf[GAMMA_Q]
-    mu = buf[GAMMA_MU]
-    e_max = buf[E_MAX]
-    cap = buf[CAP]
-    v_xy = buf[SPEED_XY]
-    v_z = buf[SPEED_Z]
-    a_xy = buf[ACCEL_XY]
-    a_up = buf[ACCEL_UP]
-    a_down = buf[ACCEL_DOWN]
+            and isfinite(d0) and isfinite(d1) and isfinite(d2))
 
-    # --- Stage 1 (funnel.py "Stage 1"): ball funnel, r₂ = −κ₁ ε₁ (x − σ) [+ σ̇] -------------
+
+@kernel
+def _position_reference(
+    x0: float, x1: float, x2: float, s0: float, s1: float, s2: float, d0: float, d1: float,
+    d2: float, rho: float, feedforward: bool, k1: float, cap: float, e_max: float,
+) -> tuple[float, float, float, float]:
+    """Stage 1, the ball funnel (eq. (18), first line): r₂ = −κ₁ ε₁ (x − σ) [+ σ̇] with
+    ε₁ = ln((1 + e₁)/(1 − e₁)), e₁ = ‖x − σ‖/ρ clamped to 1 − ε_b; magnitude and σ̇ capped
+    at ``cap``. Returns (r₂ before the speed limits, e₁ unclamped; ∞ for a degenerate ρ)."""
     err0, err1, err2 = x0 - s0, x1 - s1, x2 - s2
     dist = _hypot3(err0, err1, err2)
     if dist == math.inf:  # x − σ overflowed: its direction from the halved inputs
@@ -197,13 +181,15 @@ def funnel_update(
         if magnitude > cap:
             magnitude = cap
     if unit > 0.0:
-        r0 = f0 + magnitude * (-err0 / unit)
-        r1 = f1 + magnitude * (-err1 / unit)
-        r2 = f2 + magnitude * (-err2 / unit)
-    else:  # x = σ: no direction, r₂ = σ̇ (or 0)
-        r0, r1, r2 = f0, f1, f2
+        return (f0 + magnitude * (-err0 / unit), f1 + magnitude * (-err1 / unit),
+                f2 + magnitude * (-err2 / unit), e1)
+    return f0, f1, f2, e1  # x = σ: no direction, r₂ = σ̇ (or 0)
 
-    # --- funnel.py "Speed saturation of r₂": horizontal norm, then |v_z| (3D) -------------
+
+@kernel
+def _speed_limits(r0: float, r1: float, r2: float, v_xy: float, v_z: float,
+                  dim: int) -> tuple[float, float, float, bool]:
+    """r₂ within the speed limits: horizontal norm, then |v_z| (3D); True when clipped."""
     ref_sat = False
     nxy = _hypot3(r0, r1, 0.0)
     if nxy > v_xy:
@@ -214,62 +200,52 @@ def funnel_update(
     if dim == 3 and abs(r2) > v_z:
         r2 = copysign(v_z, r2)
         ref_sat = True
-    outside = e1 >= e_max
+    return r0, r1, r2, ref_sat
 
-    if buf[ORDER] == 1.0:  # funnel.py "if order == 1"
-        out[0] = r0
-        out[1] = r1
-        if dim == 3:
-            out[2] = r2
-        buf[REF] = r0
-        buf[REF + 1] = r1
-        buf[REF + 2] = r2
-        return STATUS_OK, e1, 0.0, outside, False, ref_sat, ref_sat
 
-    buf[REF] = r0
-    buf[REF + 1] = r1
-    buf[REF + 2] = r2
-    # --- Stage 2 (funnel.py "Stage 2"): box funnel on the velocity error, per axis ---------
-    w0, w1, w2 = v0 - r0, v1 - r1, v2 - r2
-    if buf[T0_SET] == 0.0:  # γ's origin; p re-seeded so that |x₂(0) − r₂(0)| ≤ p holds
-        buf[T0_SET] = 1.0
-        buf[T0] = t_s
-        t0_s = t_s
-        # worst = max(abs(w0), abs(w1), abs(w2)): builtin max keeps the first of equals
-        worst = abs(w0)
-        if abs(w1) > worst:
-            worst = abs(w1)
-        if abs(w2) > worst:
-            worst = abs(w2)
-        # p = min(max(gamma_p_mps, _P_MARGIN * worst), _P_MAX), builtin min/max semantics
-        p_eff = buf[GAMMA_P]
-        seeded = buf[P_MARGIN] * worst
-        if seeded > p_eff:
-            p_eff = seeded
-        if buf[P_MAX] < p_eff:
-            p_eff = buf[P_MAX]
-        buf[P_EFF] = p_eff
-    else:
-        t0_s = buf[T0]
-    # γ(t) = (p − q) e^{−μ (t − t₀)} + q, as funnel.py gamma()
+@kernel
+def _reseeded_p(w0: float, w1: float, w2: float, p: float, margin: float,
+                p_max: float) -> float:
+    """p for γ's first update: min(max(p, 1.25·max|w|), P_MAX), w = x₂ − r₂, so that
+    |x₂(0) − r₂(0)| ≤ p (Theorem 4.1); builtin min/max semantics (the first of equals)."""
+    worst = abs(w0)
+    if abs(w1) > worst:
+        worst = abs(w1)
+    if abs(w2) > worst:
+        worst = abs(w2)
+    seeded = margin * worst
+    if seeded > p:
+        p = seeded
+    if p_max < p:
+        p = p_max
+    return p
+
+
+@kernel
+def _gamma(t_s: float, t0_s: float, p: float, q: float, mu: float) -> float:
+    """γ(t) = (p − q) e^{−μ (t − t₀)} + q, as ``FunnelController.gamma``."""
     elapsed = t_s - t0_s
     decay = exp(-mu * elapsed) if mu > 0.0 and elapsed > 0.0 else 1.0
-    g = (buf[P_EFF] - q) * decay + q
-    buf[LAST_GAMMA] = g
-    e20, e21, e22 = w0 / g, w1 / g, w2 / g
-    m0, m1, m2 = abs(e20), abs(e21), abs(e22)
-    e2_max = m0 if m0 >= m1 and m0 >= m2 else (m1 if m1 >= m2 else m2)
-    lo = -e_max
-    c0 = lo if e20 < lo else (e_max if e20 > e_max else e20)
-    c1 = lo if e21 < lo else (e_max if e21 > e_max else e21)
-    c2 = lo if e22 < lo else (e_max if e22 > e_max else e22)
-    # u = −κ₂ ξ₂ ε₂ per axis, ξ₂ = 4 / (γ (1 − e²)), ε₂ = ln((1 + e) / (1 − e))
-    u0 = neg_k2 * (4.0 / (g * (1.0 - c0 * c0))) * log((1.0 + c0) / (1.0 - c0))
-    u1 = neg_k2 * (4.0 / (g * (1.0 - c1 * c1))) * log((1.0 + c1) / (1.0 - c1))
-    u2 = neg_k2 * (4.0 / (g * (1.0 - c2 * c2))) * log((1.0 + c2) / (1.0 - c2))
+    return (p - q) * decay + q
 
-    # --- funnel.py "Acceleration saturation": per horizontal axis, then the horizontal
-    # norm, then up/down separately (NED: up is −z), 3D only
+
+@kernel
+def _box_funnel_axis(w: float, g: float, e_max: float, neg_k2: float) -> float:
+    """Stage 2 on one axis (eq. (18), second line): e₂ = w/γ clamped to ±(1 − ε_b),
+    u = −κ₂ ξ₂ ε₂ with ξ₂ = 4/(γ (1 − e₂²)), ε₂ = ln((1 + e₂)/(1 − e₂))."""
+    e2 = w / g
+    lo = -e_max
+    c = lo if e2 < lo else (e_max if e2 > e_max else e2)
+    return neg_k2 * (4.0 / (g * (1.0 - c * c))) * log((1.0 + c) / (1.0 - c))
+
+
+@kernel
+def _accel_limits(u0: float, u1: float, u2: float, a_xy: float, a_up: float, a_down: float,
+                  dim: int) -> tuple[float, float, float, bool]:
+    """u within the acceleration limits; True when clipped. Per horizontal axis first, then
+    the horizontal norm: at a clamped box funnel one axis' raw command is ~10⁴ m/s², and
+    scaling the raw vector would zero the other axis even if its error is large too. Then
+    up/down separately (NED: up is −z, ``a_up`` < 0), 3D only."""
     a0 = -a_xy if u0 < -a_xy else (a_xy if u0 > a_xy else u0)
     a1 = -a_xy if u1 < -a_xy else (a_xy if u1 > a_xy else u1)
     cmd_sat = a0 != u0 or a1 != u1
@@ -279,12 +255,68 @@ def funnel_update(
         a0 *= scale
         a1 *= scale
         cmd_sat = True
-    out[0] = a0
-    out[1] = a1
+    a2 = u2
     if dim == 3:
         a2 = a_up if u2 < a_up else (a_down if u2 > a_down else u2)
         cmd_sat = cmd_sat or a2 != u2
-        out[2] = a2
+    return a0, a1, a2, cmd_sat
+
+
+@kernel
+def funnel_update(
+    t_s: float, x: FloatArray, v: FloatArray, c: FloatArray, cv: FloatArray, rho: float,
+    buf: FloatArray, out: FloatArray,
+) -> tuple[int, float, float, bool, bool, bool, bool]:
+    """One tick of eq. (18); see the module docstring for the arguments and the result.
+    The pieces take and return floats (no arrays: no reference counting between them);
+    ``float()`` is a no-op compiled and gives the plain-Python run Python floats."""
+    dim = 3 if buf[DIM] == 3.0 else 2
+    bad = (STATUS_BAD_INPUT, 0.0, 0.0, False, False, False, False)
+    if not isfinite(t_s) or (x.shape[0] != dim or v.shape[0] != dim or c.shape[0] != dim
+                             or cv.shape[0] != dim or out.shape[0] != dim):
+        return bad
+    x0, x1, v0, v1 = float(x[0]), float(x[1]), float(v[0]), float(v[1])
+    s0, s1, d0, d1 = float(c[0]), float(c[1]), float(cv[0]), float(cv[1])
+    if dim == 3:
+        x2, v2, s2, d2 = float(x[2]), float(v[2]), float(c[2]), float(cv[2])
+    else:
+        x2 = v2 = s2 = d2 = 0.0
+    if not _all_finite(x0, x1, x2, v0, v1, v2, s0, s1, s2, d0, d1, d2):
+        return bad
+    t_s = float(t_s)
+    e_max = float(buf[E_MAX])
+    r0, r1, r2, e1 = _position_reference(
+        x0, x1, x2, s0, s1, s2, d0, d1, d2, float(rho), buf[FEEDFORWARD] != 0.0,
+        float(buf[KAPPA1]), float(buf[CAP]), e_max)
+    r0, r1, r2, ref_sat = _speed_limits(r0, r1, r2, float(buf[SPEED_XY]), float(buf[SPEED_Z]),
+                                        dim)
+    outside = e1 >= e_max
+    buf[REF] = r0
+    buf[REF + 1] = r1
+    buf[REF + 2] = r2
+    if buf[ORDER] == 1.0:  # order 1: the velocity reference r₂ is the command
+        u0, u1, u2, e2_max, cmd_sat = r0, r1, r2, 0.0, ref_sat
+    else:  # stage 2: box funnel on the velocity error w = x₂ − r₂, per axis
+        w0, w1, w2 = v0 - r0, v1 - r1, v2 - r2
+        if buf[T0_SET] == 0.0:  # γ's time origin: this update
+            buf[T0_SET] = 1.0
+            buf[T0] = t_s
+            buf[P_EFF] = _reseeded_p(w0, w1, w2, float(buf[GAMMA_P]), float(buf[P_MARGIN]),
+                                     float(buf[P_MAX]))
+        g = _gamma(t_s, float(buf[T0]), float(buf[P_EFF]), float(buf[GAMMA_Q]),
+                   float(buf[GAMMA_MU]))
+        buf[LAST_GAMMA] = g
+        m0, m1, m2 = abs(w0 / g), abs(w1 / g), abs(w2 / g)
+        e2_max = m0 if m0 >= m1 and m0 >= m2 else (m1 if m1 >= m2 else m2)
+        neg_k2 = float(buf[NEG_KAPPA2])
+        u0, u1, u2, cmd_sat = _accel_limits(
+            _box_funnel_axis(w0, g, e_max, neg_k2), _box_funnel_axis(w1, g, e_max, neg_k2),
+            _box_funnel_axis(w2, g, e_max, neg_k2), float(buf[ACCEL_XY]),
+            float(buf[ACCEL_UP]), float(buf[ACCEL_DOWN]), dim)
+    out[0] = u0
+    out[1] = u1
+    if dim == 3:
+        out[2] = u2
     return STATUS_OK, e1, e2_max, outside, e2_max >= e_max, ref_sat, cmd_sat
 
 
@@ -296,7 +328,8 @@ def warm_up() -> None:
     """Compile (or load from numba's disk cache) the one specialisation ``FunnelController``
     uses, then freeze the dispatcher: from then on an argument of another type (float32
     arrays, lists, ...) raises ``TypeError`` instead of compiling at run time, and
-    ``FunnelController`` takes its converting path. Idempotent; a no-op without numba.
+    ``FunnelController`` takes its converting path. Idempotent; a no-op without numba (then
+    ``fast_entry`` is the plain-Python ``funnel_update``).
 
     The specialisation takes the four vectors as read-only float64 1-d arrays of any stride,
     so writable, read-only, contiguous and strided vectors all fit it.

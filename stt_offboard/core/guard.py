@@ -32,10 +32,11 @@ envelope is not near): the paper's behaviour. ``SttMethod(guard=None)`` and the 
 switch it off. It is not a proof: several constraints can ask for opposite pushes (a vehicle
 squeezed between two obstacles), and then the last one wins; the benchmark counts what is left.
 
-Two implementations of the same rule (the project's pattern, core/_jit.py): the numpy reference
-``guard_reference`` and the compiled ``_guard_kernel`` (default when numba imports); tests
-check they agree. Constraint order is the same in both (obstacles in report order, then the
-faces axis by axis, lower face first) and ties in urgency keep that order.
+One implementation: ``_guard_kernel`` and its pieces below, compiled with numba (plain Python
+without it, ``core/_jit.py``). Constraint order: obstacles in report order, then the faces axis
+by axis, lower face first; ties in urgency keep that order. The test oracle is
+``tests/core/_guard_reference.py`` (numpy, independent: it builds its own numbers from the
+parameters); a change to the rule goes here and is checked against it.
 """
 
 from __future__ import annotations
@@ -45,11 +46,12 @@ from typing import Literal
 
 import numpy as np
 
-from stt_offboard.core._jit import HAVE_NUMBA, KernelChoice, kernel, resolve_kernel
+from stt_offboard.core._jit import HAVE_NUMBA, kernel
 from stt_offboard.core.types import (
     FloatArray,
     GuardOutput,
     GuardParams,
+    IntArray,
     ObstacleSet,
     VehicleLimits,
     Workspace,
@@ -61,11 +63,14 @@ _GAP_FLOOR_M = 1e-3  # the lag-reduced gap is floored here (a_j finite but huge 
 # part; without the band, √(lim² − along²) of a rounding error would decide it.
 _AT_LIMIT = 1.0 - 1e-9
 
-# constants array layout (kernel and reference read the same numbers)
+# constants array layout (``_constants`` writes it, the kernel reads it)
 _C_ORDER, _C_DIM, _C_BRAKE, _C_LAG, _C_TRIGGER, _C_MARGIN, _C_CONTACT, _C_RANGE = range(8)
 _C_RV, _C_AXY, _C_AUP, _C_ADOWN, _C_VXY, _C_VZ, _C_HAS_WS = range(8, 15)
 _C_LO = 15  # workspace lower corner (dim values), then the upper corner (dim values)
 _N_CONST = _C_LO  # + 2·dim
+# the kernel's work array, one row per constraint in range: normal n_j (3 columns; 2D uses
+# two), velocity w_j (3), gap g_j, radius rate Ṙ_j, urgency key (a_j or the speed excess)
+_R_N, _R_W, _R_GAP, _R_RATE, _R_KEY, _R_COLS = 0, 3, 6, 7, 8, 9
 _empty = np.empty
 
 
@@ -107,148 +112,23 @@ def _constants(params: GuardParams, limits: VehicleLimits, dim: int, order: int,
     return c
 
 
-# --- numpy reference --------------------------------------------------------------------
-def _constraint_arrays(
-    x: FloatArray, v: FloatArray, centres: FloatArray, velocities: FloatArray,
-    radii: FloatArray, rates: FloatArray, c: FloatArray,
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """(normals (K, n), gaps (K,), constraint velocities (K, n), radius rates (K,)) in the
-    guard's constraint order, before the range filter."""
-    dim = x.shape[0]
-    margin, r_v = c[_C_MARGIN], c[_C_RV]
-    d = x - centres
-    dist = np.sqrt(np.einsum("ij,ij->i", d, d))
-    normals = np.zeros_like(d)
-    pos = dist > 0.0
-    normals[pos] = d[pos] / dist[pos, None]
-    normals[~pos, 0] = 1.0  # vehicle at an obstacle's centre: any unit normal, the first axis
-    gaps = dist - radii - r_v - margin
-    vel, rr = velocities, rates
-    if c[_C_HAS_WS]:
-        lo, hi = c[_C_LO:_C_LO + dim], c[_C_LO + dim:_C_LO + 2 * dim]
-        eye = np.eye(dim)
-        face_n = np.empty((2 * dim, dim))
-        face_n[0::2], face_n[1::2] = eye, -eye  # axis by axis, lower face first
-        face_g = np.empty(2 * dim)
-        face_g[0::2] = x - lo - r_v - margin
-        face_g[1::2] = hi - x - r_v - margin
-        normals = np.vstack([normals, face_n])
-        gaps = np.concatenate([gaps, face_g])
-        vel = np.vstack([vel, np.zeros((2 * dim, dim))])
-        rr = np.concatenate([rr, np.zeros(2 * dim)])
-    return normals, gaps, vel, rr
-
-
-def _saturate(u: FloatArray, c: FloatArray, normal: FloatArray) -> FloatArray:
-    """The vehicle limits on a guarded command, braking first: acceleration (order 2) or speed
-    (order 1), horizontal norm then up/down (NED, up is −z) or |v_z|. Over the horizontal
-    limit, the component along ``normal`` (the most urgent constraint's, horizontal part) is
-    kept (up to the limit) and only the rest is shortened."""
-    order, dim = int(c[_C_ORDER]), int(c[_C_DIM])
-    lim_xy = c[_C_AXY] if order == 2 else c[_C_VXY]
-    out = u.copy()
-    nxy = math.hypot(out[0], out[1])
-    if nxy > lim_xy:
-        hx, hy = normal[0], normal[1]
-        hn = math.hypot(hx, hy)
-        if hn > 0.0:
-            hx, hy = hx / hn, hy / hn
-            along = out[0] * hx + out[1] * hy
-            tx, ty = out[0] - along * hx, out[1] - along * hy
-            if abs(along) >= lim_xy * _AT_LIMIT:
-                kept = math.copysign(lim_xy, along)
-                out[0], out[1] = kept * hx, kept * hy
-            else:
-                f = math.sqrt(lim_xy * lim_xy - along * along) / math.hypot(tx, ty)
-                out[0], out[1] = along * hx + f * tx, along * hy + f * ty
-        else:
-            out[:2] *= lim_xy / nxy
-    if dim == 3:
-        if order == 2:
-            out[2] = min(max(out[2], -c[_C_AUP]), c[_C_ADOWN])
-        else:
-            out[2] = min(max(out[2], -c[_C_VZ]), c[_C_VZ])
-    return out
-
-
-def guard_reference(
-    command: FloatArray, x: FloatArray, v: FloatArray, centres: FloatArray,
-    velocities: FloatArray, radii: FloatArray, rates: FloatArray, c: FloatArray,
-) -> tuple[FloatArray, int, float, float]:
-    """The guard rule in numpy (module docstring): (command, active, min gap, max a_j)."""
-    normals, gaps, vel, rr = _constraint_arrays(x, v, centres, velocities, radii, rates, c)
-    min_gap = float(gaps.min()) if gaps.size else math.inf
-    near = gaps <= c[_C_RANGE]
-    if not np.any(near):
-        return command.copy(), 0, min_gap, 0.0
-    normals, gaps, vel, rr = normals[near], gaps[near], vel[near], rr[near]
-    u = command.copy()
-    if int(c[_C_ORDER]) == 2:
-        closing = -np.einsum("ij,ij->i", v - vel, normals) + rr
-        lag, brake = c[_C_LAG], c[_C_BRAKE]
-        toward = np.maximum(-(normals @ u), 0.0)  # the command's acceleration at the constraint
-        after = closing + toward * lag  # closing speed and gap once the lag has passed
-        gap_after = gaps - closing * lag - 0.5 * toward * lag * lag
-        with np.errstate(divide="ignore", invalid="ignore"):
-            eff = np.maximum(gap_after, _GAP_FLOOR_M)
-            need = np.where(after > 0.0,
-                            np.where(gaps > 0.0, after * after / (2.0 * eff), math.inf), 0.0)
-        max_need = float(need.max())
-        idx = np.flatnonzero(need > c[_C_TRIGGER] * brake)
-        if idx.size == 0:
-            return u, 0, min_gap, max_need
-        ordered = idx[np.argsort(need[idx], kind="stable")]
-        for j in ordered:  # most urgent last
-            target = min(float(need[j]), brake)
-            un = float(u @ normals[j])
-            if un < target:
-                u = u + (target - un) * normals[j]
-        return _saturate(u, c, normals[ordered[-1]]), int(idx.size), min_gap, max_need
-    # order 1: the commanded closing speed is capped at max(g, 0) / t_h
-    allowed = np.maximum(gaps, 0.0) / c[_C_CONTACT]
-    excess = -np.einsum("ij,ij->i", u - vel, normals) + rr - allowed
-    idx = np.flatnonzero(excess > 0.0)
-    if idx.size == 0:
-        return u, 0, min_gap, 0.0
-    ordered = idx[np.argsort(excess[idx], kind="stable")]
-    for j in ordered:  # most urgent last
-        over = float(-(u - vel[j]) @ normals[j] + rr[j] - allowed[j])
-        if over > 0.0:
-            u = u + over * normals[j]
-    return _saturate(u, c, normals[ordered[-1]]), int(idx.size), min_gap, 0.0
-
-
-# --- compiled kernel --------------------------------------------------------------------
+# --- the kernel: constraints in range, urgency, the pushes, the limits -------------------
 @kernel
-def _guard_kernel(
-    command: FloatArray, x: FloatArray, v: FloatArray, centres: FloatArray,
-    velocities: FloatArray, radii: FloatArray, rates: FloatArray, c: FloatArray,
-    out: FloatArray,
-) -> tuple[int, int, float, float]:  # pragma: no cover - compiled; tested vs the reference
-    """``guard_reference`` in one compiled pass: writes the command into ``out``. Returns
-    (status, active, min gap, max a_j); status ≠ 0 (nothing computed): the shapes disagree
-    with the guard's dimension (the caller's converting path names them)."""
-    dim = int(c[_C_DIM])
-    m = centres.shape[0]
-    if (x.shape[0] != dim or command.shape[0] != dim or v.shape[0] != dim
-            or out.shape[0] != dim or (m > 0 and centres.shape[1] != dim)
-            or velocities.shape[0] != m or (m > 0 and velocities.shape[1] != dim)
-            or radii.shape[0] != m or rates.shape[0] != m):
-        return _STATUS_BAD_SHAPE, 0, math.inf, 0.0
-    order = int(c[_C_ORDER])
+def _collect_constraints(
+    x: FloatArray, centres: FloatArray, velocities: FloatArray, radii: FloatArray,
+    rates: FloatArray, c: FloatArray, rows: FloatArray,
+) -> tuple[int, float]:
+    """The constraints with g_j ≤ ``range_m`` into rows 0..k−1 of ``rows`` (layout ``_R_*``,
+    zeros on entry): normal n_j (unit, from the constraint to the vehicle), velocity w_j, gap
+    g_j, radius rate Ṙ_j (faces: static); returns (k, the smallest gap over every
+    constraint, +inf if none)."""
+    dim = x.shape[0]
     margin = c[_C_MARGIN]
     r_v = c[_C_RV]
     rng = c[_C_RANGE]
-    has_ws = c[_C_HAS_WS] != 0.0
-    k_max = m + (2 * dim if has_ws else 0)
-    normals = np.empty((k_max, dim))
-    gaps = np.empty(k_max)
-    key = np.empty(k_max)
-    vel = np.zeros((k_max, dim))
-    rr = np.zeros(k_max)
     min_gap = math.inf
     k = 0
-    for j in range(m):
+    for j in range(centres.shape[0]):  # g_j = ‖x − o_j‖ − R_j − r_v − margin
         s = 0.0
         for i in range(dim):
             d = x[i] - centres[j, i]
@@ -259,14 +139,14 @@ def _guard_kernel(
             min_gap = g
         if g > rng:
             continue
-        for i in range(dim):
-            normals[k, i] = (x[i] - centres[j, i]) / dist if dist > 0.0 else (
+        for i in range(dim):  # at the centre: any unit normal, the first axis
+            rows[k, _R_N + i] = (x[i] - centres[j, i]) / dist if dist > 0.0 else (
                 1.0 if i == 0 else 0.0)
-            vel[k, i] = velocities[j, i]
-        gaps[k] = g
-        rr[k] = rates[j]
+            rows[k, _R_W + i] = velocities[j, i]
+        rows[k, _R_GAP] = g
+        rows[k, _R_RATE] = rates[j]
         k += 1
-    if has_ws:
+    if c[_C_HAS_WS] != 0.0:  # the faces of X, axis by axis, lower face first
         for i in range(dim):
             for side in range(2):
                 g = (x[i] - c[_C_LO + i] if side == 0 else c[_C_LO + dim + i] - x[i]) - r_v - margin
@@ -275,115 +155,192 @@ def _guard_kernel(
                 if g > rng:
                     continue
                 for a in range(dim):
-                    normals[k, a] = 0.0
-                normals[k, i] = 1.0 if side == 0 else -1.0
-                gaps[k] = g
+                    rows[k, _R_N + a] = 0.0
+                rows[k, _R_N + i] = 1.0 if side == 0 else -1.0
+                rows[k, _R_GAP] = g
                 k += 1
-    for i in range(dim):
-        out[i] = command[i]
-    if k == 0:
-        return 0, 0, min_gap, 0.0
+    return k, min_gap
+
+
+@kernel
+def _urgency_order2(
+    command: FloatArray, v: FloatArray, c: FloatArray, rows: FloatArray, k: int, act: IntArray,
+) -> tuple[int, float]:
+    """Order 2: a_j = (s_j + c_j τ)²/(2 max(g_j − s_j τ − c_j τ²/2, 1 mm)) (∞ once g_j ≤ 0
+    while closing; 0 when not closing) with s_j the closing speed and c_j the command's
+    acceleration toward j. Constraints with a_j > f·a_b go into ``act`` (key a_j); returns
+    (their count, the largest a_j)."""
+    dim = v.shape[0]
+    lag = c[_C_LAG]
+    brake = c[_C_BRAKE]
+    thr = c[_C_TRIGGER] * brake
     max_need = 0.0
     n_act = 0
-    act = np.empty(k, dtype=np.int64)
-    if order == 2:
-        lag = c[_C_LAG]
-        brake = c[_C_BRAKE]
-        thr = c[_C_TRIGGER] * brake
-        for q in range(k):
-            cl = rr[q]
-            un = 0.0
-            for i in range(dim):
-                cl -= (v[i] - vel[q, i]) * normals[q, i]
-                un += command[i] * normals[q, i]
-            toward = -un if un < 0.0 else 0.0
-            after = cl + toward * lag
-            if after > 0.0:
-                if gaps[q] > 0.0:
-                    eff = gaps[q] - cl * lag - 0.5 * toward * lag * lag
-                    if eff < _GAP_FLOOR_M:
-                        eff = _GAP_FLOOR_M
-                    need = after * after / (2.0 * eff)
-                else:
-                    need = math.inf
+    for q in range(k):
+        cl = rows[q, _R_RATE]
+        un = 0.0
+        for i in range(dim):
+            cl -= (v[i] - rows[q, _R_W + i]) * rows[q, _R_N + i]
+            un += command[i] * rows[q, _R_N + i]
+        toward = -un if un < 0.0 else 0.0
+        after = cl + toward * lag
+        if after > 0.0:
+            if rows[q, _R_GAP] > 0.0:
+                eff = rows[q, _R_GAP] - cl * lag - 0.5 * toward * lag * lag
+                if eff < _GAP_FLOOR_M:
+                    eff = _GAP_FLOOR_M
+                need = after * after / (2.0 * eff)
             else:
-                need = 0.0
-            if need > max_need:
-                max_need = need
-            if need > thr:
-                key[q] = need
-                act[n_act] = q
-                n_act += 1
-    else:
-        th = c[_C_CONTACT]
-        for q in range(k):
-            ex = rr[q] - (gaps[q] if gaps[q] > 0.0 else 0.0) / th
-            for i in range(dim):
-                ex -= (command[i] - vel[q, i]) * normals[q, i]
-            if ex > 0.0:
-                key[q] = ex
-                act[n_act] = q
-                n_act += 1
-    if n_act == 0:
-        return 0, 0, min_gap, max_need
-    # stable insertion sort of the active constraints by urgency (ascending)
+                need = math.inf
+        else:
+            need = 0.0
+        if need > max_need:
+            max_need = need
+        if need > thr:
+            rows[q, _R_KEY] = need
+            act[n_act] = q
+            n_act += 1
+    return n_act, max_need
+
+
+@kernel
+def _urgency_order1(
+    command: FloatArray, c: FloatArray, rows: FloatArray, k: int, act: IntArray,
+) -> int:
+    """Order 1: the commanded closing speed's excess −(u − w_j)·n_j + Ṙ_j − max(g_j, 0)/t_h;
+    constraints with excess > 0 go into ``act`` (key: the excess); returns their count."""
+    dim = command.shape[0]
+    th = c[_C_CONTACT]
+    n_act = 0
+    for q in range(k):
+        gap = rows[q, _R_GAP]
+        ex = rows[q, _R_RATE] - (gap if gap > 0.0 else 0.0) / th
+        for i in range(dim):
+            ex -= (command[i] - rows[q, _R_W + i]) * rows[q, _R_N + i]
+        if ex > 0.0:
+            rows[q, _R_KEY] = ex
+            act[n_act] = q
+            n_act += 1
+    return n_act
+
+
+@kernel
+def _apply_constraints(
+    out: FloatArray, c: FloatArray, rows: FloatArray, act: IntArray, n_act: int,
+) -> None:
+    """Sort the active constraints by urgency (stable insertion sort, ascending), then push
+    ``out`` along each normal, least to most urgent (the most urgent holds exactly): order 2
+    raises the normal component to min(a_j, a_b), order 1 removes the closing-speed excess."""
+    dim = out.shape[0]
     for p in range(1, n_act):
         q = act[p]
         r = p - 1
-        while r >= 0 and key[act[r]] > key[q]:
+        while r >= 0 and rows[act[r], _R_KEY] > rows[q, _R_KEY]:
             act[r + 1] = act[r]
             r -= 1
         act[r + 1] = q
+    order2 = c[_C_ORDER] == 2.0
     for p in range(n_act):
         q = act[p]
-        if order == 2:
-            target = key[q] if key[q] < c[_C_BRAKE] else c[_C_BRAKE]
+        if order2:
+            target = rows[q, _R_KEY] if rows[q, _R_KEY] < c[_C_BRAKE] else c[_C_BRAKE]
             un = 0.0
             for i in range(dim):
-                un += out[i] * normals[q, i]
+                un += out[i] * rows[q, _R_N + i]
             if un < target:
                 for i in range(dim):
-                    out[i] += (target - un) * normals[q, i]
+                    out[i] += (target - un) * rows[q, _R_N + i]
         else:
-            over = rr[q] - (gaps[q] if gaps[q] > 0.0 else 0.0) / c[_C_CONTACT]
+            gap = rows[q, _R_GAP]
+            over = rows[q, _R_RATE] - (gap if gap > 0.0 else 0.0) / c[_C_CONTACT]
             for i in range(dim):
-                over -= (out[i] - vel[q, i]) * normals[q, i]
+                over -= (out[i] - rows[q, _R_W + i]) * rows[q, _R_N + i]
             if over > 0.0:
                 for i in range(dim):
-                    out[i] += over * normals[q, i]
-    # the vehicle limits, braking first (``_saturate``)
-    lim_xy = c[_C_AXY] if order == 2 else c[_C_VXY]
-    nxy = math.hypot(out[0], out[1])
+                    out[i] += over * rows[q, _R_N + i]
+
+
+@kernel
+def _saturate(u0: float, u1: float, u2: float, hx: float, hy: float, lim_xy: float, zlo: float,
+              zhi: float) -> tuple[float, float, float]:
+    """The vehicle limits on the guarded command, braking first: the horizontal norm ≤
+    ``lim_xy`` (acceleration for order 2, speed for order 1), then zlo ≤ u_z ≤ zhi (NED, up is
+    −z; 2D: u_z is 0 and unused). Over the horizontal limit the component along (hx, hy) (the
+    most urgent constraint's normal, horizontal part) is kept, up to the limit, and only the
+    rest is shortened."""
+    nxy = math.hypot(u0, u1)
     if nxy > lim_xy:
-        last = act[n_act - 1]
-        hx = normals[last, 0]
-        hy = normals[last, 1]
         hn = math.hypot(hx, hy)
         if hn > 0.0:
             hx /= hn
             hy /= hn
-            along = out[0] * hx + out[1] * hy
-            tx = out[0] - along * hx
-            ty = out[1] - along * hy
+            along = u0 * hx + u1 * hy
+            tx = u0 - along * hx
+            ty = u1 - along * hy
             if abs(along) >= lim_xy * _AT_LIMIT:
-                out[0] = math.copysign(lim_xy, along) * hx
-                out[1] = math.copysign(lim_xy, along) * hy
+                u0 = math.copysign(lim_xy, along) * hx
+                u1 = math.copysign(lim_xy, along) * hy
             else:
                 f = math.sqrt(lim_xy * lim_xy - along * along) / math.hypot(tx, ty)
-                out[0] = along * hx + f * tx
-                out[1] = along * hy + f * ty
+                u0 = along * hx + f * tx
+                u1 = along * hy + f * ty
         else:
             f = lim_xy / nxy
-            out[0] *= f
-            out[1] *= f
+            u0 *= f
+            u1 *= f
+    if u2 < zlo:
+        u2 = zlo
+    elif u2 > zhi:
+        u2 = zhi
+    return u0, u1, u2
+
+
+@kernel
+def _guard_kernel(
+    command: FloatArray, x: FloatArray, v: FloatArray, centres: FloatArray,
+    velocities: FloatArray, radii: FloatArray, rates: FloatArray, c: FloatArray,
+    out: FloatArray,
+) -> tuple[int, int, float, float]:
+    """The guard rule (module docstring) on one tick: writes the command into ``out``. Returns
+    (status, active, min gap, max a_j); status ≠ 0 (nothing computed): the shapes disagree
+    with the guard's dimension (the caller's converting path names them). The pieces share one
+    work array ``rows`` and ``_saturate`` takes floats: each array passed to a compiled call
+    costs its unpacking and reference counting (measured: five work arrays were ~0.1 µs)."""
+    dim = int(c[_C_DIM])
+    m = centres.shape[0]
+    if (x.shape[0] != dim or command.shape[0] != dim or v.shape[0] != dim
+            or out.shape[0] != dim or (m > 0 and centres.shape[1] != dim)
+            or velocities.shape[0] != m or (m > 0 and velocities.shape[1] != dim)
+            or radii.shape[0] != m or rates.shape[0] != m):
+        return _STATUS_BAD_SHAPE, 0, math.inf, 0.0
+    k_max = m + (2 * dim if c[_C_HAS_WS] != 0.0 else 0)
+    rows = np.zeros((k_max, _R_COLS))
+    k, min_gap = _collect_constraints(x, centres, velocities, radii, rates, c, rows)
+    for i in range(dim):
+        out[i] = command[i]
+    if k == 0:
+        return 0, 0, float(min_gap), 0.0
+    act = np.empty(k, dtype=np.int64)
+    max_need = 0.0
+    order2 = c[_C_ORDER] == 2.0
+    if order2:
+        n_act, max_need = _urgency_order2(command, v, c, rows, k, act)
+    else:
+        n_act = _urgency_order1(command, c, rows, k, act)
+    if n_act == 0:
+        return 0, 0, float(min_gap), float(max_need)
+    _apply_constraints(out, c, rows, act, n_act)
+    last = act[n_act - 1]  # the most urgent constraint, after the sort
     if dim == 3:
-        zlo = -c[_C_AUP] if order == 2 else -c[_C_VZ]
-        zhi = c[_C_ADOWN] if order == 2 else c[_C_VZ]
-        if out[2] < zlo:
-            out[2] = zlo
-        elif out[2] > zhi:
-            out[2] = zhi
-    return 0, n_act, min_gap, max_need
+        out[0], out[1], out[2] = _saturate(
+            out[0], out[1], out[2], rows[last, _R_N], rows[last, _R_N + 1],
+            c[_C_AXY] if order2 else c[_C_VXY], -c[_C_AUP] if order2 else -c[_C_VZ],
+            c[_C_ADOWN] if order2 else c[_C_VZ])
+    else:
+        out[0], out[1], _ = _saturate(out[0], out[1], 0.0, rows[last, _R_N],
+                                      rows[last, _R_N + 1], c[_C_AXY] if order2 else c[_C_VXY],
+                                      -math.inf, math.inf)
+    return 0, n_act, float(min_gap), float(max_need)
 
 
 class CollisionGuard:
@@ -398,7 +355,6 @@ class CollisionGuard:
         *,
         vehicle_radius_m: float = 0.0,
         workspace: Workspace | None = None,
-        kernel: KernelChoice = "auto",
     ) -> None:
         validate_guard_params(params)
         if dim not in (2, 3):
@@ -413,31 +369,32 @@ class CollisionGuard:
                              f"vehicle {dim}")
         self._params = params
         self._dim = dim
-        self._kernel = resolve_kernel(kernel, "CollisionGuard")
         self._c = _constants(params, limits, dim, order, vehicle_radius_m, workspace)
-        if self._kernel == "numba" and not _warm:
-            warm_up()  # compiled (or loaded from the disk cache) here, not on the first tick
+        warm_up()  # compiled (or loaded from the disk cache) here, not on the first tick
 
     @property
     def params(self) -> GuardParams:
         return self._params
 
     @property
-    def kernel(self) -> Literal["numba", "numpy"]:
-        return self._kernel
+    def kernel(self) -> Literal["numba", "python"]:
+        """How the rule runs: compiled, or as plain Python (no numba)."""
+        return "numba" if HAVE_NUMBA else "python"
 
     def filter(self, command: FloatArray, position_m: FloatArray, velocity_mps: FloatArray,
                obstacles: ObstacleSet) -> GuardOutput:
         """The command with the braking envelope applied (module docstring). ``command`` is the
         controller's output (order 2: acceleration, order 1: velocity); x, v measured, same
         frame as the obstacles."""
-        if self._kernel == "numba":
-            out = _empty(self._dim)
+        out = _empty(self._dim)
+        status = _STATUS_BAD_SHAPE
+        if HAVE_NUMBA:
             # float64 ndarrays (any stride, writable or not: the specialisation warm_up
             # compiles) go straight to the kernel, which checks their shapes itself (~2 µs of
             # Python checks saved a tick); anything else (lists, other dtypes: the dispatcher
             # is frozen after warm_up, so it raises instead of compiling) or a shape it
-            # rejects takes the converting path.
+            # rejects takes the converting path. Without numba every input is converted (the
+            # plain-Python kernel would compute in float32 on float32 arrays).
             try:
                 status, n_act, min_gap, max_need = _guard_kernel(
                     command, position_m, velocity_mps, obstacles.centres_m,
@@ -445,19 +402,14 @@ class CollisionGuard:
                     self._c, out)
             except Exception:  # not a type the specialisation takes: converted below
                 status = _STATUS_BAD_SHAPE
-            if status != 0:
-                u, x, v = self._vectors(command, position_m, velocity_mps)
-                centres, vels, radii, rates = self._obstacle_arrays(obstacles)
-                status, n_act, min_gap, max_need = _guard_kernel(
-                    u, x, v, centres, vels, radii, rates, self._c, out)
-                if status != 0:  # pragma: no cover - the conversions above check the shapes
-                    raise AssertionError("guard kernel rejected converted inputs")
-            return GuardOutput(out, n_act, min_gap, max_need)
-        u, x, v = self._vectors(command, position_m, velocity_mps)
-        centres, vels, radii, rates = self._obstacle_arrays(obstacles)
-        cmd, n_act, min_gap, max_need = guard_reference(u, x, v, centres, vels, radii, rates,
-                                                        self._c)
-        return GuardOutput(cmd, n_act, min_gap, max_need)
+        if status != 0:
+            u, x, v = self._vectors(command, position_m, velocity_mps)
+            centres, vels, radii, rates = self._obstacle_arrays(obstacles)
+            status, n_act, min_gap, max_need = _guard_kernel(
+                u, x, v, centres, vels, radii, rates, self._c, out)
+            if status != 0:  # pragma: no cover - the conversions above check the shapes
+                raise AssertionError("guard kernel rejected converted inputs")
+        return GuardOutput(out, n_act, min_gap, max_need)
 
     def _vectors(self, *vectors: object) -> tuple[FloatArray, ...]:
         dim = self._dim

@@ -27,7 +27,7 @@ from types import MappingProxyType
 from typing import Any, TypeVar
 
 from stt_offboard.core.flight_stack import FlightStackParams, validate_stack_params
-from stt_offboard.core.funnel import FunnelController
+from stt_offboard.core.funnel import validate_funnel_params
 from stt_offboard.core.guard import validate_guard_params
 from stt_offboard.core.lookahead import LookaheadParams, validate_lookahead
 from stt_offboard.core.target_approach import TargetApproachParams, validate_target_approach
@@ -186,7 +186,7 @@ _P = TypeVar("_P")
 
 
 def _funnel_check(params: FlightStackParams) -> None:
-    FunnelController(params.funnel, params.limits, 2, kernel="numpy")  # its checks, no kernel
+    validate_funnel_params(params.funnel, params.limits)
 
 
 def _apply(group: str, base: _P, changes: Mapping[str, Any],

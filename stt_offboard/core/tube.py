@@ -6,7 +6,7 @@ Sets" (shared/paper/real_time_stt.tex). Equation numbers refer to it: (6) centre
 Theorem 3.1 (tube properties).
 
 What the paper proves is a property of the continuous-time ODE. A 50 Hz implementation has
-to earn it again, so this module:
+to earn it again, so the tube:
 
 * integrates the goal term of eq. (6) exactly (no division by t_c − t near t_c), and the
   avoidance term with explicit Euler over adaptive sub-steps sized so that no sub-step can
@@ -23,47 +23,33 @@ braking-envelope check lifts whenever safety needs it, and optionally a workspac
 whole tube stays in, ``ReachAvoidTask.workspace``, workspace.py); ``mode="paper"`` is eqs.
 (6)-(9) literally.
 
-Two implementations of one algorithm: this module's numpy code is the reference
-(``SpatiotemporalTube(..., kernel="numpy")``); ``tube_kernel.py`` is its compiled (numba)
-translation, function by function, used by default when numba imports (``kernel="auto"``).
-Validation, errors and the dataclasses stay here. **Every change of the tube algorithm must
-be made in both**; tests/core/test_tube_kernel.py flies both against each other and every
-tube test runs on both. ``warm_up()`` compiles (first time ~25 s, then cached on disk) before
-arming.
+One implementation: the algorithm is ``tube_kernel.py`` (numba kernels; where numba is not
+importable or ``STT_OFFBOARD_NO_NUMBA`` is set, ``_jit.kernel`` leaves the same functions
+plain Python, ``SpatiotemporalTube.kernel == "python"``). This module is the stateful
+wrapper: validation and its error messages, the kernel's state vector and v_j memory
+buffers, the look-ahead API (side label, goal, rollouts) and the TubeSample /
+TubeCertificate built from the kernel's outputs. The tests check the kernel against an
+independent oracle, tests/core/_tube_reference.py. ``warm_up()`` compiles (first time
+~25 s, then cached on disk) before arming.
 Design notes and deviations: docs/tube.md.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
 from stt_offboard.core import tube_kernel as _tube_kernel
-from stt_offboard.core._jit import HAVE_NUMBA, KernelChoice, resolve_kernel
+from stt_offboard.core._jit import HAVE_NUMBA
 from stt_offboard.core.tube_constants import (
-    _DEGENERATE_SIN,
-    _DIST_FLOOR_M,
-    _FAST_PATH_SKIP_M,
-    _GAP_FLOOR_M,
-    _GOAL_FLOOR_M,
-    _KEEP_SIDE_SIN,
-    _MAX_HALVINGS,
-    _PAPER_FALLBACK_SPEED_MPS,
-    _PRUNE_MIN,
-    _REL_MIN_NORM,
-    _REL_SPEED_FULL_MPS,
     _T_EPS_S,
     VEHICLE_TUBE,
-    _activation,
     _check_obstacles,
-    _inflation,
 )
 from stt_offboard.core.types import (
     FloatArray,
-    IntArray,
     ObstacleSet,
     ReachAvoidTask,
     TubeCertificate,
@@ -76,21 +62,14 @@ from stt_offboard.core.workspace import Walls, validate_workspace
 __all__ = [
     "PAPER_PARAMS_2D",
     "PAPER_PARAMS_3D",
-    "AvoidanceTerms",
-    "KernelChoice",
     "SpatiotemporalTube",
-    "avoidance_terms",
-    "centre_velocity_mps",
+    "detour_directions",
     "side_direction",
-    "tube_radius_m",
     "validate_params",
     "validate_task",
     "warm_up",
-    "with_overrides",
 ]
 
-
-# Table I of the paper, literal (paper mode). Only meaningful with the authors' speed
 # normalisation; integrated literally the centre jumps to η within the first tick.
 PAPER_PARAMS_2D = TubeParams(
     rho_max_m=0.9, rho_min_m=0.1, nu_per_m=8.0, k1=600.0, k2=600.0, k3=600.0, mode="paper"
@@ -98,18 +77,7 @@ PAPER_PARAMS_2D = TubeParams(
 PAPER_PARAMS_3D = TubeParams(
     rho_max_m=0.9, rho_min_m=0.1, nu_per_m=8.0, k1=300.0, k2=1000.0, k3=300.0, mode="paper"
 )
-_BRAKES_WHOLE_MAX = 64  # braking envelope: whole-array evaluation up to this many obstacles
 
-
-@dataclass(frozen=True, slots=True)
-class AvoidanceTerms:
-    """The avoidance part of eq. (6) at one point, for diagnostics and tests."""
-
-    indices: IntArray  # obstacles with θ_j ≠ 0, as indices into the ObstacleSet
-    theta: FloatArray  # (k,) eq. (7)
-    m: FloatArray  # (k, n) (σ − o_j) / (‖σ − o_j‖ − (ρ_o,j + ρ_min))³
-    v: FloatArray  # (k, n) unit vectors ⟂ m_j
-    velocity_mps: FloatArray  # (n,) Σ_j θ_j (k2 m_j + k3 v_j)
 
 
 # --------------------------------------------------------------------------------------
@@ -181,38 +149,34 @@ def validate_params(params: TubeParams) -> None:
         )
 
 
-def _check_obstacle_values(obstacles: ObstacleSet, speed_screen: float | None = None) -> None:
-    """Values, screened cheaply every tick: non-finite entries and negative radii raise.
 
-    An infinite entry does not show up as a NaN distance (an obstacle at/moving to infinity
-    gets d̂ = +inf and silently drops out of the certificate; an infinite radius gives
-    ρ = NaN), so shapes alone are not enough. Screen: one sum of the centres plus the
-    Frobenius speed bound (``speed_screen`` when the caller has it, _Obs.crude_speed_bound);
-    a non-finite screen means an inf/NaN entry or an overflow of huge finite ones, which the
-    exact check then tells apart. min(radii) ≥ 0 also rejects NaN radii.
+def _check_obstacle_values(obstacles: ObstacleSet) -> None:
+    """The message of the kernel's ERR_VALUES: a non-finite report time or entry, or a
+    negative radius, raises ValueError naming the array.
+
+    The kernel screens the values every tick (tube_kernel._screen: one sum of the centres
+    plus a speed bound, min(radii) ≥ 0, so NaN radii fail too); an infinite entry does not
+    show up as a NaN distance (an obstacle at infinity gets d̂ = +inf and would silently drop
+    out of the certificate), so shapes alone are not enough. Called only after the screen
+    failed: huge finite entries that overflowed it pass here (the caller then reports the
+    status).
     """
     if not math.isfinite(obstacles.t_s):
         raise ValueError(f"obstacles.t_s must be finite, got {obstacles.t_s!r}")
+    for name in ("centres_m", "velocities_mps", "radius_rates_mps"):
+        arr = getattr(obstacles, name)
+        if not np.isfinite(arr).all():
+            raise ValueError(f"obstacles.{name} contains non-finite values: {arr!r}")
     r0 = obstacles.radii_m
-    if not r0.shape[0]:
-        return
-    if speed_screen is None:
-        v = obstacles.velocities_mps.ravel()
-        rr = obstacles.radius_rates_mps
-        speed_screen = float(v @ v) + float(rr @ rr)
-    if not math.isfinite(float(_ADD_REDUCE(obstacles.centres_m.ravel())) + speed_screen):
-        for name in ("centres_m", "velocities_mps", "radius_rates_mps"):
-            arr = getattr(obstacles, name)
-            if not np.isfinite(arr).all():
-                raise ValueError(f"obstacles.{name} contains non-finite values: {arr!r}")
-    if not float(_MIN_REDUCE(r0)) >= 0.0:
+    if r0.shape[0] and not float(r0.min()) >= 0.0:
         if np.isnan(r0).any():
             raise ValueError(f"obstacles.radii_m contains non-finite values: {r0!r}")
         raise ValueError(f"obstacles.radii_m must be >= 0, got {r0!r}")
-    # +inf radii: d̂ = −inf, caught where min d̂ is formed (_geometry, _pass).
+    # +inf radii: d̂ = −inf, the kernel's ERR_DIST (_raise_non_finite).
 
 
 def _raise_non_finite(obstacles: ObstacleSet, t_s: float) -> None:
+    """The message of the kernel's ERR_DIST (a NaN or −inf distance at ``t_s``)."""
     for name in ("centres_m", "velocities_mps", "radii_m", "radius_rates_mps"):
         arr = getattr(obstacles, name)
         if not np.isfinite(arr).all():
@@ -220,108 +184,20 @@ def _raise_non_finite(obstacles: ObstacleSet, t_s: float) -> None:
     raise ValueError(f"obstacle distances are not finite at t_s={t_s!r}")
 
 
-# --------------------------------------------------------------------------------------
-# Pure pieces: radius (15) and the avoidance term of (6)-(7)
-# --------------------------------------------------------------------------------------
-
-
-def _radius_from_dhat(
-    dhat: FloatArray, dhat_min: float, rho_max: float, nu: float, cutoff: float
-) -> float:
-    """Eq. (15): ρ = −1/ν ln(e^{−νρ_max} + Σ_j e^{−ν d̂_j}) = smoothmin(ρ_max, d̂_1..d̂_m).
-
-    Obstacles with d̂_j > ρ_max + cutoff may be left out: they cannot bind because the result
-    is ≤ ρ_max < d̂_j anyway, and their weight e^{−ν(d̂_j − ρ_max)} < e^{−ν·cutoff} changes ρ
-    by less than that over ν. They are: all of them when every obstacle is that far (ρ = ρ_max
-    exactly), and in large sets (> _PRUNE_MIN obstacles), where selecting is cheaper than
-    exponentiating. Shifted by the minimum, so ρ ≤ min(ρ_max, min_j d̂_j) exactly.
-    """
-    limit = rho_max + cutoff
-    if not dhat_min <= limit:  # also: no obstacles (dhat_min = +inf)
-        return rho_max
-    shift = rho_max if rho_max < dhat_min else dhat_min
-    near = dhat[dhat <= limit] if dhat.shape[0] > _PRUNE_MIN else dhat
-    total = math.exp(-nu * (rho_max - shift)) + float(_ADD_REDUCE(np.exp((near - shift) * -nu)))
-    return shift - math.log(total) / nu
-
-
-def _tangents(
-    ghat: FloatArray,
-    mhat: FloatArray,
-    ids: IntArray,
-    mem_ids: IntArray,
-    mem_v: FloatArray,
-    has_goal: bool = True,
-    c: FloatArray | None = None,
-) -> FloatArray:
-    """Unit v_j ⟂ m_j, steering toward the goal, with per-id memory (docs/tube.md).
-
-    v_j = normalised projection of the goal direction on the plane ⊥ m_j (in 2D this is
-    sign(R90 m̂_j · ĝ) R90 m̂_j: the side toward the goal). While that projection is weak
-    (goal nearly straight behind or in front of the obstacle) the previous v_j of the same
-    id is kept, re-projected: hysteresis, no side flipping. With no usable history and a
-    degenerate projection: the least aligned world axis, projected.
-
-    ``c`` = m̂_j·ĝ when the caller has it and already knows some ‖p_j‖ < _KEEP_SIDE_SIN.
-    """
-    if mhat.shape[0] == 0:
-        return mhat.copy()
-    known = c is not None
-    if c is None:
-        c = mhat @ ghat
-    p = ghat - c[:, None] * mhat
-    if has_goal and not known:
-        # ĝ and m̂_j are unit vectors, so ‖p_j‖² = 1 − c_j²; good to ~1e-16, plenty while
-        # ‖p_j‖ ≥ _KEEP_SIDE_SIN (the common case: no memory, no fallback needed).
-        pn2 = 1.0 - c * c
-        if float(_MIN_REDUCE(pn2)) >= _KEEP_SIDE_SIN * _KEEP_SIDE_SIN:
-            fast: FloatArray = p / np.sqrt(pn2)[:, None]
-            return fast
-    pn = np.sqrt(_rowdot(p, p))
-    v: FloatArray = p / np.maximum(pn, _DEGENERATE_SIN)[:, None]
-    weak = pn < _KEEP_SIDE_SIN
-    if not _ANY(weak):
-        return v
-    use_prev = None
-    if mem_ids.shape[0]:
-        pos = np.minimum(np.searchsorted(mem_ids, ids), mem_ids.shape[0] - 1)
-        found = mem_ids[pos] == ids
-        prev = mem_v[pos]
-        q = prev - _rowdot(prev, mhat)[:, None] * mhat
-        qn = np.sqrt(_rowdot(q, q))
-        use_prev = weak & found & (qn > _DEGENERATE_SIN)
-        v = np.where(use_prev[:, None], q / np.maximum(qn, _DEGENERATE_SIN)[:, None], v)
-    if float(_MIN_REDUCE(pn)) >= _DEGENERATE_SIN:  # the common case: nothing degenerate
-        return v
-    degenerate = pn < _DEGENERATE_SIN
-    if use_prev is not None:
-        degenerate &= ~use_prev
-    if _ANY(degenerate):
-        rows = np.arange(mhat.shape[0])
-        axis = np.argmin(np.abs(mhat), axis=1)
-        f = -mhat[rows, axis][:, None] * mhat
-        f[rows, axis] += 1.0
-        fn = np.sqrt(_rowdot(f, f))
-        v = np.where(degenerate[:, None], f / fn[:, None], v)
-    return v
+# The kernel's side direction, called from Python (detour candidates): as plain Python, so a
+# detour never compiles a specialisation mid-flight (same source; numba keeps it as py_func)
+_SIDE_DIRECTION = getattr(_tube_kernel._side_direction, "py_func", _tube_kernel._side_direction)
 
 
 def side_direction(ghat: FloatArray, label: int) -> FloatArray:
     """Unit e_L ⟂ ĝ of side label L ≥ 1 (look-ahead, T14). 2D: L = 1/2 → ±R90 ĝ (left /
     right of the way to the goal); 3D: L = 1/2 → ±e1, 3/4 → ±e2, e1 the first least-aligned
-    world axis projected ⟂ ĝ, e2 = ĝ × e1."""
-    if ghat.shape[0] == 2:
-        sign = 1.0 if label == 1 else -1.0
-        return np.array([-sign * ghat[1], sign * ghat[0]])
-    ax = int(np.argmin(np.abs(ghat)))
-    e1 = -ghat[ax] * ghat
-    e1[ax] += 1.0
-    e1 = e1 / math.sqrt(float(e1 @ e1))
-    if label <= 2:
-        out: FloatArray = e1 if label == 1 else -e1
-        return out
-    e2: FloatArray = np.cross(ghat, e1)
-    return e2 if label == 3 else -e2
+    world axis projected ⟂ ĝ, e2 = ĝ × e1. The kernel's tangent preference uses the same
+    function (tube_kernel._side_direction)."""
+    g = np.asarray(ghat, dtype=np.float64)
+    out = np.empty(g.shape[0])
+    _SIDE_DIRECTION(g, int(label), out)
+    return out
 
 
 # Detour candidates (T16) stay this far inside every face of the workspace X
@@ -341,123 +217,6 @@ def detour_directions(ghat: FloatArray) -> FloatArray:
     return np.array(rows)
 
 
-def _avoidance(
-    sigma: FloatArray,
-    eta: FloatArray,
-    diff: FloatArray,
-    dist: FloatArray,
-    dhat: FloatArray,
-    idx: IntArray,
-    ids: IntArray,
-    params: TubeParams,
-    d_act: float,
-    mem_ids: IntArray,
-    mem_v: FloatArray,
-) -> AvoidanceTerms:
-    """Σ_j θ_j (k2 m_j + k3 v_j) over the active obstacles ``idx`` (eqs. (6)-(7))."""
-    d = diff.take(idx, axis=0)
-    dh = dhat.take(idx)
-    di = dist.take(idx)
-    gap = dh - params.rho_min_m
-    if gap.shape[0] and float(_MIN_REDUCE(gap)) <= _GAP_FLOOR_M:  # at/inside a margin: floor
-        gap = np.maximum(gap, _GAP_FLOOR_M)
-        dh = np.maximum(dh, _GAP_FLOOR_M)
-        di = np.maximum(di, _DIST_FLOOR_M)
-    theta = 1.0 / dh - 1.0 / d_act
-    mhat = d / di[:, None]
-    m = d / (gap * gap * gap)[:, None]
-    goal = eta - sigma
-    gn = math.sqrt(float(goal @ goal))
-    has_goal = gn > _GOAL_FLOOR_M
-    ghat = goal / gn if has_goal else np.zeros_like(goal)
-    v = _tangents(ghat, mhat, ids.take(idx), mem_ids, mem_v, has_goal)
-    velocity = theta @ (params.k2 * m + params.k3 * v)
-    return AvoidanceTerms(idx, theta, m, v, velocity)
-
-
-def _stiffness(theta: FloatArray, gap: FloatArray, g3: FloatArray, dh: FloatArray,
-               di: FloatArray, p: TubeParams) -> float:
-    """L ≥ ‖∂/∂σ Σ_j θ_j (k2 m_j + k3 v_j)‖ (row by row, triangle inequality; T15).
-
-    With m_j = (σ − o_j)/gap_j³ and θ_j = 1/d̂_j − 1/d_act: ‖∂(θ m)/∂σ‖ ≤ θ 3‖σ − o‖/gap⁴
-    + ‖σ − o‖/(gap³ d̂²); ‖∂(θ v)/∂σ‖ ≤ θ/‖σ − o‖ + 1/d̂² (v_j turns with m̂_j). Explicit
-    Euler on eq. (6) is stable for h·L < 2 and monotone for h·L ≤ 1.
-    """
-    lj = p.k2 * (theta * 3.0 * di / (g3 * gap) + di / (g3 * dh * dh)) + p.k3 * (
-        theta / di + 1.0 / (dh * dh))
-    return float(_ADD_REDUCE(lj))
-
-
-def _geometry(
-    centre_m: FloatArray, obstacles: ObstacleSet, params: TubeParams
-) -> tuple[FloatArray, FloatArray, FloatArray, float]:
-    """diff (m, n), ‖σ − o_j‖, d̂_j (inflated in vehicle mode), min d̂ at obstacles.t_s."""
-    sigma = np.asarray(centre_m, dtype=np.float64)
-    _check_obstacles(obstacles, sigma.shape[0])
-    _check_obstacle_values(obstacles)
-    diff = sigma - obstacles.centres_m
-    dist = np.sqrt(_rowdot(diff, diff))
-    dhat = dist - (obstacles.radii_m + _inflation(params))
-    dmin = float(dhat.min()) if dhat.shape[0] else math.inf
-    if math.isnan(dmin) or dmin == -math.inf:  # −inf: an infinite radius
-        _raise_non_finite(obstacles, obstacles.t_s)
-    return diff, dist, dhat, dmin
-
-
-def tube_radius_m(centre_m: FloatArray, obstacles: ObstacleSet, params: TubeParams) -> float:
-    """Closed-form radius (15) at ``centre_m`` against ``obstacles`` as reported (no
-    extrapolation). Not an integral of eq. (8): exact ρ ≤ min_j d̂_j at every call."""
-    validate_params(params)
-    _, _, dhat, dmin = _geometry(centre_m, obstacles, params)
-    return _radius_from_dhat(
-        dhat, dmin, params.rho_max_m, params.nu_per_m, params.radius_cutoff_extra_m
-    )
-
-
-def avoidance_terms(
-    centre_m: FloatArray, obstacles: ObstacleSet, task: ReachAvoidTask, params: TubeParams
-) -> AvoidanceTerms:
-    """θ_j, m_j, v_j of eqs. (6)-(7) at ``centre_m`` (no v_j history), obstacles as reported."""
-    validate_params(params)
-    sigma = np.asarray(centre_m, dtype=np.float64)
-    diff, dist, dhat, _ = _geometry(sigma, obstacles, params)
-    idx = np.flatnonzero(dhat <= _activation(params))
-    n = sigma.shape[0]
-    return _avoidance(
-        sigma, np.asarray(task.target_m, dtype=np.float64), diff, dist, dhat, idx,
-        obstacles.ids, params, _activation(params), np.zeros(0, dtype=np.int64),
-        np.zeros((0, n)),
-    )
-
-
-def centre_velocity_mps(
-    t_s: float,
-    centre_m: FloatArray,
-    obstacles: ObstacleSet,
-    task: ReachAvoidTask,
-    params: TubeParams,
-) -> FloatArray:
-    """Instantaneous σ̇ of eq. (6) at (t_s, centre_m), obstacles extrapolated to t_s.
-
-    Reach phase (t < t_c): k1 t_c/(t_c − t)(η − σ) + avoidance; stay phase (t ≥ t_c):
-    stay_gain (η − σ) + avoidance. Vehicle mode clips ‖σ̇‖ to centre_speed_max_mps. No v_j
-    history is used (the tube's integrator keeps one per obstacle id).
-    """
-    validate_task(task)
-    obs = obstacles.extrapolated(t_s) if t_s != obstacles.t_s else obstacles
-    terms = avoidance_terms(centre_m, obs, task, params)
-    sigma = np.asarray(centre_m, dtype=np.float64)
-    eta = np.asarray(task.target_m, dtype=np.float64)
-    t_c = task.t_c_s
-    gain = params.k1 * t_c / (t_c - t_s) if t_s < t_c else params.stay_gain_per_s
-    velocity: FloatArray = gain * (eta - sigma) + terms.velocity_mps
-    if params.mode == "vehicle":
-        speed = math.sqrt(float(velocity @ velocity))
-        if speed > params.centre_speed_max_mps:
-            velocity = velocity * (params.centre_speed_max_mps / speed)
-    return velocity
-
-
 # --------------------------------------------------------------------------------------
 # The tube
 # --------------------------------------------------------------------------------------
@@ -467,31 +226,23 @@ class SpatiotemporalTube:
     """Γ(t) = B(σ(t), ρ(t)), advanced tick by tick from reported obstacles.
 
     σ(0) = s, t = 0. ``step(t_s, obstacles)`` integrates eq. (6) from the previous tick to
-    ``t_s``; ``sample(obstacles)`` evaluates Γ at the current time without advancing.
+    ``t_s``; ``sample(obstacles)`` evaluates Γ at the current time without advancing. The
+    arithmetic is tube_kernel.py's; this class holds its state between ticks.
     """
 
     __slots__ = (
-        "_amax", "_cvel", "_d_act", "_d_act_o", "_d_act_w", "_dim", "_eta", "_goal", "_inflate",
-        "_kernel", "_kmem_ids", "_kmem_k", "_kmem_v", "_kres", "_kst", "_last_radius",
-        "_mem_ids", "_mem_lazy", "_mem_v",
-        "_near", "_p", "_params", "_radius_rate", "_relw", "_rho_min", "_rollout_tube",
-        "_side_bias", "_side_label", "_sigma", "_t", "_t_c",
-        "_task", "_tick_limited", "_tick_overridden", "_vehicle", "_velocity", "_vmax",
-        "_walls",
+        "_dim", "_eta", "_goal", "_kmem_ids", "_kmem_k", "_kmem_v", "_kres", "_kst",
+        "_last_radius", "_near", "_params", "_radius_rate", "_rho_min", "_side_bias",
+        "_side_label", "_t", "_t_c", "_task", "_vehicle", "_walls",
     )
 
-    def __init__(
-        self, task: ReachAvoidTask, params: TubeParams, kernel: KernelChoice = "auto"
-    ) -> None:
-        """``kernel``: "numpy" = the reference implementation in this module; "numba" = the
-        compiled translation in tube_kernel.py (ValueError if numba is not importable);
-        "auto" = numba when it is importable, else numpy. ``tube.kernel`` tells which."""
+    def __init__(self, task: ReachAvoidTask, params: TubeParams) -> None:
         validate_task(task)
         validate_params(params)
         validate_workspace(task, params)
-        self._kernel: str = resolve_kernel(kernel, "tube")
-        # The workspace X (T13): its faces join the obstacles as virtual balls (workspace.py)
-        # (vehicle mode; paper mode ignores it like every other vehicle-mode extension)
+        # The workspace X (T13): its faces join the obstacles as virtual balls (the kernel's
+        # _augment; Walls holds X and certifies Γ ⊂ X). Vehicle mode only: paper mode ignores
+        # it like every other vehicle-mode extension.
         ws = task.workspace if params.mode == "vehicle" else None
         self._walls = None if ws is None else Walls(ws, params, task.dim)
         self._task = task
@@ -500,66 +251,35 @@ class SpatiotemporalTube:
         self._eta = np.array(task.target_m, dtype=np.float64)
         # the point the centre dynamics pull toward: η, or a look-ahead detour (T16, set_goal)
         self._goal = self._eta.copy()
-        self._sigma = np.array(task.start_m, dtype=np.float64)
         self._t = 0.0
         self._t_c = float(task.t_c_s)
-        self._p = params.k1 * self._t_c  # exponent of the exact goal-term solution
         self._rho_min = params.rho_min_m
         self._vehicle = params.mode == "vehicle"
-        # Activation distances: obstacles d_act (paper: ρ_max), the workspace faces their own
-        # (T13); self._d_act = the larger, for the screens; per row: _Obs.act.
-        self._d_act_o = _activation(params)
-        self._d_act_w = params.wall_activation_distance_m if self._walls else self._d_act_o
-        self._d_act = max(self._d_act_o, self._d_act_w)
-        self._inflate = _inflation(params)
-        self._vmax = params.centre_speed_max_mps if self._vehicle else math.inf
-        self._relw = params.tangent_relative_weight if self._vehicle else 0.0
-        self._mem_ids = np.zeros(0, dtype=np.int64)
-        self._mem_v: FloatArray | None = np.zeros((0, self._dim))
-        # v_j memory stored as its ingredients (ĝ, σ − o_j, ‖σ − o_j‖, c_j, s_j), see _active
-        self._mem_lazy: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray] | None
-        self._mem_lazy = None
         self._last_radius: float | None = None
-        self._velocity = np.zeros(self._dim)
-        # Side label L and weight λ of the look-ahead (T14, lookahead.py; 0 = none): every
-        # tangent preference of the relative side choice gets + λ e_L (side_direction)
+        # Side label L and weight λ of the look-ahead (T14, lookahead.py; 0 = none)
         self._side_label = 0
         self._side_bias = 0.0
-        self._rollout_tube: SpatiotemporalTube | None = None  # numpy path's rollout copy
         self._radius_rate = 0.0
-        self._near = False
-        # Centre acceleration limit (vehicle mode only) and the centre velocity state σ̇
-        # (the last sub-step's applied velocity; σ̇(0) = 0).
-        a_c = params.centre_accel_max_mps2
-        self._amax: float | None = float(a_c) if (self._vehicle and a_c is not None) else None
-        self._cvel = np.zeros(self._dim)
-        self._tick_limited = False
-        self._tick_overridden = False
-        # Compiled path: the state vector (parameters, η, σ, σ̇, tick velocity; updated in
-        # place by the kernel, so _sigma / _cvel / _velocity are unused there) and the v_j
-        # memory as buffers (capacity ≥ the largest obstacle count seen; the first _kmem_k
-        # rows are the memory). _t, _near, _last_radius, _radius_rate stay Python values.
-        self._kst: FloatArray | None = None
+        self._near = False  # the last tick ended near an obstacle: the kernel skips its fast path
+        # The kernel's state vector (parameters, η, σ, σ̇ state, tick velocity, X; updated in
+        # place by the kernel; σ(0) = s, σ̇(0) = 0) and the v_j memory as buffers (capacity ≥
+        # the largest obstacle count seen; the first _kmem_k rows are the memory).
+        # _t, _near, _last_radius, _radius_rate stay Python values.
         self._kmem_ids = np.zeros(0, dtype=np.int64)
         self._kmem_v = np.zeros((0, self._dim))
         self._kmem_k = 0
-        self._kres = np.zeros(0)
-        if self._kernel == "numba":
-            self._kres = np.zeros(_tk().S_LEN)  # the kernel's scalar results (overwritten)
-            self._kst = _tk().state_vector(
-                params, self._t_c, self._eta, self._sigma, self._cvel, self._velocity,
-                self._walls)
-
-    @staticmethod
-    def _default_kernel() -> str:
-        """The kernel a tube built without ``kernel=`` gets (tests switch the default)."""
-        default = SpatiotemporalTube.__init__.__defaults__
-        return resolve_kernel("auto" if not default else default[0], "tube")
+        tk = _tk()
+        self._kres = np.zeros(tk.S_LEN)  # the kernel's scalar results (overwritten)
+        zeros = np.zeros(self._dim)
+        self._kst: FloatArray = tk.state_vector(
+            params, self._t_c, self._eta, np.array(task.start_m, dtype=np.float64), zeros,
+            zeros, self._walls)
 
     @property
     def kernel(self) -> str:
-        """The implementation in use: "numba" (compiled) or "numpy" (reference)."""
-        return self._kernel
+        """How the kernels run here: "numba" (compiled) or "python" (numba not importable
+        or disabled by STT_OFFBOARD_NO_NUMBA: the same source, uncompiled)."""
+        return "numba" if HAVE_NUMBA else "python"
 
     @property
     def t_s(self) -> float:
@@ -567,9 +287,7 @@ class SpatiotemporalTube:
 
     @property
     def centre_m(self) -> FloatArray:
-        if self._kst is not None:
-            return self._kvec(1).copy()
-        return self._sigma.copy()
+        return self._kvec(1).copy()
 
     @property
     def last_radius_m(self) -> float | None:
@@ -596,10 +314,9 @@ class SpatiotemporalTube:
             raise ValueError(f"side bias must be finite and >= 0, got {bias!r}")
         self._side_label = int(label)
         self._side_bias = float(bias)
-        if self._kst is not None:
-            tk = _tk()
-            self._kst[tk.P_SIDE_LABEL] = float(label)
-            self._kst[tk.P_SIDE_BIAS] = float(bias)
+        tk = _tk()
+        self._kst[tk.P_SIDE_LABEL] = float(label)
+        self._kst[tk.P_SIDE_BIAS] = float(bias)
 
     def _check_side_label(self, label: int) -> None:
         if label not in self.side_labels():
@@ -625,8 +342,7 @@ class SpatiotemporalTube:
             if goal.shape != (self._dim,) or not bool(np.isfinite(goal).all()):
                 raise ValueError(f"goal point must be {self._dim} finite values, got {point_m!r}")
         self._goal = goal
-        if self._kst is not None:
-            self._kvec(0)[:] = goal  # the kernels' η slot is the dynamics' goal
+        self._kvec(0)[:] = goal  # the kernels' η slot is the dynamics' goal
 
     def detour_points(self, distance_m: float) -> FloatArray:
         """Candidate detour goals (T16): σ + ``distance_m``·d for each of
@@ -636,7 +352,7 @@ class SpatiotemporalTube:
             raise ValueError(f"detour distance must be finite and > 0, got {distance_m!r}")
         sigma = self.centre_m
         to_eta = self._eta - sigma
-        dist = _norm(to_eta)
+        dist = math.hypot(*to_eta.tolist())
         ghat = to_eta / dist if dist > 1e-9 else np.eye(self._dim)[0]
         points: FloatArray = sigma + float(distance_m) * detour_directions(ghat)
         if self._walls is not None:
@@ -694,88 +410,26 @@ class SpatiotemporalTube:
             raise ValueError("rollouts(prune=(w, margin)) needs vehicle mode, w and "
                              f"margin ≥ 0, got {prune!r}")
         w_p, margin_p = (0.0, 0.0) if prune is None else (float(prune[0]), float(prune[1]))
-        if self._kst is not None:  # the kernel filters the obstacles itself (_reachable_rows)
-            tk = _tk()
-            self._kernel_inputs(obstacles)
-            std = _standard(obstacles)
-            out = np.empty((len(labels), 2))
-            status = tk.tube_rollouts(
-                self._kst, self._t, self._near, std.t_s, std.centres_m, std.velocities_mps,
-                std.radii_m, std.radius_rates_mps, std.ids, self._kmem_ids, self._kmem_v,
-                self._kmem_k, np.array(labels, dtype=np.int64), float(bias),
-                int(horizon_steps), float(step_s), prune is not None, w_p, margin_p,
-                goals, self._eta, out)
-            if status:  # (the kernel does not return a predicted centre: NaN)
-                self._kernel_error(status, np.full(self._dim, math.nan), obstacles, self._t,
-                                   self._t)
-            return [(float(r), float(d)) for r, d in out.tolist()]
-        obs = self._reachable(obstacles, horizon_steps * step_s)
-        results: list[tuple[float, float]] = []
-
-        def cutoff() -> float:
-            """The score a label must still be able to reach (−inf: no pruning)."""
-            if prune is None or not results:
-                return -math.inf
-            scores = [r - w_p * d for r, d in results]
-            return max(scores[0] + margin_p, max(scores))
-        clone = self._rollout_tube
-        if clone is None:
-            # predictions integrate without the stiffness cap (T15): it would cost up to
-            # a quarter of the sub-step budget per 0.2 s step in dense scenes, for a
-            # chatter that only the vehicle, not a prediction of ρ, suffers from
-            clone = self._rollout_tube = SpatiotemporalTube(
-                self._task, replace(self._params, stiffness_step_factor=0.0), "numpy")
-        state = self._export_state()
-        t0 = self._t
-        horizon = int(horizon_steps)
-        for label, goal in zip(labels, goals, strict=True):
-            clone._import_state(state)
-            clone.set_side(label, bias)
-            clone.set_goal(goal)
-            rmin = math.inf
-            bound = cutoff()
-            for k in range(1, horizon + 1):
-                sample = clone.step(t0 + k * step_s, obs)
-                cert = sample.certificate
-                if not (cert.tube_clear and cert.radius_positive and cert.centre_margin_ok):
-                    rmin = -math.inf
-                    break
-                rmin = min(rmin, sample.radius_m)
-                if bound > -math.inf and k < horizon:  # as tube_kernel._rollout_one
-                    lb = _norm(clone._sigma - self._eta) - self._vmax * (
-                        horizon - k) * step_s * (1.0 + 1e-9)
-                    if rmin - w_p * (lb if lb > 0.0 else 0.0) < bound:
-                        rmin = -math.inf
-                        break
-            results.append((rmin, _norm(clone._sigma - self._eta)))
-        return results
-
-    def _reachable(self, obstacles: ObstacleSet, horizon_s: float) -> ObstacleSet:
-        """The obstacles a prediction over ``horizon_s`` must see (rollouts)."""
-        if not self._vehicle or obstacles.ids.shape[0] == 0:
-            return obstacles
-        _check_obstacles(obstacles, self._dim)
-        span = horizon_s + abs(self._t - obstacles.t_s)
-        c = obstacles.centres_m
-        diff = c - self.centre_m
-        dist = np.sqrt(_rowdot(diff, diff))
-        dhat = dist - obstacles.radii_m - self._inflate
-        v = obstacles.velocities_mps
-        speed = np.sqrt(_rowdot(v, v))
-        reach = self._d_act_o + self._vmax * span + (
-            speed + np.maximum(obstacles.radius_rates_mps, 0.0)) * span
-        keep = ~(dhat > reach)  # NaN rows are kept: the step reports them
-        if bool(_ALL(keep)):
-            return obstacles
-        idx = keep.nonzero()[0]
-        return ObstacleSet(
-            t_s=obstacles.t_s, ids=obstacles.ids[idx], centres_m=c[idx],
-            velocities_mps=v[idx], radii_m=obstacles.radii_m[idx],
-            radius_rates_mps=obstacles.radius_rates_mps[idx])
+        # the kernel filters the obstacles itself (_reachable_rows) and predicts without the
+        # stiffness cap (T15): it would cost up to a quarter of the sub-step budget per 0.2 s
+        # step in dense scenes, for a chatter only the vehicle, not a prediction of ρ, suffers
+        tk = _tk()
+        self._kernel_inputs(obstacles)
+        std = _standard(obstacles)
+        out = np.empty((len(labels), 2))
+        status = tk.tube_rollouts(
+            self._kst, self._t, self._near, std.t_s, std.centres_m, std.velocities_mps,
+            std.radii_m, std.radius_rates_mps, std.ids, self._kmem_ids, self._kmem_v,
+            self._kmem_k, np.array(labels, dtype=np.int64), float(bias),
+            int(horizon_steps), float(step_s), prune is not None, w_p, margin_p,
+            goals, self._eta, out)
+        if status:  # (the kernel does not return a predicted centre: NaN)
+            self._kernel_error(status, np.full(self._dim, math.nan), obstacles, self._t,
+                               self._t)
+        return [(float(r), float(d)) for r, d in out.tolist()]
 
     def _kvec(self, j: int) -> FloatArray:
-        """Compiled path: η (0), σ (1), σ̇ state (2), tick velocity (3), views into _kst."""
-        assert self._kst is not None
+        """η (0), σ (1), σ̇ state (2), tick velocity (3): views into the state vector."""
         o = _tk().P_LEN + j * self._dim
         return self._kst[o:o + self._dim]
 
@@ -787,257 +441,23 @@ class SpatiotemporalTube:
     def params(self) -> TubeParams:
         return self._params
 
-    # ---------------------------------------------------------------- geometry of a pass
-    def _pass(
-        self, sigma: FloatArray, tau: float, ob: _Obs
-    ) -> tuple[FloatArray, FloatArray, FloatArray, float]:
-        """diff, dist, d̂ and min d̂ with obstacles extrapolated to ``tau``."""
-        if ob.m == 0:
-            return ob.empty2, ob.empty1, ob.empty1, math.inf
-        dt_o = tau - ob.t_s
-        diff = sigma - ob.c
-        if dt_o != 0.0:
-            diff -= dt_o * ob.v
-        dist = np.sqrt((diff * diff) @ ob.ones)
-        if dt_o != 0.0 and ob.rates:
-            r = np.maximum(ob.r0 + dt_o * ob.rr, 0.0)
-            if self._inflate:
-                r += self._inflate
-        else:
-            r = ob.r_static
-        dhat = dist - r
-        dmin = float(_MIN_REDUCE(dhat))
-        if math.isnan(dmin) or dmin == -math.inf:  # −inf: an infinite radius
-            _raise_non_finite(ob.src, tau)
-        return diff, dist, dhat, dmin
-
-    def _certify(
-        self, dhat: FloatArray, dmin: float, substeps: int, exhausted: bool, limited: bool,
-        fallback: bool,
-    ) -> tuple[float, TubeCertificate]:
-        p = self._params
-        rho = _radius_from_dhat(dhat, dmin, p.rho_max_m, p.nu_per_m, p.radius_cutoff_extra_m)
-        margin = dmin - p.rho_min_m
-        cert = TubeCertificate(
-            tube_clear=rho <= dmin,
-            radius_positive=rho > 0.0,
-            centre_margin_ok=margin > 0.0,
-            clearance_m=dmin - rho,
-            centre_margin_m=margin,
-            substeps=substeps,
-            substep_budget_exhausted=exhausted,
-            speed_limited=limited,
-            fallback_step=fallback,
-            accel_limited=self._tick_limited,
-            accel_limit_overridden=self._tick_overridden,
-        )
-        return rho, cert
-
-    def _active(
-        self, sigma: FloatArray, goal: FloatArray,
-        geo: tuple[FloatArray, FloatArray, FloatArray, float], ob: _Obs,
-    ) -> _Terms | None:
-        """Avoidance velocity Σ_j θ_j (k2 m_j + k3 v_j) of eqs. (6)-(7) over the active set.
-
-        Common case (a goal direction exists and every v_j is the plain projection of ĝ,
-        ‖p_j‖ ≥ _KEEP_SIDE_SIN): with c_j = m̂_j·ĝ and s_j = ‖p_j‖ = √(1 − c_j²),
-        v_j = (ĝ − c_j m̂_j)/s_j, so the sum folds to α ĝ + Σ_j β_j (σ − o_j) with
-        α = k3 Σ θ_j/s_j and β_j = θ_j (k2/gap_j³ − k3 c_j/(‖σ − o_j‖ s_j)): one k-vector
-        pass, no (k, n) intermediates. v_j is then only stored lazily for the hysteresis
-        (materialised if a later sub-step needs it). Otherwise: _tangents, as in
-        avoidance_terms.
-        """
-        diff, dist, dhat, dmin = geo
-        act = ob.act
-        # (with faces, rows can be within the screen's d_act and still all inactive)
-        idx = (dhat <= act).nonzero()[0] if dmin <= self._d_act else ob.no_ids
-        if not idx.shape[0]:
-            self._forget_sides(ob)
-            return None
-        p = self._params
-        d = diff.take(idx, axis=0)
-        dh = dhat.take(idx)
-        di = dist.take(idx)
-        gap = dh - p.rho_min_m
-        if dmin - p.rho_min_m <= _GAP_FLOOR_M:  # = min_j gap_j: at/inside a margin: floor
-            gap = np.maximum(gap, _GAP_FLOOR_M)
-            dh = np.maximum(dh, _GAP_FLOOR_M)
-            di = np.maximum(di, _DIST_FLOOR_M)
-        theta = 1.0 / dh - 1.0 / (act if ob.act_scalar else act.take(idx))
-        g3 = gap * gap * gap
-        ids_a = ob.ids.take(idx)
-        gn = _norm(goal)  # goal = η − σ
-        has_goal = gn > _GOAL_FLOOR_M
-        c_known: FloatArray | None = None
-        relative = has_goal and self._relw > 0.0
-        if relative:
-            ghat = goal * (1.0 / gn)
-        elif has_goal:
-            ghat = goal * (1.0 / gn)
-            c = (d @ ghat) / di
-            q = 1.0 - c * c
-            if float(_MIN_REDUCE(q)) >= _KEEP_SIDE_SIN * _KEEP_SIDE_SIN:
-                s_ = np.sqrt(q)
-                ts = theta / s_
-                beta = theta * (p.k2 / g3) - ts * (p.k3 * c / di)
-                velocity = beta @ d + (p.k3 * float(_ADD_REDUCE(ts))) * ghat
-                self._mem_ids = ids_a  # sorted when (if ever) materialised
-                self._mem_v = None
-                self._mem_lazy = (ghat, d, di, c, s_)
-                return _Terms(theta, g3, d, velocity, self._stiffness_of(theta, gap, g3, dh, di))
-            c_known = c
-        else:
-            ghat = np.zeros_like(goal)
-        mhat = d / di[:, None]
-        m = d / g3[:, None]
-        if relative:
-            v = self._relative_tangents(ghat, mhat, ids_a, idx, ob)
-        else:
-            mem_ids, mem_v = self._memory()
-            v = _tangents(ghat, mhat, ids_a, mem_ids, mem_v, has_goal, c_known)
-        velocity = theta @ (p.k2 * m + p.k3 * v)
-        self._remember(ids_a, v)
-        return _Terms(theta, g3, d, velocity, self._stiffness_of(theta, gap, g3, dh, di))
-
-    def _stiffness_of(self, theta: FloatArray, gap: FloatArray, g3: FloatArray,
-                      dh: FloatArray, di: FloatArray) -> float:
-        """L of the sub-step (T15), or 0 where the cap is off (stiffness_step_factor 0:
-        TubeParams' default, the look-ahead's prediction clone): nothing to compute."""
-        p = self._params
-        return _stiffness(theta, gap, g3, dh, di, p) if p.stiffness_step_factor > 0.0 else 0.0
-
-    def _forget_sides(self, ob: _Obs) -> None:
-        """Nothing is active: drop the v_j memory (the hysteresis starts afresh)."""
-        if self._mem_ids.shape[0]:
-            self._mem_ids = ob.no_ids
-            self._mem_v = ob.empty2
-            self._mem_lazy = None
-
-    def _relative_tangents(
-        self, ghat: FloatArray, mhat: FloatArray, ids_a: IntArray, idx: IntArray, ob: _Obs,
-    ) -> FloatArray:
-        """v_j with the relative-velocity side choice (vehicle mode,
-        ``tangent_relative_weight`` w > 0; a deviation from the paper, docs/tube.md T12).
-
-        pref_j = ĝ + w·s_j·r̂_j, r_j = σ̇_prev − ȯ_j (σ̇_prev: the last tick's centre velocity,
-        fixed over the tick's sub-steps, so the step stays a function of the tick's inputs),
-        s_j = min(‖r_j‖/_REL_SPEED_FULL_MPS, 1); v_j = pref_j projected ⊥ m̂_j, normalised.
-        Where that projection is shorter than _REL_MIN_NORM, v_j is the goal/hysteresis
-        tangent of ``_tangents``. With ‖r_j‖ = 0 (a centre at rest next to a static
-        obstacle) pref_j = ĝ: the paper's goal projection.
-        """
-        rel = self._velocity - ob.v.take(idx, axis=0)
-        rn = np.sqrt(_rowdot(rel, rel))
-        scale = (self._relw / _REL_SPEED_FULL_MPS) * np.minimum(
-            1.0, _REL_SPEED_FULL_MPS / np.maximum(rn, 1e-300))  # w·s_j/‖r_j‖
-        pref = ghat + scale[:, None] * rel
-        if self._side_label:
-            pref = pref + self._side_bias * side_direction(ghat, self._side_label)
-        pp = pref - _rowdot(pref, mhat)[:, None] * mhat
-        ppn = np.sqrt(_rowdot(pp, pp))
-        strong = ppn >= _REL_MIN_NORM
-        v = pp / np.maximum(ppn, _REL_MIN_NORM)[:, None]
-        if not bool(_ALL(strong)):
-            mem_ids, mem_v = self._memory()
-            vt = _tangents(ghat, mhat, ids_a, mem_ids, mem_v, True)
-            v = np.where(strong[:, None], v, vt)
-        return v
-
-    def _remember(self, ids_a: IntArray, v: FloatArray) -> None:
-        """v_j per id for the hysteresis, as a sorted id array for searchsorted."""
-        self._mem_lazy = None
-        if ids_a.shape[0] > 1 and not bool(_ALL(ids_a[1:] > ids_a[:-1])):
-            order = np.argsort(ids_a, kind="stable")
-            self._mem_ids = ids_a[order]
-            self._mem_v = v[order]
-        else:
-            self._mem_ids = ids_a
-            self._mem_v = v
-
-    def _memory(self) -> tuple[IntArray, FloatArray]:
-        """(sorted ids, v_j) of the last active set, materialising a lazily stored one."""
-        lazy = self._mem_lazy
-        if lazy is not None:
-            ghat, d, di, c, s_ = lazy
-            v = (ghat - (c / di)[:, None] * d) / s_[:, None]
-            self._remember(self._mem_ids, v)
-        mem_v = self._mem_v
-        assert mem_v is not None
-        return self._mem_ids, mem_v
-
     # ---------------------------------------------------------------- public
     def sample(self, obstacles: ObstacleSet) -> TubeSample:
         """Γ at the current time (obstacles extrapolated to it), without advancing."""
-        walls = self._walls
-        if walls is None:
-            return self._sample_now(obstacles)
-        if self._kst is not None:  # the kernel adds the faces itself (tube_kernel._augment)
-            return walls.certify(self._sample_now(obstacles))
-        return walls.certify(self._sample_now(walls.augment(obstacles, self._sigma, 0.0)))
-
-    def _sample_now(self, obstacles: ObstacleSet) -> TubeSample:
-        if self._kst is not None:
-            return self._sample_kernel(self._t, obstacles, False)
-        ob = _Obs(obstacles, self._dim, self._inflate, self._d_act_o, self._d_act_w)
-        geo = self._pass(self._sigma, self._t, ob)
-        self._tick_limited = self._tick_overridden = False
-        active = 0 if not geo[3] <= self._d_act else int(np.count_nonzero(geo[2] <= ob.act))
-        rho, cert = self._certify(geo[2], geo[3], 0, False, False, False)
-        if self._last_radius is None:
-            self._last_radius = rho
-        return TubeSample(
-            t_s=self._t,
-            centre_m=self._sigma.copy(),
-            centre_velocity_mps=self._velocity.copy(),
-            radius_m=rho,
-            radius_rate_mps=self._radius_rate,
-            phase="stay" if self._t >= self._t_c else "reach",
-            active_obstacles=active,
-            certificate=cert,
-        )
-
-    def _negligible_tick(self, t_s: float, obstacles: ObstacleSet) -> TubeSample:
-        """A tick too short to integrate (dt ≤ 1e-12·max(1, |t_s|), the integrator's own
-        "empty segment" threshold): σ and σ̇ are held, time advances to ``t_s`` and Γ(t_s) is
-        certified against the obstacles extrapolated to ``t_s``. The tick-difference rates
-        would divide by ~dt (1/dt overflows to inf for subnormal dt: NaN, or a ValueError
-        from the acceleration limit), so the previous tick's rates are reported."""
-        if self._kst is not None:
-            return self._sample_kernel(t_s, obstacles, True)
-        ob = _Obs(obstacles, self._dim, self._inflate, self._d_act_o, self._d_act_w)
-        geo = self._pass(self._sigma, t_s, ob)
-        self._tick_limited = self._tick_overridden = False
-        rho, cert = self._certify(geo[2], geo[3], 0, False, False, False)
-        d_act = self._d_act
-        active = int(np.count_nonzero(geo[2] <= ob.act)) if geo[3] <= d_act else 0
-        self._near = ob.near(geo[2], geo[3])
-        self._last_radius = rho
-        self._t = t_s
-        return TubeSample(
-            t_s=t_s,
-            centre_m=self._sigma.copy(),
-            centre_velocity_mps=self._velocity.copy(),
-            radius_m=rho,
-            radius_rate_mps=self._radius_rate,
-            phase="stay" if t_s >= self._t_c else "reach",
-            active_obstacles=active,
-            certificate=cert,
-        )
+        sample = self._sample_kernel(self._t, obstacles, False)
+        # the kernel adds the faces of X itself (tube_kernel._augment); Walls certifies Γ ⊂ X
+        return sample if self._walls is None else self._walls.certify(sample)
 
     def step(self, t_s: float, obstacles: ObstacleSet) -> TubeSample:
         """Advance σ from the previous tick to ``t_s`` and return Γ(t_s) with its certificate.
 
         Obstacles are as reported at ``obstacles.t_s`` and extrapolated with their velocities
         to every sub-step time (either direction). With ``task.workspace`` set, the faces of X
-        near the centre are added to them (workspace.py) and Γ(t_s) ⊂ X is certified exactly.
+        near the centre are added to them (the kernel's _augment, as workspace.Walls.augment)
+        and Γ(t_s) ⊂ X is certified exactly.
         """
-        walls = self._walls
-        if walls is None:
-            return self._step(t_s, obstacles)
-        if self._kst is not None:  # the kernel adds the faces itself (tube_kernel._augment)
-            return walls.certify(self._step(t_s, obstacles))
-        dt = t_s - self._t
-        return walls.certify(self._step(t_s, walls.augment(obstacles, self._sigma, dt)))
+        sample = self._step(t_s, obstacles)
+        return sample if self._walls is None else self._walls.certify(sample)
 
     def _step(self, t_s: float, obstacles: ObstacleSet) -> TubeSample:
         t0 = self._t
@@ -1046,246 +466,22 @@ class SpatiotemporalTube:
             if not math.isfinite(t_s):
                 raise ValueError(f"t_s must be finite, got {t_s!r}")
             if dt == 0.0:
-                return self._sample_now(obstacles)
+                return self._sample_kernel(t0, obstacles, False)
             raise ValueError(f"t_s must not go back in time: t_s={t_s!r} < tube time {t0!r}")
         if math.isinf(t_s):
             raise ValueError(f"t_s must be finite, got {t_s!r}")
         if dt <= _T_EPS_S * max(1.0, abs(t_s)):
-            return self._negligible_tick(t_s, obstacles)
-        if self._kst is not None:
-            return self._step_kernel(float(t_s), obstacles)
-        p = self._params
-        ob = _Obs(obstacles, self._dim, self._inflate, self._d_act_o, self._d_act_w)
-        rho_min = p.rho_min_m
-        frac = p.substep_gap_fraction
-        stiff_c = p.stiffness_step_factor
-        t_c = self._t_c
-        sigma0 = self._sigma
-        reach = t0 < t_c
-        amax = self._amax
-        self._tick_limited = self._tick_overridden = False
-        # Fast path (the common tick): one exact goal-only sub-step and ONE distance pass,
-        # at the end. The start distances are bounded from the end ones by the triangle
-        # inequality, d̂_j(t0) ≥ d̂_j(t_s) − ‖Δσ‖ − (‖ȯ_j‖ + |ρ̇_o,j|) dt, so if even that lower
-        # bound shows nothing active at t0 and a gap the rule of the general path would have
-        # stepped over in one go, the goal-only step *is* the general path's step, and the
-        # end pass is both its exact re-check and the certificate's input.
-        if not self._near and not (reach and t_s > t_c):
-            goal = self._goal - sigma0
-            cand, clipped, disp, disp_norm = self._propose(sigma0, goal, None, t0, dt, reach)
-            if not math.isfinite(disp_norm):
-                raise ValueError(f"tube centre became non-finite at t_s={t_s!r}: {cand!r}")
-            if amax is not None:
-                # Nothing is active at either end of this step (checked below before it is
-                # accepted), so the braking envelope has nothing to check: limit and go.
-                lim = self._accel_limit(disp, dt, amax)
-                if lim is not None:
-                    disp, disp_norm, _ = lim
-                    cand = sigma0 + disp
-                    self._tick_limited = True
-            geo = self._pass(cand, t_s, ob)
-            if ob.m == 0:
-                if amax is not None:
-                    self._cvel = disp * (1.0 / dt)
-                return self._finish(t_s, dt, cand, geo, 1, False, clipped, False, ob, disp)
-            crude = ob.crude_speed_bound()
-            travel = disp_norm + crude * dt
-            dmin_start_lb = geo[3] - travel
-            # nothing active at t0: d̂_j(t0) ≥ d̂_j(t_s) − travel > act_j for every row j
-            if (dmin_start_lb > ob.act) if ob.act_scalar else (
-                    ob.slack(geo[2]) - travel > 0.0):
-                vb = self._vmax if self._vehicle else self._speed_bound(goal, None, t0, reach)
-                gmin_lb = dmin_start_lb - rho_min
-                if frac * gmin_lb >= (vb + crude) * dt and travel < gmin_lb:
-                    self._forget_sides(ob)
-                    if amax is not None:
-                        self._cvel = disp * (1.0 / dt)
-                    return self._finish(t_s, dt, cand, geo, 1, False, clipped, False, ob, disp)
-            self._tick_limited = False
-        geo = self._pass(sigma0, t0, ob)
-        h_floor = dt / p.max_substeps
-        sigma = sigma0
-        tau = t0
-        n_sub = 0
-        exhausted = limited = fallback = False
-        while True:
-            reach = tau < t_c
-            split = reach and t_s > t_c  # the t_c boundary lies inside the rest of the tick
-            seg_end = t_c if split else t_s
-            seg = seg_end - tau
-            if seg <= _T_EPS_S * max(1.0, abs(seg_end)):
-                if split:  # land exactly on t_c
-                    tau = t_c
-                    continue
-                break
-            goal = self._goal - sigma
-            terms = self._active(sigma, goal, geo, ob)
-            a = None if terms is None else terms.velocity_mps
-            last = n_sub >= p.max_substeps - (2 if split else 1)
-            # Sub-step length: no obstacle may close more than `frac` of its gap, with the
-            # closing speed bounded by ‖σ̇‖ + ‖ȯ_j‖ + |ρ̇_o,j| (triangle inequality).
-            gmin = geo[3] - rho_min
-            if ob.m == 0 or math.isinf(gmin):
-                h = seg
-            else:
-                vb = self._vmax if self._vehicle else self._speed_bound(goal, a, tau, reach)
-                if gmin <= 0.0:
-                    h = h_floor  # already inside a margin: nothing to bound the step with
-                elif frac * gmin >= (vb + ob.crude_speed_bound()) * seg:
-                    h = seg  # cheap bound suffices (the common case)
-                else:
-                    so = ob.closing_speeds()
-                    if self._vehicle:  # tighten before sub-stepping
-                        tight = self._speed_bound(goal, a, tau, reach)
-                        if amax is not None:  # the limited σ̇ stays within a·seg of σ̇_prev
-                            cv = self._cvel
-                            tight = max(tight, _norm(cv) + amax * seg)
-                        vb = min(vb, tight)
-                    if frac * gmin >= (vb + ob.so_max) * seg:
-                        h = seg
-                    else:
-                        gaps = geo[2] - rho_min
-                        h = frac * float(_MIN_REDUCE(gaps / np.maximum(vb + so, 1e-300)))
-            # Stiffness (T15): h ≤ c/L keeps explicit Euler on eq. (6) from overshooting
-            # the balance of goal and repulsion (the tick-rate chatter of σ̇ the vehicle
-            # cannot follow). At most a quarter of the sub-step budget goes to it
-            # (h ≥ 4 h_floor: the cost in dense scenes), the rest stays for the gap rule
-            # and the halvings; never flagged as exhausted. Below c/L: see _propose's caller.
-            if stiff_c > 0.0 and terms is not None and terms.stiffness > 0.0:
-                h_cap = max(stiff_c / terms.stiffness, 4.0 * h_floor)
-                if h_cap < h:
-                    h = h_cap
-            h_rule = h
-            if last:
-                if h < seg:
-                    exhausted = True
-                h = seg
-            else:
-                if h < h_floor and h < seg:  # the rule wants more sub-steps than the budget
-                    h = h_floor
-                    exhausted = True
-                if h > seg:
-                    h = seg
-            # propose, verify exactly, halve if needed
-            halvings = 0
-            new_vel = None  # σ̇ applied over this sub-step (acceleration-limited tubes only)
-            over = False
-            while True:
-                # Budget floor bound: the step is longer than the gap rule allows, so cap the
-                # centre's displacement to what the rule would have allowed. Without the cap a
-                # stiff eq. (6) (paper gains, gap → 0 makes m_j ~ 1/gap³) throws the centre
-                # hundreds of metres in one Euler step. The integration then lags the ODE,
-                # which substep_budget_exhausted reports.
-                max_disp = None
-                if h > h_rule and gmin > 0.0:
-                    cap = frac * gmin - h * ob.so_max
-                    if cap > 0.0:
-                        max_disp = cap
-                a_h = a
-                if a is not None and terms is not None and stiff_c > 0.0 and (
-                        h * terms.stiffness > stiff_c):
-                    # the budget (or the last sub-step) left h·L > c: scale the avoidance
-                    # velocity so that h·L_eff = c (T15), stable where Euler is not
-                    a_h = a * (stiff_c / (h * terms.stiffness))
-                cand, clipped, disp, dn = self._propose(sigma, goal, a_h, tau, h, reach,
-                                                        max_disp)
-                t_end = tau + h if h < seg else seg_end
-                if amax is not None:
-                    # Centre acceleration limit with a safety override: the limited σ̇ is
-                    # used only if it keeps the braking envelope of every active obstacle,
-                    # the budget-floor displacement cap and the exact re-check; otherwise
-                    # the unlimited σ̇_d of eq. (6) is taken (flagged after the step).
-                    lim = self._accel_limit(disp, h, amax)
-                    if lim is not None:
-                        ldisp, ldn, _ = lim
-                        if max_disp is None or ldn <= max_disp:
-                            lcand = sigma + ldisp
-                            lgeo = self._pass(lcand, t_end, ob)
-                            if self._brakes(lgeo, ldisp * (1.0 / h), h, amax, ob) and (
-                                ob.m == 0 or self._acceptable(geo, lgeo, ldisp, ldn, h, ob)
-                            ):
-                                cand, disp, dn, cgeo = lcand, ldisp, ldn, lgeo
-                                self._tick_limited = True
-                                new_vel = (cand - sigma) * (1.0 / h)  # within a_c·h
-                                break
-                    # Unlimited σ̇_d: within a_c·h if the limit did not bind, else an override.
-                    over = lim is not None
-                cgeo = self._pass(cand, t_end, ob)
-                if ob.m == 0 or self._acceptable(geo, cgeo, disp, dn, h, ob):
-                    break
-                if last or halvings >= _MAX_HALVINGS:
-                    cand, cgeo = self._last_resort(sigma, geo, terms, tau, h, seg, seg_end, ob)
-                    clipped = False
-                    fallback = True
-                    over = False  # measured below
-                    new_vel = None
-                    break
-                h *= 0.5
-                halvings += 1
-                exhausted = True
-            limited = limited or clipped
-            if amax is not None:
-                if new_vel is None:
-                    new_vel = (cand - sigma) * (1.0 / h)
-                    if fallback and not over:  # a last-resort step: measure what it did
-                        dv = new_vel - self._cvel
-                        # tolerance: rounding of (σ' − σ)/h on tiny sub-steps
-                        tol = amax * h * 1e-9 + 1e-15 * (1.0 + float(np.abs(sigma).max())) / h
-                        over = math.sqrt(float(dv @ dv)) > amax * h + tol
-                    if over:
-                        self._tick_overridden = True
-                self._cvel = new_vel
-            sigma = cand
-            geo = cgeo
-            tau = seg_end if h >= seg else tau + h
-            n_sub += 1
-        return self._finish(t_s, dt, sigma, geo, n_sub, exhausted, limited, fallback, ob)
+            # A tick too short to integrate (the integrator's own "empty segment"
+            # threshold): σ and σ̇ are held, time advances to t_s and Γ(t_s) is certified
+            # against the obstacles extrapolated to t_s. The tick-difference rates would
+            # divide by ~dt (1/dt overflows to inf for subnormal dt), so the previous tick's
+            # rates are reported.
+            return self._sample_kernel(t_s, obstacles, True)
+        return self._step_kernel(float(t_s), obstacles)
 
-    def _finish(
-        self,
-        t_s: float,
-        dt: float,
-        sigma: FloatArray,
-        geo: tuple[FloatArray, FloatArray, FloatArray, float],
-        n_sub: int,
-        exhausted: bool,
-        limited: bool,
-        fallback: bool,
-        ob: _Obs,
-        disp: FloatArray | None = None,
-    ) -> TubeSample:
-        """Commit σ(t_s), certify Γ(t_s) with exact distances, build the sample.
-
-        ``disp`` = σ(t_s) − σ(t0) when the caller already has it (and checked it finite).
-        """
-        if disp is None:
-            disp = sigma - self._sigma
-            if not math.isfinite(_norm(disp)):
-                raise ValueError(f"tube centre became non-finite at t_s={t_s!r}: {sigma!r}")
-        rho, cert = self._certify(geo[2], geo[3], n_sub, exhausted, limited, fallback)
-        active = int(np.count_nonzero(geo[2] <= ob.act)) if geo[3] <= self._d_act else 0
-        # Near an obstacle the fast path would fail next tick: skip its wasted pass.
-        self._near = ob.near(geo[2], geo[3])
-        t_c = self._t_c
-        self._velocity = disp * (1.0 / dt)
-        self._radius_rate = 0.0 if self._last_radius is None else (rho - self._last_radius) / dt
-        self._last_radius = rho
-        self._sigma = sigma
-        self._t = t_s
-        return TubeSample(
-            t_s=t_s,
-            centre_m=sigma.copy(),
-            centre_velocity_mps=self._velocity.copy(),
-            radius_m=rho,
-            radius_rate_mps=self._radius_rate,
-            phase="stay" if t_s >= t_c else "reach",
-            active_obstacles=active,
-            certificate=cert,
-        )
-
-    # ---------------------------------------------------------------- compiled path
+    # ---------------------------------------------------------------- the kernel calls
     def _kernel_inputs(self, obstacles: ObstacleSet) -> None:
-        """What _Obs checks in Python before the kernel (shapes, report time), and buffer
+        """What the kernel needs checked before it runs (shapes, report time), and buffer
         capacity for the v_j memory."""
         _check_obstacles(obstacles, self._dim)
         if not math.isfinite(obstacles.t_s):
@@ -1303,7 +499,7 @@ class SpatiotemporalTube:
     def _kernel_error(
         self, status: int, centre: FloatArray, obstacles: ObstacleSet, t_s: float, tau: float
     ) -> None:
-        """Raise what the numpy path raises for a kernel status code (same messages)."""
+        """Raise the ValueError of a kernel status code (the messages name the input)."""
         tk = _tk()
         if status == tk.ERR_SHAPE:
             _check_obstacles(obstacles, self._dim)
@@ -1322,7 +518,7 @@ class SpatiotemporalTube:
         raise ValueError(f"tube kernel failed with status {status} at t_s={t_s!r}")
 
     def _sample_kernel(self, t_s: float, obstacles: ObstacleSet, advance: bool) -> TubeSample:
-        """sample (advance False) / _negligible_tick (True) on the compiled kernel."""
+        """sample (advance False) / a negligible tick (True) on the kernel (tube_sample)."""
         tk = _tk()
         self._kernel_inputs(obstacles)
         res = np.empty(tk.S_LEN)
@@ -1334,7 +530,6 @@ class SpatiotemporalTube:
         if status:
             self._kernel_error(status, res, obstacles, t_s, float(res[tk.S_TAU]))
         rho, dmin, _, _, active, near, _, _ = res.tolist()
-        self._tick_limited = self._tick_overridden = False
         cert = _certificate(rho, dmin, self._params.rho_min_m, 0, 0.0)
         if advance:
             self._near = near != 0.0
@@ -1348,10 +543,11 @@ class SpatiotemporalTube:
         )
 
     def _step_kernel(self, t_s: float, obstacles: ObstacleSet) -> TubeSample:
-        """step after its time checks, on the compiled kernel (tube_kernel.tube_step).
-        The kernel checks shapes, report time and values itself (status codes). Called
+        """step after its time checks, on the kernel (tube_kernel.tube_step). The kernel
+        checks shapes, report time and values itself (status codes). Compiled, it is called
         through its C entry point, which checks dtypes (TypeError) but not the number of
-        dimensions: checked here first."""
+        dimensions: checked here first. Uncompiled (no numba: no entry point) the inputs are
+        converted to the compiled path's types first, so both run on the same numbers."""
         n = self._dim
         centre = _EMPTY_VEC(n)
         velocity = _EMPTY_VEC(n)
@@ -1359,8 +555,9 @@ class SpatiotemporalTube:
         c, v, r0 = obstacles.centres_m, obstacles.velocities_mps, obstacles.radii_m
         rr, ids = obstacles.radius_rates_mps, obstacles.ids
         try:
-            if c.ndim != 2 or v.ndim != 2 or r0.ndim != 1 or rr.ndim != 1 or ids.ndim != 1:
-                raise TypeError("obstacle arrays with the wrong number of dimensions")
+            if _TUBE_STEP is None or (c.ndim != 2 or v.ndim != 2 or r0.ndim != 1
+                                      or rr.ndim != 1 or ids.ndim != 1):
+                raise TypeError("no entry point, or obstacle arrays with the wrong ndim")
             status = _TUBE_STEP(self._kst, self._t, t_s, self._near, obstacles.t_s, c, v, r0,
                                 rr, ids, self._kmem_ids, self._kmem_v, self._kmem_k, res,
                                 centre, velocity)
@@ -1406,341 +603,37 @@ class SpatiotemporalTube:
 
     # ---------------------------------------------------------------- state (tests)
     def _export_state(self) -> dict[str, Any]:
-        """The integrator state, path-independent (tests: identical states on both
-        kernels). The v_j memory is materialised."""
-        if self._kst is not None:
-            k = self._kmem_k
-            mem_ids, mem_v = self._kmem_ids[:k].copy(), self._kmem_v[:k].copy()
-            sigma, cvel, velocity = self._kvec(1), self._kvec(2), self._kvec(3)
-        else:
-            mem_ids, mem_v = self._memory()
-            sigma, cvel, velocity = self._sigma, self._cvel, self._velocity
+        """The integrator state (tests: a prediction leaves it unchanged)."""
+        k = self._kmem_k
+        mem_ids, mem_v = self._kmem_ids[:k].copy(), self._kmem_v[:k].copy()
+        sigma, cvel, velocity = self._kvec(1), self._kvec(2), self._kvec(3)
         return {
             "sigma": sigma.copy(), "cvel": cvel.copy(), "t": self._t, "near": self._near,
-            "mem_ids": mem_ids.copy(), "mem_v": mem_v.copy(), "last_radius": self._last_radius,
+            "mem_ids": mem_ids, "mem_v": mem_v, "last_radius": self._last_radius,
             "velocity": velocity.copy(), "radius_rate": self._radius_rate,
         }
 
     def _import_state(self, state: dict[str, Any]) -> None:
         """Set the integrator state (``mem_ids`` sorted int64, ``mem_v`` matching rows)."""
-        sigma = np.array(state["sigma"], dtype=np.float64)
-        cvel = np.array(state["cvel"], dtype=np.float64)
-        velocity = np.array(state["velocity"], dtype=np.float64)
         self._t = float(state["t"])
         self._near = bool(state["near"])
         self._last_radius = state["last_radius"]
         self._radius_rate = float(state["radius_rate"])
+        self._kvec(1)[:] = np.array(state["sigma"], dtype=np.float64)
+        self._kvec(2)[:] = np.array(state["cvel"], dtype=np.float64)
+        self._kvec(3)[:] = np.array(state["velocity"], dtype=np.float64)
         mem_ids = np.array(state["mem_ids"], dtype=np.int64)
         mem_v = np.array(state["mem_v"], dtype=np.float64).reshape(-1, self._dim)
-        if self._kst is not None:
-            self._kvec(1)[:] = sigma
-            self._kvec(2)[:] = cvel
-            self._kvec(3)[:] = velocity
-            self._kmem_ids, self._kmem_v, self._kmem_k = mem_ids, mem_v, int(mem_ids.shape[0])
-        else:
-            self._sigma, self._cvel, self._velocity = sigma, cvel, velocity
-            self._mem_ids, self._mem_v, self._mem_lazy = mem_ids, mem_v, None
-
-    # ---------------------------------------------------------------- integration pieces
-    def _speed_bound(
-        self, goal: FloatArray, a: FloatArray | None, tau: float, reach: bool
-    ) -> float:
-        """Bound on ‖σ̇‖ over a sub-step starting at ``tau`` (before any clip).
-
-        The goal-only solution's speed k1 t_c ‖σ − η‖ (t_c − t)^{k1 t_c − 1}/(t_c − t_0)^{k1 t_c}
-        decreases along the sub-step when k1 t_c ≥ 1, so its start value bounds it; the Euler
-        avoidance velocity is constant over the sub-step. (For k1 t_c < 1 the exact re-check
-        after the step still applies.)
-        """
-        gain = self._p / (self._t_c - tau) if reach else self._params.stay_gain_per_s
-        vb = gain * _norm(goal)
-        if a is not None:
-            vb += _norm(a)
-        return vb
-
-    def _propose(
-        self, sigma: FloatArray, goal: FloatArray, a: FloatArray | None, tau: float, h: float,
-        reach: bool,
-        max_disp_m: float | None = None,
-    ) -> tuple[FloatArray, bool, FloatArray, float]:
-        """σ after one sub-step: goal term exact, avoidance explicit Euler, speed clip.
-
-        Returns (σ', clipped, Δσ, ‖Δσ‖).
-
-        Reach phase: the goal-only ODE σ̇ = k1 t_c/(t_c − t)(η − σ) has the solution
-        σ(t+h) = η + (σ − η)((t_c − t − h)/(t_c − t))^{k1 t_c}: no 1/(t_c − t) is ever formed
-        with a small denominator. Stay phase: σ(t+h) = η + (σ − η) e^{−g h}.
-        """
-        if reach:
-            rem = self._t_c - tau
-            shrink = 0.0 if h >= rem else ((rem - h) / rem) ** self._p
-        else:
-            shrink = math.exp(-self._params.stay_gain_per_s * h)
-        # Python floats: n = 2-3 elements, where numpy's per-call overhead dominates.
-        f = 1.0 - shrink
-        if a is None:
-            dl = [g_i * f for g_i in goal.tolist()]
-        else:
-            dl = [g_i * f + h * a_i for g_i, a_i in zip(goal.tolist(), a.tolist(), strict=True)]
-        dn = math.hypot(*dl)
-        clipped = False
-        if max_disp_m is not None and dn > max_disp_m:
-            k = max_disp_m / dn
-            dl = [x * k for x in dl]
-            dn = max_disp_m
-        if self._vehicle:
-            limit = self._vmax * h
-            if dn > limit:
-                k = limit / dn
-                dl = [x * k for x in dl]
-                dn = limit
-                clipped = True
-        disp = np.array(dl)
-        return sigma + disp, clipped, disp, dn
-
-    def _accel_limit(
-        self, disp: FloatArray, h: float, amax: float
-    ) -> tuple[FloatArray, float, FloatArray] | None:
-        """Acceleration-limited displacement over a sub-step of length ``h``, or None when
-        the limit does not bind (then the caller keeps ``disp`` bit for bit, so the exact
-        goal-term solution, and σ(t_c) = η, survive in clear scenes).
-
-        σ̇_d = disp/h; applied σ̇ = σ̇_prev + clip_norm(σ̇_d − σ̇_prev, a_c·h). The result is
-        a convex combination of σ̇_prev and σ̇_d, so it keeps the speed limit. Returns
-        (Δσ, ‖Δσ‖, σ̇)."""
-        prev = self._cvel
-        inv_h = 1.0 / h
-        budget = amax * h
-        # Python floats (numpy's per-call overhead dominates for n = 2-3).
-        pl = prev.tolist()
-        dv = [d_i * inv_h - p_i for d_i, p_i in zip(disp.tolist(), pl, strict=True)]
-        dvn = math.hypot(*dv)
-        if dvn <= budget:
-            return None
-        k = budget / dvn
-        vl = [p_i + e_i * k for p_i, e_i in zip(pl, dv, strict=True)]
-        ol = [v_i * h for v_i in vl]
-        return np.array(ol), math.hypot(*ol), np.array(vl)
-
-    def _brakes(
-        self,
-        geo: tuple[FloatArray, FloatArray, FloatArray, float],
-        vel: FloatArray,
-        h: float,
-        amax: float,
-        ob: _Obs,
-    ) -> bool:
-        """Braking envelope at the end of a sub-step with the limited velocity σ̇ = ``vel``:
-        every active obstacle j must satisfy gap_j > c_j²/(2 a_c) + c_j·h, with the closing
-        speed c_j = −û_j·(σ̇ − ȯ_j) + ρ̇_o,j (û_j from o_j to σ) and gap_j = d̂_j − ρ_min.
-        c_j²/(2 a_c) is the relative stopping distance under constant obstacle velocity;
-        c_j·h covers the one sub-step before the next check can react.
-
-        Small sets are evaluated whole and masked (fewer numpy calls than gathering the
-        active subset); large ones on the active subset only. Same values either way."""
-        diff, dist, dhat, dmin = geo
-        d_act = self._d_act
-        if ob.m == 0 or not dmin <= d_act:
-            return True
-        # Screen: c_j ≤ ‖σ̇‖ + ‖ȯ_j‖ + |ρ̇_o,j| ≤ C for every j, and need(c) grows with c > 0,
-        # so if the smallest gap clears need(C) no obstacle can fail (the factor covers
-        # rounding of the exact c_j below).
-        ob.closing_speeds()
-        big_c = (_norm(vel) + ob.so_max) * (1.0 + 1e-9)
-        if dmin - self._params.rho_min_m > big_c * big_c * (0.5 / amax) + big_c * h:
-            return True
-        if ob.m <= _BRAKES_WHOLE_MAX:
-            rel = ob.v - vel  # ȯ_j − σ̇
-            c = _rowdot(diff, rel) / np.maximum(dist, _DIST_FLOOR_M)
-            if ob.rates:
-                c = c + ob.rr
-            gap = dhat - self._params.rho_min_m
-            need = c * c * (0.5 / amax) + c * h
-            return not bool(_ANY((c > 0.0) & (gap <= need) & (dhat <= ob.act)))
-        idx = (dhat <= ob.act).nonzero()[0]
-        rel = ob.v.take(idx, axis=0) - vel
-        c = _rowdot(diff.take(idx, axis=0), rel) / np.maximum(
-            dist.take(idx), _DIST_FLOOR_M)
-        if ob.rates:
-            c = c + ob.rr.take(idx)
-        gap = dhat.take(idx) - self._params.rho_min_m
-        need = c * c * (0.5 / amax) + c * h
-        return not bool(_ANY((c > 0.0) & (gap <= need)))
-
-    def _acceptable(
-        self,
-        geo: tuple[FloatArray, FloatArray, FloatArray, float],
-        cgeo: tuple[FloatArray, FloatArray, FloatArray, float],
-        disp: FloatArray,
-        disp_norm: float,
-        h: float,
-        ob: _Obs,
-    ) -> bool:
-        """No gap may reach ≤ 0 (a gap already ≤ 0 must not shrink), checked at the end of
-        the sub-step and, when the end point looks close, along the whole linear segment."""
-        rho_min = self._params.rho_min_m
-        # Fast path: if the centre's travel plus any obstacle's travel and growth is below
-        # the smallest start gap, no gap can have reached 0 anywhere along the sub-step.
-        if disp_norm + h * ob.crude_speed_bound() < geo[3] - rho_min:
-            return True
-        ob.closing_speeds()
-        if disp_norm + h * ob.so_max < geo[3] - rho_min:
-            return True
-        gaps_end = cgeo[2] - rho_min
-        gaps_start = geo[2] - rho_min
-        # Only a gap that was already ≤ 0 may (not) shrink; a positive one must stay > 0 along
-        # the whole segment, even if it ends wider than it started (an obstacle crossing).
-        not_worse = (gaps_start <= 0.0) & (gaps_end >= gaps_start)
-        if cgeo[3] - rho_min <= 0.0 and not bool(_ALL((gaps_end > 0.0) | not_worse)):
-            return False
-        # Swept check: σ − o_j moves linearly over the sub-step, so its closest approach is
-        # a clamped quadratic minimum; bound the radius by its larger end value.
-        rel = disp - h * ob.v
-        w0 = geo[0]
-        s = np.minimum(np.maximum(-_rowdot(w0, rel) / np.maximum(
-            _rowdot(rel, rel), 1e-300), 0.0), 1.0)
-        w = w0 + s[:, None] * rel
-        closest = np.sqrt(_rowdot(w, w))
-        r_hi = np.maximum(geo[1] - geo[2], cgeo[1] - cgeo[2])  # max inflated radius
-        gaps_swept = closest - r_hi - rho_min
-        return bool(_ALL((gaps_swept > 0.0) | not_worse))
-
-    def _last_resort(
-        self,
-        sigma: FloatArray,
-        geo: tuple[FloatArray, FloatArray, FloatArray, float],
-        terms: _Terms | None,
-        tau: float,
-        h: float,
-        seg: float,
-        seg_end: float,
-        ob: _Obs,
-    ) -> tuple[FloatArray, tuple[FloatArray, FloatArray, FloatArray, float]]:
-        """Pure repulsion from the nearest obstacles, or hold; whichever leaves the larger
-        minimum gap. The certificate then says what happened."""
-        t_end = tau + h if h < seg else seg_end
-        diff, dist, dhat, _ = geo
-        if terms is not None and terms.theta.shape[0]:
-            push = (terms.theta / terms.g3) @ terms.d  # Σ_j θ_j m_j
-        else:
-            j = int(np.argmin(dhat))
-            push = diff[j] / max(float(dist[j]), _DIST_FLOOR_M)
-        pn = math.sqrt(float(push @ push))
-        candidates = [sigma]
-        if pn > 0.0:
-            if self._vehicle:
-                speed = self._vmax
-            else:
-                ob.closing_speeds()
-                speed = max(_PAPER_FALLBACK_SPEED_MPS, 2.0 * ob.so_max)
-            candidates.insert(0, sigma + push * (speed * h / pn))
-        best = None
-        for c in candidates:
-            g = self._pass(c, t_end, ob)
-            if best is None or g[3] > best[1][3]:
-                best = (c, g)
-        assert best is not None
-        return best
-
-
-class _Terms:
-    """The avoidance term of one sub-step (hot path): θ_j, gap_j³, σ − o_j, Σ (6)."""
-
-    __slots__ = ("d", "g3", "stiffness", "theta", "velocity_mps")
-
-    def __init__(
-        self, theta: FloatArray, g3: FloatArray, d: FloatArray, velocity_mps: FloatArray,
-        stiffness: float,
-    ) -> None:
-        self.stiffness = stiffness
-        self.theta = theta
-        self.g3 = g3
-        self.d = d
-        self.velocity_mps = velocity_mps
-
-
-class _Obs:
-    """One tick's obstacle arrays, unpacked once (attribute access is the hot path)."""
-
-    __slots__ = ("_crude", "_rates", "_so", "act", "act_scalar", "c", "empty1", "empty2",
-                 "ids", "m", "no_ids", "ones", "r0", "r_static", "rr", "so_max", "src", "t_s",
-                 "v")
-
-    def __init__(self, obstacles: ObstacleSet, dim: int, inflate: float, d_act_o: float,
-                 d_act_w: float) -> None:
-        _check_obstacles(obstacles, dim)
-        self.src = obstacles
-        self.t_s = obstacles.t_s
-        self.c = obstacles.centres_m
-        self.v = obstacles.velocities_mps
-        self.r0 = obstacles.radii_m
-        self.rr = obstacles.radius_rates_mps
-        self.ids = obstacles.ids
-        self.m = int(self.ids.shape[0])
-        # Per-row activation distance: the workspace faces (ids < 0, T13) their own
-        self.act: Any = d_act_o
-        self.act_scalar = True
-        if d_act_w != d_act_o and self.m and int(self.ids.min()) < 0:
-            self.act = np.where(self.ids < 0, d_act_w, d_act_o)
-            self.act_scalar = False
-        self._rates: bool | None = None  # any radius rate ≠ 0; evaluated on first need
-        self.r_static: Any = self.r0 + inflate if inflate else self.r0
-        self.empty1, self.empty2, self.ones = _empties(dim)
-        self.no_ids = _NO_IDS
-        self._so: FloatArray | None = None
-        self.so_max = 0.0
-        self._crude = -1.0
-        # Values: the fast path needs the crude speed bound anyway, so it doubles as a screen.
-        _check_obstacle_values(obstacles, self.crude_speed_bound() if self.m else 0.0)
-
-    def slack(self, dhat: FloatArray) -> float:
-        """min_j (d̂_j − act_j): > 0 ⇔ no row is active (rows with their own activation)."""
-        return float(_MIN_REDUCE(dhat - self.act))
-
-    def near(self, dhat: FloatArray, dmin: float) -> bool:
-        """Within act_j + _FAST_PATH_SKIP_M of some row: the fast path would fail next tick."""
-        if self.act_scalar:
-            return bool(dmin <= self.act + _FAST_PATH_SKIP_M)
-        return self.slack(dhat) <= _FAST_PATH_SKIP_M
-
-    @property
-    def rates(self) -> bool:
-        r = self._rates
-        if r is None:
-            r = self._rates = bool(self.m and np.count_nonzero(self.rr))
-        return r
-
-    def crude_speed_bound(self) -> float:
-        """A cheap bound ≥ max_j (‖ȯ_j‖ + |ρ̇_o,j|): the Frobenius norms (one reduction)."""
-        if self._so is not None:
-            return self.so_max
-        if self._crude < 0.0:
-            v = self.v.ravel()
-            crude = math.sqrt(float(v @ v))
-            if self.rates:
-                crude += math.sqrt(float(self.rr @ self.rr))
-            self._crude = crude
-        return self._crude
-
-    def closing_speeds(self) -> FloatArray:
-        """‖ȯ_j‖ + |ρ̇_o,j| per obstacle (computed once per tick, on demand)."""
-        so = self._so
-        if so is None:
-            so = np.sqrt(_rowdot(self.v, self.v))
-            if self.rates:
-                so = so + np.abs(self.rr)
-            self._so = so
-            self.so_max = float(_MAX_REDUCE(so)) if self.m else 0.0
-        return so
+        self._kmem_ids, self._kmem_v, self._kmem_k = mem_ids, mem_v, int(mem_ids.shape[0])
 
 
 _TK: Any = None  # stt_offboard.core.tube_kernel once its kernels are loaded (first use)
-_TUBE_STEP: Any = None
+_TUBE_STEP: Any = None  # tube_step's compiled C entry point (None without numba)
 
 
 def _tk() -> Any:
-    """The compiled-kernel module, its kernels loaded from the disk cache (or compiled, the
-    first time) on first use rather than at import: numpy-only users never pay for it."""
+    """The kernel module, its kernels loaded from the disk cache (or compiled, the first
+    time) on first use rather than at import: importing the core costs no kernel load."""
     global _TK, _TUBE_STEP
     if _TK is None:
         _tube_kernel.load()  # compile or load from the disk cache, then lock the types
@@ -1778,7 +671,8 @@ _EMPTY_VEC = np.empty
 
 def _certificate(rho: float, dmin: float, rho_min: float, substeps: int, flags: float
                  ) -> TubeCertificate:
-    """numpy: SpatiotemporalTube._certify, from ρ, min d̂ and tube_kernel's F_* flag bits."""
+    """The TubeCertificate of ρ, min d̂ and tube_kernel's F_* flag bits (as _step_kernel's
+    inlined copy: the certificate's conditions, Theorem 3.1 at this tick)."""
     margin = dmin - rho_min
     c = _NEW(TubeCertificate)
     s0, s1, s2, s3, s4, s5, s6, s7, s8, s9, s10, s11, s12 = _CERT_SET
@@ -1797,42 +691,6 @@ def _certificate(rho: float, dmin: float, rho_min: float, substeps: int, flags: 
     s11(c, True)  # the workspace fields: set by _Walls.certify when X is set
     s12(c, math.inf)
     return c
-
-
-_NO_IDS = np.zeros(0, dtype=np.int64)
-_MIN_REDUCE = np.minimum.reduce
-_MAX_REDUCE = np.maximum.reduce
-_ADD_REDUCE = np.add.reduce
-_ANY = np.logical_or.reduce  # bool arrays: same result as .any(), without the Python wrapper
-_ALL = np.logical_and.reduce
-_EMPTY: dict[int, tuple[FloatArray, FloatArray, FloatArray]] = {}
-
-
-def _rowdot(a: FloatArray, b: FloatArray) -> FloatArray:
-    """Row-wise dot products of two (k, n) arrays: one multiply and one matmul with ones
-    (half the cost of einsum's dispatch at these sizes)."""
-    out: FloatArray = (a * b) @ _empties(a.shape[1])[2]
-    return out
-
-
-def _norm(v: FloatArray) -> float:
-    """‖v‖ of a short (2-3 element) vector in Python floats (hypot: no numpy call)."""
-    return math.hypot(*v.tolist())
-
-
-def _empties(dim: int) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Shared constant arrays (never written to): empty (0,), empty (0, n), ones (n,)."""
-    e = _EMPTY.get(dim)
-    if e is None:
-        e = _EMPTY[dim] = (np.zeros(0), np.zeros((0, dim)), np.ones(dim))
-    return e
-
-
-def with_overrides(params: TubeParams, **changes: Any) -> TubeParams:
-    """``dataclasses.replace`` that validates the result."""
-    out = replace(params, **changes)
-    validate_params(out)
-    return out
 
 
 def warm_up() -> None:
@@ -1858,7 +716,7 @@ def warm_up() -> None:
         obs = ObstacleSet(0.0, np.array([3, 1, 2], dtype=np.int64), centres, velocities,
                           np.full(3, 0.4), np.array([0.0, 0.01, 0.0]))
         for params in (VEHICLE_TUBE, PAPER_PARAMS_3D):
-            tube = SpatiotemporalTube(task, params, kernel="numba")
+            tube = SpatiotemporalTube(task, params)
             tube.sample(obs)
             for k in range(1, 60):
                 tube.step(0.02 * k, obs)

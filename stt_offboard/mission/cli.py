@@ -6,10 +6,10 @@ when it is not.
 
 Start-up cost: this module imports nothing heavy at import time (the loader is imported when a
 file is checked), and the ``stt-offboard check`` process runs the paper's assumption checks on
-the core's numpy reference path (:func:`use_reference_kernels`), not the numba kernels: those
-take 1-2 s to import and load from their cache, a check evaluates the tube once. Both paths
-are held equal by the core's equivalence tests; the runtime's per-tick certificate (numba,
-in flight) remains the real gate.
+the core's kernels as plain Python (:func:`use_reference_kernels`), not compiled by numba:
+importing numba and loading the kernels from their cache takes 1-2 s, a check evaluates the
+tube once. It is the same source either way (tests/core/test_tube_python.py flies it both
+ways); the runtime's per-tick certificate (compiled, in flight) remains the real gate.
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ def register(sub: Any) -> None:
 
 
 def use_reference_kernels() -> None:
-    """Make this process's core use its numpy reference path (``STT_OFFBOARD_NO_NUMBA``),
+    """Make this process's core run its kernels as plain Python (``STT_OFFBOARD_NO_NUMBA``),
     if the core is not imported yet. Only for a process that does nothing but check: the
     switch is read once, when ``stt_offboard.core._jit`` is first imported."""
     if "stt_offboard.core._jit" not in sys.modules:

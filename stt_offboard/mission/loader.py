@@ -704,9 +704,7 @@ def _check_semantics(m: Mission, data: Mapping[str, Any], probs: _Problems) -> L
             v0 = _at(v_field, t0, 0.0)
             obs0 = ObstacleSet.concat((v0, _at(s_field, t0, 0.0)), v0.t_s)
             try:
-                # the numpy reference path: no compiled kernel is loaded to validate (the
-                # flight's warm-up loads them; `fly` RSS, docs/benchmark.md)
-                verdict = check_mission_assumptions(task, tube, obs0, kernel="numpy")
+                verdict = check_mission_assumptions(task, tube, obs0)
             except ValueError as exc:
                 probs.add(("legs", i), f"unusable task ({exc})", has_got=False)
             else:

@@ -1,13 +1,13 @@
-"""The mission loader checks the paper's assumptions on the tube's numpy reference path (so
-validating loads no compiled kernel before the flight's warm-up): the verdict and its
-messages must be those of the compiled path the flight stack uses."""
+"""The paper's assumption checks of a mission (core/assumptions.py): verdicts and messages.
+Γ(0) is the tube kernel's sample, compiled in this process and plain Python in the
+``stt-offboard check`` process (STT_OFFBOARD_NO_NUMBA); tests/mission/test_mission_corpus.py
+checks that the check process gives every mission this process's verdicts word for word."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from stt_offboard.core._jit import HAVE_NUMBA
 from stt_offboard.core.assumptions import check_mission_assumptions
 from stt_offboard.core.profiles import QUAD_3D
 from stt_offboard.core.types import ObstacleSet, ReachAvoidTask, Workspace
@@ -32,17 +32,21 @@ CASES = [
 ]
 
 
-@pytest.mark.skipif(not HAVE_NUMBA, reason="compares the compiled path with the reference")
+VERDICTS = {  # (k1·t_c > 1, ρ_max fits, start clear, speed feasible, workspace fits)
+    "clear": (True, True, True, True, True),
+    "start blocked": (True, True, False, True, True),
+    "too fast, fenced": (False, True, True, False, False),
+}
+START_BLOCKED = ("start not clear: centre margin -0.3 m (must be > 0), tube clearance "
+                 "1.42003e-09 m (must be >= 0), radius positive: False, workspace clearance "
+                 "inf m (must be >= 0)")
+
+
 @pytest.mark.parametrize(("name", "task", "obs"), CASES, ids=[c[0] for c in CASES])
-def test_numpy_path_gives_the_compiled_verdict(name: str, task: ReachAvoidTask,
-                                               obs: ObstacleSet) -> None:
-    ref = check_mission_assumptions(task, QUAD_3D.tube, obs, kernel="numpy")
-    fast = check_mission_assumptions(task, QUAD_3D.tube, obs, kernel="numba")
-    assert ref == fast
-    assert ref.ok == (name == "clear")
-
-
-def test_unknown_kernel_is_refused() -> None:
-    task, obs = CASES[0][1], CASES[0][2]
-    with pytest.raises(ValueError, match="kernel"):
-        check_mission_assumptions(task, QUAD_3D.tube, obs, kernel="fortran")  # type: ignore[arg-type]
+def test_verdicts_and_messages(name: str, task: ReachAvoidTask, obs: ObstacleSet) -> None:
+    v = check_mission_assumptions(task, QUAD_3D.tube, obs)
+    assert (v.k1_tc_gt_1, v.rho_max_fits, v.start_clear, v.speed_feasible,
+            v.workspace_fits) == VERDICTS[name]
+    assert v.ok == (name == "clear") and len(v.messages) == VERDICTS[name].count(False)
+    if name == "start blocked":  # Γ(0) from the tube kernel: its numbers, word for word
+        assert v.messages == (START_BLOCKED,)

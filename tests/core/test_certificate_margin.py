@@ -6,8 +6,9 @@ centre exactly at the ρ_min margin. Here the centre sits still (start = target,
 goal term is 0, and an activation distance below ρ_min, so no avoidance acts outside the
 margin) and one static obstacle is placed so that the margin is exactly 0 or ±δ with δ well
 below 1 mm. Every value is a dyadic rational, so d̂ − ρ_min is computed without rounding and
-the expected sign is exact. Paths: ``sample()`` and ``step()`` on both kernels, the tests'
-reference tube and flight_stack.certify_all_obstacles.
+the expected sign is exact. Paths: ``sample()`` and ``step()`` of the tube (tube.py's two
+certificate builders, after tube_kernel's tube_sample / tube_step), the tests' reference tube
+and flight_stack.certify_all_obstacles.
 """
 
 from __future__ import annotations
@@ -19,13 +20,11 @@ import numpy as np
 import pytest
 from _tube_reference import SpatiotemporalTube as ReferenceTube
 
-from stt_offboard.core._jit import HAVE_NUMBA
 from stt_offboard.core.flight_stack import certify_all_obstacles
 from stt_offboard.core.profiles import VEHICLE_TUBE
 from stt_offboard.core.tube import SpatiotemporalTube
 from stt_offboard.core.types import ObstacleSet, ReachAvoidTask, TubeParams, TubeSample
 
-KERNELS = ["numpy", "numba"] if HAVE_NUMBA else ["numpy"]
 RHO_MIN_M = 0.125  # 2^-3
 OBSTACLE_RADIUS_M = 0.5
 # margins: exactly 0, and ±2^-12 m (0.24 mm) and ±2^-20 m (~1 µm): all below the 1 mm a
@@ -62,20 +61,17 @@ def _params(margin_m: float) -> TubeParams:
     return PARAMS
 
 
-@pytest.mark.parametrize("kernel", KERNELS)
 @pytest.mark.parametrize("margin_m", MARGINS_M)
-def test_sample_certifies_the_margin_exactly(kernel: str, margin_m: float) -> None:
-    tube = SpatiotemporalTube(TASK, _params(margin_m), kernel=kernel)  # type: ignore[arg-type]
-    assert tube.kernel == kernel
+def test_sample_certifies_the_margin_exactly(margin_m: float) -> None:
+    tube = SpatiotemporalTube(TASK, _params(margin_m))
     _assert_margin(tube.sample(_obstacle(margin_m)), margin_m)
 
 
-@pytest.mark.parametrize("kernel", KERNELS)
 @pytest.mark.parametrize("margin_m", MARGINS_M)
-def test_step_certifies_the_margin_exactly(kernel: str, margin_m: float) -> None:
+def test_step_certifies_the_margin_exactly(margin_m: float) -> None:
     """Several ticks (the first from t = 0, then the general sub-stepping path: inside or at
     the margin the gap rule floors the step; the fast path when the margin is positive)."""
-    tube = SpatiotemporalTube(TASK, _params(margin_m), kernel=kernel)  # type: ignore[arg-type]
+    tube = SpatiotemporalTube(TASK, _params(margin_m))
     for k in range(1, 4):
         t_s = 0.02 * k
         s = tube.step(t_s, _obstacle(margin_m, t_s))

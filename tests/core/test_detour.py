@@ -1,11 +1,12 @@
 """Look-ahead detours (deviation T16; core/lookahead.py, SpatiotemporalTube.set_goal /
-detour_points / rollouts(goals=...)), on both tube kernels.
+detour_points / rollouts(goals=...)).
 
 A detour pulls the centre toward a point a few metres away instead of η while every side of
 the way to η is predicted to crush the tube. Tested: the goal really moves the centre and
 η comes back with None; predictions toward a detour are scored against η; the candidate
 points are where the docstring says; the selector takes a detour only when the sides are
-tight, drops it at t_c, never takes one when off; both kernels agree tick for tick.
+tight, drops it at t_c, never takes one when off. (The plain-Python kernels fly this with
+detours as the compiled ones do, bit for bit: test_tube_python.py.)
 """
 
 from __future__ import annotations
@@ -15,9 +16,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from _tube_kernels import tube_kernel  # noqa: F401
 
-from stt_offboard.core._jit import HAVE_NUMBA
 from stt_offboard.core.lookahead import LookaheadParams, SideSelector, validate_lookahead
 from stt_offboard.core.profiles import VEHICLE_TUBE
 from stt_offboard.core.tube import (
@@ -26,7 +25,7 @@ from stt_offboard.core.tube import (
     side_direction,
 )
 from stt_offboard.core.types import ObstacleSet, ReachAvoidTask
-from stt_offboard.sim.scenarios import LOOKAHEAD_DEFAULTS, TUBE_ROBOT, Scenario, random_scenario
+from stt_offboard.sim.scenarios import LOOKAHEAD_DEFAULTS, Scenario, random_scenario
 
 DT = 0.02
 TASK = ReachAvoidTask(start_m=(1.0, 1.0), start_radius_m=1.0, target_m=(8.0, 1.0),
@@ -159,23 +158,6 @@ def test_the_selector_takes_detours_when_the_sides_are_tight_and_drops_them_at_t
 def test_no_detour_when_off() -> None:
     _, sel, detoured = _fly(replace(LOOKAHEAD_DEFAULTS, detour_distance_m=0.0))
     assert sel.detours == 0 and not any(detoured) and sel.decisions > 20
-
-
-@pytest.mark.skipif(not HAVE_NUMBA, reason="needs numba")
-def test_both_kernels_agree_tick_for_tick_with_detours() -> None:
-    sc, reports = _dense_scene()
-    tubes = [SpatiotemporalTube(sc.task, TUBE_ROBOT, k) for k in ("numpy", "numba")]
-    sels = [SideSelector(LOOKAHEAD_DEFAULTS) for _ in tubes]
-    for k in range(1, 500):
-        for tube, sel in zip(tubes, sels, strict=True):
-            sel.before_step(tube, reports[k])
-            tube.step(k * DT, reports[k])
-        assert sels[0].label == sels[1].label, k
-        # a detour point is the centre + 3 m in a direction: the centres' last-bit
-        # differences (~1e-14 here) carry into it
-        np.testing.assert_allclose(tubes[0].goal_m, tubes[1].goal_m, atol=1e-9)
-        np.testing.assert_allclose(tubes[0].centre_m, tubes[1].centre_m, atol=1e-9)
-    assert sels[0].detours == sels[1].detours > 0
 
 
 @pytest.mark.parametrize(("change", "match"), [

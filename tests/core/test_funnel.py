@@ -1,8 +1,8 @@
 """Funnel controller (eq. (18)): hand-computed values, guards, saturation, discrete stability.
 
-Every test that builds a ``FunnelController`` runs on both kernels (the ``kernel`` fixture):
-the reference float path (``"numpy"``) and the compiled one (``"numba"``, skipped only when
-numba is not available). ``test_funnel_kernel.py`` compares the two directly.
+``FunnelController`` has one implementation (funnel_kernel.py, compiled when numba imports);
+the second half checks it against the numpy oracle (tests/core/_funnel_reference.py).
+``test_funnel_kernel.py`` compares the compiled kernel with its uncompiled source.
 """
 
 from __future__ import annotations
@@ -16,7 +16,6 @@ from _funnel_reference import ReferenceFunnelController  # test-only copy of the
 from hypothesis import event, given, settings
 from hypothesis import strategies as st
 
-from stt_offboard.core import _jit
 from stt_offboard.core._jit import HAVE_NUMBA
 from stt_offboard.core.funnel import FunnelController
 from stt_offboard.core.types import (
@@ -33,23 +32,11 @@ QUAD = VehicleLimits(accel_max_xy_mps2=5.0, accel_max_up_mps2=4.0, accel_max_dow
                      speed_max_xy_mps=2.5, speed_max_z_mps=2.0)
 
 
-@pytest.fixture(scope="module", params=[
-    "numpy", pytest.param("numba", marks=pytest.mark.skipif(not HAVE_NUMBA, reason="no numba"))])
-def kernel(request: pytest.FixtureRequest) -> str:
-    """The FunnelController kernel under test (module scope: usable with hypothesis)."""
-    return str(request.param)
-
-
-def test_kernel_choice(monkeypatch: pytest.MonkeyPatch) -> None:
-    f = FunnelController(FunnelParams(), QUAD, 3)
-    assert f.kernel == ("numba" if HAVE_NUMBA else "numpy")
-    assert FunnelController(FunnelParams(), QUAD, 3, kernel="numpy").kernel == "numpy"
-    with pytest.raises(ValueError, match="kernel must be one of"):
-        FunnelController(FunnelParams(), QUAD, 3, kernel="cuda")  # type: ignore[arg-type]
-    monkeypatch.setattr(_jit, "HAVE_NUMBA", False)  # resolve_kernel reads it
-    with pytest.raises(ValueError, match="needs numba"):
-        FunnelController(FunnelParams(), QUAD, 3, kernel="numba")
-    assert FunnelController(FunnelParams(), QUAD, 3).kernel == "numpy"  # auto falls back
+def test_kernel_says_how_the_law_runs() -> None:
+    assert FunnelController(FunnelParams(), QUAD, 3).kernel == (
+        "numba" if HAVE_NUMBA else "python")
+    with pytest.raises(TypeError):
+        FunnelController(FunnelParams(), QUAD, 3, kernel="numpy")  # type: ignore[call-arg]
 
 
 def tube(centre, radius=1.0, centre_velocity=None, t_s=0.0) -> TubeSample:
@@ -59,10 +46,8 @@ def tube(centre, radius=1.0, centre_velocity=None, t_s=0.0) -> TubeSample:
                       radius_rate_mps=0.0, phase="reach", active_obstacles=0, certificate=CERT)
 
 
-def test_stage1_matches_hand_computation(kernel: str) -> None:
-    f = FunnelController(FunnelParams(order=1, kappa1=2.0, feedforward=False), BIG, 2,
-                         kernel=kernel)
-    assert f.kernel == kernel
+def test_stage1_matches_hand_computation() -> None:
+    f = FunnelController(FunnelParams(order=1, kappa1=2.0, feedforward=False), BIG, 2)
     out = f.update(0.0, np.array([1.3, 2.4]), np.zeros(2), tube([1.0, 2.0], radius=1.0))
     # ‖x − σ‖ = 0.5, e1 = 0.5, ε1 = ln 3, r2 = −2 ln3 (0.3, 0.4)
     assert out.e1 == pytest.approx(0.5)
@@ -70,17 +55,16 @@ def test_stage1_matches_hand_computation(kernel: str) -> None:
     assert not out.outside_tube and not out.reference_saturated and out.e2_max == 0.0
 
 
-def test_feedforward_adds_centre_velocity(kernel: str) -> None:
-    f = FunnelController(FunnelParams(order=1, kappa1=2.0, feedforward=True), BIG, 3,
-                         kernel=kernel)
+def test_feedforward_adds_centre_velocity() -> None:
+    f = FunnelController(FunnelParams(order=1, kappa1=2.0, feedforward=True), BIG, 3)
     out = f.update(0.0, np.zeros(3), np.zeros(3), tube([0, 0, 0], 0.5, [0.3, -0.2, 0.1]))
     assert out.command == pytest.approx([0.3, -0.2, 0.1]) and out.e1 == 0.0
 
 
-def test_feedforward_smoothing_low_passes_a_chattering_centre_velocity(kernel: str) -> None:
+def test_feedforward_smoothing_low_passes_a_chattering_centre_velocity() -> None:
     """C6: σ̇_ff ← α σ̇ + (1 − α) σ̇_ff; a period-2 chatter ±1 m/s is fed forward damped."""
     f = FunnelController(FunnelParams(order=1, kappa1=2.0, feedforward=True,
-                                      feedforward_smoothing=0.5), BIG, 2, kernel=kernel)
+                                      feedforward_smoothing=0.5), BIG, 2)
     x = np.zeros(2)
     seen = []
     for k in range(5):
@@ -94,8 +78,7 @@ def test_feedforward_smoothing_low_passes_a_chattering_centre_velocity(kernel: s
     f.reset()  # forgets the filter: raw σ̇ first
     assert f.update(0.14, x, np.zeros(2), tube([0, 0], 0.5, [-1.0, 0.0])).command[0] == -1.0
     # α = 1 (the default) feeds σ̇ through as it is
-    g = FunnelController(FunnelParams(order=1, kappa1=2.0, feedforward=True), BIG, 2,
-                         kernel=kernel)
+    g = FunnelController(FunnelParams(order=1, kappa1=2.0, feedforward=True), BIG, 2)
     for k in range(3):
         cv = [1.0 if k % 2 == 0 else -1.0, 0.0]
         assert g.update(0.02 * k, x, np.zeros(2), tube([0, 0], 0.5, cv)).command[0] == cv[0]
@@ -107,10 +90,10 @@ def test_feedforward_smoothing_is_validated(alpha: float) -> None:
         FunnelController(FunnelParams(feedforward_smoothing=alpha), QUAD, 3)
 
 
-def test_stage2_matches_hand_computation(kernel: str) -> None:
+def test_stage2_matches_hand_computation() -> None:
     params = FunnelParams(order=2, kappa1=1.0, kappa2=2.0, gamma_p_mps=4.0, gamma_q_mps=2.0,
                           gamma_mu_per_s=0.5, feedforward=False)
-    f = FunnelController(params, BIG, 2, kernel=kernel)
+    f = FunnelController(params, BIG, 2)
     x, sigma, v = np.array([0.0, 0.6]), np.zeros(2), np.array([1.0, -2.0])
     f.update(0.0, x, v, tube(sigma))  # sets the funnel's time origin at t = 0
     out = f.update(2.0, x, v, tube(sigma))
@@ -125,9 +108,8 @@ def test_stage2_matches_hand_computation(kernel: str) -> None:
     assert f.gamma(2.0) == pytest.approx(g)
 
 
-def test_outside_tube_is_reported_unclamped_and_pushes_back(kernel: str) -> None:
-    f = FunnelController(FunnelParams(order=1, kappa1=1.0, feedforward=False), QUAD, 2,
-                         kernel=kernel)
+def test_outside_tube_is_reported_unclamped_and_pushes_back() -> None:
+    f = FunnelController(FunnelParams(order=1, kappa1=1.0, feedforward=False), QUAD, 2)
     out = f.update(0.0, np.array([2.0, 0.0]), np.zeros(2), tube([0.0, 0.0], radius=1.0))
     assert out.e1 == pytest.approx(2.0) and out.outside_tube
     assert out.reference_saturated
@@ -136,8 +118,8 @@ def test_outside_tube_is_reported_unclamped_and_pushes_back(kernel: str) -> None
     assert on_boundary.outside_tube and np.all(np.isfinite(on_boundary.command))
 
 
-def test_degenerate_radius_commands_toward_centre_at_the_limit(kernel: str) -> None:
-    f = FunnelController(FunnelParams(order=1, feedforward=False), QUAD, 3, kernel=kernel)
+def test_degenerate_radius_commands_toward_centre_at_the_limit() -> None:
+    f = FunnelController(FunnelParams(order=1, feedforward=False), QUAD, 3)
     for rho in (0.0, -1.0, math.nan):
         out = f.update(0.0, np.array([0.0, 0.0, 1.0]), np.zeros(3), tube([0, 0, 0], rho))
         assert out.outside_tube and out.e1 == math.inf
@@ -146,17 +128,16 @@ def test_degenerate_radius_commands_toward_centre_at_the_limit(kernel: str) -> N
     assert out.command == pytest.approx([0.0, 0.0, 0.0])
 
 
-def test_velocity_funnel_violation_is_flagged(kernel: str) -> None:
+def test_velocity_funnel_violation_is_flagged() -> None:
     f = FunnelController(FunnelParams(order=2, gamma_p_mps=2.0, gamma_q_mps=1.0,
-                                      gamma_mu_per_s=1.0, feedforward=False), QUAD, 2,
-                         kernel=kernel)
+                                      gamma_mu_per_s=1.0, feedforward=False), QUAD, 2)
     f.update(0.0, np.zeros(2), np.zeros(2), tube([0, 0]))
     out = f.update(10.0, np.zeros(2), np.array([3.0, 0.0]), tube([0, 0]))
     assert out.velocity_funnel_violated and out.e2_max == pytest.approx(3.0, rel=1e-3)
     assert out.command_saturated and out.command == pytest.approx([-5.0, 0.0])
 
 
-def test_flags_are_set_exactly_at_the_boundary(kernel: str) -> None:
+def test_flags_are_set_exactly_at_the_boundary() -> None:
     """e₁ = 1 − ε_b and max|e₂| = 1 − ε_b count as reached; one ulp below does not."""
     eps = 1e-3
     e_max = 1.0 - eps
@@ -164,7 +145,7 @@ def test_flags_are_set_exactly_at_the_boundary(kernel: str) -> None:
     params = FunnelParams(order=2, gamma_p_mps=4.0, gamma_q_mps=2.0, gamma_mu_per_s=0.0,
                           feedforward=False, boundary_eps=eps)
     for e, expected in ((e_max, True), (below, False)):
-        f = FunnelController(params, QUAD, 3, kernel=kernel)
+        f = FunnelController(params, QUAD, 3)
         # x − σ = (e, 0, 0), ρ = 1: e₁ = e exactly
         out = f.update(0.0, np.array([e, 0.0, 0.0]), np.zeros(3), tube([0, 0, 0], 1.0))
         assert out.e1 == e and out.outside_tube is expected
@@ -174,9 +155,9 @@ def test_flags_are_set_exactly_at_the_boundary(kernel: str) -> None:
         assert out.e2_max == e and out.velocity_funnel_violated is expected
 
 
-def test_initial_velocity_error_larger_than_p_reseeds_p(kernel: str) -> None:
+def test_initial_velocity_error_larger_than_p_reseeds_p() -> None:
     f = FunnelController(FunnelParams(order=2, gamma_p_mps=2.0, gamma_q_mps=1.0,
-                                      feedforward=False), QUAD, 2, kernel=kernel)
+                                      feedforward=False), QUAD, 2)
     out = f.update(5.0, np.zeros(2), np.array([4.0, 0.0]), tube([0, 0]))
     assert out.e2_max == pytest.approx(0.8) and not out.velocity_funnel_violated
     assert f.gamma(5.0) == pytest.approx(5.0)
@@ -184,9 +165,8 @@ def test_initial_velocity_error_larger_than_p_reseeds_p(kernel: str) -> None:
     assert f.gamma(100.0) == pytest.approx(2.0)
 
 
-def test_acceleration_saturation_is_ned_up_down(kernel: str) -> None:
-    f = FunnelController(FunnelParams(order=2, kappa2=50.0, feedforward=False), QUAD, 3,
-                         kernel=kernel)
+def test_acceleration_saturation_is_ned_up_down() -> None:
+    f = FunnelController(FunnelParams(order=2, kappa2=50.0, feedforward=False), QUAD, 3)
     f.update(0.0, np.zeros(3), np.zeros(3), tube([0, 0, 0]))
     up = f.update(0.0, np.zeros(3), np.array([0.0, 0.0, 3.0]), tube([0, 0, 0]))  # falling
     assert up.command[2] == pytest.approx(-4.0) and up.command_saturated  # up is −z
@@ -196,16 +176,16 @@ def test_acceleration_saturation_is_ned_up_down(kernel: str) -> None:
     assert np.hypot(*xy.command[:2]) == pytest.approx(5.0)
 
 
-def test_bad_input_is_named(kernel: str) -> None:
-    f = FunnelController(FunnelParams(), QUAD, 3, kernel=kernel)
+def test_bad_input_is_named() -> None:
+    f = FunnelController(FunnelParams(), QUAD, 3)
     with pytest.raises(ValueError, match="position_m"):
         f.update(0.0, np.array([np.nan, 0, 0]), np.zeros(3), tube([0, 0, 0]))
     with pytest.raises(ValueError, match="3 components"):
         f.update(0.0, np.zeros(2), np.zeros(3), tube([0, 0, 0]))
     with pytest.raises(ValueError, match="gamma_p_mps > gamma_q_mps"):
-        FunnelController(FunnelParams(gamma_p_mps=1.0, gamma_q_mps=2.0), QUAD, 3, kernel=kernel)
+        FunnelController(FunnelParams(gamma_p_mps=1.0, gamma_q_mps=2.0), QUAD, 3)
     with pytest.raises(ValueError, match="dim"):
-        FunnelController(FunnelParams(), QUAD, 4, kernel=kernel)
+        FunnelController(FunnelParams(), QUAD, 4)
 
 
 finite = st.floats(min_value=-1e300, max_value=1e300, allow_nan=False, allow_infinity=False)
@@ -218,8 +198,8 @@ vec3 = st.lists(finite, min_size=3, max_size=3)
        t=st.floats(min_value=-1e6, max_value=1e9), order=st.sampled_from([1, 2]),
        on_boundary=st.booleans())
 def test_output_is_finite_and_within_limits_for_any_finite_input(
-        kernel, x, v, c, cv, rho, t, order, on_boundary) -> None:
-    f = FunnelController(FunnelParams(order=order), QUAD, 3, kernel=kernel)
+        x, v, c, cv, rho, t, order, on_boundary) -> None:
+    f = FunnelController(FunnelParams(order=order), QUAD, 3)
     xa, ca = np.array(x), np.array(c)
     if on_boundary and math.isfinite(rho) and 0.0 < rho < 1e6:
         d = xa - ca
@@ -237,13 +217,12 @@ def test_output_is_finite_and_within_limits_for_any_finite_input(
         assert np.hypot(*out.command[:2]) <= 2.5 + 1e-9 and abs(out.command[2]) <= 2.0
 
 
-def _closed_loop(kernel: str, params: FunnelParams, kappa_scale: float = 1.0,
+def _closed_loop(params: FunnelParams, kappa_scale: float = 1.0,
                  bias_z: float = 0.3, lag_s: float = 0.05, seconds: float = 12.0):
     """Double integrator + first-order lag, 50 Hz ZOH, 2 ms physics; static tube at 0."""
     from dataclasses import replace
 
-    f = FunnelController(replace(params, kappa2=params.kappa2 * kappa_scale), QUAD, 3,
-                         kernel=kernel)
+    f = FunnelController(replace(params, kappa2=params.kappa2 * kappa_scale), QUAD, 3)
     x = np.array([0.5, -0.3, 0.4])
     v = np.zeros(3)
     a = np.zeros(3)
@@ -259,10 +238,10 @@ def _closed_loop(kernel: str, params: FunnelParams, kappa_scale: float = 1.0,
     return np.array(e1s), np.array(us)
 
 
-def test_default_gains_are_stable_at_50hz_with_lag_and_bias(kernel: str) -> None:
+def test_default_gains_are_stable_at_50hz_with_lag_and_bias() -> None:
     from stt_offboard.sim.scenarios import FUNNEL_ORDER2
 
-    e1, u = _closed_loop(kernel, FUNNEL_ORDER2)
+    e1, u = _closed_loop(FUNNEL_ORDER2)
     assert e1.max() < 1.0
     tail = slice(len(e1) // 2, None)
     assert e1[tail].max() < 0.35  # steady error inside the funnel despite the 0.3 m/s² bias
@@ -271,14 +250,14 @@ def test_default_gains_are_stable_at_50hz_with_lag_and_bias(kernel: str) -> None
     assert u[tail, 2].mean() == pytest.approx(-0.3, abs=0.05)
 
 
-def test_gain_margin_of_the_default_velocity_loop(kernel: str) -> None:
+def test_gain_margin_of_the_default_velocity_loop() -> None:
     """κ₂ × 10 still settles; κ₂ × 50 (k_v·dt ≈ 3.6) limit-cycles at 50 Hz with 50 ms lag."""
     from stt_offboard.sim.scenarios import FUNNEL_ORDER2
 
     tail = slice(300, None)
-    _, u = _closed_loop(kernel, FUNNEL_ORDER2, kappa_scale=10.0)
+    _, u = _closed_loop(FUNNEL_ORDER2, kappa_scale=10.0)
     assert np.ptp(u[tail], axis=0).max() < 0.1
-    _, u = _closed_loop(kernel, FUNNEL_ORDER2, kappa_scale=50.0)
+    _, u = _closed_loop(FUNNEL_ORDER2, kappa_scale=50.0)
     assert np.ptp(u[tail], axis=0).max() > 1.0
 
 
@@ -404,8 +383,8 @@ def _tick(draw, dim: int):
 @given(data=st.data(), dim=st.sampled_from([2, 3]), params=_params, limits=_limits,
        t0=st.floats(min_value=-1e6, max_value=1e9), n_ticks=st.integers(1, 8))
 def test_matches_the_numpy_reference_over_update_sequences(
-        kernel, data, dim, params, limits, t0, n_ticks) -> None:
-    f = FunnelController(params, limits, dim, kernel=kernel)
+        data, dim, params, limits, t0, n_ticks) -> None:
+    f = FunnelController(params, limits, dim)
     ref = ReferenceFunnelController(params, limits, dim)
     t = t0
     for _ in range(n_ticks):
@@ -435,14 +414,14 @@ def test_matches_the_numpy_reference_over_update_sequences(
 
 @pytest.mark.parametrize("limits", [VehicleLimits(1.0, 1.0, 1.0, 5.0, 42.0),
                                     VehicleLimits(5.0, 1.0, 1.0, 42.0, 1.0)])
-def test_matches_the_reference_where_feedforward_cancels(kernel: str, limits) -> None:
+def test_matches_the_reference_where_feedforward_cancels(limits) -> None:
     """σ̇ ≈ −cap·direction (ρ = 0: full speed to σ): r₂ ≈ 4 m/s out of ±42 000 m/s terms.
 
     Found by hypothesis: the two norms' last-bit difference is ~1.5e-11 in r₂ here, beyond
     1e-12 × the limits; within the cancellation slack, which is what this pins down."""
     params = FunnelParams(order=2, kappa1=1.0, kappa2=1.0, gamma_p_mps=5.0, gamma_q_mps=1.0,
                           gamma_mu_per_s=0.0, feedforward=True, boundary_eps=0.001)
-    f = FunnelController(params, limits, 2, kernel=kernel)
+    f = FunnelController(params, limits, 2)
     ref = ReferenceFunnelController(params, limits, 2)
     x, v, c, cv = np.array([-1.0, 0.0]), np.zeros(2), np.array([0.0, 1.16503348e-07]), np.array(
         [-41996.0, 0.0])
@@ -455,12 +434,12 @@ def test_matches_the_reference_where_feedforward_cancels(kernel: str, limits) ->
     assert f.last_reference_mps[0] == pytest.approx(4.0, abs=1e-9)
 
 
-def test_matches_the_reference_on_the_case_study_closed_loop(kernel: str) -> None:
+def test_matches_the_reference_on_the_case_study_closed_loop() -> None:
     """Defaults, 3D, lag + bias loop of the stability tests: same command on every tick."""
     from stt_offboard.sim.scenarios import FUNNEL_ORDER2
 
     params = replace(FUNNEL_ORDER2, feedforward_smoothing=1.0)  # the reference predates C6
-    f = FunnelController(params, QUAD, 3, kernel=kernel)
+    f = FunnelController(params, QUAD, 3)
     ref = ReferenceFunnelController(params, QUAD, 3)
     x, v = np.array([0.5, -0.3, 0.4]), np.zeros(3)
     for k in range(300):
@@ -484,7 +463,7 @@ _BAD = [
 @pytest.mark.parametrize("which", ["position", "velocity", "centre", "centre_velocity"])
 @pytest.mark.parametrize("bad", range(len(_BAD)))
 def test_bad_and_unusual_inputs_are_handled_like_the_reference(
-        which: str, bad: int, kernel: str) -> None:
+        which: str, bad: int) -> None:
     """Same ValueError message (shape / finiteness, naming the input) or the same output."""
     value = _BAD[bad]
     args = {"position": np.array([0.2, -0.1, 0.3]), "velocity": np.array([0.5, 0.0, -0.2]),
@@ -492,8 +471,7 @@ def test_bad_and_unusual_inputs_are_handled_like_the_reference(
     args[which] = value
     results = []
     for cls in (FunnelController, ReferenceFunnelController):
-        f = (FunnelController(FunnelParams(order=2), QUAD, 3, kernel=kernel)
-             if cls is FunnelController else cls(FunnelParams(order=2), QUAD, 3))
+        f = cls(FunnelParams(order=2), QUAD, 3)
         sample = TubeSample(t_s=0.0, centre_m=args["centre"],
                             centre_velocity_mps=args["centre_velocity"], radius_m=0.9,
                             radius_rate_mps=0.0, phase="reach", active_obstacles=0,
@@ -509,8 +487,8 @@ def test_bad_and_unusual_inputs_are_handled_like_the_reference(
         _assert_matches_reference(new, ref, QUAD)
 
 
-def test_first_bad_input_is_the_one_named(kernel: str) -> None:
-    f = FunnelController(FunnelParams(), QUAD, 3, kernel=kernel)
+def test_first_bad_input_is_the_one_named() -> None:
+    f = FunnelController(FunnelParams(), QUAD, 3)
     with pytest.raises(ValueError, match="funnel position_m must be finite"):
         f.update(0.0, np.array([math.nan, 0, 0]), np.zeros(2),
                  tube([0, 0, 0], 1.0, [math.inf, 0, 0]))
@@ -524,10 +502,10 @@ _HUGE = 1.7e308
 
 
 @pytest.mark.parametrize("dim", [2, 3])
-def test_huge_finite_inputs_are_accepted_like_the_reference(dim: int, kernel: str) -> None:
+def test_huge_finite_inputs_are_accepted_like_the_reference(dim: int) -> None:
     """Finite values whose sum overflows (the fast finiteness check) are still valid input."""
     params = FunnelParams(order=1)
-    f = FunnelController(params, QUAD, dim, kernel=kernel)
+    f = FunnelController(params, QUAD, dim)
     ref = ReferenceFunnelController(params, QUAD, dim)
     x, v = np.full(dim, 0.3), np.full(dim, _HUGE)
     sample = tube(np.zeros(dim), 0.9, np.full(dim, 1e308))
@@ -537,10 +515,10 @@ def test_huge_finite_inputs_are_accepted_like_the_reference(dim: int, kernel: st
 @pytest.mark.parametrize("order", [1, 2])
 @pytest.mark.parametrize("mu", [0.0, 0.5])
 def test_finite_beyond_1e300_where_the_reference_was_not(
-        order: int, mu: float, kernel: str) -> None:
+        order: int, mu: float) -> None:
     """x − σ, 1.25·|x₂ − r₂| and t − t₀ overflowing: the command stays finite and sane."""
     params = FunnelParams(order=order, gamma_mu_per_s=mu, feedforward=False)
-    f = FunnelController(params, QUAD, 3, kernel=kernel)
+    f = FunnelController(params, QUAD, 3)
     # x − σ overflows to inf: r₂ still points from x toward σ, at the speed limit
     out = f.update(-_HUGE, np.array([_HUGE, 0.0, 0.0]), np.array([-_HUGE, 0.0, _HUGE]),
                    tube([-_HUGE, 0.0, 0.0], 0.5))

@@ -1,14 +1,19 @@
-"""The funnel's numba kernel (funnel_kernel.py) against the reference float path (funnel.py).
+"""The funnel's one implementation (funnel_kernel.py) compiled, against the same source run as
+plain Python and against the numpy oracle (tests/core/_funnel_reference.py).
 
-Two ``FunnelController``s with the same parameters, one per kernel, get the same update
-sequences; every ``FunnelOutput`` field must agree to 1e-12 (relative, absolute floor 1e-12),
-the flags exactly, and so must the state the controller exposes (γ, its origin and the
-re-seeded p through ``gamma()``, ``last_gamma_mps``, ``last_reference_mps``). Inputs cover the
-extremes the float path guards against: components up to ±1.7e308 and down to subnormals, x on,
-just inside and past the tube's surface, at σ, ρ ≤ 0 / tiny / huge / non-finite, both orders and
-dims, feedforward on and off, random gains and limits, resets, time running backwards, stale
-and overflowing t − t₀, and inputs the kernel does not take as they are (lists, float32,
-read-only, strided, 2-D) or rejects (non-finite: same error, state untouched).
+* Compiled vs uncompiled (``_plain_kernel.uncompiled``: what runs without numba): the same
+  update sequences must agree to 1e-12 (relative, absolute floor 1e-12; in practice bit for
+  bit), flags exactly, and so must the state the controller exposes (γ, its origin and the
+  re-seeded p through ``gamma()``, ``last_gamma_mps``, ``last_reference_mps``), over the
+  extremes the law guards against: components up to ±1.7e308 and down to subnormals, x on,
+  just inside and past the tube's surface, at σ, ρ ≤ 0 / tiny / huge / non-finite, both orders
+  and dims, feedforward on and off, random gains and limits, resets, time running backwards,
+  stale and overflowing t − t₀. This is where numba's semantics (types, libm, error model)
+  could part from Python's.
+* Against the oracle (independent numpy code; it predates C6, so α = 1, and is not finite
+  past ~1e300): a closed loop, inputs the kernel does not take as they are (lists, float32,
+  read-only, strided, 2-D, odd scalars) and rejected ones (non-finite: the same error,
+  state untouched). ``test_funnel.py`` compares with it over random finite sequences.
 """
 
 from __future__ import annotations
@@ -20,6 +25,8 @@ import sys
 
 import numpy as np
 import pytest
+from _funnel_reference import ReferenceFunnelController  # test-only numpy oracle
+from _plain_kernel import uncompiled
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from test_funnel import QUAD, _limits, funnel_params  # shared strategies and limits
@@ -36,8 +43,7 @@ from stt_offboard.core.types import (
     VehicleLimits,
 )
 
-pytestmark = pytest.mark.skipif(not HAVE_NUMBA, reason="numba not available")
-
+_PLAIN = uncompiled(funnel_kernel)  # the kernel's source, run as plain Python
 CERT = TubeCertificate(True, True, True, 1.0, 1.0, 1, False, False)
 _TOL = 1e-12
 _FLAGS = ("outside_tube", "velocity_funnel_violated", "reference_saturated", "command_saturated")
@@ -55,7 +61,8 @@ def _close(a: float, b: float) -> bool:
 
 
 def assert_same(fast: FunnelOutput, ref: FunnelOutput) -> None:
-    """Every FunnelOutput field: values to 1e-12, flags identical, same types."""
+    """Every FunnelOutput field: values to 1e-12, flags identical (the oracle's np.bool_ as
+    bool), same types."""
     assert type(fast) is FunnelOutput and type(ref) is FunnelOutput
     assert fast.command.shape == ref.command.shape and fast.command.dtype == np.float64
     assert all(_close(a, b) for a, b in zip(fast.command.tolist(), ref.command.tolist(),
@@ -63,7 +70,7 @@ def assert_same(fast: FunnelOutput, ref: FunnelOutput) -> None:
     assert type(fast.e1) is float and type(fast.e2_max) is float, fast
     assert _close(fast.e1, ref.e1) and _close(fast.e2_max, ref.e2_max), (fast, ref)
     for flag in _FLAGS:
-        assert getattr(fast, flag) is getattr(ref, flag), (flag, fast, ref)
+        assert getattr(fast, flag) is bool(getattr(ref, flag)), (flag, fast, ref)
 
 
 def assert_same_state(fast: FunnelController, ref: FunnelController, t_s: float) -> None:
@@ -75,11 +82,18 @@ def assert_same_state(fast: FunnelController, ref: FunnelController, t_s: float)
         assert _close(fast.gamma(t), ref.gamma(t)), (t, fast.gamma(t), ref.gamma(t))
 
 
+def plain_pair(params: FunnelParams, limits: VehicleLimits, dim: int):
+    """(the controller, the same controller on the uncompiled kernel)."""
+    fast = FunnelController(params, limits, dim)
+    plain = FunnelController(params, limits, dim)
+    plain._entry = _PLAIN.funnel_update
+    assert fast.kernel == ("numba" if HAVE_NUMBA else "python")
+    return fast, plain
+
+
 def pair(params: FunnelParams, limits: VehicleLimits, dim: int):
-    fast = FunnelController(params, limits, dim, kernel="numba")
-    ref = FunnelController(params, limits, dim, kernel="numpy")
-    assert fast.kernel == "numba" and ref.kernel == "numpy"
-    return fast, ref
+    """(the controller, the numpy oracle)."""
+    return FunnelController(params, limits, dim), ReferenceFunnelController(params, limits, dim)
 
 
 def step_both(fast, ref, t, x, v, sample):
@@ -181,8 +195,9 @@ def _tick(draw, dim: int):
 @given(data=st.data(), dim=st.sampled_from([2, 3]), params=_params, limits=_limits,
        t0=st.one_of(st.floats(min_value=-1e6, max_value=1e9), st.sampled_from([-1e308, 1e308])),
        n_ticks=st.integers(1, 10))
-def test_kernels_agree_over_update_sequences(data, dim, params, limits, t0, n_ticks) -> None:
-    fast, ref = pair(params, limits, dim)
+def test_compiled_and_plain_agree_over_update_sequences(data, dim, params, limits, t0,
+                                                        n_ticks) -> None:
+    fast, ref = plain_pair(params, limits, dim)
     assert_same_state(fast, ref, t0)
     t = t0
     for _ in range(n_ticks):
@@ -198,13 +213,16 @@ def test_kernels_agree_over_update_sequences(data, dim, params, limits, t0, n_ti
         assert_same_state(fast, ref, t)
 
 
-def test_kernels_agree_on_a_closed_loop() -> None:
-    """Defaults, both dims and orders: the numba loop is fed its own commands (as in flight)."""
+def test_kernel_and_oracle_agree_on_a_closed_loop() -> None:
+    """Defaults (α = 1: the oracle predates C6), both dims and orders: the kernel's loop is fed
+    its own commands (as in flight)."""
+    from dataclasses import replace
+
     from stt_offboard.sim.scenarios import FUNNEL_ORDER1, FUNNEL_ORDER2
 
     for dim in (2, 3):
         for params in (FUNNEL_ORDER1, FUNNEL_ORDER2):
-            fast, ref = pair(params, QUAD, dim)
+            fast, ref = pair(replace(params, feedforward_smoothing=1.0), QUAD, dim)
             x, v = np.full(dim, 0.4), np.zeros(dim)
             for k in range(400):
                 t = k * 0.02
@@ -241,6 +259,7 @@ class _Sub(np.ndarray):
     pass
 
 
+@pytest.mark.skipif(not HAVE_NUMBA, reason="numba not available: nothing compiles")
 @pytest.mark.parametrize("dim", [2, 3])
 @pytest.mark.parametrize("order", [1, 2])
 def test_odd_inputs_give_the_reference_result_without_compiling(dim: int, order: int) -> None:
@@ -326,6 +345,7 @@ def test_fast_output_construction_builds_a_complete_funnel_output() -> None:
         out.e1 = 0.0  # type: ignore[misc]  # still frozen
 
 
+@pytest.mark.skipif(not HAVE_NUMBA, reason="numba not available: nothing compiles")
 def test_warm_up_is_idempotent_and_compiles_nothing_more() -> None:
     funnel_module.warm_up()
     funnel_module.warm_up()
@@ -334,7 +354,7 @@ def test_warm_up_is_idempotent_and_compiles_nothing_more() -> None:
     # numba release drops them, the controller still works through the dispatcher, slower)
     entry = funnel_kernel.fast_entry()
     assert entry is not funnel_kernel.funnel_update and callable(entry)
-    assert FunnelController(FunnelParams(), QUAD, 3, kernel="numba")._entry is entry
+    assert FunnelController(FunnelParams(), QUAD, 3)._entry is entry
 
 
 def test_a_controller_survives_pickle_and_deepcopy_mid_sequence() -> None:
@@ -342,7 +362,7 @@ def test_a_controller_survives_pickle_and_deepcopy_mid_sequence() -> None:
     sample = _sample(np.zeros(3), np.array([0.3, 0.0, 0.1]), 0.9)
     step_both(fast, ref, 0.0, np.full(3, 0.2), np.full(3, 3.0), sample)  # t₀ and p re-seeded
     for twin in (pickle.loads(pickle.dumps(fast)), copy.deepcopy(fast)):
-        assert twin.kernel == "numba"
+        assert twin.kernel == fast.kernel and twin._entry is fast._entry
         assert_same_state(twin, ref, 0.5)
         assert_same(twin.update(0.5, np.full(3, 0.1), np.full(3, 1.0), sample),
                     fast.update(0.5, np.full(3, 0.1), np.full(3, 1.0), sample))
@@ -354,9 +374,8 @@ def test_the_comparison_detects_a_one_in_a_billion_difference() -> None:
     from dataclasses import replace
 
     params = FunnelParams(order=1, feedforward=False)
-    fast = FunnelController(params, QUAD, 3, kernel="numba")
-    ref = FunnelController(replace(params, kappa1=params.kappa1 * (1 + 1e-9)), QUAD, 3,
-                           kernel="numpy")
+    fast = FunnelController(params, QUAD, 3)
+    ref = ReferenceFunnelController(replace(params, kappa1=params.kappa1 * (1 + 1e-9)), QUAD, 3)
     sample = _sample(np.zeros(3), np.zeros(3), 0.9)
     with pytest.raises(AssertionError):
         step_both(fast, ref, 0.0, np.array([0.1, 0.2, 0.05]), np.zeros(3), sample)

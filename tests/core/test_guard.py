@@ -3,7 +3,9 @@
 What must hold: far from everything (or moving away) the command passes through unchanged; a
 vehicle whose own controller ignores the obstacles is stopped short of a static obstacle, a
 wall of the workspace, and escapes a slow chaser; the command stays within the vehicle limits;
-the compiled kernel and the numpy reference agree; bad parameters name the field.
+the guard's one implementation (the kernel, compiled or plain Python) and the numpy oracle
+(tests/core/_guard_reference.py) agree, and the hand-computed cases hold for both; bad
+parameters name the field.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from _guard_reference import ReferenceGuard  # test-only numpy oracle
 
 from stt_offboard.core._jit import HAVE_NUMBA
 from stt_offboard.core.guard import CollisionGuard, warm_up
@@ -27,7 +30,9 @@ from stt_offboard.sim.obstacles import ConstantVelocity, ObstacleField, Obstacle
 from stt_offboard.sim.runner import simulate
 from stt_offboard.sim.scenarios import QUAD_LIMITS, ROBOT_LIMITS, paper_case_2d, paper_case_3d
 
-KERNELS = ["numpy"] + (["numba"] if HAVE_NUMBA else [])
+# the hand-computed tests run on the guard and on the oracle (so a disagreement between them
+# in test_kernel_matches_reference cannot be the oracle's fault unnoticed)
+IMPLS = {"guard": CollisionGuard, "oracle": ReferenceGuard}
 
 
 def _obstacles(centres: list[tuple[float, ...]], radii: list[float],
@@ -42,10 +47,9 @@ def _obstacles(centres: list[tuple[float, ...]], radii: list[float],
         radius_rates_mps=np.zeros(m) if rates is None else np.asarray(rates, float))
 
 
-@pytest.mark.parametrize("kernel", KERNELS)
-def test_passes_through_when_nothing_is_near_or_closing(kernel: str) -> None:
-    g = CollisionGuard(GuardParams(), QUAD_LIMITS, 2, 2, kernel=kernel,  # type: ignore[arg-type]
-                       workspace=Workspace((0.0, 0.0), (9.0, 9.0)))
+@pytest.mark.parametrize("impl", IMPLS)
+def test_passes_through_when_nothing_is_near_or_closing(impl: str) -> None:
+    g = IMPLS[impl](GuardParams(), QUAD_LIMITS, 2, 2, workspace=Workspace((0.0, 0.0), (9.0, 9.0)))
     obs = _obstacles([(6.0, 4.5)], [0.5])
     u = np.array([0.7, -1.3])
     # 4 m from the obstacle's surface, flying at it at 2.5 m/s: the envelope is far
@@ -59,10 +63,10 @@ def test_passes_through_when_nothing_is_near_or_closing(kernel: str) -> None:
     assert out.max_required_mps2 == 0.0
 
 
-@pytest.mark.parametrize("kernel", KERNELS)
-def test_pushes_away_along_the_normal_when_the_envelope_is_violated(kernel: str) -> None:
+@pytest.mark.parametrize("impl", IMPLS)
+def test_pushes_away_along_the_normal_when_the_envelope_is_violated(impl: str) -> None:
     p = GuardParams()
-    g = CollisionGuard(p, QUAD_LIMITS, 2, 2, kernel=kernel)  # type: ignore[arg-type]
+    g = IMPLS[impl](p, QUAD_LIMITS, 2, 2)
     obs = _obstacles([(5.0, 4.5)], [0.5])
     x, v = np.array([4.0, 4.5]), np.array([1.5, 0.0])  # gap 0.45 m, closing 1.5 m/s
     out = g.filter(np.array([0.0, 1.0]), x, v, obs)
@@ -169,10 +173,10 @@ def test_blind_quad_stops_at_the_workspace_face_and_escapes_a_chaser() -> None:
     assert res.position_m[-1, 0] > 3.5 + 5.0  # pushed ahead of the chaser the whole way
 
 
-@pytest.mark.parametrize("kernel", KERNELS)
-def test_order1_caps_the_commanded_closing_speed(kernel: str) -> None:
+@pytest.mark.parametrize("impl", IMPLS)
+def test_order1_caps_the_commanded_closing_speed(impl: str) -> None:
     p = GuardParams()
-    g = CollisionGuard(p, ROBOT_LIMITS, 2, 1, kernel=kernel)  # type: ignore[arg-type]
+    g = IMPLS[impl](p, ROBOT_LIMITS, 2, 1)
     obs = _obstacles([(5.0, 4.5)], [0.5], velocities=[(-0.5, 0.0)])
     x = np.array([4.3, 4.5])  # gap 0.2 − margin
     out = g.filter(np.array([2.0, 0.5]), x, np.zeros(2), obs)
@@ -183,10 +187,9 @@ def test_order1_caps_the_commanded_closing_speed(kernel: str) -> None:
     assert out.active_constraints == 1
 
 
-@pytest.mark.parametrize("kernel", KERNELS)
-def test_3d_command_stays_within_up_down_limits(kernel: str) -> None:
-    g = CollisionGuard(GuardParams(brake_accel_mps2=8.0), QUAD_LIMITS, 3, 2,  # type: ignore[arg-type]
-                       kernel=kernel)
+@pytest.mark.parametrize("impl", IMPLS)
+def test_3d_command_stays_within_up_down_limits(impl: str) -> None:
+    g = IMPLS[impl](GuardParams(brake_accel_mps2=8.0), QUAD_LIMITS, 3, 2)
     # an obstacle right below, the vehicle falling onto it fast (NED: +z is down)
     obs = _obstacles([(4.0, 4.0, 5.0)], [0.5])
     out = g.filter(np.array([0.0, 0.0, 2.0]), np.array([4.0, 4.0, 4.3]),
@@ -195,9 +198,9 @@ def test_3d_command_stays_within_up_down_limits(kernel: str) -> None:
     assert out.command[2] == pytest.approx(-QUAD_LIMITS.accel_max_up_mps2)  # full climb
 
 
-@pytest.mark.parametrize("kernel", KERNELS)
-def test_finite_at_an_obstacle_centre_and_without_obstacles(kernel: str) -> None:
-    g = CollisionGuard(GuardParams(), QUAD_LIMITS, 2, 2, kernel=kernel)  # type: ignore[arg-type]
+@pytest.mark.parametrize("impl", IMPLS)
+def test_finite_at_an_obstacle_centre_and_without_obstacles(impl: str) -> None:
+    g = IMPLS[impl](GuardParams(), QUAD_LIMITS, 2, 2)
     out = g.filter(np.zeros(2), np.array([5.0, 5.0]), np.array([0.0, 1.0]),
                    _obstacles([(5.0, 5.0)], [0.5]))
     assert np.all(np.isfinite(out.command)) and out.min_gap_m < 0.0
@@ -206,7 +209,6 @@ def test_finite_at_an_obstacle_centre_and_without_obstacles(kernel: str) -> None
     assert np.array_equal(out.command, np.ones(2))
 
 
-@pytest.mark.skipif(not HAVE_NUMBA, reason="numba not available: only the reference exists")
 @pytest.mark.parametrize("dim", [2, 3])
 @pytest.mark.parametrize("order", [1, 2])
 @pytest.mark.parametrize("with_ws", [False, True])
@@ -215,10 +217,10 @@ def test_kernel_matches_reference(dim: int, order: int, with_ws: bool) -> None:
     ws = Workspace((0.0,) * dim, (9.0,) * dim) if with_ws else None
     limits = QUAD_LIMITS if order == 2 else ROBOT_LIMITS
     params = GuardParams(trigger_fraction=0.3)
-    ref = CollisionGuard(params, limits, dim, order, workspace=ws,  # type: ignore[arg-type]
-                         vehicle_radius_m=0.1, kernel="numpy")
+    ref = ReferenceGuard(params, limits, dim, order, workspace=ws,  # type: ignore[arg-type]
+                         vehicle_radius_m=0.1)
     jit = CollisionGuard(params, limits, dim, order, workspace=ws,  # type: ignore[arg-type]
-                         vehicle_radius_m=0.1, kernel="numba")
+                         vehicle_radius_m=0.1)
     acted = 0
     for _ in range(1000):
         m = int(rng.integers(0, 30))
@@ -263,7 +265,7 @@ def test_bad_shapes_are_rejected() -> None:
 
 def test_warm_up_runs() -> None:
     """warm_up compiles (or loads from the cache) the one specialisation and freezes the
-    dispatcher: the same guard outputs before and after, equal to the numpy reference, a
+    dispatcher: the same guard outputs before and after, equal to the numpy oracle's, a
     second call changes nothing, and no later call compiles another signature."""
     from stt_offboard.core import guard as guard_mod
 
@@ -272,8 +274,8 @@ def test_warm_up_runs() -> None:
 
     def outputs() -> list[tuple[list[float], int, float, float]]:
         out = []
-        for kernel in KERNELS:
-            g = CollisionGuard(GuardParams(), QUAD_LIMITS, 2, 2, kernel=kernel)  # type: ignore[arg-type]
+        for make in (ReferenceGuard, CollisionGuard):
+            g = make(GuardParams(), QUAD_LIMITS, 2, 2)
             r = g.filter(u, x, v, obs)
             out.append((r.command.tolist(), r.active_constraints, r.min_gap_m, r.max_required_mps2))
         return out
@@ -288,19 +290,18 @@ def test_warm_up_runs() -> None:
     after = outputs()
     assert after == before  # bit for bit
     assert before[0][1] == 1  # the scene is not trivial: one constraint acts
+    np.testing.assert_allclose(before[1][0], before[0][0], rtol=1e-12, atol=1e-12)
+    assert before[1][1:] == pytest.approx(before[0][1:], rel=1e-12)
     if HAVE_NUMBA:
-        np.testing.assert_allclose(before[1][0], before[0][0], rtol=1e-12, atol=1e-12)
-        assert before[1][1:] == pytest.approx(before[0][1:], rel=1e-12)
-        g = CollisionGuard(GuardParams(), QUAD_LIMITS, 2, 2, kernel="numba")
+        g = CollisionGuard(GuardParams(), QUAD_LIMITS, 2, 2)
         g.filter(list(u), x.astype(np.float32), v, obs)  # converted, not compiled
         assert list(kern.signatures) == sigs
 
 
-@pytest.mark.parametrize("kernel", KERNELS)
-def test_other_input_types_are_converted_not_compiled(kernel: str) -> None:
+def test_other_input_types_are_converted_not_compiled() -> None:
     """Lists, float32, strided and read-only arrays give the float64 result (on the compiled
     path through the converting branch: the dispatcher is frozen after warm-up)."""
-    g = CollisionGuard(GuardParams(), QUAD_LIMITS, 2, 2, kernel=kernel,  # type: ignore[arg-type]
+    g = CollisionGuard(GuardParams(), QUAD_LIMITS, 2, 2,
                        workspace=Workspace((0.0, 0.0), (9.0, 9.0)))
     obs = _obstacles([(5.0, 4.5), (3.0, 3.0)], [0.5, 0.4], velocities=[(-0.5, 0.0), (0.2, 0.1)])
     x, v, u = np.array([4.0, 4.5]), np.array([1.5, 0.0]), np.array([0.5, 1.0])

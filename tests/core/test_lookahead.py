@@ -1,10 +1,11 @@
-"""Look-ahead side selection (core/lookahead.py, docs/tube.md T14), on both tube kernels.
+"""Look-ahead side selection (core/lookahead.py, docs/tube.md T14).
 
 The side of each tangential term v_j is free in the paper's theory (its proofs use only
 v_j ⟂ m_j); the look-ahead chooses it by flying the tube ahead per side label. Tested: the
 side label really moves the tube to that side, a rollout predicts without touching the tube,
-the selector picks the open side of a blocked scene and stays put in free space, and both
-kernels agree tick for tick with the selector on.
+the selector picks the open side of a blocked scene and stays put in free space. (The
+plain-Python kernels fly the selector as the compiled ones do, bit for bit:
+test_tube_python.py.)
 """
 
 from __future__ import annotations
@@ -13,9 +14,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from _tube_kernels import tube_kernel  # noqa: F401
 
-from stt_offboard.core._jit import HAVE_NUMBA
 from stt_offboard.core.lookahead import LookaheadParams, SideSelector, validate_lookahead
 from stt_offboard.core.profiles import VEHICLE_TUBE
 from stt_offboard.core.tube import (
@@ -174,8 +173,8 @@ def test_a_rollout_reports_bad_obstacles_like_the_step() -> None:
         SpatiotemporalTube(task, PARAMS).step(DT, bad)
     with pytest.raises(ValueError) as from_rollout:
         tube.rollouts(bad, tube.side_labels(), 1.0, 5, 0.2)
-    # the same located error (the numpy path's message also lists the faces' virtual rows,
-    # which sit where each tube's centre is)
+    # the same located error (the message also lists the faces' virtual rows, which sit
+    # where each tube's centre is)
     head = "obstacles.centres_m contains non-finite values"
     assert str(from_step.value).startswith(head)
     assert str(from_rollout.value).startswith(head)
@@ -184,49 +183,35 @@ def test_a_rollout_reports_bad_obstacles_like_the_step() -> None:
         tube.rollouts(negative, (0,), 1.0, 5, 0.2)
 
 
-@pytest.mark.skipif(not HAVE_NUMBA, reason="needs numba")
-@pytest.mark.parametrize(("dim", "n_obstacles"), [(2, 30), (3, 150)])
-def test_both_kernels_agree_tick_for_tick_with_the_selector(dim: int, n_obstacles: int) -> None:
-    sc = random_scenario(46, dim, n_obstacles)
-    tubes = [SpatiotemporalTube(sc.task, sc.tube_params, k) for k in ("numpy", "numba")]
-    sels = [SideSelector(LookaheadParams()) for _ in tubes]
-    labels = set()
-    for k in range(1, 500):
-        t = k * DT
-        ob = sc.obstacles.at(t)
-        for tube, sel in zip(tubes, sels, strict=True):
-            sel.before_step(tube, ob)
-            tube.step(t, ob)
-        assert sels[0].label == sels[1].label, k
-        labels.add(sels[0].label)
-        np.testing.assert_allclose(tubes[0].centre_m, tubes[1].centre_m, atol=1e-9)
-    assert sels[0].decisions > 5
-    for key in sels[0].last_scores:
-        assert sels[0].last_scores[key] == pytest.approx(sels[1].last_scores[key], abs=1e-9)
+def _reachable(tube: SpatiotemporalTube, ob: ObstacleSet, horizon_s: float) -> ObstacleSet:
+    """The rows rollouts' docstring says a prediction must see (vehicle mode): d̂_j now ≤
+    d_act + (v_max + ‖ȯ_j‖ + max(ρ̇_j, 0))·(horizon + report age)."""
+    p = tube.params
+    span = horizon_s + abs(tube.t_s - ob.t_s)
+    dhat = np.linalg.norm(ob.centres_m - tube.centre_m, axis=1) - ob.radii_m - p.vehicle_radius_m
+    speed = np.linalg.norm(ob.velocities_mps, axis=1)
+    reach = p.activation_distance_m + (p.centre_speed_max_mps + speed
+                                       + np.maximum(ob.radius_rates_mps, 0.0)) * span
+    idx = np.flatnonzero(dhat <= reach)
+    return ObstacleSet(t_s=ob.t_s, ids=ob.ids[idx], centres_m=ob.centres_m[idx],
+                       velocities_mps=ob.velocities_mps[idx], radii_m=ob.radii_m[idx],
+                       radius_rates_mps=ob.radius_rates_mps[idx])
 
 
-def test_leaving_out_unreachable_obstacles_does_not_change_the_prediction(
-    monkeypatch: pytest.MonkeyPatch,
-) -> None:
-    """numpy: the prediction with the filter (_reachable) equals the one without. Compiled
-    (the filter runs inside tube_rollouts): the full report gives bit for bit the prediction
-    of the rows numpy's filter keeps, so the kernel leaves out what numpy leaves out."""
+def test_leaving_out_unreachable_obstacles_does_not_change_the_prediction() -> None:
+    """The filter runs inside tube_rollouts: the full report gives bit for bit the
+    prediction of the rows the documented rule keeps (so the kernel leaves out no row that
+    could come within reach), and those rows are a real subset."""
     sc = random_scenario(5, 2, 200)  # dense: many obstacles far from the centre too
     tube = SpatiotemporalTube(sc.task, sc.tube_params)
     for k in range(1, 200):
         tube.step(k * DT, sc.obstacles.at(k * DT))
     ob = sc.obstacles.at(199 * DT)
-    kept = tube._reachable(ob, 1.0)
+    assert sc.tube_params.mode == "vehicle"
+    kept = _reachable(tube, ob, 1.0)
     assert 0 < kept.ids.shape[0] < ob.ids.shape[0]
     filtered = tube.rollouts(ob, tube.side_labels(), 2.0, 5, 0.2)
-    if tube.kernel == "numba":
-        assert filtered == tube.rollouts(kept, tube.side_labels(), 2.0, 5, 0.2)
-        return
-    monkeypatch.setattr(SpatiotemporalTube, "_reachable", lambda self, obs, h: obs)
-    whole = tube.rollouts(ob, tube.side_labels(), 2.0, 5, 0.2)
-    for (r1, d1), (r2, d2) in zip(filtered, whole, strict=True):
-        assert r1 == pytest.approx(r2, abs=1e-9)
-        assert d1 == pytest.approx(d2, abs=1e-9)
+    assert filtered == tube.rollouts(kept, tube.side_labels(), 2.0, 5, 0.2)
 
 
 def _decide(scores: dict[int, float], current: int, margin: float) -> int:

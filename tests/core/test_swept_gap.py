@@ -1,5 +1,5 @@
 """The along-sub-step (swept) gap check of the tube's sub-step acceptance
-(SpatiotemporalTube._acceptable, tube_kernel's twin): an obstacle that is outside the ρ_min
+(tube_kernel._acceptable): an obstacle that is outside the ρ_min
 margin at both ends of a sub-step but crosses the centre in between must not give a clean tick.
 
 Independent oracle: the centre is held still (start = target, so the exact goal term is 0,
@@ -7,7 +7,7 @@ and an activation distance far below ρ_min, so no avoidance term moves it), whi
 centre's path over the tick known exactly whatever sub-steps the tube took: σ(t) = σ(t0),
 unless a last-resort step moved it (then ``fallback_step`` says so). The obstacles move
 linearly, so the true minimum gap over the tick is a clamped quadratic minimum; it is also
-re-sampled densely (50 points per max_substeps sub-step). The property, for both kernels:
+re-sampled densely (50 points per max_substeps sub-step). The property:
 
     a tick whose certificate is ok and that took no last-resort step never had a gap ≤ 0
     along the way (for every obstacle that started outside the margin).
@@ -28,12 +28,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from stt_offboard.core._jit import HAVE_NUMBA
 from stt_offboard.core.profiles import VEHICLE_TUBE
 from stt_offboard.core.tube import SpatiotemporalTube
 from stt_offboard.core.types import ObstacleSet, ReachAvoidTask, TubeParams, TubeSample
 
-KERNELS = ["numpy", "numba"] if HAVE_NUMBA else ["numpy"]
 STILL = dataclasses.replace(VEHICLE_TUBE, activation_distance_m=1e-3,
                             wall_activation_distance_m=1e-3)
 SAMPLES_PER_SUBSTEP = 50
@@ -86,10 +84,8 @@ def _ball(t_s: float, centre: list[float], velocity: list[float], radius_m: floa
 # ---------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("kernel", KERNELS)
 @pytest.mark.parametrize("max_substeps", [2, 3, 64])
-def test_crossing_between_substep_ends_is_not_a_clean_tick(kernel: str, max_substeps: int
-                                                           ) -> None:
+def test_crossing_between_substep_ends_is_not_a_clean_tick(max_substeps: int) -> None:
     """A 0.1 m ball at 2000 m/s passes 0.1 m beside the still centre (margin ρ_min = 0.1 m:
     it is inside the margin for ≈ 0.35 m of its 40 m path, ≈ 0.17 ms of the 20 ms tick).
     The end-of-sub-step checks see positive gaps at every candidate end; only the swept
@@ -109,15 +105,14 @@ def test_crossing_between_substep_ends_is_not_a_clean_tick(kernel: str, max_subs
     for t in (0.0, dt):
         end = exact_min_gap_m(centre, obs, t, t, params)[0]
         assert end > 1.0
-    tube = SpatiotemporalTube(task, params, kernel=kernel)  # type: ignore[arg-type]
+    tube = SpatiotemporalTube(task, params)
     s = tube.step(dt, obs)
     assert not _clean(s), s.certificate
     if not s.certificate.fallback_step:
         np.testing.assert_array_equal(s.centre_m, centre)
 
 
-@pytest.mark.parametrize("kernel", KERNELS)
-def test_a_near_miss_is_a_clean_tick(kernel: str) -> None:
+def test_a_near_miss_is_a_clean_tick() -> None:
     """The other half: the same ball passing 0.35 m beside the centre (0.15 m outside the
     margin) does not fail the tick, so the test above is about the crossing."""
     params = dataclasses.replace(STILL, max_substeps=3)
@@ -126,7 +121,7 @@ def test_a_near_miss_is_a_clean_tick(kernel: str) -> None:
     dt, speed = 0.02, 2000.0
     obs = _ball(0.0, [centre[0] + 0.35, centre[1] + speed * 0.3137 * dt], [0.0, -speed], 0.1)
     assert exact_min_gap_m(centre, obs, 0.0, dt, params)[0] > 0.1
-    s = SpatiotemporalTube(task, params, kernel=kernel).step(dt, obs)  # type: ignore[arg-type]
+    s = SpatiotemporalTube(task, params).step(dt, obs)
     assert _clean(s), s.certificate
     np.testing.assert_array_equal(s.centre_m, centre)
 
@@ -174,8 +169,7 @@ def aimed_scene(draw: Any) -> tuple[int, int, float, ObstacleSet]:
     return dim, p_ix, dt, obs
 
 
-@pytest.mark.parametrize("kernel", KERNELS)
-def test_clean_ticks_never_crossed_a_margin(kernel: str) -> None:
+def test_clean_ticks_never_crossed_a_margin() -> None:
     counts = {"examples": 0, "failing": 0, "crossed": 0, "clean": 0}
 
     @settings(max_examples=300, deadline=None, derandomize=True, database=None)
@@ -185,7 +179,7 @@ def test_clean_ticks_never_crossed_a_margin(kernel: str) -> None:
         params = PARAM_SETS[p_ix]
         task = _task(dim)
         centre = np.array(task.start_m)
-        tube = SpatiotemporalTube(task, params, kernel=kernel)  # type: ignore[arg-type]
+        tube = SpatiotemporalTube(task, params)
         s = tube.step(dt, obs)
         exact = exact_min_gap_m(centre, obs, 0.0, dt, params)
         dense = dense_min_gap_m(centre, obs, 0.0, dt, params)

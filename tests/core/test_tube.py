@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 import pytest
-from _tube_kernels import tube_kernel  # noqa: F401  (runs every test on both kernels)
+from _tube_reference import avoidance_terms, centre_velocity_mps  # the oracle's eqs. (6)-(7)
 
 from stt_offboard.core.assumptions import check_mission_assumptions
 from stt_offboard.core.profiles import VEHICLE_TUBE
@@ -17,9 +17,6 @@ from stt_offboard.core.tube import (
     PAPER_PARAMS_2D,
     PAPER_PARAMS_3D,
     SpatiotemporalTube,
-    avoidance_terms,
-    centre_velocity_mps,
-    tube_radius_m,
 )
 from stt_offboard.core.types import ObstacleSet, ReachAvoidTask, TubeParams, TubeSample
 
@@ -44,6 +41,13 @@ def obstacles(
         radii_m=np.array(radii, dtype=np.float64),
         radius_rates_mps=np.zeros(m) if rates is None else np.array(rates, dtype=np.float64),
     )
+
+
+def tube_radius_m(centre_m: np.ndarray, obs: ObstacleSet, params: TubeParams) -> float:
+    """The radius (15) the tube reports at ``centre_m`` (its start) against ``obs`` as
+    reported at t = 0: a sample of a tube that starts there."""
+    c = tuple(float(x) for x in centre_m)
+    return SpatiotemporalTube(ReachAvoidTask(c, 1.0, c, 1.0, 10.0), params).sample(obs).radius_m
 
 
 def exact_dhat(centre: np.ndarray, obs: ObstacleSet, inflate: float = 0.0) -> np.ndarray:

@@ -13,7 +13,6 @@ import math
 
 import numpy as np
 import pytest
-from _tube_kernels import tube_kernel  # noqa: F401  (runs every test on both kernels)
 
 from stt_offboard.core.assumptions import check_accel_envelope, stopping_distance_m
 from stt_offboard.core.profiles import VEHICLE_TUBE

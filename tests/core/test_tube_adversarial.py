@@ -13,7 +13,6 @@ import math
 
 import numpy as np
 import pytest
-from _tube_kernels import tube_kernel  # noqa: F401  (runs every test on both kernels)
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -22,7 +21,6 @@ from stt_offboard.core.tube import (
     PAPER_PARAMS_2D,
     PAPER_PARAMS_3D,
     SpatiotemporalTube,
-    tube_radius_m,
 )
 from stt_offboard.core.types import ObstacleSet, ReachAvoidTask, TubeParams, TubeSample
 
@@ -238,7 +236,8 @@ def test_remembered_tangent_is_unit_and_orthogonal_after_id_reuse(
 ) -> None:
     """The memory holds v_j of *another* obstacle that had the same id (or several with a
     duplicated id): whatever it holds, the v_j used now is unit and ⟂ m_j."""
-    from stt_offboard.core.tube import _tangents  # private: the hysteresis itself
+    from stt_offboard.core.tube_constants import _DEGENERATE_SIN, _KEEP_SIDE_SIN
+    from stt_offboard.core.tube_kernel import _tangents  # private: the hysteresis itself
 
     rng = np.random.default_rng(seed)
     ghat = rng.normal(size=dim)
@@ -257,7 +256,8 @@ def test_remembered_tangent_is_unit_and_orthogonal_after_id_reuse(
         mem_v /= np.linalg.norm(mem_v, axis=1)[:, None]
     for has_goal in (True, False):
         g = ghat if has_goal else np.zeros(dim)
-        v = _tangents(g, mhat, ids, mem_ids, mem_v, has_goal)
+        v = _tangents(g, mhat, ids, mem_ids, mem_v, has_goal, np.zeros(k), False,
+                      _KEEP_SIDE_SIN, _DEGENERATE_SIN)
         assert np.isfinite(v).all()
         np.testing.assert_allclose(np.linalg.norm(v, axis=1), 1.0, atol=1e-9)
         np.testing.assert_allclose(np.sum(v * mhat, axis=1), 0.0, atol=1e-9)
@@ -293,8 +293,8 @@ def test_invalid_obstacle_values_raise_naming_the_field(
     """Regression: an infinite entry did not come out as a NaN distance, so it was accepted:
     an obstacle at (or extrapolated to) infinity silently dropped out of an ok certificate,
     an infinite radius gave ρ = NaN; a negative radius was used as reported. A clear error
-    instead, from the tube and from the stateless functions. A second obstacle at the origin
-    makes sure a finite d̂ elsewhere does not hide the bad one."""
+    instead, from step and from sample. A second obstacle at (5, 5) makes sure a finite d̂
+    elsewhere does not hide the bad one."""
     obs = ObstacleSet(
         report_t_s, np.array([1, 2], dtype=np.int64),
         np.array([centre, [5.0, 5.0]]), np.array([velocity, [0.0, 0.0]]),
@@ -304,22 +304,19 @@ def test_invalid_obstacle_values_raise_naming_the_field(
         SpatiotemporalTube(TASK_2D, VEHICLE_TUBE).step(0.02, obs)
     with pytest.raises(ValueError, match=field):
         SpatiotemporalTube(TASK_2D, UNLIMITED).sample(obs)
-    with pytest.raises(ValueError, match=field):
-        tube_radius_m(np.zeros(2), obs, VEHICLE_TUBE)
 
 
 @pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning")
 def test_value_screen_overflow_is_not_an_error() -> None:
-    """The cheap screen (sum of centres + Frobenius speed bound) overflows for entries
-    ~1e200; the exact check behind it must let such finite input through."""
-    from stt_offboard.core.tube import _check_obstacle_values  # private: the screen itself
-
+    """The kernel's cheap screen (sum of centres + Frobenius speed bound) overflows for
+    entries ~1e200; the exact check behind it must let such finite input through (the far
+    obstacles drop out: ρ = ρ_max), and still name a NaN behind the overflow."""
     obs = ObstacleSet(0.0, np.array([1, 2], dtype=np.int64),
                       np.array([[1.5e308, 0.0], [1.5e308, 0.4]]),
                       np.array([[1e200, 0.0], [-0.5, 0.0]]), np.array([0.2, 0.3]),
                       np.array([0.0, 1e200]))
-    _check_obstacle_values(obs)
-    _check_obstacle_values(obs, math.inf)
+    sample = SpatiotemporalTube(TASK_2D, VEHICLE_TUBE).sample(obs)
+    assert sample.radius_m == VEHICLE_TUBE.rho_max_m and sample.certificate.ok
     bad = dataclasses.replace(obs, radius_rates_mps=np.array([math.nan, 0.0]))
     with pytest.raises(ValueError, match="radius_rates_mps"):
-        _check_obstacle_values(bad, math.inf)
+        SpatiotemporalTube(TASK_2D, VEHICLE_TUBE).sample(bad)

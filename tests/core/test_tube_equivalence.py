@@ -17,7 +17,6 @@ from dataclasses import fields, replace
 
 import numpy as np
 import pytest
-from _tube_kernels import tube_kernel  # noqa: F401  (runs every test on both kernels)
 from _tube_reference import SpatiotemporalTube as ReferenceTube  # test-only copy
 
 from stt_offboard.core.profiles import VEHICLE_TUBE

@@ -1,14 +1,16 @@
-"""The compiled tube (kernel="numba", stt_offboard/core/tube_kernel.py) against the numpy
-reference path (kernel="numpy") of the same SpatiotemporalTube.
+"""The tube (SpatiotemporalTube on stt_offboard/core/tube_kernel.py, its one implementation)
+against the independent oracle tests/core/_tube_reference.py.
 
 1. one tick from random but identical states over random scenes (hypothesis): σ, ρ, σ̇, ρ̇,
    the certificate's numbers to 1e-9 (abs + rel), every flag, the sub-step and active
    counts and the next state (σ̇ state, fast-path flag, v_j memory) equal;
-2. whole missions tick by tick (paper case studies through the simulator, random scenes
-   with 5-50 obstacles in 2D and 3D, the order-2 quad);
-3. the same errors with the same messages;
-plus the kernel switch itself. The other tube test modules run on both kernels too
-(tests/core/_tube_kernels.py).
+2. whole missions tick by tick (random scenes with 5-50 obstacles in 2D and 3D, the
+   scenarios' tuning and the flight preset);
+3. the errors name the bad input; odd but legal inputs give the float64 inputs' results.
+The oracle predates the stiffness cap (T15) and the workspace (T13): the comparisons run
+without them (``_oracle_params``, ``_no_workspace``); test_tube_stiffness.py and
+test_workspace.py test those, and test_tube_python.py that the same kernels run uncompiled
+give the compiled numbers with both on.
 """
 
 from __future__ import annotations
@@ -19,12 +21,11 @@ from typing import Any
 
 import numpy as np
 import pytest
+from _tube_reference import SpatiotemporalTube as ReferenceTube  # the oracle
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from stt_offboard.core import _jit
 from stt_offboard.core import tube as tube_mod
-from stt_offboard.core._jit import HAVE_NUMBA
 from stt_offboard.core.profiles import VEHICLE_TUBE
 from stt_offboard.core.tube import (
     PAPER_PARAMS_2D,
@@ -40,21 +41,29 @@ from stt_offboard.core.types import (
     make_tube_sample,
 )
 
-pytestmark = pytest.mark.skipif(not HAVE_NUMBA, reason="numba is not importable")
-
 TOL = 1e-9
 _FLOATS = ("clearance_m", "centre_margin_m", "workspace_clearance_m")
 _EXACT = tuple(f.name for f in dataclasses.fields(TubeCertificate) if f.name not in _FLOATS)
 
+
+def _oracle_params(params: TubeParams) -> TubeParams:
+    """``params`` without the stiffness cap (T15), which the oracle predates."""
+    return dataclasses.replace(params, stiffness_step_factor=0.0)
+
+
+def _no_workspace(task: ReachAvoidTask) -> ReachAvoidTask:
+    """``task`` without its workspace X (T13), which the oracle predates."""
+    return dataclasses.replace(task, workspace=None)
+
+
 PARAMS: dict[str, TubeParams] = {
-    "vehicle": VEHICLE_TUBE,  # centre acceleration limit 2 m/s²
-    "vehicle_unlimited": dataclasses.replace(VEHICLE_TUBE, centre_accel_max_mps2=None),
-    "vehicle_inflated": dataclasses.replace(VEHICLE_TUBE, vehicle_radius_m=0.15),
-    "vehicle_tight": dataclasses.replace(VEHICLE_TUBE, max_substeps=3,
-                                         centre_accel_max_mps2=0.5),
+    "vehicle": _oracle_params(VEHICLE_TUBE),  # centre acceleration limit 2 m/s²
+    "vehicle_unlimited": _oracle_params(
+        dataclasses.replace(VEHICLE_TUBE, centre_accel_max_mps2=None)),
+    "vehicle_inflated": _oracle_params(dataclasses.replace(VEHICLE_TUBE, vehicle_radius_m=0.15)),
+    "vehicle_tight": _oracle_params(dataclasses.replace(VEHICLE_TUBE, max_substeps=3,
+                                                        centre_accel_max_mps2=0.5)),
     "paper_moderate": dataclasses.replace(PAPER_PARAMS_3D, k1=0.25, k2=1.0, k3=1.5),
-    "paper_2d_table": PAPER_PARAMS_2D,
-    "paper_3d_table": PAPER_PARAMS_3D,
 }
 
 
@@ -71,7 +80,7 @@ def _close(a: Any, b: Any, tol: float = TOL) -> bool:
 
 def assert_samples_equal(a: TubeSample, b: TubeSample, where: str, tol: float = TOL,
                          rate_tol: float | None = None) -> None:
-    """``a`` (numba) agrees with ``b`` (numpy): numbers to ``tol`` abs + rel (the tick rates
+    """``a`` (the tube) agrees with ``b`` (the oracle): numbers to ``tol`` abs + rel (the tick rates
     σ̇, ρ̇ to ``rate_tol``, default ``tol``), the rest exactly."""
     rate_tol = tol if rate_tol is None else rate_tol
     assert a.t_s == b.t_s and a.phase == b.phase, where
@@ -90,34 +99,31 @@ def assert_samples_equal(a: TubeSample, b: TubeSample, where: str, tol: float = 
         assert x == y and type(x) is type(y), (where, name, x, y)
 
 
-def _pair(task: ReachAvoidTask, params: TubeParams) -> tuple[SpatiotemporalTube,
-                                                             SpatiotemporalTube]:
-    fast = SpatiotemporalTube(task, params, kernel="numba")
-    ref = SpatiotemporalTube(task, params, kernel="numpy")
-    assert fast.kernel == "numba" and ref.kernel == "numpy"
-    return fast, ref
+def _set_oracle_state(ref: ReferenceTube, state: dict[str, Any]) -> None:
+    """The oracle in the integrator state ``state`` (SpatiotemporalTube._import_state's
+    keys; the oracle keeps them as plain attributes)."""
+    ref._sigma = np.array(state["sigma"], dtype=np.float64)
+    ref._cvel = np.array(state["cvel"], dtype=np.float64)
+    ref._velocity = np.array(state["velocity"], dtype=np.float64)
+    ref._t = float(state["t"])
+    ref._near = bool(state["near"])
+    ref._last_radius = state["last_radius"]
+    ref._radius_rate = float(state["radius_rate"])
+    ref._mem_ids = np.array(state["mem_ids"], dtype=np.int64)
+    ref._mem_v = np.array(state["mem_v"], dtype=np.float64).reshape(-1, ref._dim)
 
 
-# ---------------------------------------------------------------------------------------
-# The switch
-# ---------------------------------------------------------------------------------------
+def _pair(task: ReachAvoidTask, params: TubeParams) -> tuple[SpatiotemporalTube, ReferenceTube]:
+    return SpatiotemporalTube(task, params), ReferenceTube(task, params)
 
 
-def test_kernel_choice() -> None:
+def test_the_tube_has_one_implementation() -> None:
+    """No kernel choice any more: ``kernel`` only says how tube_kernel.py runs here."""
     task = ReachAvoidTask((0.0, 0.0), 1.0, (5.0, 0.0), 1.0, 10.0)
-    assert SpatiotemporalTube(task, VEHICLE_TUBE).kernel == "numba"  # auto, numba importable
-    assert SpatiotemporalTube(task, VEHICLE_TUBE, kernel="auto").kernel == "numba"
-    assert SpatiotemporalTube(task, VEHICLE_TUBE, kernel="numpy").kernel == "numpy"
-    with pytest.raises(ValueError, match="kernel must be"):
-        SpatiotemporalTube(task, VEHICLE_TUBE, kernel="cuda")  # type: ignore[arg-type]
-
-
-def test_numba_kernel_without_numba_is_an_error(monkeypatch: pytest.MonkeyPatch) -> None:
-    task = ReachAvoidTask((0.0, 0.0), 1.0, (5.0, 0.0), 1.0, 10.0)
-    monkeypatch.setattr(_jit, "HAVE_NUMBA", False)  # resolve_kernel reads it
-    with pytest.raises(ValueError, match="needs numba"):
-        SpatiotemporalTube(task, VEHICLE_TUBE, kernel="numba")
-    assert SpatiotemporalTube(task, VEHICLE_TUBE, kernel="auto").kernel == "numpy"
+    assert SpatiotemporalTube(task, VEHICLE_TUBE).kernel == (
+        "numba" if tube_mod.HAVE_NUMBA else "python")
+    with pytest.raises(TypeError):
+        SpatiotemporalTube(task, VEHICLE_TUBE, kernel="numpy")  # type: ignore[call-arg]
 
 
 def test_fast_dataclass_builders_match_the_constructors() -> None:
@@ -213,15 +219,30 @@ def _random_case(seed: int, dim: int, m: int, pname: str) -> tuple[
 
 
 ILL_CONDITIONED: list[float] = []  # ulp spreads of the ticks compared by conditioning
+BEYOND_ORACLE: list[str] = []  # ticks where either took the last-resort step (see _one_tick)
+
+
+def _assert_honest(a: TubeSample, obs: ObstacleSet, t_s: float, params: TubeParams,
+                   where: str) -> None:
+    """The certificate states exact facts: the centre margin is the recomputed min d̂ − ρ_min
+    (obstacles extrapolated to t_s, radii floored at 0, inflated), tube_clear is ρ ≤ min d̂."""
+    now = obs.extrapolated(t_s)
+    inflate = params.vehicle_radius_m if params.mode == "vehicle" else 0.0
+    dhat = (np.linalg.norm(a.centre_m - now.centres_m, axis=1)
+            - np.maximum(now.radii_m, 0.0) - inflate)
+    assert a.certificate.centre_margin_m == pytest.approx(
+        float(dhat.min()) - params.rho_min_m, rel=1e-9, abs=1e-9), where
+    assert a.certificate.tube_clear == (a.radius_m <= a.certificate.centre_margin_m
+                                        + params.rho_min_m), where
 
 
 def _ulp_twins(task: ReachAvoidTask, params: TubeParams, state: dict[str, Any], t_s: float,
                obs: ObstacleSet) -> list[TubeSample]:
-    """The numpy path's tick with every obstacle centre moved by one ulp (up, down)."""
+    """The oracle's tick with every obstacle centre moved by one ulp (up, down)."""
     out = []
     for direction in (math.inf, -math.inf):
-        twin = SpatiotemporalTube(task, params, kernel="numpy")
-        twin._import_state(state)
+        twin = ReferenceTube(task, params)
+        _set_oracle_state(twin, state)
         out.append(twin.step(t_s, dataclasses.replace(
             obs, centres_m=np.nextafter(obs.centres_m, direction))))
     return out
@@ -231,14 +252,33 @@ def _one_tick(seed: int, dim: int, m: int, pname: str) -> tuple[TubeSample, Tube
     task, params, state, t_s, obs = _random_case(seed, dim, m, pname)
     fast, ref = _pair(task, params)
     fast._import_state(state)
-    ref._import_state(state)
+    _set_oracle_state(ref, state)
     a = fast.step(t_s, obs)
     b = ref.step(t_s, obs)
     where = f"seed={seed} dim={dim} m={m} {pname}"
+    try:
+        _compare_tick(task, params, state, t_s, obs, fast, ref, a, b, where)
+    except AssertionError:
+        if not (a.certificate.fallback_step or b.certificate.fallback_step):
+            raise
+        # Where either took the last-resort step (every halving rejected) the oracle may
+        # part: it can accept the huge Euler step of a centre inside a margin (m_j ~ 1/gap³)
+        # that the tube's newer sub-step bound rejects. What must hold still does: the
+        # certificate says what happened.
+        BEYOND_ORACLE.append(where)
+        _assert_honest(a, obs, t_s, params, where)
+    return a, b
+
+
+def _compare_tick(task: ReachAvoidTask, params: TubeParams, state: dict[str, Any], t_s: float,
+                  obs: ObstacleSet, fast: SpatiotemporalTube, ref: ReferenceTube,
+                  a: TubeSample, b: TubeSample, where: str) -> None:
+    """The tube's tick ``a`` against the oracle's ``b`` (and the states after it)."""
+    m = obs.count
     # Conditioning: with a gap of millimetres m_j ~ 1/gap³ amplifies rounding (and Table I
     # gains k2 = 600-1000 more so, test_tube_equivalence.py), so a one-ulp change of the
-    # input moves the numpy path's own result by far more than 1e-9. Only there the
-    # kernels are compared to 10x that spread (flags: where the ulp twins agree on them),
+    # input moves the oracle's own result by far more than 1e-9. Only there the
+    # two are compared to 10x that spread (flags: where the ulp twins agree on them),
     # with the kernel's certificate checked against exact distances.
     twins = _ulp_twins(task, params, state, t_s, obs) if m else []
     spread = max([0.0] + [max(float(np.max(np.abs(s.centre_m - b.centre_m))),
@@ -255,37 +295,33 @@ def _one_tick(seed: int, dim: int, m: int, pname: str) -> tuple[TubeSample, Tube
             for name in stable:
                 assert getattr(a.certificate, name) == getattr(b.certificate, name), (
                     where, name)
-        now = obs.extrapolated(t_s)
-        inflate = params.vehicle_radius_m if params.mode == "vehicle" else 0.0
-        dhat = (np.linalg.norm(a.centre_m - now.centres_m, axis=1)
-                - np.maximum(now.radii_m, 0.0) - inflate)
-        assert a.certificate.centre_margin_m == pytest.approx(
-            float(dhat.min()) - params.rho_min_m, rel=1e-9, abs=1e-9), where
-        assert a.certificate.tube_clear == (a.radius_m <= a.certificate.centre_margin_m
-                                            + params.rho_min_m), where
-        return a, b
+        _assert_honest(a, obs, t_s, params, where)
+        return
     assert_samples_equal(a, b, where)
-    sa, sb = fast._export_state(), ref._export_state()
-    assert sa["near"] == sb["near"] and sa["t"] == sb["t"], where
-    assert _close(sa["cvel"], sb["cvel"]), where
-    assert np.array_equal(sa["mem_ids"], sb["mem_ids"]), where
-    assert _close(sa["mem_v"], sb["mem_v"]), where
+    sa = fast._export_state()
+    assert sa["near"] == ref._near and sa["t"] == ref._t, where
+    assert _close(sa["cvel"], ref._cvel), where
+    assert np.array_equal(sa["mem_ids"], ref._mem_ids), where
+    assert _close(sa["mem_v"], ref._mem_v), where
     # and Γ at the new time without advancing
     assert_samples_equal(fast.sample(obs), ref.sample(obs), where + " sample")
-    return a, b
 
 
 @settings(max_examples=400, deadline=None, derandomize=True)
 @given(seed=st.integers(0, 2**32 - 1), dim=st.sampled_from([2, 3]), m=st.integers(0, 60),
        pname=st.sampled_from(sorted(PARAMS)))
-def test_one_tick_matches_the_numpy_path(seed: int, dim: int, m: int, pname: str) -> None:
+def test_one_tick_matches_the_oracle(seed: int, dim: int, m: int, pname: str) -> None:
     _one_tick(seed, dim, m, pname)
 
 
 def test_one_tick_cases_exercise_every_branch() -> None:
     """The generator above reaches the paths a broken kernel would get wrong (else the
     equivalence could not fail there): sub-steps, exhausted budget, halving / last resort,
-    speed and acceleration limits, overrides, the stay phase, active avoidance."""
+    speed and acceleration limits, overrides, the stay phase, active avoidance. And the
+    last-resort escape of _one_tick stays the exception (else the comparison would be
+    empty): only in paper mode (no centre speed limit; 38 of these 300 ticks when
+    written), every vehicle-mode tick is compared in full."""
+    BEYOND_ORACLE.clear()
     seen: dict[str, int] = dict.fromkeys(
         ("substeps>1", "exhausted", "fallback", "speed_limited", "accel_limited",
          "overridden", "stay", "active", "fast_path_no_obstacle_near"), 0)
@@ -304,6 +340,8 @@ def test_one_tick_cases_exercise_every_branch() -> None:
         seen["active"] += a.active_obstacles > 0
         seen["fast_path_no_obstacle_near"] += a.active_obstacles == 0 and c.substeps == 1
     assert all(v > 0 for v in seen.values()), seen
+    assert len(BEYOND_ORACLE) <= 50, BEYOND_ORACLE
+    assert all(w.endswith("paper_moderate") for w in BEYOND_ORACLE), BEYOND_ORACLE
 
 
 # ---------------------------------------------------------------------------------------
@@ -312,31 +350,29 @@ def test_one_tick_cases_exercise_every_branch() -> None:
 
 
 MISSION_TOL = 1e-6  # floor of the mission tolerance
-# The tolerance of a mission is the larger of MISSION_TOL and this multiple of the numpy path's
-# own spread: the numpy path flown a second time with every obstacle centre moved by one ulp
+# The tolerance of a mission is the larger of MISSION_TOL and this multiple of the oracle's
+# own spread: the oracle flown a second time with every obstacle centre moved by one ulp
 # (running maximum over the ticks so far). With the relative side choice (T12, VEHICLE_TUBE)
-# the tick velocity feeds back into v_j and some 2D missions amplify rounding further: seed
-# 7000, 2D, 50 obstacles: numpy vs its one-ulp twin 1.6e-6 m, numba vs numpy 1.3e-6 m; seed
-# 3: 1.1e-4 m vs 1e-12 m. Flags must still agree at every tick.
+# the tick velocity feeds back into v_j and some 2D missions amplify rounding further.
+# Flags must still agree at every tick.
 SPREAD_FACTOR = 10.0
-# Once the one-ulp twin has drifted this far from the numpy path, the mission is chaotic
-# there and the two kernels' discrete choices (sub-step counts, flags) may part like the
+# Once the one-ulp twin has drifted this far from the oracle, the mission is chaotic there
+# and the two implementations' discrete choices (sub-step counts, flags) may part like the
 # twin's do: the comparison stops (at least MIN_COMPARED_TICKS must have been compared).
-# One mission gets there: seed 7000, 2D, 50 obstacles, VEHICLE_TUBE (with the stiffness
-# cap of T15) drifts past 1e-4 m at tick ~840 of 1000 (compared to that tick); every other
-# mission here stays below 1e-13 m over all its ticks. The per-tick equality from
-# identical states (section 1) covers the same code paths without any drift.
+# The per-tick equality from identical states (section 1) covers the same code paths
+# without any drift.
 DIVERGED_M = 1e-4
 MIN_COMPARED_TICKS = 250
 
 
 def _fly_both(task: ReachAvoidTask, params: TubeParams, field: Any, duration_s: float,
               dt: float = 0.02) -> dict[str, float]:
-    """Both kernels through the same obstacle reports; every tick compared. Returns the
-    worst differences seen (the tube does not depend on the vehicle, so an open-loop run
-    over the mission's obstacle sequence is the tube's whole closed-loop input)."""
+    """The tube and the oracle through the same obstacle reports; every tick compared.
+    Returns the worst differences seen (the tube does not depend on the vehicle, so an
+    open-loop run over the mission's obstacle sequence is the tube's whole closed-loop
+    input)."""
     fast, ref = _pair(task, params)
-    twin = SpatiotemporalTube(task, params, kernel="numpy")  # one ulp off: the conditioning
+    twin = ReferenceTube(task, params)  # one ulp off: the conditioning
     worst = {"centre": 0.0, "radius": 0.0, "ticks": 0, "active": 0, "substeps>1": 0,
              "tol": MISSION_TOL}
     spread = 0.0
@@ -371,50 +407,20 @@ def test_random_missions_tick_by_tick(dim: int, n_obstacles: int, seed: int,
     from stt_offboard.sim.scenarios import random_scenario
 
     sc = random_scenario(seed=seed, dim=dim, n_obstacles=n_obstacles, vehicle="second_order")
-    params = sc.tube_params if pname == "scenario" else VEHICLE_TUBE
-    worst = _fly_both(sc.task, params, sc.obstacles, sc.task.t_c_s + 2.0)
+    params = _oracle_params(sc.tube_params if pname == "scenario" else VEHICLE_TUBE)
+    worst = _fly_both(_no_workspace(sc.task), params, sc.obstacles, sc.task.t_c_s + 2.0)
     assert worst["ticks"] >= min(MIN_COMPARED_TICKS, round((sc.task.t_c_s + 2.0) / 0.02))
     assert worst["active"] > 0 or n_obstacles < 10  # the avoidance path was exercised
     assert worst["centre"] <= worst["tol"] and worst["radius"] <= worst["tol"]
 
 
-@pytest.mark.parametrize("case", ["paper_2d_first_order", "paper_2d_second_order",
-                                  "paper_3d_second_order"])
-def test_paper_case_studies_closed_loop(case: str) -> None:
-    """The simulator's closed loop (tube + funnel + vehicle model) on both kernels: the same
-    outcome and trajectories equal to a tolerance at every control tick."""
-    from stt_offboard.sim.runner import simulate
-    from stt_offboard.sim.scenarios import paper_case_2d, paper_case_3d
-    from stt_offboard.sim.stt_method import stt_for
-
-    _, dim_s, order = case.split("_", 2)
-    sc = paper_case_2d(order) if dim_s == "2d" else paper_case_3d(order)  # type: ignore[arg-type]
-    init = SpatiotemporalTube.__init__
-    saved = init.__defaults__
-    results = {}
-    try:
-        for kernel in ("numpy", "numba"):
-            init.__defaults__ = (kernel,)
-            results[kernel] = simulate(sc, stt_for(sc))
-    finally:
-        init.__defaults__ = saved
-    a, b = results["numba"], results["numpy"]
-    assert (a.collided, a.reached_on_time, a.reached, a.failure) == (
-        b.collided, b.reached_on_time, b.reached, b.failure)
-    assert a.position_m.shape == b.position_m.shape
-    assert float(np.max(np.abs(a.position_m - b.position_m))) <= 1e-6
-    assert a.min_clearance_m == pytest.approx(b.min_clearance_m, abs=1e-6)
-    assert set(a.traces) == set(b.traces)
-    for key, tr in b.traces.items():
-        assert _close(a.traces[key], tr, 1e-6), key
-
-
 # ---------------------------------------------------------------------------------------
-# 3. Same errors
+# 3. Errors that name the input
 # ---------------------------------------------------------------------------------------
 
 
 def _bad_sets(dim: int) -> list[ObstacleSet]:
+    """Bad (or, the last, odd but legal) reports; _BAD_MESSAGES says what each must raise."""
     base = ObstacleSet(0.0, np.array([1, 2], dtype=np.int64), np.full((2, dim), 3.0),
                        np.zeros((2, dim)), np.full(2, 0.3), np.zeros(2))
     c_inf = base.centres_m.copy()
@@ -438,34 +444,48 @@ def _bad_sets(dim: int) -> list[ObstacleSet]:
     ]
 
 
+_BAD_MESSAGES = [  # the start of each message, "{n}": the dimension
+    "obstacles.centres_m contains non-finite values: array([[",
+    "obstacles.velocities_mps contains non-finite values: array([",
+    "obstacles.radii_m contains non-finite values: array([0.3, inf])",
+    "obstacles.radii_m must be >= 0, got array([ 0.3, -0.1])",
+    "obstacles.radii_m contains non-finite values: array([nan, 0.1])",
+    "obstacles.radius_rates_mps contains non-finite values: array([ 0., nan])",
+    "obstacles.t_s must be finite, got nan",
+    "obstacles.centres_m must have shape (2, {n}), got (2, {n1})",
+    "obstacles.velocities_mps must have shape (2, {n}), got (3, {n})",
+    "obstacles.radii_m and radius_rates_mps must have shape (2,)",
+    "obstacles.centres_m must have shape (2, {n}), got ({n2},)",
+    "no error",  # huge but finite: ρ → inf later is not an input error
+]
+
+
 @pytest.mark.parametrize("dim", [2, 3])
 @pytest.mark.parametrize("call", ["step", "sample", "negligible"])
-def test_same_errors_with_the_same_messages(dim: int, call: str) -> None:
+def test_errors_name_the_bad_input(dim: int, call: str) -> None:
+    """Every status code of the kernel comes back as the ValueError of its input (through
+    step, sample (dt = 0) and a negligible tick alike)."""
     task = ReachAvoidTask((0.0,) * dim, 1.0, (5.0,) + (0.0,) * (dim - 1), 1.0, 10.0)
-    for i, obs in enumerate(_bad_sets(dim)):
-        messages = []
-        for kernel in ("numba", "numpy"):
-            tube = SpatiotemporalTube(task, VEHICLE_TUBE, kernel=kernel)
-            t = {"step": 0.02, "sample": 0.0, "negligible": 1e-14}[call]
-            try:
-                tube.step(t, obs)
-                messages.append("no error")
-            except ValueError as e:
-                messages.append(str(e))
-        assert messages[0] == messages[1], (i, messages)
+    bad = _bad_sets(dim)
+    assert len(bad) == len(_BAD_MESSAGES)
+    for i, (obs, want) in enumerate(zip(bad, _BAD_MESSAGES, strict=True)):
+        tube = SpatiotemporalTube(task, VEHICLE_TUBE)
+        t = {"step": 0.02, "sample": 0.0, "negligible": 1e-14}[call]
+        try:
+            tube.step(t, obs)
+            got = "no error"
+        except ValueError as e:
+            got = str(e)
+        assert got.startswith(want.format(n=dim, n1=dim + 1, n2=2 * dim)), (i, got)
 
 
-def test_non_finite_centre_same_message() -> None:
-    """A centre that overflows: the same ValueError text on both kernels."""
+def test_non_finite_centre_is_an_error() -> None:
+    """A centre that overflows: a ValueError naming the tick and the centre."""
     task = ReachAvoidTask((1e308, 0.0), 1.0, (-1e308, 0.0), 1.0, 10.0)
     params = dataclasses.replace(PAPER_PARAMS_2D, k1=1.0)
-    messages = []
-    for kernel in ("numba", "numpy"):
-        tube = SpatiotemporalTube(task, params, kernel=kernel)
-        with pytest.raises(ValueError) as e:
-            tube.step(0.02, ObstacleSet.empty(2, 0.02))
-        messages.append(str(e.value))
-    assert messages[0] == messages[1] and "non-finite" in messages[0]
+    tube = SpatiotemporalTube(task, params)
+    with pytest.raises(ValueError, match=r"tube centre became non-finite at t_s=0\.02: "):
+        tube.step(0.02, ObstacleSet.empty(2, 0.02))
 
 
 # ---------------------------------------------------------------------------------------
@@ -473,17 +493,38 @@ def test_non_finite_centre_same_message() -> None:
 # ---------------------------------------------------------------------------------------
 
 
+def _plain(obs: ObstacleSet) -> ObstacleSet:
+    """``obs`` as float64 / int64 C-contiguous writable copies, the report time a float."""
+    f = np.float64
+    return ObstacleSet(float(obs.t_s), np.array(obs.ids, dtype=np.int64),
+                       np.array(obs.centres_m, dtype=f), np.array(obs.velocities_mps, dtype=f),
+                       np.array(obs.radii_m, dtype=f), np.array(obs.radius_rates_mps, dtype=f))
+
+
+def assert_identical(a: TubeSample, b: TubeSample, where: str) -> None:
+    assert a.t_s == b.t_s and a.phase == b.phase and a.certificate == b.certificate, where
+    assert a.radius_m == b.radius_m and a.radius_rate_mps == b.radius_rate_mps, where
+    assert np.array_equal(a.centre_m, b.centre_m), where
+    assert np.array_equal(a.centre_velocity_mps, b.centre_velocity_mps), where
+    assert a.active_obstacles == b.active_obstacles, where
+
+
 def test_int_times_views_and_other_dtypes_are_accepted() -> None:
-    """Non-contiguous views, an int report time and int32 ids: same results as numpy."""
+    """Non-contiguous views, an int report time, int32 ids, read-only, float32, Fortran
+    order: bit for bit the results of the same report as float64 / int64 C arrays."""
     task = ReachAvoidTask((0.0, 0.0, 0.0), 1.0, (6.0, 1.0, 0.0), 1.0, 8.0)
     big = np.zeros((4, 6))
     big[:, ::2] = [[1.5, 0.2, 0.0], [3.0, -0.4, 0.1], [2.0, 0.9, 0.0], [9.0, 9.0, 9.0]]
     obs = ObstacleSet(0, np.arange(4, dtype=np.int32), big[:, ::2], np.zeros((4, 3)),
                       np.full(4, 0.3), np.zeros(4))  # type: ignore[arg-type]
-    fast, ref = _pair(task, VEHICLE_TUBE)
+    fast, ref = SpatiotemporalTube(task, VEHICLE_TUBE), SpatiotemporalTube(task, VEHICLE_TUBE)
+    active = 0
     for k in range(1, 40):
-        assert_samples_equal(fast.step(k * 0.02, obs), ref.step(k * 0.02, obs), f"tick {k}")
-    assert_samples_equal(fast.step(2, obs), ref.step(2, obs), "int t_s")
+        a = fast.step(k * 0.02, obs)
+        assert_identical(a, ref.step(k * 0.02, _plain(obs)), f"tick {k}")
+        active += a.active_obstacles > 0
+    assert active > 0
+    assert_identical(fast.step(2, obs), ref.step(2.0, _plain(obs)), "int t_s")
     read_only = obs.centres_m.copy()
     read_only.setflags(write=False)
     odd = {
@@ -495,9 +536,10 @@ def test_int_times_views_and_other_dtypes_are_accepted() -> None:
     }
     for k, (name, o) in enumerate(odd.items(), start=1):
         t = 2.0 + 0.02 * k
-        assert_samples_equal(fast.step(t, o), ref.step(t, o), name)
+        assert_identical(fast.step(t, o), ref.step(t, _plain(o)), name)
 
 
 def test_warm_up_compiles_and_leaves_results_unchanged() -> None:
     tube_mod.warm_up()
     _one_tick(12345, 3, 20, "vehicle")
+

@@ -16,7 +16,6 @@ import dataclasses
 import math
 
 import numpy as np
-from _tube_kernels import tube_kernel  # noqa: F401  (runs every test on both kernels)
 from hypothesis import given, settings
 from hypothesis import strategies as st
 

@@ -3,9 +3,9 @@
 Near an obstacle the repulsion of eq. (6), m_j = (σ − o_j)/gap_j³, is stiff: one explicit
 Euler step per tick overshoots the balance of the terms and σ̇ reverses tick after tick (a
 chatter the vehicle cannot follow). With ``stiffness_step_factor`` c > 0 a sub-step is at
-most c/L long, L a bound on the Jacobian norm of the avoidance sum (tube._stiffness); where
-the sub-step budget cannot get there, the avoidance velocity is scaled so that h·L_eff = c.
-Every test runs on both kernels.
+most c/L long, L a bound on the Jacobian norm of the avoidance sum (tube_kernel._active);
+where the sub-step budget cannot get there, the avoidance velocity is scaled so that
+h·L_eff = c.
 """
 
 from __future__ import annotations
@@ -14,11 +14,10 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from _tube_kernels import tube_kernel  # noqa: F401
 
-from stt_offboard.core import tube as tube_mod
+from stt_offboard.core import tube_kernel as tk
 from stt_offboard.core.profiles import VEHICLE_TUBE
-from stt_offboard.core.tube import SpatiotemporalTube, avoidance_terms
+from stt_offboard.core.tube import SpatiotemporalTube
 from stt_offboard.core.types import ObstacleSet, ReachAvoidTask, TubeParams
 
 DT_S = 0.02
@@ -88,9 +87,25 @@ def test_both_reach_the_same_place_along_the_channel() -> None:
     assert abs(a.centre_m[0] - b.centre_m[0]) < 0.05
 
 
+def _avoidance(sigma: np.ndarray, obs: ObstacleSet, task: ReachAvoidTask, params: TubeParams
+               ) -> tuple[np.ndarray, float]:
+    """The kernel's avoidance velocity Σ_j θ_j (k2 m_j + k3 v_j) at ``sigma`` (no side memory)
+    and its stiffness bound L (tube_kernel._active, after its distance pass _pass)."""
+    prm = tk.param_vector(params, task.t_c_s)
+    inflate = float(prm[tk.P_INFLATE])
+    r0, n = obs.radii_m, sigma.shape[0]
+    diff, dist, dhat, dmin = tk._pass(sigma, 0.0, obs.t_s, obs.centres_m, obs.velocities_mps,
+                                      r0, obs.radius_rates_mps, r0 + inflate, False, inflate)
+    goal = np.array(task.target_m) - sigma
+    out = tk._active(sigma, goal, diff, dist, dhat, dmin, obs.ids, obs.velocities_mps,
+                     np.zeros(0, dtype=np.int64), np.zeros((0, n)), prm)
+    assert out[0] == obs.count  # every obstacle active
+    return out[4], float(out[7])
+
+
 @pytest.mark.parametrize("seed", range(6))
 def test_stiffness_bounds_the_jacobian_of_the_avoidance_sum(seed: int) -> None:
-    """L of tube._stiffness ≥ the spectral norm of the finite-difference Jacobian of
+    """The kernel's L ≥ the spectral norm of the finite-difference Jacobian of its
     Σ_j θ_j (k2 m_j + k3 v_j) (goal-projection tangents, no side memory) at random centres
     near 1-4 obstacles."""
     rng = np.random.default_rng(seed)
@@ -110,22 +125,17 @@ def test_stiffness_bounds_the_jacobian_of_the_avoidance_sum(seed: int) -> None:
         obs = ObstacleSet(t_s=0.0, ids=np.arange(m), centres_m=centres,
                           velocities_mps=np.zeros((m, 3)), radii_m=radii,
                           radius_rates_mps=np.zeros(m))
-        terms = avoidance_terms(sigma, obs, task, params)
-        diff = sigma - centres
-        dist = np.linalg.norm(diff, axis=1)
-        dh = dist - radii
-        gap = dh - params.rho_min_m
-        theta = 1.0 / dh - 1.0 / params.activation_distance_m
-        bound = tube_mod._stiffness(theta, gap, gap**3, dh, dist, params)
+        velocity, bound = _avoidance(sigma, obs, task, params)
+        assert bound > 0.0
         eps = 1e-7
         jac = np.empty((3, 3))
         for i in range(3):
             e = np.zeros(3)
             e[i] = eps
-            hi = avoidance_terms(sigma + e, obs, task, params).velocity_mps
-            lo = avoidance_terms(sigma - e, obs, task, params).velocity_mps
+            hi = _avoidance(sigma + e, obs, task, params)[0]
+            lo = _avoidance(sigma - e, obs, task, params)[0]
             jac[:, i] = (hi - lo) / (2 * eps)
-        assert terms.velocity_mps.shape == (3,)
+        assert velocity.shape == (3,)
         assert float(np.linalg.norm(jac, 2)) <= bound * (1.0 + 1e-6)
         checked += 1
     assert checked == 40

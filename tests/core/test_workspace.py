@@ -7,7 +7,6 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from _tube_kernels import tube_kernel  # noqa: F401  (runs every test on both kernels)
 
 from stt_offboard.core.assumptions import check_mission_assumptions
 from stt_offboard.core.tube import PAPER_PARAMS_2D, SpatiotemporalTube
