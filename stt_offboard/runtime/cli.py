@@ -15,14 +15,29 @@ from typing import Any
 DEFAULT_MISSION = Path(__file__).resolve().parents[2] / "missions" / "paper_3d.yaml"
 
 
+# Validation evaluates the tube at t = 0 with the compiled kernels, which compile on the first
+# run (~1 min, then numba's cache): say so when it takes long, instead of a silent pause.
+SLOW_LOAD_NOTICE_S = 2.0
+
+
 def _load(path: str) -> Any:
+    import threading
+
     from stt_offboard.mission.loader import MissionError, load_mission
 
+    notice = threading.Timer(SLOW_LOAD_NOTICE_S, lambda: print(
+        "stt-offboard: validating the mission; the first run compiles the tube's kernels "
+        "(about a minute, then loaded from numba's cache)...", file=sys.stderr, flush=True))
+    notice.daemon = True
+    notice.start()
     try:
         return load_mission(path)
     except MissionError as exc:
         print(str(exc), file=sys.stderr)
         raise SystemExit(2) from None
+    finally:
+        notice.cancel()
+        notice.join()
 
 
 def _finish(result: dict[str, Any], as_json: bool) -> int:
