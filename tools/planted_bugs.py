@@ -99,7 +99,8 @@ BUGS: tuple[PlantedBug, ...] = (
     PlantedBug(
         "swept_gap_removed",
         "sub-step acceptance checks gaps at sub-step ends only (the kernel and the reference)",
-        (Edit("stt_offboard/core/tube_kernel.py", "        if not closest - r_hi - rho_min > 0.0:",
+        (Edit("stt_offboard/core/tube_certificate.py",
+              "        if not closest - r_hi - rho_min > 0.0:",
               "        if not closest - r_hi - rho_min > -1e300:"),
          Edit("tests/core/_tube_reference.py", "return bool(_ALL((gaps_swept > 0.0) | not_worse))",
               "return bool(_ALL((gaps_swept > -1e300) | not_worse))")),
@@ -108,7 +109,7 @@ BUGS: tuple[PlantedBug, ...] = (
     PlantedBug(
         "tube_end_gap_strict",
         "a sub-step may end exactly on a margin (gap ≥ 0 instead of > 0 at the end)",
-        (Edit("stt_offboard/core/tube_kernel.py",
+        (Edit("stt_offboard/core/tube_certificate.py",
               "    if c_dmin - rho_min <= 0.0:\n"
               "        for j in range(m):\n"
               "            ge = c_dhat[j] - rho_min\n"

@@ -1,14 +1,14 @@
 """One place that decides how the core's compiled kernels are built.
 
-The tube's and the funnel's hot paths exist twice: the numpy/float implementation (the
-reference, always available, what the equivalence tests compare against) and a numba kernel
-(the default when numba imports). Numba is a runtime dependency; this shim keeps the core
-importable without it (``HAVE_NUMBA`` False: callers use the reference path).
+Each hot path (tube, funnel, guard, wall images) has one implementation, written as a numba
+kernel. With numba it is compiled; without numba, or with STT_OFFBOARD_NO_NUMBA=1, ``kernel``
+returns the plain function, so the same source runs as Python (``HAVE_NUMBA`` says which).
+The tests check the kernels against independent numpy oracles in tests/core/.
 
 Kernels are compiled with IEEE semantics (no fastmath: NaN/inf checks must hold) and numpy's
-error model (1/0 → inf, as in the reference), and cached on disk so a companion computer
-compiles once, not at every start. Compilation happens on first call; the runtime warms the
-kernels up before arming (``warm_up`` in the owning module).
+error model (1/0 → inf, as the oracles), and cached on disk so a companion computer compiles
+once, not at every start. Compilation happens on first call; the runtime warms the kernels up
+before arming (``warm_up`` in the owning module).
 """
 
 from __future__ import annotations
@@ -17,13 +17,9 @@ import os
 import sys
 from collections.abc import Callable
 from types import ModuleType
-from typing import Any, Literal, TypeVar, cast
+from typing import Any, TypeVar, cast
 
 F = TypeVar("F", bound=Callable[..., Any])
-
-# The ``kernel=`` argument of SpatiotemporalTube and FunnelController.
-KernelChoice = Literal["auto", "numba", "numpy"]
-KERNELS = ("auto", "numba", "numpy")
 
 _numba: ModuleType | None
 try:  # pragma: no cover - exercised by whichever environment runs the tests
@@ -59,15 +55,3 @@ def kernel(func: F) -> F:
         return func
     jitted = _numba.njit(cache=True, fastmath=False, error_model="numpy", nogil=True)(func)
     return cast(F, jitted)
-
-
-def resolve_kernel(choice: str, owner: str) -> Literal["numba", "numpy"]:
-    """The kernel ``choice`` means here: "numpy" = the reference path; "numba" = the compiled
-    one (ValueError without numba); "auto" = numba when it imports, else numpy. ``owner``
-    names the component in the error."""
-    if choice not in KERNELS:
-        raise ValueError(f"{owner} kernel must be one of {KERNELS}, got {choice!r}")
-    if choice == "numba" and not HAVE_NUMBA:
-        raise ValueError(f"{owner} kernel 'numba' needs numba, which is not available "
-                         "(not installed or disabled by STT_OFFBOARD_NO_NUMBA)")
-    return "numba" if choice != "numpy" and HAVE_NUMBA else "numpy"

@@ -77,70 +77,83 @@ def check_mission_assumptions(
     validate_params(params)
     if not (math.isfinite(speed_margin) and 0.0 < speed_margin <= 1.0):
         raise ValueError(f"speed_margin must be in (0, 1], got {speed_margin!r}")
-    messages: list[str] = []
+    found = (_k1_tc(task, params), _rho_max(task, params),
+             _start_clear(task, params, obstacles0), _speed(task, params, speed_margin),
+             _workspace_room(task, params))
+    k1, rho, start, speed, ws = found
+    return MissionAssumptions(
+        k1_tc_gt_1=not k1,
+        rho_max_fits=not rho,
+        start_clear=not start,
+        speed_feasible=not speed,
+        messages=tuple(m for msgs in found for m in msgs),
+        workspace_fits=not ws,
+    )
 
+
+# One function per assumption: the messages of its violations (empty: it holds).
+
+
+def _k1_tc(task: ReachAvoidTask, params: TubeParams) -> list[str]:
+    """Remark after Lemma 3.2: k1·t_c > 1, else the goal term of eq. (6) leaves σ̇ ≠ 0 at t_c."""
     k1_tc = params.k1 * task.t_c_s
-    k1_ok = k1_tc > 1.0
-    if not k1_ok:
-        messages.append(
-            f"k1*t_c = {params.k1!r}*{task.t_c_s!r} = {k1_tc:.6g} must be > 1 "
-            "(Remark after Lemma 3.2: else σ̇ does not vanish at t_c)"
-        )
+    if k1_tc > 1.0:
+        return []
+    return [f"k1*t_c = {params.k1!r}*{task.t_c_s!r} = {k1_tc:.6g} must be > 1 "
+            "(Remark after Lemma 3.2: else σ̇ does not vanish at t_c)"]
 
+
+def _rho_max(task: ReachAvoidTask, params: TubeParams) -> list[str]:
+    """ρ_max ≤ min(d_S, d_T): Γ(0) ⊂ Ŝ and Γ(t_c) ⊂ T̂ (eqs. (4)-(5), (15): ρ ≤ ρ_max)."""
     rho_limit = min(task.start_radius_m, task.target_radius_m)
-    rho_ok = params.rho_max_m <= rho_limit
-    if not rho_ok:
-        messages.append(
-            f"rho_max_m = {params.rho_max_m!r} exceeds min(d_S, d_T) = {rho_limit!r}: "
-            "Γ(0) ⊄ Ŝ or Γ(t_c) ⊄ T̂"
-        )
+    if params.rho_max_m <= rho_limit:
+        return []
+    return [f"rho_max_m = {params.rho_max_m!r} exceeds min(d_S, d_T) = {rho_limit!r}: "
+            "Γ(0) ⊄ Ŝ or Γ(t_c) ⊄ T̂"]
 
+
+def _start_clear(task: ReachAvoidTask, params: TubeParams,
+                 obstacles0: ObstacleSet) -> list[str]:
+    """Assumption 3.1 at t = 0: Γ(0) clear of U(0) with a positive centre margin (and inside
+    X): the certificate of the tube's own sample Γ(0)."""
     cert = SpatiotemporalTube(task, params).sample(obstacles0).certificate
-    start_ok = cert.ok
-    if not start_ok:
-        messages.append(
-            f"start not clear: centre margin {cert.centre_margin_m:.6g} m (must be > 0), "
+    if cert.ok:
+        return []
+    return [f"start not clear: centre margin {cert.centre_margin_m:.6g} m (must be > 0), "
             f"tube clearance {cert.clearance_m:.6g} m (must be >= 0), radius positive: "
             f"{cert.radius_positive}, workspace clearance {cert.workspace_clearance_m:.6g} m "
-            "(must be >= 0)"
-        )
+            "(must be >= 0)"]
 
-    speed_ok = True
-    if params.mode == "vehicle":
-        distance_m = float(
-            np.linalg.norm(np.asarray(task.target_m) - np.asarray(task.start_m))
-        )
-        avg_mps = distance_m / task.t_c_s
-        limit_mps = speed_margin * params.centre_speed_max_mps
-        speed_ok = avg_mps <= limit_mps
-        if not speed_ok:
-            messages.append(
-                f"average speed ‖η − s‖/t_c = {distance_m:.6g}/{task.t_c_s!r} = "
-                f"{avg_mps:.6g} m/s exceeds {speed_margin!r} * centre_speed_max_mps "
-                f"= {limit_mps:.6g} m/s"
-            )
 
-    ws_ok = True
+def _speed(task: ReachAvoidTask, params: TubeParams, speed_margin: float) -> list[str]:
+    """Vehicle mode: the straight-line average speed ‖η − s‖/t_c fits ``speed_margin`` of the
+    centre speed limit (the limit is not in the paper: deviation T2)."""
+    if params.mode != "vehicle":
+        return []
+    distance_m = float(np.linalg.norm(np.asarray(task.target_m) - np.asarray(task.start_m)))
+    avg_mps = distance_m / task.t_c_s
+    limit_mps = speed_margin * params.centre_speed_max_mps
+    if avg_mps <= limit_mps:
+        return []
+    return [f"average speed ‖η − s‖/t_c = {distance_m:.6g}/{task.t_c_s!r} = "
+            f"{avg_mps:.6g} m/s exceeds {speed_margin!r} * centre_speed_max_mps "
+            f"= {limit_mps:.6g} m/s"]
+
+
+def _workspace_room(task: ReachAvoidTask, params: TubeParams) -> list[str]:
+    """With a workspace X (vehicle mode, T13): Γ(0), Γ(t_c) ⊂ X, and θ_face = 0 at s and η
+    (d̂ > the faces' activation distance), as Theorem 3.1 (i) needs of every unsafe set."""
     ws = task.workspace if params.mode == "vehicle" else None  # paper mode ignores X
-    if ws is not None:
-        # Γ(0), Γ(t_c) ⊂ X, and θ_face = 0 at s and η (d̂ > the faces' activation distance)
-        need = max(params.rho_max_m, params.wall_activation_distance_m) + params.vehicle_radius_m
-        for label, point in (("start s", task.start_m), ("target η", task.target_m)):
-            room = face_distance_m(point, ws.lo_m, ws.hi_m)
-            if not room > need:
-                ws_ok = False
-                messages.append(
-                    f"{label} = {tuple(point)!r} is {room:.6g} m from the nearest face of "
-                    f"task.workspace [{tuple(ws.lo_m)!r}, {tuple(ws.hi_m)!r}]; needs > "
-                    "max(rho_max_m, wall_activation_distance_m) + vehicle_radius_m = "
-                    f"{need:.6g} m (Γ inside X, and no wall avoidance at {label.split()[-1]})"
-                )
-
-    return MissionAssumptions(
-        k1_tc_gt_1=k1_ok,
-        rho_max_fits=rho_ok,
-        start_clear=start_ok,
-        speed_feasible=speed_ok,
-        messages=tuple(messages),
-        workspace_fits=ws_ok,
-    )
+    if ws is None:
+        return []
+    need = max(params.rho_max_m, params.wall_activation_distance_m) + params.vehicle_radius_m
+    out = []
+    for label, point in (("start s", task.start_m), ("target η", task.target_m)):
+        room = face_distance_m(point, ws.lo_m, ws.hi_m)
+        if not room > need:
+            out.append(
+                f"{label} = {tuple(point)!r} is {room:.6g} m from the nearest face of "
+                f"task.workspace [{tuple(ws.lo_m)!r}, {tuple(ws.hi_m)!r}]; needs > "
+                "max(rho_max_m, wall_activation_distance_m) + vehicle_radius_m = "
+                f"{need:.6g} m (Γ inside X, and no wall avoidance at {label.split()[-1]})")
+    return out

@@ -26,7 +26,8 @@ whole tube stays in, ``ReachAvoidTask.workspace``, workspace.py); ``mode="paper"
 One implementation: the algorithm is ``tube_kernel.py`` (numba kernels; where numba is not
 importable or ``STT_OFFBOARD_NO_NUMBA`` is set, ``_jit.kernel`` leaves the same functions
 plain Python, ``SpatiotemporalTube.kernel == "python"``). This module is the stateful
-wrapper: validation and its error messages, the kernel's state vector and v_j memory
+wrapper: the kernel's status codes as errors naming the input (the checks themselves are
+validation.py's and ``ObstacleSet.validated``'s), the kernel's state vector and v_j memory
 buffers, the look-ahead API (side label, goal, rollouts) and the TubeSample /
 TubeCertificate built from the kernel's outputs. The tests check the kernel against an
 independent oracle, tests/core/_tube_reference.py. ``warm_up()`` compiles (first time
@@ -37,17 +38,15 @@ Design notes and deviations: docs/tube.md.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
 from stt_offboard.core import tube_kernel as _tube_kernel
 from stt_offboard.core._jit import HAVE_NUMBA
-from stt_offboard.core.tube_constants import (
-    _T_EPS_S,
-    VEHICLE_TUBE,
-    _check_obstacles,
-)
+from stt_offboard.core.tube_constants import _T_EPS_S, VEHICLE_TUBE
+from stt_offboard.core.tube_geometry import _side_direction
 from stt_offboard.core.types import (
     FloatArray,
     ObstacleSet,
@@ -57,7 +56,8 @@ from stt_offboard.core.types import (
     TubeSample,
     make_tube_sample,
 )
-from stt_offboard.core.workspace import Walls, validate_workspace
+from stt_offboard.core.validation import validate_params, validate_task, validated_obstacles
+from stt_offboard.core.workspace import Walls, refuse_negative_ids, validate_workspace
 
 __all__ = [
     "PAPER_PARAMS_2D",
@@ -80,120 +80,16 @@ PAPER_PARAMS_3D = TubeParams(
 
 
 
-# --------------------------------------------------------------------------------------
-# Validation
-# --------------------------------------------------------------------------------------
-
-
-def _finite(name: str, value: float) -> None:
-    if not math.isfinite(value):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-
-
-def validate_task(task: ReachAvoidTask) -> None:
-    """Raise ValueError naming the field if ``task`` cannot define a tube."""
-    n = len(task.start_m)
-    if n < 2:
-        raise ValueError(f"task.start_m must have at least 2 coordinates, got {task.start_m!r}")
-    if len(task.target_m) != n:
-        raise ValueError(
-            f"task.target_m has {len(task.target_m)} coordinates but task.start_m has {n}"
-        )
-    for i, (s, e) in enumerate(zip(task.start_m, task.target_m, strict=True)):
-        _finite(f"task.start_m[{i}]", s)
-        _finite(f"task.target_m[{i}]", e)
-    for name in ("start_radius_m", "target_radius_m", "t_c_s"):
-        value = getattr(task, name)
-        _finite(f"task.{name}", value)
-        if value <= 0.0:
-            raise ValueError(f"task.{name} must be > 0, got {value!r}")
-
-
-def validate_params(params: TubeParams) -> None:
-    """Raise ValueError naming the field if ``params`` are unusable."""
-    for name in (
-        "rho_max_m", "rho_min_m", "nu_per_m", "k1", "k2", "k3", "centre_speed_max_mps",
-        "activation_distance_m", "vehicle_radius_m", "substep_gap_fraction",
-        "stay_gain_per_s", "radius_cutoff_extra_m", "tangent_relative_weight",
-        "wall_virtual_radius_m", "wall_activation_distance_m", "stiffness_step_factor",
-    ):
-        _finite(f"params.{name}", float(getattr(params, name)))
-    positive = ("rho_min_m", "nu_per_m", "k1", "k2", "centre_speed_max_mps",
-                "activation_distance_m", "stay_gain_per_s", "wall_virtual_radius_m",
-                "wall_activation_distance_m")
-    for name in positive:
-        if getattr(params, name) <= 0.0:
-            raise ValueError(f"params.{name} must be > 0, got {getattr(params, name)!r}")
-    for name in ("k3", "vehicle_radius_m", "radius_cutoff_extra_m", "tangent_relative_weight",
-                 "stiffness_step_factor"):
-        if getattr(params, name) < 0.0:
-            raise ValueError(f"params.{name} must be >= 0, got {getattr(params, name)!r}")
-    if params.rho_min_m >= params.rho_max_m:
-        raise ValueError(
-            f"params.rho_min_m ({params.rho_min_m!r}) must be < params.rho_max_m "
-            f"({params.rho_max_m!r})"
-        )
-    if params.mode not in ("paper", "vehicle"):
-        raise ValueError(f"params.mode must be 'paper' or 'vehicle', got {params.mode!r}")
-    if not isinstance(params.max_substeps, int) or params.max_substeps < 2:
-        raise ValueError(f"params.max_substeps must be an int >= 2, got {params.max_substeps!r}")
-    a_c = params.centre_accel_max_mps2
-    if a_c is not None and not (isinstance(a_c, (int, float)) and math.isfinite(a_c)
-                                and a_c > 0.0):
-        raise ValueError(
-            f"params.centre_accel_max_mps2 must be None or finite and > 0, got {a_c!r}"
-        )
-    if not 0.0 < params.substep_gap_fraction < 1.0:
-        raise ValueError(
-            f"params.substep_gap_fraction must be in (0, 1), got {params.substep_gap_fraction!r}"
-        )
-
-
-
-def _check_obstacle_values(obstacles: ObstacleSet) -> None:
-    """The message of the kernel's ERR_VALUES: a non-finite report time or entry, or a
-    negative radius, raises ValueError naming the array.
-
-    The kernel screens the values every tick (tube_kernel._screen: one sum of the centres
-    plus a speed bound, min(radii) ≥ 0, so NaN radii fail too); an infinite entry does not
-    show up as a NaN distance (an obstacle at infinity gets d̂ = +inf and would silently drop
-    out of the certificate), so shapes alone are not enough. Called only after the screen
-    failed: huge finite entries that overflowed it pass here (the caller then reports the
-    status).
-    """
-    if not math.isfinite(obstacles.t_s):
-        raise ValueError(f"obstacles.t_s must be finite, got {obstacles.t_s!r}")
-    for name in ("centres_m", "velocities_mps", "radius_rates_mps"):
-        arr = getattr(obstacles, name)
-        if not np.isfinite(arr).all():
-            raise ValueError(f"obstacles.{name} contains non-finite values: {arr!r}")
-    r0 = obstacles.radii_m
-    if r0.shape[0] and not float(r0.min()) >= 0.0:
-        if np.isnan(r0).any():
-            raise ValueError(f"obstacles.radii_m contains non-finite values: {r0!r}")
-        raise ValueError(f"obstacles.radii_m must be >= 0, got {r0!r}")
-    # +inf radii: d̂ = −inf, the kernel's ERR_DIST (_raise_non_finite).
-
-
-def _raise_non_finite(obstacles: ObstacleSet, t_s: float) -> None:
-    """The message of the kernel's ERR_DIST (a NaN or −inf distance at ``t_s``)."""
-    for name in ("centres_m", "velocities_mps", "radii_m", "radius_rates_mps"):
-        arr = getattr(obstacles, name)
-        if not np.isfinite(arr).all():
-            raise ValueError(f"obstacles.{name} contains non-finite values: {arr!r}")
-    raise ValueError(f"obstacle distances are not finite at t_s={t_s!r}")
-
-
 # The kernel's side direction, called from Python (detour candidates): as plain Python, so a
 # detour never compiles a specialisation mid-flight (same source; numba keeps it as py_func)
-_SIDE_DIRECTION = getattr(_tube_kernel._side_direction, "py_func", _tube_kernel._side_direction)
+_SIDE_DIRECTION = getattr(_side_direction, "py_func", _side_direction)
 
 
 def side_direction(ghat: FloatArray, label: int) -> FloatArray:
     """Unit e_L ⟂ ĝ of side label L ≥ 1 (look-ahead, T14). 2D: L = 1/2 → ±R90 ĝ (left /
     right of the way to the goal); 3D: L = 1/2 → ±e1, 3/4 → ±e2, e1 the first least-aligned
     world axis projected ⟂ ĝ, e2 = ĝ × e1. The kernel's tangent preference uses the same
-    function (tube_kernel._side_direction)."""
+    function (tube_geometry._side_direction)."""
     g = np.asarray(ghat, dtype=np.float64)
     out = np.empty(g.shape[0])
     _SIDE_DIRECTION(g, int(label), out)
@@ -414,15 +310,18 @@ class SpatiotemporalTube:
         # stiffness cap (T15): it would cost up to a quarter of the sub-step budget per 0.2 s
         # step in dense scenes, for a chatter only the vehicle, not a prediction of ρ, suffers
         tk = _tk()
-        self._kernel_inputs(obstacles)
-        std = _standard(obstacles)
         out = np.empty((len(labels), 2))
-        status = tk.tube_rollouts(
-            self._kst, self._t, self._near, std.t_s, std.centres_m, std.velocities_mps,
-            std.radii_m, std.radius_rates_mps, std.ids, self._kmem_ids, self._kmem_v,
-            self._kmem_k, np.array(labels, dtype=np.int64), float(bias),
-            int(horizon_steps), float(step_s), prune is not None, w_p, margin_p,
-            goals, self._eta, out)
+        labels_a = np.array(labels, dtype=np.int64)
+
+        def call(o: ObstacleSet) -> int:
+            status: int = tk.tube_rollouts(
+                self._kst, self._t, self._near, o.t_s, o.centres_m, o.velocities_mps,
+                o.radii_m, o.radius_rates_mps, o.ids, self._kmem_ids, self._kmem_v,
+                self._kmem_k, labels_a, float(bias), int(horizon_steps), float(step_s),
+                prune is not None, w_p, margin_p, goals, self._eta, out)
+            return status
+
+        status = self._call(call, obstacles)
         if status:  # (the kernel does not return a predicted centre: NaN)
             self._kernel_error(status, np.full(self._dim, math.nan), obstacles, self._t,
                                self._t)
@@ -480,13 +379,9 @@ class SpatiotemporalTube:
         return self._step_kernel(float(t_s), obstacles)
 
     # ---------------------------------------------------------------- the kernel calls
-    def _kernel_inputs(self, obstacles: ObstacleSet) -> None:
-        """What the kernel needs checked before it runs (shapes, report time), and buffer
-        capacity for the v_j memory."""
-        _check_obstacles(obstacles, self._dim)
-        if not math.isfinite(obstacles.t_s):
-            raise ValueError(f"obstacles.t_s must be finite, got {obstacles.t_s!r}")
-        m = obstacles.ids.shape[0] + (0 if self._walls is None else 2 * self._dim)
+    def _reserve(self, m: int) -> None:
+        """v_j memory buffer capacity for ``m`` reported obstacles (and X's faces)."""
+        m += 0 if self._walls is None else 2 * self._dim
         if m > self._kmem_ids.shape[0]:
             cap = max(m, 16)
             k = self._kmem_k
@@ -501,17 +396,15 @@ class SpatiotemporalTube:
     ) -> None:
         """Raise the ValueError of a kernel status code (the messages name the input)."""
         tk = _tk()
-        if status == tk.ERR_SHAPE:
-            _check_obstacles(obstacles, self._dim)
-        elif status == tk.ERR_VALUES:
-            if not math.isfinite(obstacles.t_s):
-                raise ValueError(f"obstacles.t_s must be finite, got {obstacles.t_s!r}")
-            _check_obstacle_values(obstacles)
-        elif status == tk.ERR_DIST:
-            _raise_non_finite(obstacles, tau)
+        if status in (tk.ERR_SHAPE, tk.ERR_VALUES, tk.ERR_DIST):
+            # the kernel checks its inputs itself (shapes: memory safety, numba does not
+            # bounds-check); a set that did not come through ObstacleSet.validated gets the
+            # entry's message here
+            validated_obstacles(obstacles, self._dim)
+            if status == tk.ERR_DIST:  # valid inputs whose distances overflowed at τ
+                raise ValueError(f"obstacle distances are not finite at t_s={tau!r}")
         elif status == tk.ERR_IDS:
-            assert self._walls is not None
-            self._walls.augment(obstacles, self.centre_m, 0.0)  # raises its error
+            refuse_negative_ids(obstacles.ids)
         elif status == tk.ERR_CENTRE:
             cand = centre[: self._dim].copy()
             raise ValueError(f"tube centre became non-finite at t_s={t_s!r}: {cand!r}")
@@ -520,13 +413,16 @@ class SpatiotemporalTube:
     def _sample_kernel(self, t_s: float, obstacles: ObstacleSet, advance: bool) -> TubeSample:
         """sample (advance False) / a negligible tick (True) on the kernel (tube_sample)."""
         tk = _tk()
-        self._kernel_inputs(obstacles)
         res = np.empty(tk.S_LEN)
-        std = _standard(obstacles)  # (not the hot path: convert unconditionally)
-        status = tk.tube_sample(
-            self._kst, float(t_s), std.t_s, std.centres_m, std.velocities_mps, std.radii_m,
-            std.radius_rates_mps, std.ids, float(t_s) - self._t if advance else 0.0, res,
-        )
+        dt = float(t_s) - self._t if advance else 0.0
+
+        def call(o: ObstacleSet) -> int:
+            status: int = tk.tube_sample(self._kst, float(t_s), o.t_s, o.centres_m,
+                                         o.velocities_mps, o.radii_m, o.radius_rates_mps,
+                                         o.ids, dt, res)
+            return status
+
+        status = self._call(call, obstacles)
         if status:
             self._kernel_error(status, res, obstacles, t_s, float(res[tk.S_TAU]))
         rho, dmin, _, _, active, near, _, _ = res.tolist()
@@ -542,12 +438,35 @@ class SpatiotemporalTube:
             "stay" if t_s >= self._t_c else "reach", int(active), cert,
         )
 
+    def _call(self, call: Callable[[ObstacleSet], int], obstacles: ObstacleSet) -> int:
+        """``call`` (a sample or rollout kernel) on the set as it is when the compiled
+        kernel takes its types (what ObstacleSet.validated builds; numba's dispatcher checks
+        dtypes and dimensions), else on validated's conversion of it. Without numba always
+        the conversion, so the plain function runs on the compiled path's numbers."""
+        if HAVE_NUMBA:
+            o, n = obstacles, self._dim
+            try:
+                m = o.ids.shape[0]
+                # memory safety: unlike tube_step, these kernels check the shapes only with
+                # a workspace (numba does not bounds-check); others take validated's error
+                if (o.centres_m.shape == (m, n) and o.velocities_mps.shape == (m, n)
+                        and o.radii_m.shape == (m,) and o.radius_rates_mps.shape == (m,)):
+                    self._reserve(m)
+                    return call(o)
+            except (TypeError, AttributeError, IndexError):  # other types, int time, ...
+                pass
+        std = validated_obstacles(obstacles, self._dim)
+        self._reserve(std.ids.shape[0])
+        return call(std)
+
     def _step_kernel(self, t_s: float, obstacles: ObstacleSet) -> TubeSample:
         """step after its time checks, on the kernel (tube_kernel.tube_step). The kernel
-        checks shapes, report time and values itself (status codes). Compiled, it is called
-        through its C entry point, which checks dtypes (TypeError) but not the number of
-        dimensions: checked here first. Uncompiled (no numba: no entry point) the inputs are
-        converted to the compiled path's types first, so both run on the same numbers."""
+        checks shapes itself (memory safety: numba does not bounds-check) and screens the
+        values (status codes; a validated set passes). Compiled, it is called through its C
+        entry point, which checks dtypes (TypeError) but not the number of dimensions:
+        checked here first (memory safety). A set of other types, and every set without
+        numba (no entry point: the plain function runs on the compiled path's numbers),
+        goes through ObstacleSet.validated first."""
         n = self._dim
         centre = _EMPTY_VEC(n)
         velocity = _EMPTY_VEC(n)
@@ -562,15 +481,15 @@ class SpatiotemporalTube:
                                 rr, ids, self._kmem_ids, self._kmem_v, self._kmem_k, res,
                                 centre, velocity)
         except (TypeError, AttributeError):  # other dtypes, non-arrays, dimensions, int time
-            _check_obstacles(obstacles, n)  # wrong shapes: the ValueError
-            std = _standard(obstacles)  # else convert and retry
+            std = validated_obstacles(obstacles, n)  # bad shapes or values: the entry's ValueError
+            self._reserve(std.ids.shape[0])
             status = _TK.tube_step(
                 self._kst, self._t, t_s, self._near, std.t_s, std.centres_m,
                 std.velocities_mps, std.radii_m, std.radius_rates_mps, std.ids,
                 self._kmem_ids, self._kmem_v, self._kmem_k, res, centre, velocity)
         if status:
             if status == _tk().ERR_CAPACITY:
-                self._kernel_inputs(obstacles)
+                self._reserve(obstacles.ids.shape[0])
                 return self._step_kernel(t_s, obstacles)
             self._kernel_error(status, centre, obstacles, t_s, float(res[_tk().S_TAU]))
         rho, dmin, n_sub, flags, active, near, _, mem_k = res.tolist()
@@ -580,24 +499,7 @@ class SpatiotemporalTube:
         rate = self._radius_rate = 0.0 if last is None else (rho - last) / (t_s - self._t)
         self._last_radius = rho
         self._t = t_s
-        # _certificate inlined (this is the hot path); the sample by types.make_tube_sample
-        margin = dmin - self._rho_min
-        cert = _NEW(TubeCertificate)
-        c0, c1, c2, c3, c4, c5, c6, c7, c8, c9, c10, c11, c12 = _CERT_SET
-        f6, f7, f8, f9, f10 = _FLAG_BITS[flags]
-        c0(cert, rho <= dmin)
-        c1(cert, rho > 0.0)
-        c2(cert, margin > 0.0)
-        c3(cert, dmin - rho)
-        c4(cert, margin)
-        c5(cert, int(n_sub))
-        c6(cert, f6)
-        c7(cert, f7)
-        c8(cert, f8)
-        c9(cert, f9)
-        c10(cert, f10)
-        c11(cert, True)  # the workspace fields: set by _Walls.certify when X is set
-        c12(cert, math.inf)
+        cert = _certificate(rho, dmin, self._rho_min, int(n_sub), flags)
         return make_tube_sample(t_s, centre, velocity, rho, rate,
                                 "stay" if t_s >= self._t_c else "reach", int(active), cert)
 
@@ -641,20 +543,6 @@ def _tk() -> Any:
     return _TK
 
 
-def _standard(obstacles: ObstacleSet) -> ObstacleSet:
-    """The report as writable float64 / int64 C-contiguous copies: the compiled kernels'
-    types (read-only or strided inputs included)."""
-    f, i = np.float64, np.int64
-    return ObstacleSet(
-        float(obstacles.t_s),
-        np.array(obstacles.ids, dtype=i, order="C"),
-        np.array(obstacles.centres_m, dtype=f, order="C"),
-        np.array(obstacles.velocities_mps, dtype=f, order="C"),
-        np.array(obstacles.radii_m, dtype=f, order="C"),
-        np.array(obstacles.radius_rates_mps, dtype=f, order="C"),
-    )
-
-
 # TubeCertificate built through its slot descriptors (as types.make_tube_sample builds
 # TubeSample): the same object as the frozen dataclass's __init__ builds (tests:
 # test_tube_kernel.py), at half the cost of its object.__setattr__ per field (the compiled
@@ -671,8 +559,8 @@ _EMPTY_VEC = np.empty
 
 def _certificate(rho: float, dmin: float, rho_min: float, substeps: int, flags: float
                  ) -> TubeCertificate:
-    """The TubeCertificate of ρ, min d̂ and tube_kernel's F_* flag bits (as _step_kernel's
-    inlined copy: the certificate's conditions, Theorem 3.1 at this tick)."""
+    """The TubeCertificate of ρ, min d̂ and tube_kernel's F_* flag bits: the certificate's
+    conditions, Theorem 3.1 at this tick (the workspace facts: Walls.certify)."""
     margin = dmin - rho_min
     c = _NEW(TubeCertificate)
     s0, s1, s2, s3, s4, s5, s6, s7, s8, s9, s10, s11, s12 = _CERT_SET

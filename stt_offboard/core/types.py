@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -122,6 +122,13 @@ class ObstacleSet:
     Arrays are aligned: ``ids`` (m,), ``centres_m`` (m, n), ``velocities_mps`` (m, n),
     ``radii_m`` (m,), ``radius_rates_mps`` (m,). Velocities let the tube extrapolate the
     obstacle between its sub-steps; nothing else about the future is known.
+
+    Validated once, where obstacles enter the core: :meth:`validated` (the link's obstacle
+    table, the simulator) checks shapes and values and converts to the compiled kernels'
+    types. The plain constructor checks nothing: it is for sets derived from validated ones
+    (a subset, a re-stamp, a concatenation, wall twins); the core trusts the type. A set
+    built directly and passed to the tube is validated there (on a kernel status or a type
+    the kernel does not take), with the same messages.
     """
 
     t_s: float
@@ -134,6 +141,46 @@ class ObstacleSet:
     @property
     def count(self) -> int:
         return int(self.ids.shape[0])
+
+    @staticmethod
+    def validated(t_s: float, ids: object, centres_m: object, velocities_mps: object,
+                  radii_m: object, radius_rates_mps: object, dim: int | None = None
+                  ) -> ObstacleSet:
+        """The set of these arrays as writable C-contiguous float64 (``ids``: int64) arrays
+        (no copy when they already are), or ValueError naming the array: a shape that does
+        not match (centres (m, ``dim``) when ``dim`` is given), a non-finite time or entry,
+        a negative radius. The one validation of obstacles (see the class docstring)."""
+        if not math.isfinite(t_s):
+            raise ValueError(f"obstacles.t_s must be finite, got {t_s!r}")
+        ids_a = _as_c(ids, np.int64)
+        c, v = _as_c(centres_m, np.float64), _as_c(velocities_mps, np.float64)
+        r, rr = _as_c(radii_m, np.float64), _as_c(radius_rates_mps, np.float64)
+        if ids_a.ndim != 1:
+            raise ValueError(f"obstacles.ids must have shape (m,), got {ids_a.shape}")
+        m = ids_a.shape[0]
+        n = dim if dim is not None else c.shape[1] if c.ndim == 2 else None
+        if c.ndim != 2 or c.shape != (m, n):
+            want = f"({m}, {'n' if n is None else n})"
+            raise ValueError(f"obstacles.centres_m must have shape {want}, got {c.shape}")
+        if v.shape != c.shape:
+            raise ValueError(f"obstacles.velocities_mps must have shape {c.shape}, "
+                             f"got {v.shape}")
+        if r.shape != (m,) or rr.shape != (m,):
+            raise ValueError(f"obstacles.radii_m and radius_rates_mps must have shape ({m},), "
+                             f"got {r.shape} and {rr.shape}")
+        # a finite sum proves every term finite (NaN / ±inf make it NaN / ±inf); min(r) ≥ 0
+        # fails for NaN too. Only a failing set (or huge finite entries whose sum overflows)
+        # takes the per-array checks that name the array.
+        if m and not (math.isfinite(float(_SUM(c, None)) + float(_SUM(v, None))
+                                    + float(_SUM(r)) + float(_SUM(rr)))
+                      and float(_MIN(r)) >= 0.0):
+            for name, arr in (("centres_m", c), ("velocities_mps", v),
+                              ("radius_rates_mps", rr), ("radii_m", r)):
+                if not np.isfinite(arr).all():
+                    raise ValueError(f"obstacles.{name} contains non-finite values: {arr!r}")
+            if not float(_MIN(r)) >= 0.0:
+                raise ValueError(f"obstacles.radii_m must be >= 0, got {r!r}")
+        return ObstacleSet(float(t_s), ids_a, c, v, r, rr)
 
     @staticmethod
     def empty(dim: int, t_s: float = 0.0) -> ObstacleSet:
@@ -172,6 +219,19 @@ class ObstacleSet:
             radii_m=np.maximum(self.radii_m + dt * self.radius_rates_mps, 0.0),
             radius_rates_mps=self.radius_rates_mps,
         )
+
+
+_SUM = np.add.reduce
+_MIN = np.minimum.reduce
+
+
+def _as_c(a: object, dtype: type[np.generic]) -> NDArray[Any]:
+    """``a`` as a writable C-contiguous array of ``dtype``: the compiled kernels' type (a
+    read-only or strided array is a different numba type); ``a`` itself when it is one."""
+    if (type(a) is np.ndarray and a.dtype == dtype and a.flags.c_contiguous
+            and a.flags.writeable):
+        return a
+    return np.array(a, dtype=dtype, order="C")
 
 
 @dataclass(frozen=True, slots=True)

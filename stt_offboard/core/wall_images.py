@@ -17,10 +17,11 @@ it within ``horizon_s`` get a twin (one per face they reach; corners are not ref
 Where the workspace is only a geofence (obstacles cross it freely) this is wrong: keep it off
 (``LookaheadParams.wall_images`` is False by default). No clock.
 
-Two implementations of the same rule (the project's pattern, core/_jit.py): the numpy reference
-and a compiled kernel (default when numba imports: the reference is ~25 small numpy calls,
-~50 µs a call whatever the obstacle count, on every look-ahead decision of the 2D quad); tests
-check they return the same arrays to the bit (the arithmetic is the same: no sums).
+One implementation: a compiled kernel (``_jit.kernel``; the same source runs as plain Python
+without numba or with STT_OFFBOARD_NO_NUMBA=1). The tests check it against an independent
+numpy oracle (tests/core/_wall_images_reference.py) to the bit (the arithmetic is the same:
+no sums). Obstacles come in validated (``ObstacleSet.validated``: float64 / int64 arrays);
+the kernel checks that its arrays agree in shape itself (numba does not bounds-check).
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ import math
 
 import numpy as np
 
-from stt_offboard.core._jit import HAVE_NUMBA, KernelChoice, kernel, resolve_kernel
+from stt_offboard.core._jit import HAVE_NUMBA, kernel
 from stt_offboard.core.types import FloatArray, ObstacleSet, Workspace
 
 __all__ = ["IMAGE_ID_STRIDE", "warm_up", "with_wall_images"]
@@ -40,80 +41,35 @@ IMAGE_ID_STRIDE = 1 << 40
 _MIN_SPEED_MPS = 1e-6  # slower than this toward a face: no twin
 
 
-def with_wall_images(obstacles: ObstacleSet, workspace: Workspace, horizon_s: float,
-                     kernel: KernelChoice = "auto") -> ObstacleSet:
+def with_wall_images(obstacles: ObstacleSet, workspace: Workspace,
+                     horizon_s: float) -> ObstacleSet:
     """``obstacles`` plus a mirrored twin of each obstacle that reaches a face of
-    ``workspace`` within ``horizon_s`` (the same object when none does). ``kernel``: "numpy"
-    = the reference, "numba" = the compiled kernel, "auto" = the kernel when numba imports."""
+    ``workspace`` within ``horizon_s`` (the same object when none does)."""
     if not (math.isfinite(horizon_s) and horizon_s >= 0.0):
         raise ValueError(f"with_wall_images horizon_s must be finite and >= 0, got {horizon_s!r}")
-    if resolve_kernel(kernel, "with_wall_images") == "numba":
-        return _with_images_compiled(obstacles, workspace, float(horizon_s))
-    return _with_images_reference(obstacles, workspace, horizon_s)
-
-
-def _check_ids(obstacles: ObstacleSet) -> None:
-    bad_ids = (obstacles.ids < 0) | (obstacles.ids >= IMAGE_ID_STRIDE)
-    if bad_ids.any():
-        raise ValueError(f"with_wall_images: obstacle ids must be in [0, 2**40), got "
-                         f"{obstacles.ids[bad_ids]}")
-
-
-def _with_images_reference(obstacles: ObstacleSet, workspace: Workspace,
-                           horizon_s: float) -> ObstacleSet:
-    """The rule of the module docstring in numpy."""
     if obstacles.count == 0:
         return obstacles
-    _check_ids(obstacles)
-    c, v = obstacles.centres_m, obstacles.velocities_mps
-    lo = np.asarray(workspace.lo_m, dtype=np.float64)
-    hi = np.asarray(workspace.hi_m, dtype=np.float64)
-    gap_hi = hi - c  # (m, n) distance of each centre to each hi / lo face, > 0 inside
-    gap_lo = c - lo
-    # a NaN component compares False: no twin on that axis (the tube reports NaN rows itself)
-    to_hi = (v > _MIN_SPEED_MPS) & (gap_hi >= 0.0) & (gap_hi < v * horizon_s)
-    to_lo = (v < -_MIN_SPEED_MPS) & (gap_lo >= 0.0) & (gap_lo < -v * horizon_s)
-    reach = to_hi | to_lo
-    if not reach.any():
-        return obstacles
-    rows, axes = np.nonzero(reach)
-    upper = to_hi[rows, axes]
-    plane = np.where(upper, hi[axes], lo[axes])
-    k = np.arange(rows.size)
-    tc = c[rows].copy()
-    tv = v[rows].copy()
-    tc[k, axes] = 2.0 * plane - c[rows, axes]
-    tv[k, axes] = -v[rows, axes]
-    ids = obstacles.ids[rows] + (2 * axes + 1 + upper) * IMAGE_ID_STRIDE
-    return ObstacleSet(
-        t_s=obstacles.t_s,
-        ids=np.concatenate((obstacles.ids, ids.astype(np.int64))),
-        centres_m=np.concatenate((c, tc)),
-        velocities_mps=np.concatenate((v, tv)),
-        radii_m=np.concatenate((obstacles.radii_m, obstacles.radii_m[rows])),
-        radius_rates_mps=np.concatenate((obstacles.radius_rates_mps,
-                                         obstacles.radius_rates_mps[rows])),
-    )
-
-
-def _with_images_compiled(obstacles: ObstacleSet, workspace: Workspace,
-                          horizon_s: float) -> ObstacleSet:
-    if obstacles.count == 0:
-        return obstacles
-    lo = np.asarray(workspace.lo_m, dtype=np.float64)
-    hi = np.asarray(workspace.hi_m, dtype=np.float64)
+    o = obstacles
     status, ids, c, v, r, rr = _images_kernel(
-        np.asarray(obstacles.ids, dtype=np.int64),
-        np.asarray(obstacles.centres_m, dtype=np.float64),
-        np.asarray(obstacles.velocities_mps, dtype=np.float64),
-        np.asarray(obstacles.radii_m, dtype=np.float64),
-        np.asarray(obstacles.radius_rates_mps, dtype=np.float64), lo, hi, horizon_s)
-    if status < 0:
-        _check_ids(obstacles)  # raises, naming the ids
-    if status <= 0:
+        o.ids, o.centres_m, o.velocities_mps, o.radii_m, o.radius_rates_mps,
+        np.asarray(workspace.lo_m, dtype=np.float64),
+        np.asarray(workspace.hi_m, dtype=np.float64), float(horizon_s))
+    if status == _ERR_IDS:
+        bad = o.ids[(o.ids < 0) | (o.ids >= IMAGE_ID_STRIDE)]
+        raise ValueError(f"with_wall_images: obstacle ids must be in [0, 2**40), got {bad}")
+    if status == _ERR_SHAPE:
+        raise ValueError("with_wall_images: the obstacle arrays' shapes disagree (ids "
+                         f"{o.ids.shape}, centres {o.centres_m.shape}, velocities "
+                         f"{o.velocities_mps.shape}, radii {o.radii_m.shape}, radius rates "
+                         f"{o.radius_rates_mps.shape}, workspace {len(workspace.lo_m)}-D)")
+    if status == 0:
         return obstacles
-    return ObstacleSet(t_s=obstacles.t_s, ids=ids, centres_m=c, velocities_mps=v, radii_m=r,
+    return ObstacleSet(t_s=o.t_s, ids=ids, centres_m=c, velocities_mps=v, radii_m=r,
                        radius_rates_mps=rr)
+
+
+_ERR_IDS = -1  # an id outside [0, 2**40)
+_ERR_SHAPE = -2  # arrays of disagreeing shapes
 
 
 _KernelOut = tuple[int, np.ndarray, FloatArray, FloatArray, FloatArray, FloatArray]
@@ -121,9 +77,9 @@ _KernelOut = tuple[int, np.ndarray, FloatArray, FloatArray, FloatArray, FloatArr
 
 @kernel
 def _face_reached(vi: float, ci: float, lo_i: float, hi_i: float,
-                  horizon_s: float) -> int:  # pragma: no cover - compiled; tested vs the reference
-    """The reference's to_hi / to_lo for one centre component: +1 = meets the hi face within
-    the horizon, −1 = the lo face, 0 = neither (NaN compares False: 0)."""
+                  horizon_s: float) -> int:
+    """For one centre component: +1 = meets the hi face within the horizon, −1 = the lo
+    face, 0 = neither (NaN compares False: 0)."""
     g_hi = hi_i - ci
     if vi > _MIN_SPEED_MPS and g_hi >= 0.0 and g_hi < vi * horizon_s:
         return 1
@@ -137,14 +93,19 @@ def _face_reached(vi: float, ci: float, lo_i: float, hi_i: float,
 def _images_kernel(
     ids: np.ndarray, c: FloatArray, v: FloatArray, radii: FloatArray, rates: FloatArray,
     lo: FloatArray, hi: FloatArray, horizon_s: float,
-) -> _KernelOut:  # pragma: no cover - compiled; tested vs the reference
-    """``_with_images_reference`` in two compiled passes (count, then fill; twins in the
-    reference's order: obstacle by obstacle, axis by axis). Returns (status, arrays): status
-    −1 = an id outside [0, 2⁴⁰) (nothing built), 0 = no twin, else the twin count."""
+) -> _KernelOut:
+    """The rule of the module docstring in two passes (count, then fill; twins obstacle by
+    obstacle, axis by axis). Returns (status, arrays): status _ERR_SHAPE = arrays of
+    disagreeing shapes, _ERR_IDS = an id outside [0, 2⁴⁰) (nothing built), 0 = no twin,
+    else the twin count."""
     m, n = c.shape
+    # memory safety: numba does not bounds-check, so the shapes are checked here
+    if (ids.shape[0] != m or v.shape[0] != m or v.shape[1] != n or radii.shape[0] != m
+            or rates.shape[0] != m or lo.shape[0] != n or hi.shape[0] != n):
+        return _ERR_SHAPE, ids, c, v, radii, rates
     for j in range(m):
         if ids[j] < 0 or ids[j] >= IMAGE_ID_STRIDE:
-            return -1, ids, c, v, radii, rates
+            return _ERR_IDS, ids, c, v, radii, rates
     k = 0
     for j in range(m):
         for i in range(n):

@@ -36,9 +36,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from stt_offboard.core.tube_constants import _check_obstacles
 from stt_offboard.core.types import (
     FloatArray,
+    IntArray,
     ObstacleSet,
     ReachAvoidTask,
     TubeCertificate,
@@ -46,8 +46,10 @@ from stt_offboard.core.types import (
     TubeSample,
     Workspace,
 )
+from stt_offboard.core.validation import validated_obstacles
 
-__all__ = ["face_distance_m", "validate_workspace", "workspace_clearance_m"]
+__all__ = ["face_distance_m", "refuse_negative_ids", "validate_workspace",
+           "workspace_clearance_m"]
 
 _EPS_CAP_M = 0.05  # inward shift of a virtual wall ball at most this (ticks up to ~0.2 s)
 _IN_WS_SET = getattr(TubeCertificate, "in_workspace").__set__  # noqa: B009 (slot descriptor)
@@ -79,6 +81,16 @@ def validate_workspace(task: ReachAvoidTask, params: TubeParams) -> None:
     r = params.wall_virtual_radius_m
     if not (math.isfinite(r) and r > 0.0):
         raise ValueError(f"params.wall_virtual_radius_m must be finite and > 0, got {r!r}")
+
+
+def refuse_negative_ids(ids: IntArray) -> None:
+    """ValueError if an obstacle id is negative: with a workspace set, ids −1 … −2n name its
+    faces (the tube kernel's ERR_IDS)."""
+    if ids.shape[0] and int(_MIN_REDUCE(ids)) < 0:
+        raise ValueError(
+            f"obstacle ids must be >= 0 when task.workspace is set (negative ids name "
+            f"the workspace faces), got {ids!r}"
+        )
 
 
 def face_distance_m(
@@ -140,12 +152,8 @@ class Walls:
         n = self._dim
         if (obstacles.centres_m.shape != (m, n) or obstacles.velocities_mps.shape != (m, n)
                 or obstacles.radii_m.shape != (m,) or obstacles.radius_rates_mps.shape != (m,)):
-            _check_obstacles(obstacles, n)  # the tube's own shape error
-        if m and int(_MIN_REDUCE(ids)) < 0:
-            raise ValueError(
-                f"obstacle ids must be >= 0 when task.workspace is set (negative ids name "
-                f"the workspace faces), got {ids!r}"
-            )
+            validated_obstacles(obstacles, n)  # the entry's shape error
+        refuse_negative_ids(ids)
         travel = self._vmax * dt_s if dt_s > 0.0 and math.isfinite(dt_s) else 0.0
         r = self._r
         eps = travel * travel / (2.0 * r)

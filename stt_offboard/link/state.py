@@ -308,12 +308,18 @@ class ObstacleTable:
             # (n, 9) copy in id order: ``take`` is the fancy index's copy at a quarter of its
             # cost; this runs on most ticks in flight (reports arrive in slices between ticks)
             rows = self._f.take(self._order, axis=0)
-            cols = self._cols = (
-                rows[:, _T].copy(), self._ids.take(self._order),
-                np.ascontiguousarray(rows[:, 1 : 1 + d]), np.ascontiguousarray(rows[:, 4 : 4 + d]),
-                rows[:, _R].copy(), rows[:, _RR].copy())
+            # where obstacles enter the core: the one validation (ObstacleSet.validated), of
+            # the reported columns, once per change (report rate, not tick rate); the same
+            # arrays back (they already have the kernels' types)
+            rep = ObstacleSet.validated(
+                now_s, self._ids.take(self._order), np.ascontiguousarray(rows[:, 1 : 1 + d]),
+                np.ascontiguousarray(rows[:, 4 : 4 + d]), rows[:, _R].copy(),
+                rows[:, _RR].copy(), d)
+            cols = self._cols = (rows[:, _T].copy(), rep.ids, rep.centres_m,
+                                 rep.velocities_mps, rep.radii_m, rep.radius_rates_mps)
         t, ids, centres, vels, radii, rates = cols
         dt = now_s - t
+        # derived from the validated columns (positions, speeds and ages are bounded: finite)
         return ObstacleSet(
             t_s=now_s,
             ids=ids,

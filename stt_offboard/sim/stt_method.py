@@ -43,6 +43,7 @@ from stt_offboard.core.types import (
     TubeSample,
     VehicleLimits,
 )
+from stt_offboard.core.validation import validated_obstacles
 from stt_offboard.sim.runner import InfeasibleMission
 
 _SCALARS = ("t_s", "radius_m", "e1", "e2_max", "certificate_ok", "clearance_m", "substeps",
@@ -135,9 +136,11 @@ class SttMethod:
         velocity_mps: FloatArray,
         obstacles: ObstacleSet,
     ) -> FloatArray:
-        stack = self.stack
-        if stack is None:
+        stack, task = self.stack, self._task
+        if stack is None or task is None:
             raise RuntimeError("SttMethod.step called before reset")
+        # where the simulator's obstacles enter the core: the one validation
+        obstacles = validated_obstacles(obstacles, task.dim)
         if self._first:
             self._first = False
             self.assumptions = stack.check_assumptions(obstacles)

@@ -3,8 +3,9 @@
 Tested: a twin's constant-velocity prediction is the simulator's bouncing obstacle after the
 bounce; before it the twin is never nearer than the obstacle to any point inside the box;
 only obstacles inside the box, moving toward a face and meeting it within the horizon get
-one; ids never collide; bad input is named; the compiled kernel returns the reference's
-arrays to the bit; the selector flies its rollouts against the twins only when
+one; ids never collide; bad input is named; the kernel (compiled, and its source uncompiled:
+what runs without numba) returns the numpy oracle's arrays (tests/core/_wall_images_reference.py)
+to the bit; the selector flies its rollouts against the twins only when
 ``wall_images`` is set and the task has a workspace.
 """
 
@@ -14,8 +15,10 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from _plain_kernel import uncompiled
+from _wall_images_reference import with_wall_images_reference  # test-only numpy oracle
 
-from stt_offboard.core._jit import HAVE_NUMBA
+from stt_offboard.core import wall_images
 from stt_offboard.core.lookahead import LookaheadParams, SideSelector, validate_lookahead
 from stt_offboard.core.profiles import VEHICLE_TUBE
 from stt_offboard.core.tube import SpatiotemporalTube
@@ -24,7 +27,11 @@ from stt_offboard.core.wall_images import IMAGE_ID_STRIDE, with_wall_images
 from stt_offboard.sim.obstacles import Bouncing, ObstacleField, ObstacleSpec
 
 BOX = Workspace(lo_m=(0.0, 0.0), hi_m=(9.0, 9.0))
-KERNELS = ["numpy", "numba"] if HAVE_NUMBA else ["numpy"]
+# the one implementation as it runs (compiled when numba imports), its source uncompiled
+# (what STT_OFFBOARD_NO_NUMBA=1 runs), and the independent numpy oracle
+IMPLEMENTATIONS = {"kernel": with_wall_images,
+                   "plain": uncompiled(wall_images).with_wall_images,
+                   "oracle": with_wall_images_reference}
 
 
 def _set(centres, velocities, radii=None, ids=None) -> ObstacleSet:
@@ -83,8 +90,9 @@ def test_twin_never_nearer_than_its_obstacle_inside_the_box() -> None:
         assert np.all(d_twin >= d_obs - 1e-12)
 
 
-@pytest.mark.parametrize("kernel", KERNELS)
-def test_which_obstacles_get_a_twin(kernel: str) -> None:
+@pytest.mark.parametrize("impl", IMPLEMENTATIONS)
+def test_which_obstacles_get_a_twin(impl: str) -> None:
+    images = IMPLEMENTATIONS[impl]
     obs = _set(
         [[8.0, 4.5],   # toward x = 9, meets it in 1 s: twin
          [8.0, 4.5],   # away from x = 9, toward x = 0 in 8 s: none at 4 s
@@ -95,7 +103,7 @@ def test_which_obstacles_get_a_twin(kernel: str) -> None:
          [np.nan, np.nan]],  # NaN: none
         [[1.0, 0.0], [-1.0, 0.0], [0.99, 0.0], [1.0, 0.0], [0.0, -0.5], [0.0, 0.0],
          [1.0, -1.0]])
-    out = with_wall_images(obs, BOX, 4.0, kernel=kernel)  # type: ignore[arg-type]
+    out = images(obs, BOX, 4.0)
     assert out.count == obs.count + 2
     np.testing.assert_array_equal(out.ids[:obs.count], obs.ids)
     assert out.ids[-2] == 0 + 2 * IMAGE_ID_STRIDE  # x's hi face: 2·0 + 1 + 1
@@ -106,15 +114,16 @@ def test_which_obstacles_get_a_twin(kernel: str) -> None:
     np.testing.assert_allclose(out.velocities_mps[-1], [0.0, 0.5])
     # nothing reaches a face: the very same object back (no allocation on quiet ticks)
     quiet = _set([[4.5, 4.5]], [[0.1, 0.1]])
-    assert with_wall_images(quiet, BOX, 4.0, kernel=kernel) is quiet  # type: ignore[arg-type]
+    assert images(quiet, BOX, 4.0) is quiet
     empty = ObstacleSet.empty(2)
-    assert with_wall_images(empty, BOX, 4.0, kernel=kernel) is empty  # type: ignore[arg-type]
+    assert images(empty, BOX, 4.0) is empty
 
 
-@pytest.mark.skipif(not HAVE_NUMBA, reason="needs numba")
-def test_kernel_returns_the_references_arrays_to_the_bit() -> None:
+@pytest.mark.parametrize("impl", ["kernel", "plain"])
+def test_kernel_returns_the_oracles_arrays_to_the_bit(impl: str) -> None:
     """2000 random sets, 2D and 3D, inside and outside the box, NaN rows, still obstacles,
     radius rates, horizons 0 to 20 s: the same twins, in the same order, the same bits."""
+    images = IMPLEMENTATIONS[impl]
     rng = np.random.default_rng(11)
     for trial in range(2000):
         dim = 2 + trial % 2
@@ -130,8 +139,8 @@ def test_kernel_returns_the_references_arrays_to_the_bit() -> None:
                           radii_m=rng.uniform(0.1, 0.5, m),
                           radius_rates_mps=rng.uniform(-0.1, 0.1, m))
         horizon = float(rng.choice([0.0, 1.0, 4.0, 20.0]))
-        ref = with_wall_images(obs, box, horizon, kernel="numpy")
-        out = with_wall_images(obs, box, horizon, kernel="numba")
+        ref = with_wall_images_reference(obs, box, horizon)
+        out = images(obs, box, horizon)
         assert (out is obs) == (ref is obs)
         for name in ("ids", "centres_m", "velocities_mps", "radii_m", "radius_rates_mps"):
             a, b = getattr(ref, name), getattr(out, name)
@@ -139,18 +148,22 @@ def test_kernel_returns_the_references_arrays_to_the_bit() -> None:
         assert out.t_s == ref.t_s
 
 
-@pytest.mark.parametrize("kernel", KERNELS)
-def test_bad_input_is_named(kernel: str) -> None:
+@pytest.mark.parametrize("impl", ["kernel", "plain"])
+def test_bad_input_is_named(impl: str) -> None:
+    images = IMPLEMENTATIONS[impl]
     obs = _set([[8.0, 4.5]], [[1.0, 0.0]])
     with pytest.raises(ValueError, match="horizon_s"):
-        with_wall_images(obs, BOX, float("nan"), kernel=kernel)  # type: ignore[arg-type]
+        images(obs, BOX, float("nan"))
     with pytest.raises(ValueError, match="horizon_s"):
-        with_wall_images(obs, BOX, -1.0, kernel=kernel)  # type: ignore[arg-type]
+        images(obs, BOX, -1.0)
     with pytest.raises(ValueError, match=r"ids must be in \[0, 2\*\*40\), got \[1099511627776\]"):
-        with_wall_images(_set([[8.0, 4.5]], [[1.0, 0.0]], ids=[IMAGE_ID_STRIDE]), BOX, 4.0,
-                         kernel=kernel)  # type: ignore[arg-type]
-    with pytest.raises(ValueError, match="kernel"):
-        with_wall_images(obs, BOX, 4.0, kernel="fortran")  # type: ignore[arg-type]
+        images(_set([[8.0, 4.5]], [[1.0, 0.0]], ids=[IMAGE_ID_STRIDE]), BOX, 4.0)
+    # arrays that disagree in shape (a set not built by ObstacleSet.validated): named, and
+    # never read out of bounds by the kernel
+    with pytest.raises(ValueError, match="shapes disagree"):
+        images(replace(obs, radii_m=np.zeros(3)), BOX, 4.0)
+    with pytest.raises(ValueError, match="shapes disagree"):
+        images(obs, Workspace(lo_m=(0.0,) * 3, hi_m=(9.0,) * 3), 4.0)
     with pytest.raises(ValueError, match="wall_images"):
         validate_lookahead(LookaheadParams(wall_images=1))  # type: ignore[arg-type]
 
