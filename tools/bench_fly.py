@@ -258,6 +258,10 @@ def _figures(result: dict[str, Any], samples: list[Sample], t_spawn: float,
         "cpu_s_whole_run": whole_cpu,
         "steal_pct_legs": steal_pct, "run_delay_pct_legs": delay_pct,
         "rss_peak_mb": (samples[-1][2] / 1024.0) if samples else np.nan,
+        # VmHWM when ready to arm (imports, mission, kernels): what the flight itself adds is
+        # the difference to the peak
+        "rss_ready_mb": next((s[2] / 1024.0 for s in samples if arming and s[0] >= arming[0]),
+                             np.nan),
         "ru_maxrss_mb": ru.ru_maxrss / 1024.0,
         "startup_s": (arming[0] - t_spawn) if arming else np.nan,
         "kernels": kernels[0] if kernels else None,
@@ -317,7 +321,8 @@ def report(fig: dict[str, Any], ekf_s: float, traffic: float) -> bool:
         print(f"  {label:<34} {v:>10.3f} {unit:<12} target {TARGET_TEXT[key]:<10} "
               f"{'PASS' if ok else 'FAIL'}")
     print(f"  (tick mean {fig['tick_us_mean']:.0f} us; overruns {fig['overruns']}; "
-          f"ru_maxrss of the largest child {fig['ru_maxrss_mb']:.1f} MB; "
+          f"ru_maxrss of the largest child {fig['ru_maxrss_mb']:.1f} MB, VmHWM at ready to arm "
+          f"{fig['rss_ready_mb']:.1f} MB; "
           f"app summary {fig['app_summary']})")
     return ok_all
 

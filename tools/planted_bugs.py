@@ -58,6 +58,9 @@ TUBE_TESTS = (
 GUARD_TESTS = ("tests/core/test_guard.py", "tests/core/test_guard_boundaries.py",
                "tests/core/test_flight_stack.py")
 SUPERVISOR_TESTS = ("tests/supervisor",)
+# the certificate trigger's comparison (the same text is in _check_frozen: take its line before)
+_CERT_RULE = ("since = self._cert_false_since_s\n"
+              "        if since is not None and obs.now_s - since > thr")
 FAKE_TESTS = (
     "tests/fake_px4/test_autopilot.py", "tests/fake_px4/test_faults.py",
     "tests/fake_px4/test_offboard_loss_actions.py",
@@ -88,8 +91,7 @@ BUGS: tuple[PlantedBug, ...] = (
         "centre margin ok with d̂ − ρ_min > −1 mm (Theorem 3.1's margin loosened), everywhere "
         "a certificate is built (tube.py's builders from the kernel's numbers, the T18 "
         "re-check, the reference)",
-        (Edit("stt_offboard/core/tube.py", "c2(cert, margin > 0.0)", "c2(cert, margin > -1e-3)"),
-         Edit("stt_offboard/core/tube.py", "s2(c, margin > 0.0)", "s2(c, margin > -1e-3)"),
+        (Edit("stt_offboard/core/tube.py", "s2(c, margin > 0.0)", "s2(c, margin > -1e-3)"),
          Edit("stt_offboard/core/flight_stack.py", "centre_margin_ok=margin > 0.0,",
               "centre_margin_ok=margin > -1e-3,"),
          Edit("tests/core/_tube_reference.py", "centre_margin_ok=margin > 0.0,",
@@ -130,7 +132,6 @@ BUGS: tuple[PlantedBug, ...] = (
         "Γ ∩ U = ∅ certified with ρ up to 1 mm over the nearest obstacle",
         (Edit("tests/core/_tube_reference.py", "tube_clear=rho <= dmin,",
               "tube_clear=rho <= dmin + 1e-3,"),
-         Edit("stt_offboard/core/tube.py", "c0(cert, rho <= dmin)", "c0(cert, rho <= dmin + 1e-3)"),
          Edit("stt_offboard/core/tube.py", "s0(c, rho <= dmin)", "s0(c, rho <= dmin + 1e-3)")),
         TUBE_TESTS,
     ),
@@ -164,15 +165,15 @@ BUGS: tuple[PlantedBug, ...] = (
     PlantedBug(
         "supervisor_certificate_ge",
         "certificate trigger fires after exactly its threshold (> → ≥)",
-        (Edit("stt_offboard/supervisor/supervisor.py", "obs.now_s - since > thr",
-              "obs.now_s - since >= thr"),),
+        (Edit("stt_offboard/supervisor/supervisor.py", _CERT_RULE, _CERT_RULE.replace(
+              "since > thr", "since >= thr")),),
         SUPERVISOR_TESTS,
     ),
     PlantedBug(
         "supervisor_certificate_late",
         "certificate trigger waits 0.1 s longer than configured",
-        (Edit("stt_offboard/supervisor/supervisor.py", "obs.now_s - since > thr",
-              "obs.now_s - since > thr + 0.1"),),
+        (Edit("stt_offboard/supervisor/supervisor.py", _CERT_RULE, _CERT_RULE.replace(
+              "since > thr", "since > thr + 0.1")),),
         SUPERVISOR_TESTS,
     ),
     PlantedBug(
