@@ -352,7 +352,7 @@ class SpatiotemporalTube:
 
         Obstacles are as reported at ``obstacles.t_s`` and extrapolated with their velocities
         to every sub-step time (either direction). With ``task.workspace`` set, the faces of X
-        near the centre are added to them (the kernel's _augment, as workspace.Walls.augment)
+        near the centre are added to them (the kernel's tube_obstacles._augment)
         and Γ(t_s) ⊂ X is certified exactly.
         """
         sample = self._step(t_s, obstacles)

@@ -4,8 +4,8 @@ proposed sub-step is accepted (the gaps at its end and along it, the swept gap),
 resort when none is, the σ̇ bookkeeping of the acceleration limit (T11), and the numbers
 and flags of the certificate a tick reports.
 
-Pure functions of arrays (numba kernels); each names the numpy original in tube.py. The
-tick that strings them together is tube_kernel._tube_step.
+Pure functions of arrays (numba kernels; docs/tube.md "Safe in discrete time", steps 3-5).
+The tick that strings them together is tube_kernel._tube_step.
 """
 
 # The kernels are numba functions on numpy arrays and scalars, deliberately unannotated (numba
@@ -68,13 +68,13 @@ from stt_offboard.core.tube_layout import (
 from stt_offboard.core.tube_obstacles import _closing_speeds
 
 # --------------------------------------------------------------------------------------
-# The sub-step rule (numpy: the h computation of SpatiotemporalTube.step)
+# The sub-step rule (T6: no sub-step closes more than frac of a gap; T15: h ≤ c/L)
 # --------------------------------------------------------------------------------------
 
 
 @kernel
 def _fast_path_certified(goal, disp_norm, g_dhat, g_dmin, crude, dt, t0, reach, ids, prm):
-    """numpy: step's fast-path test. The whole tick is one certified sub-step: no obstacle
+    """The fast path's test (docs/tube.md). The whole tick is one certified sub-step: no obstacle
     can have been active along it (the start's d̂ bounded from the end's by the travel) and
     the sub-step rule holds for the tick."""
     travel = disp_norm + crude * dt
@@ -95,7 +95,7 @@ def _fast_path_certified(goal, disp_norm, g_dhat, g_dmin, crude, dt, t0, reach, 
 @kernel
 def _substep_length(goal, a, has_a, k_act, stiff, tau, reach, seg, h_floor, gmin, geo_dhat,
                     cvel, v, rr, rates, crude, so, so_done, so_max, prm):
-    """numpy: step's sub-step rule. The longest h ≤ seg with frac·gap_j ≥ (v_b + s_o,j)·h
+    """The sub-step rule (T6). The longest h ≤ seg with frac·gap_j ≥ (v_b + s_o,j)·h
     (the cheap bounds first, the per-row closing speeds only when needed), then the
     stiffness cap (T15). Returns (h, so_done, so_max); ``so`` filled when computed."""
     m = geo_dhat.shape[0]
@@ -106,7 +106,7 @@ def _substep_length(goal, a, has_a, k_act, stiff, tau, reach, seg, h_floor, gmin
         h = seg
     else:
         vb = prm[P_VMAX] if vehicle else _speed_bound(goal, a, has_a, tau, reach, prm)
-        cb = so_max if so_done else crude  # numpy: ob.crude_speed_bound()
+        cb = so_max if so_done else crude  # the cheap bound until the so_j are computed
         if gmin <= 0.0:
             h = h_floor
         elif frac * gmin >= (vb + cb) * seg:
@@ -135,7 +135,7 @@ def _substep_length(goal, a, has_a, k_act, stiff, tau, reach, seg, h_floor, gmin
                     if x < mn:
                         mn = x
                 h = frac * mn
-    # numpy: the stiffness cap (T15)
+    # the stiffness cap (T15): h ≤ c/L, never below 4 h_floor
     if prm[P_STIFF] > 0.0 and k_act > 0 and stiff > 0.0:
         h_cap = prm[P_STIFF] / stiff
         if h_cap < 4.0 * h_floor:
@@ -147,7 +147,7 @@ def _substep_length(goal, a, has_a, k_act, stiff, tau, reach, seg, h_floor, gmin
 
 @kernel
 def _clamp_substep(h, seg, h_floor, last):
-    """numpy: step's clamps. The last allowed sub-step takes the rest of the segment, others
+    """The sub-step budget. The last allowed sub-step takes the rest of the segment, others
     at least h_floor = dt / max_substeps and at most the segment. Returns (h, exhausted:
     the rule's h was overridden)."""
     exhausted = False
@@ -165,7 +165,7 @@ def _clamp_substep(h, seg, h_floor, last):
 
 
 # --------------------------------------------------------------------------------------
-# Sub-step acceptance (numpy: SpatiotemporalTube._acceptable, _last_resort and step's loop)
+# Sub-step acceptance (T6): exact re-check, halving, last resort
 # --------------------------------------------------------------------------------------
 
 
@@ -174,7 +174,7 @@ def _substep(sigma, goal, a, has_a, k_act, stiff, theta, g3, t_idx, tau, h, h_ru
              seg_end, reach, last, gmin, geo_diff, geo_dist, geo_dhat, geo_dmin, cvel, new_vel,
              t_obs, c, v, r0, rr, r_static, rates, inflate, crude, so, so_done, so_max, ids,
              prm, res):
-    """numpy: one sub-step of step's loop. Propose (6) over h (the accel-limited candidate
+    """One certified sub-step of the tick. Propose (6) over h (the accel-limited candidate
     first, T11), accept it (_accept), else halve h up to _MAX_HALVINGS times, then the last
     resort. Returns (status, σ', its diff, dist, d̂, min d̂, h, clipped, last resort taken,
     over, new_vel written, accel-limited, halved, so_done, so_max); on ERR_DIST the time is
@@ -189,12 +189,12 @@ def _substep(sigma, goal, a, has_a, k_act, stiff, theta, g3, t_idx, tau, h, h_ru
     while True:
         max_disp = math.nan
         if h > h_rule and gmin > 0.0:
-            cap = frac * gmin - h * so_max  # (so_max = 0.0 until computed, as numpy's)
+            cap = frac * gmin - h * so_max  # budget-floor cap (so_max = 0.0 until computed)
             if cap > 0.0:
                 max_disp = cap
         a_h = a
         if prm[P_STIFF] > 0.0 and k_act > 0 and h * stiff > prm[P_STIFF]:
-            # numpy: the avoidance velocity scaled to h·L_eff = c (T15)
+            # the avoidance velocity scaled to h·L_eff = c (T15)
             kk = prm[P_STIFF] / (h * stiff)
             a_h = np.empty(n)
             for i in range(n):
@@ -253,7 +253,7 @@ def _substep(sigma, goal, a, has_a, k_act, stiff, theta, g3, t_idx, tau, h, h_ru
 def _limited_trial(sigma, ldisp, ldn, h, t_end, amax, geo_diff, geo_dist, geo_dhat, geo_dmin,
                    t_obs, c, v, r0, rr, r_static, rates, inflate, crude, so, so_done, so_max,
                    ids, prm):
-    """numpy: step's accel-limited candidate σ + Δσ_lim (T11): accepted when it can still
+    """The accel-limited candidate σ + Δσ_lim (T11): accepted when it can still
     brake before every active obstacle (_brakes) and passes _accept. Returns (status,
     accepted, σ', its diff, dist, d̂, min d̂, so_done, so_max)."""
     n = sigma.shape[0]
@@ -270,7 +270,7 @@ def _limited_trial(sigma, ldisp, ldn, h, t_end, amax, geo_diff, geo_dist, geo_dh
     for i in range(n):
         lvel[i] = ldisp[i] * inv_h
     ok_b = True
-    if m != 0 and l_dmin <= prm[P_DACT_MAX]:  # numpy: _brakes reads so_max
+    if m != 0 and l_dmin <= prm[P_DACT_MAX]:  # _brakes reads so_max
         if not so_done:
             so_max = _closing_speeds(v, rr, rates, so)
             so_done = True
@@ -287,7 +287,7 @@ def _limited_trial(sigma, ldisp, ldn, h, t_end, amax, geo_diff, geo_dist, geo_dh
 @kernel
 def _accept(geo_diff, geo_dist, geo_dhat, geo_dmin, c_dist, c_dhat, c_dmin, disp, dn, h, v,
             rr, rates, crude, so, so_done, so_max, rho_min):
-    """numpy: step's acceptance of a candidate: _acceptable with the cheap speed bound, the
+    """Acceptance of a candidate: _acceptable with the cheap speed bound, the
     closing speeds computed first when the cheap bound does not settle it. Returns
     (accepted, so_done, so_max)."""
     if geo_dhat.shape[0] == 0:
@@ -304,8 +304,12 @@ def _accept(geo_diff, geo_dist, geo_dhat, geo_dmin, c_dist, c_dhat, c_dmin, disp
 @kernel
 def _acceptable(g_diff, g_dist, g_dhat, g_dmin, c_dist, c_dhat, c_dmin, disp, disp_norm,
                 h, v, crude, so_max, rho_min):
-    """numpy: SpatiotemporalTube._acceptable. ``crude`` is the cheap bound as numpy's
-    crude_speed_bound() returns it at this point; ``so_max`` after closing_speeds()."""
+    """Exact re-check of a sub-step (T6): accepted at once when the travel bound
+    ‖Δσ‖ + h·s_o is below the smallest start gap; else no gap may reach ≤ 0 (a gap already
+    ≤ 0 may not shrink), at the end point and along the segment (closest approach of the
+    linear relative motion, against the larger end radius). ``crude``: the cheap speed
+    bound (max s_o once computed); ``so_max``: max s_o (0.0 before). Oracle:
+    tests/core/_tube_reference.py SpatiotemporalTube._acceptable."""
     if disp_norm + h * crude < g_dmin - rho_min:
         return True
     if disp_norm + h * so_max < g_dmin - rho_min:
@@ -354,14 +358,16 @@ def _acceptable(g_diff, g_dist, g_dhat, g_dmin, c_dist, c_dhat, c_dmin, disp, di
 def _last_resort(sigma, g_diff, g_dist, g_dhat, has_terms, theta, g3, t_idx, tau, h, seg,
                  seg_end, t_obs, c, v, r0, rr, r_static, rates, inflate, so, so_done, so_max,
                  prm):
-    """numpy: SpatiotemporalTube._last_resort: pure repulsion or hold, whichever leaves the
-    larger minimum gap. Returns (σ', diff, dist, d̂, min d̂, t_end, so_done, so_max); a bad
-    min d̂ (NaN / −inf) is returned at once (numpy raises there)."""
+    """The last resort (T6): pure repulsion (Σ_j θ_j m_j, else away from the nearest
+    obstacle) at the speed limit (paper mode: max(fallback, 2 max s_o)), or hold, whichever
+    leaves the larger minimum gap. Returns (σ', diff, dist, d̂, min d̂, t_end, so_done,
+    so_max); a bad min d̂ (NaN / −inf) is returned at once (the caller: ERR_DIST). Oracle:
+    tests/core/_tube_reference.py SpatiotemporalTube._last_resort."""
     n = sigma.shape[0]
     t_end = tau + h if h < seg else seg_end
     push = np.zeros(n)
     dfl = prm[P_DIST_FLOOR]
-    if has_terms and theta.shape[0]:  # Σ_j θ_j m_j (numpy: (θ / gap³) @ d, d = diff[idx])
+    if has_terms and theta.shape[0]:  # Σ_j θ_j m_j, m_j = (σ − o_j)/gap_j³
         for r in range(theta.shape[0]):
             w = theta[r] / g3[r]
             j = t_idx[r]
@@ -385,7 +391,7 @@ def _last_resort(sigma, g_diff, g_dist, g_dhat, has_terms, theta, g3, t_idx, tau
         if prm[P_VEHICLE] != 0.0:
             speed = prm[P_VMAX]
         else:
-            if not so_done:  # numpy: ob.closing_speeds()
+            if not so_done:  # the so_j, at most once a tick
                 so_max = _closing_speeds(v, rr, rates, so)
                 so_done = True
             speed = max(prm[P_FALLBACK_SPEED], 2.0 * so_max)
@@ -417,7 +423,7 @@ def _last_resort(sigma, g_diff, g_dist, g_dhat, has_terms, theta, g3, t_idx, tau
 
 @kernel
 def _applied_velocity(sigma, cand, h, cvel, new_vel, have_new_vel, fallback, over, amax):
-    """numpy: step's σ̇ bookkeeping (acceleration limit on). The σ̇ a sub-step applied
+    """The σ̇ state of T11 (acceleration limit on). The σ̇ a sub-step applied
     (``new_vel``, filled here unless the accel-limited candidate did) and whether it
     overrode a_c (F_OVERRIDDEN: the acceleration limit was not kept, e.g. by the last
     resort; rounding tolerated). Returns (σ̇, overridden)."""
@@ -450,8 +456,8 @@ def _tick_flags(exhausted, limited, fallback, accel_limited, overridden):
 
 @kernel
 def _certificate_numbers(res, dhat, dmin, n_sub, flags, ids, prm):
-    """numpy: _certify's inputs: ρ (15) from d̂, min d̂, sub-steps, flags, the active count
-    and the fast-path skip flag into ``res``."""
+    """The certificate's numbers (T8): ρ (15) from d̂, min d̂, sub-steps, flags, the active
+    count and the fast-path skip flag into ``res`` (tube.py builds the TubeCertificate)."""
     res[S_RHO] = _radius_from_dhat(dhat, dmin, prm[P_RHO_MAX], prm[P_NU], prm[P_CUTOFF],
                                    prm[P_PRUNE_MIN])
     res[S_DMIN] = dmin
@@ -464,7 +470,7 @@ def _certificate_numbers(res, dhat, dmin, n_sub, flags, ids, prm):
 @kernel
 def _finish_out(kst, res, centre, velocity, n, sigma, vel, cvel, dhat, dmin, n_sub, flags,
                 ids):
-    """numpy: SpatiotemporalTube._finish / _certify: commit the state into ``kst``, the
+    """The end of a tick: commit the state into ``kst``, the
     sample's vectors into ``centre`` / ``velocity``, the certificate numbers into ``res``."""
     ks = P_LEN + n
     for i in range(n):
@@ -479,7 +485,7 @@ def _finish_out(kst, res, centre, velocity, n, sigma, vel, cvel, dhat, dmin, n_s
 @kernel
 def _commit(kst, sigma, sigma0, dt, cvel, dhat, dmin, n_sub, flags, ids, mids, mv, mem_ids,
             mem_v, res, centre, velocity):
-    """numpy: _finish after the general path: σ̇ = Δσ/dt (ERR_CENTRE if Δσ is not finite,
+    """The end of the general path: σ̇ = Δσ/dt (ERR_CENTRE if Δσ is not finite,
     the centre in ``centre``), then the state, the certificate and the v_j memory."""
     n = sigma.shape[0]
     vel = np.empty(n)

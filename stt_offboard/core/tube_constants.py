@@ -1,16 +1,17 @@
 """What tube.py shares with the modules below it: the tube's constants, two mode-dependent
-parameter reads, the obstacle shape check, and the vehicle-mode preset.
+parameter reads, and the vehicle-mode preset.
 
-The compiled kernel (tube_kernel.py) copies the constants and parameter reads into its
-parameter vector, the workspace's virtual walls (workspace.py) raise the tube's own shape
-error, and the tube's warm-up flies VEHICLE_TUBE (profiles.py builds ``first_flight`` on it).
-Living here, under all of them, lets the core's imports go one way: types → tube_constants →
-workspace → tube_kernel → tube → flight stack → profiles (tests/core/test_layers.py).
+The compiled kernel copies the constants and parameter reads into its parameter vector
+(tube_layout.param_vector), and the tube's warm-up flies VEHICLE_TUBE (profiles.py builds
+``first_flight`` on it). Living here, under all of them, lets the core's imports go one way:
+types → tube_constants → tube_layout → ... → tube_kernel → tube → flight stack → profiles
+(tests/core/test_layers.py). Obstacle shapes and values are checked once, where the set
+enters the core (``ObstacleSet.validated``).
 """
 
 from __future__ import annotations
 
-from stt_offboard.core.types import ObstacleSet, TubeParams
+from stt_offboard.core.types import TubeParams
 
 __all__ = ["VEHICLE_TUBE"]
 
@@ -47,26 +48,6 @@ def _activation(params: TubeParams) -> float:
     """The distance within which an obstacle repels the centre (θ_j > 0, eq. 7): ρ_max in
     paper mode."""
     return params.activation_distance_m if params.mode == "vehicle" else params.rho_max_m
-
-
-def _check_obstacles(obstacles: ObstacleSet, dim: int) -> None:
-    """Shapes (every tick); values: tube._check_obstacle_values."""
-    c = obstacles.centres_m
-    m = obstacles.ids.shape[0]
-    if c.ndim != 2 or c.shape[1] != dim or c.shape[0] != m:
-        raise ValueError(
-            f"obstacles.centres_m must have shape ({m}, {dim}), got {c.shape}"
-        )
-    if obstacles.velocities_mps.shape != c.shape:
-        raise ValueError(
-            f"obstacles.velocities_mps must have shape {c.shape}, "
-            f"got {obstacles.velocities_mps.shape}"
-        )
-    if obstacles.radii_m.shape != (m,) or obstacles.radius_rates_mps.shape != (m,):
-        raise ValueError(
-            f"obstacles.radii_m and radius_rates_mps must have shape ({m},), got "
-            f"{obstacles.radii_m.shape} and {obstacles.radius_rates_mps.shape}"
-        )
 
 
 # The tube author's vehicle-mode preset (docs/tube.md, "Recommended vehicle-mode parameters",

@@ -4,8 +4,8 @@ vehicle-mode limits on one sub-step: the speed bound, the proposed displacement 
 with the prescribed-time shrink, clipped to v_max·h), the centre acceleration limit (T11)
 and the brake check on the accel-limited candidate.
 
-Pure functions of arrays (numba kernels); each names the numpy method of
-SpatiotemporalTube (tube.py) it mirrors.
+Pure functions of arrays (numba kernels); where the numpy oracle
+tests/core/_tube_reference.py has the same rule, the docstring names it.
 """
 
 # The kernels are numba functions on numpy arrays and scalars, deliberately unannotated (numba
@@ -41,17 +41,18 @@ from stt_offboard.core.tube_layout import (
 )
 
 # --------------------------------------------------------------------------------------
-# The avoidance term of (6): θ_j (7), m_j, v_j (numpy: SpatiotemporalTube._active)
+# The avoidance term of (6): θ_j (7), m_j, v_j, and the v_j memory (T5)
 # --------------------------------------------------------------------------------------
 
 
 @kernel
 def _active(sigma, goal, diff, dist, dhat, dmin, ids, ov, mem_ids, mem_v, prm):
-    """numpy: SpatiotemporalTube._active. Returns (k, idx, theta, g3, velocity, mem_ids,
-    mem_v, stiff): k = 0 when nothing is active (numpy: None; memory cleared); velocity =
-    the avoidance term of (6). numpy's d = diff.take(idx), dh, di and gap are read in place
-    (diff[idx[r]], floored as numpy floors them), not copied. ``ov``: obstacle velocities
-    (the relative side choice)."""
+    """The avoidance term of (6), Σ_j θ_j (k2 m_j + k3 v_j), m_j = (σ − o_j)/gap_j³, over
+    the active rows. Returns (k, idx, theta, g3, velocity, mem_ids, mem_v, stiff): k = 0
+    when nothing is active (memory cleared); velocity = the term; the new v_j memory; the
+    stiffness bound L (T15). σ − o_j is read in place (diff[idx[r]]), not copied. ``ov``:
+    obstacle velocities (T12). Oracle: tests/core/_tube_reference.py
+    SpatiotemporalTube._active."""
     n = sigma.shape[0]
     d_act = prm[P_DACT_MAX]
     velocity = np.zeros(n)
@@ -96,7 +97,7 @@ def _active(sigma, goal, diff, dist, dhat, dmin, ids, ov, mem_ids, mem_v, prm):
 
 @kernel
 def _active_rows(dist, dhat, dmin, ids, prm):
-    """numpy: the first half of _active. The active rows (d̂_j ≤ their activation distance):
+    """The rows _active sums over (d̂_j ≤ their activation distance, T3):
     (k, idx, ids, θ_j (7), gap_j³, ‖σ − o_j‖, stiffness L_eff (T15; 0 when off)), the gaps,
     d̂ and distances floored when the centre is at/inside a margin."""
     rho_min = prm[P_RHO_MIN]
@@ -115,7 +116,7 @@ def _active_rows(dist, dhat, dmin, ids, prm):
     floor = dmin - rho_min <= prm[P_GAP_FLOOR]  # = min_j gap_j: at/inside a margin
     gfl = prm[P_GAP_FLOOR]
     dfl = prm[P_DIST_FLOOR]
-    stiff = 0.0  # 0 where the cap is off (numpy: _stiffness_of), e.g. in tube_rollouts
+    stiff = 0.0  # 0 where the cap is off (T15), e.g. in tube_rollouts
     use_stiff = prm[P_STIFF] > 0.0
     r = 0
     for j in range(m):
@@ -139,7 +140,7 @@ def _active_rows(dist, dhat, dmin, ids, prm):
         theta[r] = th
         g3_r = gap * gap * gap
         g3[r] = g3_r
-        if use_stiff:  # numpy: tube._stiffness (the same terms, summed in row order)
+        if use_stiff:  # L: docs/tube.md T15's row-wise Jacobian bound, summed in row order
             stiff += k2 * (th * 3.0 * dj / (g3_r * gap) + dj / (g3_r * dh * dh)) + k3 * (
                 th / dj + 1.0 / (dh * dh))
         r += 1
@@ -149,7 +150,7 @@ def _active_rows(dist, dhat, dmin, ids, prm):
 @kernel
 def _goal_cosines(diff, idx, di, ghat, keep, c):
     """c_j = m̂_j·ĝ of every active row into ``c``; True when the goal's share ⟂ m_j is at
-    least ``keep`` for all of them (numpy: the condition of _active's folded sum)."""
+    least ``keep`` for all of them (then _active folds the sum, _folded_avoidance)."""
     n = ghat.shape[0]
     qmin_ok = True
     for r in range(idx.shape[0]):
@@ -165,8 +166,10 @@ def _goal_cosines(diff, idx, di, ghat, keep, c):
 
 @kernel
 def _folded_avoidance(diff, idx, theta, g3, di, c, ghat, k2, k3, velocity):
-    """numpy: _active's folded sum α ĝ + Σ_j β_j (σ − o_j), added into ``velocity``; returns
-    v_j materialised with the formula numpy's _memory uses for the lazy memory."""
+    """The avoidance term when every v_j is the plain projection (ĝ − c_j m̂_j)/s_j,
+    s_j = √(1 − c_j²) (no hysteresis): α ĝ + Σ_j β_j (σ − o_j), α = k3 Σ_j θ_j/s_j,
+    β_j = θ_j (k2/gap_j³ − k3 c_j/(s_j ‖σ − o_j‖)), added into ``velocity``; returns the
+    v_j rows (for the memory)."""
     k = idx.shape[0]
     n = ghat.shape[0]
     v = np.empty((k, n))
@@ -190,7 +193,7 @@ def _folded_avoidance(diff, idx, theta, g3, di, c, ghat, k2, k3, velocity):
 
 @kernel
 def _remember(ids_a, v):
-    """numpy: SpatiotemporalTube._remember: memory as ids sorted (stable) + v rows."""
+    """The v_j memory (T5): ids sorted (stable) with their v_j rows, for _keep_previous."""
     k = ids_a.shape[0]
     inc = True
     for j in range(1, k):
@@ -217,7 +220,9 @@ def _remember(ids_a, v):
 
 @kernel
 def _speed_bound(goal, a, has_a, tau, reach, prm):
-    """numpy: SpatiotemporalTube._speed_bound."""
+    """Bound V on ‖σ̇‖ over a sub-step from ``tau`` (T6): the exact goal solution's start
+    speed, (k1 t_c/(t_c − τ) or the stay gain)·‖η − σ‖, plus ‖avoidance velocity‖.
+    Oracle: tests/core/_tube_reference.py SpatiotemporalTube._speed_bound."""
     gain = prm[P_P] / (prm[P_TC] - tau) if reach else prm[P_STAY]
     vb = gain * _hypot(goal)
     if has_a:
@@ -228,7 +233,11 @@ def _speed_bound(goal, a, has_a, tau, reach, prm):
 
 @kernel
 def _propose(sigma, goal, a, has_a, tau, h, reach, max_disp, prm):
-    """numpy: SpatiotemporalTube._propose (max_disp NaN = None). (σ', clipped, Δσ, ‖Δσ‖)."""
+    """σ after one sub-step of (6): goal term exact, (η − σ)(1 − ((t_c − τ − h)/(t_c −
+    τ))^{k1 t_c}) (stay phase: 1 − e^{−g h}; T6, T7), avoidance h·a (explicit Euler),
+    capped to ``max_disp`` (NaN: no cap), vehicle mode clipped to v_max·h (T2).
+    (σ', clipped, Δσ, ‖Δσ‖). Oracle: tests/core/_tube_reference.py
+    SpatiotemporalTube._propose."""
     n = sigma.shape[0]
     if reach:
         rem = prm[P_TC] - tau
@@ -266,7 +275,8 @@ def _propose(sigma, goal, a, has_a, tau, h, reach, max_disp, prm):
 
 @kernel
 def _accel_limit(disp, h, amax, cvel):
-    """numpy: SpatiotemporalTube._accel_limit. (binds, Δσ, ‖Δσ‖, σ̇); binds False = None."""
+    """Centre acceleration limit (T11): σ̇ = σ̇_prev + clip_norm(Δσ/h − σ̇_prev, a_c h).
+    (binds, Δσ, ‖Δσ‖, σ̇); binds False: the rest unset, the caller keeps Δσ bit for bit."""
     n = disp.shape[0]
     inv_h = 1.0 / h
     budget = amax * h
@@ -288,8 +298,10 @@ def _accel_limit(disp, h, amax, cvel):
 
 @kernel
 def _brakes(diff, dist, dhat, dmin, vel, h, amax, v, rr, rates, so_max, ids, prm):
-    """numpy: SpatiotemporalTube._brakes (screen, then every active obstacle). ``so_max``:
-    the caller has run _closing_speeds."""
+    """Braking envelope (T11): every active obstacle keeps gap_j > c_j²/(2 a_c) + c_j h,
+    c_j = −û_j·(σ̇ − ȯ_j) + ρ̇_o,j (a screen with c ≤ ‖σ̇‖ + so_max first). ``so_max``: the
+    caller has run _closing_speeds. Oracle: tests/core/_tube_reference.py
+    SpatiotemporalTube._brakes."""
     m = dhat.shape[0]
     d_act = prm[P_DACT_MAX]
     rho_min = prm[P_RHO_MIN]

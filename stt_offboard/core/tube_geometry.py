@@ -2,10 +2,10 @@
 radius (9)/(15), which rows are active (activation distances), and the unit tangents v_j
 of the avoidance term (6) with the look-ahead's side directions.
 
-Pure functions of arrays (numba kernels, ``@kernel``; plain Python without numba). Every
-function names the numpy original in tube.py it mirrors. Rounding only differs from numpy:
-loops sum in order where numpy uses pairwise sums / BLAS, and ``_hypot`` (√Σx², scaled when
-it would over/underflow) stands in for ``math.hypot`` (docs/tube.md "Performance").
+Pure functions of arrays (numba kernels, ``@kernel``; plain Python without numba, bit for
+bit the same): loops sum in a fixed order, and ``_hypot`` (√Σx², scaled when it would
+over/underflow) stands in for ``math.hypot`` (docs/tube.md "Performance"). The numpy oracle
+tests/core/_tube_reference.py (pairwise sums / BLAS) agrees to rounding.
 """
 
 # The kernels are numba functions on numpy arrays and scalars, deliberately unannotated (numba
@@ -42,8 +42,9 @@ from stt_offboard.core.tube_layout import (
 
 @kernel
 def _hypot(x):
-    """‖x‖ (numpy path: math.hypot(*x) / _norm). √Σx² when that cannot over/underflow,
-    else scaled by max|x_i|; inf if any entry is ±inf (as math.hypot), else NaN with NaN."""
+    """‖x‖, the kernel's one norm (fixed summation order): √Σx² when that cannot
+    over/underflow, else scaled by max|x_i|; inf if any entry is ±inf (as math.hypot), else
+    NaN with NaN."""
     s = 0.0
     for i in range(x.shape[0]):
         s += x[i] * x[i]
@@ -89,14 +90,16 @@ def _min_nan(a):
 
 
 # --------------------------------------------------------------------------------------
-# Distances d̂_j = ‖σ − o_j(τ)‖ − r_j(τ) (numpy: SpatiotemporalTube._pass) and radius (15)
+# Distances d̂_j = ‖σ − o_j(τ)‖ − r_j(τ) (radii inflated, T4) and the radius (15) (T1, T9)
 # --------------------------------------------------------------------------------------
 
 
 @kernel
 def _pass(sigma, tau, t_obs, c, v, r0, rr, r_static, rates, inflate):
-    """numpy: SpatiotemporalTube._pass. diff, dist, d̂ and min d̂ (NaN if any d̂ is NaN)
-    with obstacles extrapolated to ``tau``. The caller checks min d̂ (NaN / −inf: error)."""
+    """One exact distance pass: diff = σ − o_j, dist, d̂ and min d̂ (NaN if any d̂ is NaN)
+    with obstacles extrapolated from ``t_obs`` to ``tau`` at constant velocity and radius
+    rate (radii ≥ 0, plus the vehicle radius, T4). The caller checks min d̂ (_bad: error).
+    Oracle: tests/core/_tube_reference.py SpatiotemporalTube._pass."""
     m = c.shape[0]
     n = c.shape[1]
     diff = np.empty((m, n))
@@ -130,15 +133,17 @@ def _pass(sigma, tau, t_obs, c, v, r0, rr, r_static, rates, inflate):
 
 @kernel
 def _bad(dmin):
-    """numpy: `math.isnan(dmin) or dmin == -math.inf` in _pass (→ _raise_non_finite)."""
+    """min d̂ unusable (NaN, or −inf): the caller returns ERR_DIST, tube.py raises."""
     return dmin != dmin or dmin == -math.inf
 
 
 
 @kernel
 def _radius_from_dhat(dhat, dhat_min, rho_max, nu, cutoff, prune_min):
-    """numpy: _radius_from_dhat (same prune rule: far obstacles are left out only when all
-    are far, or in sets larger than _PRUNE_MIN)."""
+    """Radius (15): ρ = smoothmin_ν(ρ_max, d̂_1..d̂_m), the log-sum-exp shifted by
+    min(ρ_max, min d̂) so it cannot overflow (T1). Obstacles with d̂_j > ρ_max + ``cutoff``
+    are left out only when all are (ρ = ρ_max) or in sets larger than ``prune_min`` (T9).
+    Oracle: tests/core/_tube_reference.py _radius_from_dhat."""
     limit = rho_max + cutoff
     if not dhat_min <= limit:
         return rho_max
@@ -156,21 +161,21 @@ def _radius_from_dhat(dhat, dhat_min, rho_max, nu, cutoff, prune_min):
 
 
 # --------------------------------------------------------------------------------------
-# Activation: which rows repel the centre (θ_j > 0 in (7)); numpy: class _Obs
+# Activation: which rows repel the centre (θ_j > 0 in (7); distances T3, faces of X T13)
 # --------------------------------------------------------------------------------------
 
 
 @kernel
 def _row_act(ids, j, prm):
-    """Activation distance of row j (numpy: _Obs.act): the workspace faces (ids < 0) have
-    their own (T13)."""
+    """Activation distance of row j (T3): the workspace faces (ids < 0) have their own
+    (T13)."""
     return prm[P_DACT_W] if ids[j] < 0 else prm[P_DACT]
 
 
 
 @kernel
 def _has_walls(ids, prm):
-    """numpy: not _Obs.act_scalar (rows with their own activation distance present)."""
+    """Some rows (faces of X) have their own activation distance: screen with _slack."""
     if prm[P_DACT_W] == prm[P_DACT]:
         return False
     for j in range(ids.shape[0]):  # noqa: SIM110 (numba: no generator expressions)
@@ -182,7 +187,7 @@ def _has_walls(ids, prm):
 
 @kernel
 def _slack(dhat, ids, prm):
-    """numpy: _Obs.slack, min_j (d̂_j − act_j)."""
+    """min_j (d̂_j − act_j): ≤ 0 iff some row is active (NaN if any term is NaN)."""
     s = math.inf
     for j in range(dhat.shape[0]):
         x = dhat[j] - _row_act(ids, j, prm)
@@ -194,7 +199,8 @@ def _slack(dhat, ids, prm):
 
 @kernel
 def _near(dhat, dmin, ids, prm):
-    """numpy: _Obs.near."""
+    """The fast-path skip flag: the tick ended within P_SKIP of an activation distance,
+    so the next tick goes straight to the general path (performance only)."""
     if not _has_walls(ids, prm):
         return dmin <= prm[P_DACT] + prm[P_SKIP]
     return _slack(dhat, ids, prm) <= prm[P_SKIP]
@@ -220,9 +226,10 @@ def _active_count(dhat, dmin, ids, prm):
 
 @kernel
 def _tangents(ghat, mhat, ids, mem_ids, mem_v, has_goal, c, known, keep, deg):
-    """numpy: _tangents. Unit v_j ⟂ m_j toward the goal, with the per-id hysteresis memory
-    (_keep_previous) and the world-axis tangent where the goal gives no direction
-    (_axis_tangent). ``known``: c_j = m̂_j·ĝ given by the caller (else computed here)."""
+    """Tangents of (6) (T5): unit v_j ⟂ m_j toward the goal, with the per-id hysteresis
+    memory (_keep_previous) and the world-axis tangent where the goal gives no direction
+    (_axis_tangent). ``known``: c_j = m̂_j·ĝ given by the caller (else computed here).
+    Oracle: tests/core/_tube_reference.py _tangents."""
     k = mhat.shape[0]
     n = mhat.shape[1]
     v = np.empty((k, n))
@@ -281,7 +288,7 @@ def _tangents(ghat, mhat, ids, mem_ids, mem_v, has_goal, c, known, keep, deg):
 
 @kernel
 def _keep_previous(mhat, ids, mem_ids, mem_v, pn, keep, deg, v):
-    """numpy: _tangents' hysteresis. Where the goal's share ⟂ m_j is weak (pn_j < keep) and
+    """The hysteresis of _tangents (T5). Where the goal's share ⟂ m_j is weak (pn_j < keep) and
     the id has a remembered v_j, row j of ``v`` becomes that v_j re-projected ⟂ m_j
     (normalised). Returns which rows did."""
     k = mhat.shape[0]
@@ -313,7 +320,7 @@ def _keep_previous(mhat, ids, mem_ids, mem_v, pn, keep, deg, v):
 
 @kernel
 def _axis_tangent(mhat, j, v):
-    """numpy: _tangents' degenerate case (goal along m_j, nothing remembered): row j of
+    """The degenerate case of _tangents (goal along m_j, nothing remembered): row j of
     ``v`` = the least aligned world axis (first minimum of |m̂_j|), projected ⟂ m̂_j."""
     n = mhat.shape[1]
     ax = 0
@@ -338,7 +345,7 @@ def _axis_tangent(mhat, j, v):
 
 @kernel
 def _relative_tangents(ghat, mhat, idx, ids_a, ov, mem_ids, mem_v, prm, c):
-    """numpy: SpatiotemporalTube._relative_tangents (docs/tube.md T12).
+    """Tangents with the relative-velocity side choice (T12, docs/tube.md).
     v_j = P⊥m_j(ĝ + w s_j r̂_j + λ e_L) normalised, r_j = σ̇_prev − ȯ_j (σ̇_prev: the tick
     velocity in the state vector, the last tick's), s_j = min(‖r_j‖/full, 1), e_L the side
     direction of the look-ahead's label L (_side_direction; nothing for L = 0); the
@@ -368,7 +375,7 @@ def _relative_tangents(ghat, mhat, idx, ids_a, ov, mem_ids, mem_v, prm, c):
             rel_i = prm[vt0 + i] - ov[j, i]
             rn2 += rel_i * rel_i
         rn = math.sqrt(rn2)
-        q = full / (rn if rn > 1e-300 else 1e-300)  # numpy: np.minimum(1, full/max(rn, tiny))
+        q = full / (rn if rn > 1e-300 else 1e-300)  # s_j r̂_j = min(1, full/‖r_j‖) r_j/full
         scale = (relw / full) * (q if q < 1.0 else 1.0)
         dot = 0.0
         for i in range(n):
@@ -399,7 +406,7 @@ def _relative_tangents(ghat, mhat, idx, ids_a, ov, mem_ids, mem_v, prm, c):
 
 @kernel
 def _side_direction(ghat, label, out):
-    """numpy: tube.side_direction. Unit e_L ⟂ ĝ of side label L (look-ahead, T14): 2D
+    """Unit e_L ⟂ ĝ of side label L (look-ahead, T14; tube.side_direction wraps it): 2D
     L = 1/2: ±R90 ĝ; 3D L = 1/2: ±e1, 3/4: ±e2 with e1 the first least-aligned world axis
     projected ⟂ ĝ, e2 = ĝ × e1."""
     n = ghat.shape[0]

@@ -1,7 +1,7 @@
 """Compiled (numba) kernels of ``SpatiotemporalTube.step`` / ``sample`` / ``rollouts``
 (tube.py): the stateful entry points, the top layer of the kernel.
 
-The kernel is the tube's one implementation (issue 20: the numpy twin in tube.py is gone);
+The kernel is the tube's one implementation (tube.py holds the state and calls it);
 without numba ``_jit.kernel`` leaves the same functions plain Python. The tests check it
 against the independent oracle tests/core/_tube_reference.py and the golden recordings
 (tests/core/test_golden.py). Its layers, one module each, import one way (tube_layout.py
@@ -44,9 +44,6 @@ from stt_offboard.core.tube_certificate import (
 )
 from stt_offboard.core.tube_dynamics import _accel_limit, _active, _propose
 from stt_offboard.core.tube_geometry import _bad, _pass
-from stt_offboard.core.tube_geometry import (
-    _tangents as _tangents,  # re-exported: tests/core/test_tube_adversarial.py imports it here
-)
 from stt_offboard.core.tube_layout import (
     _NVEC,
     ERR_CAPACITY,
@@ -105,7 +102,7 @@ __all__ = [
 ]
 
 # --------------------------------------------------------------------------------------
-# The tick (numpy: SpatiotemporalTube.step, _finish)
+# The tick (SpatiotemporalTube.step)
 # --------------------------------------------------------------------------------------
 
 
@@ -130,8 +127,8 @@ def tube_step(kst, t0, t_s, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem_
 @kernel
 def _tube_step(kst, t0, t_s, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem_k, res,
                centre, velocity):
-    """numpy: SpatiotemporalTube.step after its time checks (dt > 0 and not negligible):
-    the checks, then the fast path (_fast_path) or the sub-steps (_general_path).
+    """The tick after tube.py's time checks (dt > 0 and not negligible): the input
+    checks, then the fast path (_fast_path) or the sub-steps (_general_path).
 
     ``kst``: parameter vector, then η, σ(t0), σ̇ state, tick velocity (n each; see
     state_vector); σ, σ̇ and the tick velocity are overwritten on success. ``near``: the
@@ -149,7 +146,7 @@ def _tube_step(kst, t0, t_s, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem
         return ERR_CAPACITY
     if not math.isfinite(t_obs):
         return ERR_VALUES
-    ok, rates, r_static, crude = _screened(c, v, r0, rr, kst[P_INFLATE])  # numpy: _Obs
+    ok, rates, r_static, crude = _screened(c, v, r0, rr, kst[P_INFLATE])  # screen, T4 radii, s_o
     if not ok:
         return ERR_VALUES
     mids = mem_ids[:mem_k]  # views: read only; _active returns new arrays
@@ -167,7 +164,7 @@ def _tube_step(kst, t0, t_s, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem
 @kernel
 def _fast_path(kst, sigma0, t0, t_s, reach, t_obs, c, v, r0, rr, r_static, rates, crude, ids,
                mids, mv, mem_ids, mem_v, res, centre, velocity):
-    """numpy: the block before the general path in step. The whole tick as one sub-step of
+    """The fast path (docs/tube.md, most ticks). The whole tick as one sub-step of
     (6) without the avoidance term (accel-limited, T11), taken when no obstacle can be
     active along it (_fast_path_certified). Returns OK (taken, committed), an ERR_* code,
     or NOT_TAKEN."""
@@ -220,7 +217,7 @@ def _fast_path(kst, sigma0, t0, t_s, reach, t_obs, c, v, r0, rr, r_static, rates
 @kernel
 def _general_path(kst, sigma0, t0, t_s, t_obs, c, v, r0, rr, r_static, rates, crude, ids,
                   mids, mv, mem_ids, mem_v, res, centre, velocity):
-    """numpy: step's general path. Sub-steps of (6) from t0 to t_s (split at t_c): the
+    """The general path (T6, T7). Sub-steps of (6) from t0 to t_s (split at t_c): the
     avoidance term (_active), the sub-step rule (_substep_length, _clamp_substep), a
     certified sub-step (_substep), σ̇ under a_c (_applied_velocity); then _commit.
     The sub-step loop's state (σ, τ, σ̇, the flags, the closing speeds) lives here only."""
@@ -294,16 +291,16 @@ def _general_path(kst, sigma0, t0, t_s, t_obs, c, v, r0, rr, r_static, rates, cr
 
 
 # --------------------------------------------------------------------------------------
-# The sample (numpy: SpatiotemporalTube.sample, _negligible_tick)
+# The sample (SpatiotemporalTube.sample, and a tick too short to integrate)
 # --------------------------------------------------------------------------------------
 
 
 @kernel
 def tube_sample(kst, tau, t_obs, c, v, r0, rr, ids, dt_w, out):
-    """numpy: sample / _negligible_tick (the pass and the certificate numbers at ``tau``,
-    σ from ``kst``). out[0:S_LEN] gets rho, dmin, 0, 0, active, near, tau. Returns a status
-    code. With a workspace the faces are added first (``dt_w``: the tick length they are
-    sized for, 0 for a sample)."""
+    """Γ at ``tau`` without a sub-step, for sample and a negligible tick (the pass and
+    the certificate numbers at ``tau``, σ from ``kst``). out[0:S_LEN] gets rho, dmin, 0, 0,
+    active, near, tau. Returns a status code. With a workspace the faces are added first
+    (``dt_w``: the tick length they are sized for, 0 for a sample)."""
     if kst[P_WS] != 0.0:
         n = (kst.shape[0] - P_LEN) // _NVEC
         status = _faces_inputs_ok(n, c, v, r0, rr, ids)
@@ -338,13 +335,13 @@ def _tube_sample(kst, tau, t_obs, c, v, r0, rr, ids, out):
 
 
 # --------------------------------------------------------------------------------------
-# Rollouts of the look-ahead (numpy: SpatiotemporalTube.rollouts)
+# Rollouts of the look-ahead (T14, T16; SpatiotemporalTube.rollouts)
 # --------------------------------------------------------------------------------------
 
 
 @kernel
 def _target_distance(ks, n, target):
-    """‖σ − η‖ of a state vector's σ (numpy: _norm(σ − η), same summation order)."""
+    """‖σ − η‖ of a state vector's σ (√Σe², summed in index order)."""
     d2 = 0.0
     for i in range(n):
         e = ks[P_LEN + n + i] - target[i]
@@ -364,7 +361,7 @@ def _rollout_one(kst, t0, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem_k,
         ks[P_LEN + i] = goal[i]
     ks[P_SIDE_LABEL] = label
     ks[P_SIDE_BIAS] = bias
-    ks[P_STIFF] = 0.0  # numpy: the rollout clone's params (no stiffness cap, T15)
+    ks[P_STIFF] = 0.0  # predictions without the stiffness cap (T15)
     mi = mem_ids.copy()
     mv = mem_v.copy()
     mk = mem_k
@@ -405,7 +402,7 @@ def _rollout_one(kst, t0, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem_k,
 @kernel
 def tube_rollouts(kst, t0, near, t_obs, c, v, r0, rr, ids, mem_ids, mem_v, mem_k, labels,
                   bias, horizon, step_s, prune, weight, margin, goals, target, out):
-    """numpy: SpatiotemporalTube.rollouts. For each of ``labels`` the tube flown
+    """The look-ahead's predictions (T14, T16). For each of ``labels`` the tube flown
     ``horizon`` steps of ``step_s`` from t0 on copies of its state with that side label
     (weight ``bias``), obstacles as reported (constant velocity; in vehicle mode only those
     that can come within the activation distance within the horizon, _reachable_rows).

@@ -2,12 +2,13 @@
 result and flag lives, the status codes, and the one disk-cache stamp the tube's kernel
 modules share.
 
-The kernel is layered (issue 20; imports go one way, tests/core/test_layers.py):
-tube_layout → tube_geometry (norms, distances d̂_j, radius (9)/(15), activation, tangents
-v_j and side directions) → tube_obstacles (shapes, value screen, speed bounds, the workspace
-faces) → tube_dynamics (avoidance term of (6)-(7), the vehicle-mode limits) →
-tube_certificate (sub-step rule and acceptance, last resort, the certificate numbers) →
-tube_kernel (the stateful entry points step / sample / rollouts that tube.py calls).
+The kernel is layered (issue 20): tube_layout → tube_geometry (norms, distances d̂_j, radius
+(9)/(15), activation, tangents v_j and side directions) → tube_obstacles (shapes, value
+screen, speed bounds, the workspace faces) → tube_dynamics (avoidance term of (6)-(7), the
+vehicle-mode limits) → tube_certificate (sub-step rule and acceptance, last resort, the
+certificate numbers) → tube_kernel (the stateful entry points step / sample / rollouts) →
+tube.py. Each imports only layers to its left and the modules under them all (types, _jit,
+tube_constants, workspace, validation); tests/core/test_layers.py checks that order.
 
 The tube's constants (``_GAP_FLOOR_M`` ...) are imported from tube_constants.py and passed in
 the parameter vector at run time (not frozen into the compiled code), so the on-disk cache
@@ -40,7 +41,7 @@ P_STAY = 7
 P_DACT = 8
 P_VMAX = 9
 P_INFLATE = 10
-P_AMAX = 11  # NaN: no acceleration limit (numpy: self._amax is None)
+P_AMAX = 11  # NaN: no acceleration limit (centre_accel_max_mps2 None, or paper mode)
 P_P = 12  # k1·t_c
 P_TC = 13
 P_MAXSUB = 14
@@ -59,7 +60,7 @@ P_RELW = 26  # tangent_relative_weight (0 in paper mode)
 P_REL_FULL = 27  # tube._REL_SPEED_FULL_MPS
 P_REL_MIN = 28  # tube._REL_MIN_NORM
 P_DACT_W = 29  # activation distance of the workspace faces (ids < 0; = P_DACT without X)
-P_DACT_MAX = 30  # max(P_DACT, P_DACT_W): the screens (numpy: self._d_act)
+P_DACT_MAX = 30  # max(P_DACT, P_DACT_W): the one-distance screens (nothing active beyond)
 P_WS = 31  # 1: the tube has a workspace X (workspace.Walls; faces added in _augment)
 P_WALL_R = 32  # wall_virtual_radius_m
 P_WALL_REACH = 33  # Walls._reach
@@ -75,10 +76,10 @@ _NVEC = 6
 
 # ---- status codes ----
 OK = 0
-ERR_VALUES = 1  # obstacle values: tube.py calls _check_obstacle_values (raises)
-ERR_DIST = 2  # non-finite distances at out[S_TAU]: tube.py calls _raise_non_finite
+ERR_VALUES = 1  # obstacle values: tube.py's _kernel_error raises the entry's message
+ERR_DIST = 2  # non-finite distances at out[S_TAU]: tube.py's _kernel_error raises
 ERR_CENTRE = 3  # centre became non-finite: the candidate is in `centre`
-ERR_SHAPE = 4  # obstacle array shapes: tube.py calls _check_obstacles (raises)
+ERR_SHAPE = 4  # obstacle array shapes: tube.py's _kernel_error raises the entry's message
 ERR_CAPACITY = 5  # the v_j memory buffers are smaller than the obstacle count: grow, retry
 ERR_IDS = 6  # a negative obstacle id with a workspace: tube.py raises workspace.py's error
 # (internal, never returned to tube.py) the fast path did not take the tick

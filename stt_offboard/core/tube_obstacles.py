@@ -1,10 +1,11 @@
-"""The obstacle set as the compiled tube reads it: shape and value screens (numpy: class
-_Obs and tube_constants._check_obstacles), the speed bounds the sub-step rule uses, the
-virtual balls of the workspace faces (numpy: workspace.Walls.augment), and the rows a
-rollout can meet (numpy: SpatiotemporalTube._reachable).
+"""The obstacle set as the compiled tube reads it: shape and value screens (memory safety:
+numba does not bounds-check; the values were validated once by ObstacleSet.validated), the
+speed bounds the sub-step rule uses, the virtual balls of the workspace faces (the one place
+the walls join the obstacle arrays; oracle tests/core/_workspace_reference.py), and the rows
+a rollout can meet.
 
-Errors are status codes (tube_layout); tube.py raises the numpy path's ValueErrors (it calls
-the same validation functions, which build the messages).
+Errors are status codes (tube_layout); tube.py raises the ValueErrors (its _kernel_error
+calls the validation functions, which build the messages).
 """
 
 # The kernels are numba functions on numpy arrays and scalars, deliberately unannotated (numba
@@ -36,7 +37,7 @@ from stt_offboard.core.tube_layout import (
 
 @kernel
 def _shapes_ok(n, c, v, r0, rr, ids):
-    """numpy: _check_obstacles (tube.py checks the number of dimensions before the call)."""
+    """The arrays agree in shape (tube.py checks the number of dimensions before the call)."""
     m = ids.shape[0]
     return (c.shape[0] == m and c.shape[1] == n and v.shape[0] == m and v.shape[1] == n
             and r0.shape[0] == m and rr.shape[0] == m)
@@ -45,7 +46,7 @@ def _shapes_ok(n, c, v, r0, rr, ids):
 
 @kernel
 def _ids_ok(ids):
-    """numpy: Walls.augment's check, every obstacle id ≥ 0."""
+    """Every obstacle id ≥ 0 (negative ids name the workspace faces)."""
     for j in range(ids.shape[0]):  # noqa: SIM110 (numba: no generator expressions)
         if ids[j] < 0:
             return False
@@ -55,7 +56,7 @@ def _ids_ok(ids):
 
 @kernel
 def _faces_inputs_ok(n, c, v, r0, rr, ids):
-    """What _augment needs of the obstacle arrays (numpy: Walls.augment's checks): OK,
+    """What _augment needs of the obstacle arrays: OK,
     ERR_SHAPE or ERR_IDS."""
     if not _shapes_ok(n, c, v, r0, rr, ids):
         return ERR_SHAPE
@@ -67,8 +68,8 @@ def _faces_inputs_ok(n, c, v, r0, rr, ids):
 
 @kernel
 def _augment(c, v, r0, rr, ids, kst, n, dt):
-    """numpy: workspace.Walls.augment (same rows, same order, same arithmetic): the
-    obstacles plus the virtual balls of the faces of X within reach of σ(t0) over ``dt``."""
+    """The obstacles plus the virtual balls of the faces of X within reach of σ(t0) over
+    ``dt`` (T13: tangent to the faces moved inward by (v_max·dt)²/(2R))."""
     sigma = kst[P_LEN + n:P_LEN + 2 * n]
     lo = kst[P_LEN + 4 * n:P_LEN + 5 * n]
     hi = kst[P_LEN + 5 * n:P_LEN + 6 * n]
@@ -123,8 +124,9 @@ def _augment(c, v, r0, rr, ids, kst, n, dt):
 
 @kernel
 def _screen(c, v, r0, rr, crude):
-    """_check_obstacle_values with speed_screen = crude (numpy: _Obs.__init__). True = ok;
-    False: tube.py calls the numpy check, which raises with the field's message."""
+    """The value screen: centres, velocities, rates finite and radii ≥ 0 (one sum decides
+    when all are finite; ``crude`` carries the velocities and rates). True = ok; False:
+    ERR_VALUES, and tube.py's _kernel_error raises with the field's message."""
     m = r0.shape[0]
     if m == 0:
         return True
@@ -145,8 +147,9 @@ def _screen(c, v, r0, rr, crude):
 
 @kernel
 def _screened(c, v, r0, rr, inflate):
-    """numpy: _Obs.__init__ (rates, the static radii r_j + inflation, the crude speed bound,
-    then the value screen). Returns (values ok, rates, r_static, crude)."""
+    """The obstacle set as a tick reads it (rates: any ρ̇_o,j ≠ 0; the static radii r_j +
+    inflation, T4; the crude speed bound; then the value screen). Returns (values ok,
+    rates, r_static, crude)."""
     m = r0.shape[0]
     rates = False
     for j in range(m):
@@ -160,7 +163,8 @@ def _screened(c, v, r0, rr, inflate):
 
 @kernel
 def _crude_speed_bound(v, rr, rates):
-    """numpy: _Obs.crude_speed_bound (before closing_speeds): Frobenius norms."""
+    """A cheap bound ≥ max_j (‖ȯ_j‖ + |ρ̇_o,j|): the Frobenius norms (one reduction).
+    Oracle: tests/core/_tube_reference.py _Obs.crude_speed_bound."""
     s = 0.0
     for j in range(v.shape[0]):
         for i in range(v.shape[1]):
@@ -177,7 +181,8 @@ def _crude_speed_bound(v, rr, rates):
 
 @kernel
 def _closing_speeds(v, rr, rates, so):
-    """numpy: _Obs.closing_speeds: so_j = ‖ȯ_j‖ + |ρ̇_o,j| into ``so``; returns max_j so_j."""
+    """The sub-step rule's obstacle speeds (T6): so_j = ‖ȯ_j‖ + |ρ̇_o,j| into ``so``;
+    returns max_j so_j. Oracle: tests/core/_tube_reference.py _Obs.closing_speeds."""
     m = v.shape[0]
     mx = 0.0
     for j in range(m):
@@ -196,8 +201,9 @@ def _closing_speeds(v, rr, rates, so):
 
 @kernel
 def _reachable_rows(kst, n, t0, t_obs, c, v, r0, rr, horizon_s):
-    """numpy: SpatiotemporalTube._reachable (vehicle mode): the rows that can come within
-    the activation distance of the predicted centre within the horizon."""
+    """The rows a look-ahead rollout can meet (vehicle mode, T14): those that can come
+    within the activation distance of the predicted centre within the horizon (centre at
+    v_max, obstacle at ‖ȯ_j‖ + max(ρ̇_o,j, 0)); the others are left out of the rollouts."""
     m = c.shape[0]
     keep = np.empty(m, dtype=np.int64)
     k = 0

@@ -6,7 +6,9 @@ of balls, with every discrete-time guarantee of tube.py (gap-sized sub-steps, ex
 braking envelope, last resort, certificate). So each face of X near the centre is handed to it
 as one more obstacle: a *virtual ball* of radius R (``TubeParams.wall_virtual_radius_m``)
 tangent to the face from outside at the foot point of the current centre σ(t0), recentred
-every tick, static (velocity 0: the wall does not move).
+every tick, static (velocity 0: the wall does not move). The kernel adds them, in one place
+(``tube_obstacles._augment``, reading X, R and the reach from the state vector that
+``tube_layout.state_vector`` builds from ``Walls``).
 
 Why this is safe in discrete time: over one tick the centre moves at most ℓ = v_max·dt
 sideways from the foot point, and the ball's distance then exceeds the plane's by at most
@@ -39,14 +41,12 @@ import numpy as np
 from stt_offboard.core.types import (
     FloatArray,
     IntArray,
-    ObstacleSet,
     ReachAvoidTask,
     TubeCertificate,
     TubeParams,
     TubeSample,
     Workspace,
 )
-from stt_offboard.core.validation import validated_obstacles
 
 __all__ = ["face_distance_m", "refuse_negative_ids", "validate_workspace",
            "workspace_clearance_m"]
@@ -112,94 +112,23 @@ def workspace_clearance_m(
 
 
 class Walls:
-    """The faces of X as virtual ball obstacles for one tube (see the module docstring).
+    """The workspace X of one tube: what the kernel's state vector reads of it
+    (tube_layout.param_vector / state_vector: X's lo and hi, R, the reach of the faces) and
+    the exact certificate facts (``certify``). The faces themselves join the obstacle arrays
+    in one place, the kernel's ``tube_obstacles._augment`` (see the module docstring; its
+    numpy oracle is tests/core/_workspace_reference.py)."""
 
-    Hot path (every tick): the faces are chosen on Python floats (n ≤ 3) and the augmented
-    arrays live in buffers reused from tick to tick, so ``augment``'s result is valid until
-    its next call (the tube uses it within the step it was made for, and keeps copies only).
-    """
-
-    __slots__ = ("_buf_c", "_buf_ids", "_buf_r", "_buf_rr", "_buf_v", "_dim", "_hi", "_hi_l",
-                 "_inflate", "_last_m", "_lo", "_lo_l", "_r", "_reach", "_vmax")
+    __slots__ = ("_hi", "_hi_l", "_inflate", "_lo", "_lo_l", "_r", "_reach")
 
     def __init__(self, workspace: Workspace, params: TubeParams, dim: int) -> None:
-        self._dim = dim
         self._lo = np.asarray(workspace.lo_m, dtype=np.float64)
         self._hi = np.asarray(workspace.hi_m, dtype=np.float64)
         self._lo_l = [float(x) for x in workspace.lo_m]
         self._hi_l = [float(x) for x in workspace.hi_m]
         self._r = float(params.wall_virtual_radius_m)
         self._inflate = float(params.vehicle_radius_m)
-        self._vmax = float(params.centre_speed_max_mps)
         self._reach = max(params.wall_activation_distance_m,
                           params.rho_max_m + params.radius_cutoff_extra_m)
-        self._grow(0)
-
-    def _grow(self, m: int) -> None:
-        cap = max(m + 2 * self._dim, 16)
-        self._buf_ids = np.zeros(cap, dtype=np.int64)
-        self._buf_c = np.zeros((cap, self._dim))
-        self._buf_v = np.zeros((cap, self._dim))
-        self._buf_r = np.zeros(cap)
-        self._buf_rr = np.zeros(cap)
-        self._last_m = -1  # rows [m, m + 2n) hold the faces' v = 0, ρ̇ = 0, R while m is unchanged
-
-    def augment(self, obstacles: ObstacleSet, centre_m: FloatArray, dt_s: float) -> ObstacleSet:
-        """``obstacles`` plus the virtual balls of the faces within reach of σ(t0) =
-        ``centre_m`` over a tick of ``dt_s`` (0 for a sample)."""
-        ids = obstacles.ids
-        m = ids.shape[0]
-        n = self._dim
-        if (obstacles.centres_m.shape != (m, n) or obstacles.velocities_mps.shape != (m, n)
-                or obstacles.radii_m.shape != (m,) or obstacles.radius_rates_mps.shape != (m,)):
-            validated_obstacles(obstacles, n)  # the entry's shape error
-        refuse_negative_ids(ids)
-        travel = self._vmax * dt_s if dt_s > 0.0 and math.isfinite(dt_s) else 0.0
-        r = self._r
-        eps = travel * travel / (2.0 * r)
-        if eps > _EPS_CAP_M:
-            eps = _EPS_CAP_M
-        reach = self._reach + travel + self._inflate + eps
-        shift = eps - r  # ball centre: the foot point on the face moved inward by ε, then R out
-        faces = []  # (axis, id, ball-centre coordinate on that axis)
-        for i, (x, lo, hi) in enumerate(zip(centre_m.tolist(), self._lo_l, self._hi_l)):  # noqa: B905
-            if x - lo <= reach:
-                faces.append((i, -2 * i - 1, lo + shift))
-            if hi - x <= reach:
-                faces.append((i, -2 * i - 2, hi - shift))
-        k = len(faces)
-        if k == 0:
-            return obstacles
-        if m + k > self._buf_ids.shape[0]:
-            self._grow(m + k)
-        b_ids, b_c, b_v, b_r, b_rr = (self._buf_ids, self._buf_c, self._buf_v, self._buf_r,
-                                      self._buf_rr)
-        if m:
-            b_ids[:m] = ids
-            b_c[:m] = obstacles.centres_m
-            b_v[:m] = obstacles.velocities_mps
-            b_r[:m] = obstacles.radii_m
-            b_rr[:m] = obstacles.radius_rates_mps
-        end = m + k
-        if m != self._last_m:  # (else rows m.. still hold the faces' constants)
-            top = m + 2 * self._dim
-            b_v[m:top] = 0.0
-            b_r[m:top] = r
-            b_rr[m:top] = 0.0
-            self._last_m = m
-        b_c[m:end] = centre_m
-        for row, (axis, face_id, coord) in enumerate(faces, start=m):
-            b_ids[row] = face_id
-            b_c[row, axis] = coord
-        out = _NEW(ObstacleSet)  # = ObstacleSet(t_s, ids, c, v, r, ρ̇), without __init__'s
-        s0, s1, s2, s3, s4, s5 = _OBS_SET  # per-field object.__setattr__
-        s0(out, obstacles.t_s)
-        s1(out, b_ids[:end])
-        s2(out, b_c[:end])
-        s3(out, b_v[:end])
-        s4(out, b_r[:end])
-        s5(out, b_rr[:end])
-        return out
 
     def certify(self, sample: TubeSample) -> TubeSample:
         """Set the exact workspace facts on ``sample``'s certificate (a fresh object the tube
@@ -213,5 +142,3 @@ class Walls:
 
 
 _MIN_REDUCE = np.minimum.reduce
-_NEW = object.__new__
-_OBS_SET = tuple(getattr(ObstacleSet, f).__set__ for f in ObstacleSet.__slots__)

@@ -208,13 +208,6 @@ class _Op:
     last_send_s: float = 0.0
 
 
-def _result(v: int) -> MavResult | int:
-    try:
-        return MavResult(v)
-    except ValueError:
-        return v
-
-
 class CommandManager:
     """Tracks command operations; emits frames to send and final ``CommandResult`` s.
 

@@ -1,5 +1,5 @@
 """The along-sub-step (swept) gap check of the tube's sub-step acceptance
-(tube_kernel._acceptable): an obstacle that is outside the ρ_min
+(tube_certificate._acceptable): an obstacle that is outside the ρ_min
 margin at both ends of a sub-step but crosses the centre in between must not give a clean tick.
 
 Independent oracle: the centre is held still (start = target, so the exact goal term is 0,

@@ -237,7 +237,7 @@ def test_remembered_tangent_is_unit_and_orthogonal_after_id_reuse(
     """The memory holds v_j of *another* obstacle that had the same id (or several with a
     duplicated id): whatever it holds, the v_j used now is unit and ⟂ m_j."""
     from stt_offboard.core.tube_constants import _DEGENERATE_SIN, _KEEP_SIDE_SIN
-    from stt_offboard.core.tube_kernel import _tangents  # private: the hysteresis itself
+    from stt_offboard.core.tube_geometry import _tangents  # private: the hysteresis itself
 
     rng = np.random.default_rng(seed)
     ghat = rng.normal(size=dim)

@@ -147,6 +147,27 @@ def test_fast_dataclass_builders_match_the_constructors() -> None:
         s.radius_m = 1.0  # type: ignore[misc]
 
 
+@pytest.mark.parametrize(("rho", "dmin", "rho_min", "clear", "positive", "margin_ok"), [
+    (0.5, 0.5, 0.1, True, True, True),  # ρ = min d̂ exactly: Γ touches U, does not cut it
+    (0.5 + 1e-12, 0.5, 0.1, False, True, True),
+    (0.5 + 5e-4, 0.5, 0.1, False, True, True),  # half a millimetre into the nearest obstacle
+    (0.3, 0.1, 0.1, False, True, False),  # min d̂ = ρ_min: the centre margin is not > 0
+    (0.05, 0.1 + 1e-12, 0.1, True, True, True),
+    (0.05, 0.1 - 5e-4, 0.1, True, True, False),
+    (0.0, 0.2, 0.1, True, False, True),  # ρ = 0 is not a ball
+    (1e-300, 0.2, 0.1, True, True, True),
+])
+def test_certificate_conditions_hold_exactly_at_their_boundaries(
+        rho: float, dmin: float, rho_min: float, clear: bool, positive: bool,
+        margin_ok: bool) -> None:
+    """Theorem 3.1 at one tick, as the one certificate builder states it: Γ ∩ U = ∅ iff
+    ρ ≤ min_j d̂_j, ρ > 0, and min_j d̂_j − ρ_min > 0; no slack on any side."""
+    c = tube_mod._certificate(rho, dmin, rho_min, 1, 0)
+    assert (c.tube_clear, c.radius_positive, c.centre_margin_ok) == (clear, positive, margin_ok)
+    assert c.ok == (clear and positive and margin_ok)
+    assert c.clearance_m == dmin - rho and c.centre_margin_m == dmin - rho_min
+
+
 # ---------------------------------------------------------------------------------------
 # 1. One tick from identical random states
 # ---------------------------------------------------------------------------------------

@@ -3,7 +3,7 @@
 Near an obstacle the repulsion of eq. (6), m_j = (σ − o_j)/gap_j³, is stiff: one explicit
 Euler step per tick overshoots the balance of the terms and σ̇ reverses tick after tick (a
 chatter the vehicle cannot follow). With ``stiffness_step_factor`` c > 0 a sub-step is at
-most c/L long, L a bound on the Jacobian norm of the avoidance sum (tube_kernel._active);
+most c/L long, L a bound on the Jacobian norm of the avoidance sum (tube_dynamics._active);
 where the sub-step budget cannot get there, the avoidance velocity is scaled so that
 h·L_eff = c.
 """
@@ -18,6 +18,8 @@ import pytest
 from stt_offboard.core import tube_kernel as tk
 from stt_offboard.core.profiles import VEHICLE_TUBE
 from stt_offboard.core.tube import SpatiotemporalTube
+from stt_offboard.core.tube_dynamics import _active
+from stt_offboard.core.tube_geometry import _pass
 from stt_offboard.core.types import ObstacleSet, ReachAvoidTask, TubeParams
 
 DT_S = 0.02
@@ -90,15 +92,16 @@ def test_both_reach_the_same_place_along_the_channel() -> None:
 def _avoidance(sigma: np.ndarray, obs: ObstacleSet, task: ReachAvoidTask, params: TubeParams
                ) -> tuple[np.ndarray, float]:
     """The kernel's avoidance velocity Σ_j θ_j (k2 m_j + k3 v_j) at ``sigma`` (no side memory)
-    and its stiffness bound L (tube_kernel._active, after its distance pass _pass)."""
+    and its stiffness bound L (tube_dynamics._active, after tube_geometry._pass, its distance
+    pass)."""
     prm = tk.param_vector(params, task.t_c_s)
     inflate = float(prm[tk.P_INFLATE])
     r0, n = obs.radii_m, sigma.shape[0]
-    diff, dist, dhat, dmin = tk._pass(sigma, 0.0, obs.t_s, obs.centres_m, obs.velocities_mps,
-                                      r0, obs.radius_rates_mps, r0 + inflate, False, inflate)
+    diff, dist, dhat, dmin = _pass(sigma, 0.0, obs.t_s, obs.centres_m, obs.velocities_mps,
+                                   r0, obs.radius_rates_mps, r0 + inflate, False, inflate)
     goal = np.array(task.target_m) - sigma
-    out = tk._active(sigma, goal, diff, dist, dhat, dmin, obs.ids, obs.velocities_mps,
-                     np.zeros(0, dtype=np.int64), np.zeros((0, n)), prm)
+    out = _active(sigma, goal, diff, dist, dhat, dmin, obs.ids, obs.velocities_mps,
+                  np.zeros(0, dtype=np.int64), np.zeros((0, n)), prm)
     assert out[0] == obs.count  # every obstacle active
     return out[4], float(out[7])
 
