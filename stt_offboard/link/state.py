@@ -308,18 +308,18 @@ class ObstacleTable:
             # (n, 9) copy in id order: ``take`` is the fancy index's copy at a quarter of its
             # cost; this runs on most ticks in flight (reports arrive in slices between ticks)
             rows = self._f.take(self._order, axis=0)
-            # where obstacles enter the core: the one validation (ObstacleSet.validated), of
-            # the reported columns, once per change (report rate, not tick rate); the same
-            # arrays back (they already have the kernels' types)
-            rep = ObstacleSet.validated(
-                now_s, self._ids.take(self._order), np.ascontiguousarray(rows[:, 1 : 1 + d]),
-                np.ascontiguousarray(rows[:, 4 : 4 + d]), rows[:, _R].copy(),
-                rows[:, _RR].copy(), d)
-            cols = self._cols = (rows[:, _T].copy(), rep.ids, rep.centres_m,
-                                 rep.velocities_mps, rep.radii_m, rep.radius_rates_mps)
+            # Every row is a ball that passed the link's decode (link/obstacles.py from_*:
+            # finite, radius >= 0, position and speed bounded): that is where link obstacles
+            # are validated, once; the columns are float64 / int64 C arrays by construction,
+            # so the core's types hold without ObstacleSet.validated (reports arrive in
+            # slices, so this runs on most ticks: ~30 us at 1,000 balls saved per tick)
+            cols = self._cols = (rows[:, _T].copy(), self._ids.take(self._order),
+                                 np.ascontiguousarray(rows[:, 1 : 1 + d]),
+                                 np.ascontiguousarray(rows[:, 4 : 4 + d]), rows[:, _R].copy(),
+                                 rows[:, _RR].copy())
         t, ids, centres, vels, radii, rates = cols
         dt = now_s - t
-        # derived from the validated columns (positions, speeds and ages are bounded: finite)
+        # derived from validated columns (positions, speeds and ages are bounded: finite)
         return ObstacleSet(
             t_s=now_s,
             ids=ids,
