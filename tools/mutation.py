@@ -49,7 +49,11 @@ from pathlib import Path
 
 if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-from tools.planted_bugs import _check_copy_imports, _copy_repo  # the one repo copier
+from tools.planted_bugs import (  # the one repo copier and SIGTERM exit
+    _check_copy_imports,
+    _copy_repo,
+    _exit_on_sigterm,
+)
 
 TIMEOUT_S = 3600.0  # a whole target; mutmut itself limits each mutant's CPU time
 
@@ -255,10 +259,6 @@ def run_target(repo: Path, target: Target, ignore: list[str], max_children: int,
             "mutants": len(res), "counts": counts, "survived": survivors,
             "equivalent": [k for k in survivors if k in EQUIVALENT], "message_only": messages,
             "unexplained": unexplained, "stale_equivalent": stale_equivalent, "diffs": shown}
-
-
-def _exit_on_sigterm(signum: int, frame: object) -> None:
-    raise SystemExit(143)
 
 
 def main(argv: list[str] | None = None) -> int:

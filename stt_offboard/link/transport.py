@@ -201,24 +201,17 @@ class _RxQueue:
         self.closed = False
 
     def put(self, data: bytes) -> None:
-        if self.closed:
-            return
-        if len(self._items) >= self._maxlen:
-            self._items.popleft()
-            self._stats.rx_dropped += 1
-        self._items.append(data)
-        self._stats.rx_chunks += 1
-        self._stats.rx_bytes += len(data)
-        self._wake()
+        self.put_many([data])
 
     def put_many(self, chunks: list[bytes]) -> None:
-        """``put`` of each chunk in order, with one wake-up (a socket read's whole batch)."""
+        """Append the chunks in order, the oldest dropped (counted) beyond ``maxlen``, with
+        one wake-up (a socket read's whole batch; ``put`` is a batch of one)."""
         if self.closed or not chunks:
             return
         items = self._items
         items.extend(chunks)
         over = len(items) - self._maxlen
-        if over > 0:  # drop the oldest, as put would have one by one
+        if over > 0:  # drop the oldest
             for _ in range(over):
                 items.popleft()
             self._stats.rx_dropped += over
@@ -342,17 +335,16 @@ class UdpTransport:
         self.stats.rx_wakeups += 1
         recvfrom = sock.recvfrom
         got: list[bytes] = []
-        addr: Any = None
+        runs: list[tuple[Any, int]] = []  # (sender, datagrams in a row from it)
         run_addr: Any = None
         run = 0
-        peers = self.stats.peers
         try:
             for _ in range(UDP_READ_BATCH):
                 data, addr = recvfrom(_UDP_MAX_DATAGRAM)
                 got.append(data)
                 if addr != run_addr:
                     if run:
-                        peers[run_addr] = peers.get(run_addr, 0) + run
+                        runs.append((run_addr, run))
                     run_addr, run = addr, 0
                 run += 1
         except (BlockingIOError, InterruptedError):
@@ -360,21 +352,25 @@ class UdpTransport:
         except OSError as exc:  # ICMP port unreachable from an earlier send, etc.
             self._on_error(exc)
         if run:
-            peers[run_addr] = peers.get(run_addr, 0) + run
-            if self.address.scheme == "udpin":
-                self.peer = run_addr  # the last sender
-        self._rx.put_many(got)
+            runs.append((run_addr, run))
+        self._deliver(got, runs)
+
+    def _deliver(self, chunks: list[bytes], runs: list[tuple[Any, int]]) -> None:
+        """Queue received datagrams: counted per sender, and a ``udpin`` replies to the last
+        one (both read paths come here)."""
+        peers = self.stats.peers
+        for addr, n in runs:
+            peers[addr] = peers.get(addr, 0) + n
+        if runs and self.address.scheme == "udpin":
+            self.peer = runs[-1][0]
+        self._rx.put_many(chunks)
 
     def _on_error(self, exc: Exception) -> None:
         self.stats.tx_errors += 1
         self.stats.last_error = repr(exc)
 
-    def _on_datagram(self, data: bytes, addr: Any) -> None:
-        peers = self.stats.peers
-        peers[addr] = peers.get(addr, 0) + 1
-        if self.address.scheme == "udpin":
-            self.peer = addr
-        self._rx.put(data)
+    def _on_datagram(self, data: bytes, addr: Any) -> None:  # the proactor fallback's path
+        self._deliver([data], [(addr, 1)])
 
     def send(self, data: bytes) -> None:
         if not data:
