@@ -140,7 +140,7 @@ class SpatiotemporalTube:
         # _augment; Walls holds X and certifies Γ ⊂ X). Vehicle mode only: paper mode ignores
         # it like every other vehicle-mode extension.
         ws = task.workspace if params.mode == "vehicle" else None
-        self._walls = None if ws is None else Walls(ws, params, task.dim)
+        self._walls = None if ws is None else Walls(ws, params)
         self._task = task
         self._params = params
         self._dim = task.dim

@@ -120,7 +120,7 @@ class Walls:
 
     __slots__ = ("_hi", "_hi_l", "_inflate", "_lo", "_lo_l", "_r", "_reach")
 
-    def __init__(self, workspace: Workspace, params: TubeParams, dim: int) -> None:
+    def __init__(self, workspace: Workspace, params: TubeParams) -> None:
         self._lo = np.asarray(workspace.lo_m, dtype=np.float64)
         self._hi = np.asarray(workspace.hi_m, dtype=np.float64)
         self._lo_l = [float(x) for x in workspace.lo_m]

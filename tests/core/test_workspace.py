@@ -41,7 +41,7 @@ def _kst(workspace: Workspace, params: TubeParams, centre_m: np.ndarray) -> np.n
     (tube_layout.state_vector with the tube's Walls; t_c, η, σ̇ do not enter _augment)."""
     n = centre_m.shape[0]
     return state_vector(params, 10.0, np.zeros(n), np.asarray(centre_m, dtype=np.float64),
-                        np.zeros(n), np.zeros(n), Walls(workspace, params, n))
+                        np.zeros(n), np.zeros(n), Walls(workspace, params))
 
 
 def _kernel_augment(workspace: Workspace, params: TubeParams, obstacles: ObstacleSet,
@@ -103,7 +103,7 @@ def test_the_tubes_state_vector_is_the_one_the_augment_tests_build() -> None:
     tube = SpatiotemporalTube(TASK, params)
     mine = state_vector(params, TASK.t_c_s, np.asarray(TASK.target_m, dtype=np.float64),
                         np.asarray(TASK.start_m, dtype=np.float64), np.zeros(2), np.zeros(2),
-                        Walls(X, params, 2))
+                        Walls(X, params))
     assert np.array_equal(tube._kst, mine, equal_nan=True)  # P_AMAX: NaN = no limit
 
 
