@@ -55,3 +55,36 @@ def kernel(func: F) -> F:
         return func
     jitted = _numba.njit(cache=True, fastmath=False, error_model="numpy", nogil=True)(func)
     return cast(F, jitted)
+
+
+def release_link_ir(dispatcher: Any) -> int:
+    """Free the LLVM IR numba keeps beside each compiled specialisation of an entry kernel;
+    returns how many modules were freed (0 without numba, or where numba lacks them).
+
+    numba keeps every kernel's IR (``CodeLibrary._shared_module``; for a kernel loaded from the
+    disk cache, its whole bitcode parsed back into an LLVM module) so that a jitted caller
+    compiled later can link and inline it. The machine code that runs is separate and stays.
+    For the tube's entry points the IR is ~8-16 MB each, ~10 % of the ``fly`` process's memory
+    (the RSS target, docs/benchmark.md). Only an entry kernel may give it up: one that no
+    other kernel calls (``ENTRY_KERNELS``, checked in tests/core/test_jit.py), locked with
+    ``disable_compile`` first so that it never compiles again. Call right after each entry's
+    load: the next load then reuses the memory, which lowers the peak, not only the total."""
+    if _numba is None:
+        return 0
+    if getattr(dispatcher, "_can_compile", False):
+        raise ValueError(f"release_link_ir: {dispatcher} is not locked (disable_compile)")
+    freed = 0
+    for cres in getattr(dispatcher, "overloads", {}).values():
+        library = getattr(cres, "library", None)
+        if getattr(library, "_shared_module", None) is not None:
+            library._shared_module = None  # type: ignore[union-attr]
+            freed += 1
+    return freed
+
+
+# The kernels the Python side calls and no kernel calls (see release_link_ir), by module.
+ENTRY_KERNELS: dict[str, tuple[str, ...]] = {
+    "stt_offboard.core.tube_kernel": ("tube_sample", "tube_rollouts"),  # not tube_step
+    "stt_offboard.core.funnel_kernel": ("funnel_update",),
+    "stt_offboard.core.guard": ("_guard_kernel",),
+}

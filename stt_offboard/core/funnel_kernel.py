@@ -36,7 +36,7 @@ from math import copysign, exp, frexp, isfinite, isinf, isnan, ldexp, log, sqrt
 
 import numpy as np
 
-from stt_offboard.core._jit import HAVE_NUMBA, kernel
+from stt_offboard.core._jit import HAVE_NUMBA, kernel, release_link_ir
 from stt_offboard.core.types import FloatArray
 
 # --- layout of ``buf`` ----------------------------------------------------------------------
@@ -347,6 +347,7 @@ def warm_up() -> None:
     funnel_update(0.0, vecs[0], vecs[1], vecs[2], vecs[3], 1.0, buf, np.empty(3))
     _hypot3(3.0, 4.0, 0.0)
     getattr(funnel_update, "disable_compile")()  # noqa: B009 - numba Dispatcher, not typed
+    release_link_ir(funnel_update)
     # The compiled specialisation's own entry point (what the dispatcher calls once it has
     # matched the argument types) skips the dispatcher's type matching, ~0.2 µs of a ~0.7 µs
     # call. It converts its arguments as the signature says without checking an array's

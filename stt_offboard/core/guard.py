@@ -46,7 +46,7 @@ from typing import Literal
 
 import numpy as np
 
-from stt_offboard.core._jit import HAVE_NUMBA, kernel
+from stt_offboard.core._jit import HAVE_NUMBA, kernel, release_link_ir
 from stt_offboard.core.types import (
     FloatArray,
     GuardOutput,
@@ -463,3 +463,4 @@ def warm_up() -> None:
                   loose(np.ones((1, 3))), loose(np.zeros((1, 3))), loose(np.full(1, 0.3)),
                   loose(np.zeros(1)), loose(c), np.empty(3))
     getattr(_guard_kernel, "disable_compile")()  # noqa: B009 - numba Dispatcher, not typed
+    release_link_ir(_guard_kernel)

@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from stt_offboard.core._jit import HAVE_NUMBA, kernel
+from stt_offboard.core._jit import HAVE_NUMBA, kernel, release_link_ir
 from stt_offboard.core.tube_certificate import (
     _applied_velocity,
     _certificate_numbers,
@@ -472,12 +472,13 @@ def load() -> None:
     step: Any = tube_step
     sample: Any = tube_sample
     rollout: Any = tube_rollouts
-    step.compile(step_sig)
-    sample.compile(sample_sig)
-    rollout.compile(rollout_sig)
-    step.disable_compile()
-    sample.disable_compile()
-    rollout.disable_compile()
+    # Entry kernels first, each released as soon as it is loaded so that the next load reuses
+    # the memory (_jit.release_link_ir). tube_step keeps its IR: _rollout_one calls it.
+    for dispatcher, sig in ((rollout, rollout_sig), (sample, sample_sig), (step, step_sig)):
+        dispatcher.compile(sig)
+        dispatcher.disable_compile()
+        if dispatcher is not step:
+            release_link_ir(dispatcher)
     STEP_ENTRY = step.overloads[step_sig].entry_point
 
 
