@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections import Counter
+from collections import Counter, deque
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -194,6 +194,10 @@ class FakePx4Config:
     drag_per_s: float = 1.0  # linear drag a −= k·v (SIH: SIH_KDV 1 N/(m/s) on SIH_MASS 1 kg)
     hover_thrust_error: float = 0.025  # estimate 2.5 % high → a = 0 climbs (SIH: 0.5 m in 3 s)
     tilt_lag_s: float = 0.1  # horizontal: attitude loop, fitted to SIH's x step (0 = none)
+    # Dead time from the acceleration command to the vehicle, all axes (0 = none). SITL's
+    # closed loop with the app fits 0.1-0.2 s (docs/fake_px4.md, "Response delay"); the
+    # default stays 0 so that the missions' tuning on this fake is unchanged.
+    response_delay_s: float = 0.0
     takeoff_ramp: bool = True  # TakeoffHandling ramp + MPC_TKO_SPEED/MPC_TKO_RAMP_T profile
     land_slowdown: bool = True  # MPC_LAND_ALT1/2 interpolation and MPC_LAND_CRWL below ALT3
     # Extra harmless autopilot traffic (NAMED_VALUE_FLOAT), for the runtime's load benchmark
@@ -209,7 +213,7 @@ class FakePx4Config:
         return cls(**{**base, **overrides})
 
     def __post_init__(self) -> None:
-        for name in ("drag_per_s", "traffic_msgs_per_s", "tilt_lag_s"):
+        for name in ("drag_per_s", "traffic_msgs_per_s", "tilt_lag_s", "response_delay_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"FakePx4Config.{name} must be finite and ≥ 0, got {v}")
@@ -303,6 +307,8 @@ class FakePx4:
         self._takeoff_start_s = boot_s
         self._takeoff_z0_m = 0.0
         self._tilt_xy_mps2 = np.zeros(2)  # horizontal acceleration after the tilt response
+        # (time, command) not yet applied, oldest first: the response_delay_s dead time
+        self._delayed: deque[tuple[float, FloatArray]] = deque()
         # UserModeIntention._nav_state_after_disarming: last user mode that allows arming
         self._mode_after_disarm: Px4Mode = pm.AUTO_LOITER
         self._timesync_sent = 0
@@ -915,6 +921,7 @@ class FakePx4:
         self.reset_counter = 0
         self._loop.reset()
         self._tilt_xy_mps2 = np.zeros(2)
+        self._delayed.clear()
         self._last_cmd_ned_mps2 = np.zeros(3)
         self._low_battery_warned = False
         self._hold_ned_m = self.estimated_position_ned_m
@@ -1107,7 +1114,7 @@ class FakePx4:
                 if not np.all(np.isfinite(cmd)):  # never feed NaN to the model
                     self.counters["nonfinite_command"] += 1
                     cmd = np.zeros(3)
-                cmd = self._tilt_response(cmd, dt)
+                cmd = self._tilt_response(self._dead_time(cmd), dt)
                 self._last_cmd_ned_mps2 = cmd
                 self.vehicle.step(cmd, dt)
                 t += dt
@@ -1125,6 +1132,20 @@ class FakePx4:
         due = [p for p in self._out if p.at_s <= self._now_s + 1e-9]
         self._out = [p for p in self._out if p.at_s > self._now_s + 1e-9]
         return [p.msg for p in due]
+
+    def _dead_time(self, cmd: FloatArray) -> FloatArray:
+        """The command of ``response_delay_s`` ago (the newest one at least that old; until
+        one is, the oldest): PX4's setpoint-to-thrust pipeline and its estimator's latency,
+        which SITL shows as a dead time that a first-order lag does not model."""
+        delay = self.cfg.response_delay_s
+        if delay <= 0.0:
+            return cmd
+        q = self._delayed
+        q.append((self._now_s, cmd))
+        due = self._now_s - delay + 1e-9
+        while len(q) > 1 and q[1][0] <= due:
+            q.popleft()
+        return q[0][1]
 
     def _tilt_response(self, cmd: FloatArray, dt_s: float) -> FloatArray:
         """Horizontal acceleration reaches the vehicle through the attitude loop (it must tilt

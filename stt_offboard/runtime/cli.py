@@ -76,6 +76,7 @@ def run_sim(args: argparse.Namespace) -> int:
         return 2
     opts = SimOptions(seed=args.seed, faults=faults, drag_per_s=args.drag,
                       hover_thrust_error=args.hover_error,
+                      response_delay_s=args.response_delay,
                       log_root=Path(args.log_dir) if args.log_dir else None)
     result, _ = run_loop(sim_mission(mission, opts), args.speed)
     code = _finish(result, args.json)
@@ -100,15 +101,29 @@ def run_demo(args: argparse.Namespace) -> int:
     return run_sim(args)
 
 
+def _non_negative(text: str) -> float:
+    """argparse type: a finite number ≥ 0 (the fake refuses others; say so before it starts)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (value >= 0.0 and value != float("inf")):
+        raise argparse.ArgumentTypeError(f"must be finite and >= 0, got {text!r}")
+    return value
+
+
 def _sim_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the fake PX4 (noise, loss)")
     p.add_argument("--speed", choices=("realtime", "fast"), default="fast",
                    help="fast: virtual clock that jumps ahead when idle (default)")
-    p.add_argument("--drag", type=float, default=None, metavar="PER_S",
+    p.add_argument("--drag", type=_non_negative, default=None, metavar="PER_S",
                    help="linear drag of the fake's vehicle, 1/s (default: PX4 SIH's, 1.0)")
     p.add_argument("--hover-error", type=float, default=None, metavar="FRACTION",
                    help="hover-thrust estimate error of the fake, e.g. 0.1 = 10 %% high "
                         "(default: the fake's SIH-like value)")
+    p.add_argument("--response-delay", type=_non_negative, default=None, metavar="S",
+                   help="dead time from acceleration setpoint to the fake's vehicle, s "
+                        "(default 0; PX4 SITL behaves like 0.1-0.2, docs/fake_px4.md)")
     p.add_argument("--json", action="store_true", help="print the result as one JSON line")
     p.add_argument("--log-dir", help="flight-log root (default: the mission's log.dir)")
 

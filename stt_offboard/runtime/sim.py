@@ -79,6 +79,7 @@ class SimOptions:
     # climbs; docs/fake_px4.md); a number overrides it (0.0 = none)
     drag_per_s: float | None = None
     hover_thrust_error: float | None = None
+    response_delay_s: float | None = None  # None: the fake's default (0: no dead time)
     ekf_converge_s: float = 2.0
     traffic_msgs_per_s: float = 0.0
     extra_params: tuple[tuple[str, float], ...] = ()
@@ -96,7 +97,8 @@ def fake_config(mission: LoadedMission, opts: SimOptions) -> tuple[FakePx4Config
     cfg_kwargs: dict[str, Any] = {"seed": opts.seed, "params": params,
                                   "ekf_converge_s": opts.ekf_converge_s}
     fields = FakePx4Config.__dataclass_fields__
-    for name in ("drag_per_s", "hover_thrust_error", "traffic_msgs_per_s"):
+    for name in ("drag_per_s", "hover_thrust_error", "response_delay_s",
+                 "traffic_msgs_per_s"):
         value = getattr(opts, name)
         if value is not None and (value or name != "traffic_msgs_per_s"):
             if name not in fields:

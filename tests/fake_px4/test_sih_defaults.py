@@ -112,3 +112,28 @@ def test_idealised_switches_everything_back(make_harness) -> None:
     h.command(22, *NAN7)
     h.run(0.5)
     assert h.fake.landed_state == 3  # no thrust ramp: off the ground at once
+
+
+def test_response_delay_holds_the_old_command_for_the_dead_time(make_harness) -> None:
+    """``response_delay_s`` (default 0, what the tests above fly): the vehicle gets the command
+    of that long ago, on every axis; after it the step goes through the same tilt lag."""
+    assert FakePx4Config().response_delay_s == 0.0
+    delayed = make_harness(FakePx4Config(response_delay_s=0.2))
+    plain = make_harness(FakePx4Config())
+    for h in (delayed, plain):
+        hover_in_offboard(h)
+        h.stream(50.0, 3135, 1, (0, 0, 0), (0, 0, 0), (1.0, 0.0, 0.0))
+    delayed.run(0.18)
+    plain.run(0.18)
+    assert abs(delayed.fake.velocity_ned_mps[0]) < 1e-3  # still the old (zero) command
+    assert plain.fake.velocity_ned_mps[0] > 0.03
+    delayed.run(1.0)  # 1.18 s after the step: 0.98 s of it reached the vehicle
+    plain.run(0.8)  # 0.98 s after the step
+    assert delayed.fake.velocity_ned_mps[0] == pytest.approx(plain.fake.velocity_ned_mps[0],
+                                                             abs=0.03)
+
+
+@pytest.mark.parametrize("bad", [-0.1, math.inf, math.nan])
+def test_response_delay_must_be_finite_and_not_negative(bad: float) -> None:
+    with pytest.raises(ValueError, match="response_delay_s"):
+        FakePx4Config(response_delay_s=bad)

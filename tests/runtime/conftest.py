@@ -126,6 +126,7 @@ def fly(
     seed: int = 0,
     drag_per_s: float | None = None,
     hover_thrust_error: float | None = None,
+    response_delay_s: float | None = None,
     extra_params: Sequence[tuple[str, float]] = (),
     during: Callable[[App, FakePx4Server, FakeTap], Awaitable[Any]] | None = None,
     on_event: Callable[[App, float, str, dict[str, Any]], None] | None = None,
@@ -143,7 +144,8 @@ def fly(
         mission_or_path)
     opts = SimOptions(seed=seed, faults=tuple(parse_fault_spec(f) for f in faults),
                       drag_per_s=drag_per_s, hover_thrust_error=hover_thrust_error,
-                      extra_params=tuple(extra_params), status_line=False, log_root=log_root)
+                      response_delay_s=response_delay_s, extra_params=tuple(extra_params),
+                      status_line=False, log_root=log_root)
     box: dict[str, Any] = {}
 
     def on_start(app: App, server: FakePx4Server) -> None:

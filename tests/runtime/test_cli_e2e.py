@@ -72,6 +72,15 @@ def test_sim_bad_fault_spec_exit_2(tmp_path: Path) -> None:
     assert proc.returncode == 2 and "link-loss@soon" in proc.stderr
 
 
+@pytest.mark.parametrize(("option", "value"), [("--response-delay", "-1"),
+                                             ("--drag", "-0.5"), ("--response-delay", "nan"),
+                                             ("--drag", "inf"), ("--response-delay", "soon")])
+def test_sim_bad_vehicle_option_exit_2_names_it(tmp_path: Path, option: str, value: str) -> None:
+    proc = cli("sim", str(SHORT), option, value, cwd=tmp_path)
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    assert option in proc.stderr and value in proc.stderr and "Traceback" not in proc.stderr
+
+
 def bad_mission(tmp_path: Path) -> Path:
     bad = tmp_path / "bad.yaml"
     bad.write_text(SHORT.read_text().replace("t_c_s: 6.0", "t_c_s: 6.0\n    stay_sec: 1"))

@@ -138,3 +138,27 @@ def test_short_mission_is_short(short_nominal: Any) -> None:
     finish = short_nominal.events("finish")[0]["t_s"] - short_nominal.boot_s
     assert finish < 30.0
     assert math.isclose(short_nominal.app.mission.legs_ned[0].task.t_c_s, 6.0)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["first_flight", "sitl_hover_s"])
+def test_first_flight_missions_fly_through_sitls_dead_time(name: str, e2e: Any) -> None:
+    """The missions meant for a first real or SITL flight, against the fake with the dead
+    time PX4 SITL's closed loop fits (0.15 s, docs/fake_px4.md "Response delay") on top of
+    SIH's drag and a hover thrust 10 % high. The command then oscillates as on SITL (its
+    spread, 1.3 m/s², is 3.5x the delay-free flight's; SITL's 1.1): the missions must still
+    succeed inside the tube."""
+    path = ROOT / "missions" / f"{name}.yaml"
+    flights = {d: e2e.fly(path, drag_per_s=1.0, hover_thrust_error=0.1, response_delay_s=d)
+               for d in (0.0, 0.15)}
+    spread = {}
+    for d, flight in flights.items():
+        r = flight.result
+        assert r["success"], (d, r["reason"])
+        assert r["tube_exits"] == 0 and r["collisions"] == 0 and r["failsafe"] is None
+        ticks = flight.log.ticks
+        leg = ticks["stream"] == 3.0
+        assert np.nanmax(ticks["e1"][leg]) < 1.0
+        accel = np.stack([ticks[f"accel_{a}_mps2"][leg] for a in "ne"])
+        spread[d] = float(np.nanstd(accel, axis=1).max())
+    assert spread[0.15] > 2.0 * spread[0.0], spread  # the dead time is felt
