@@ -151,7 +151,10 @@ FLIGHT_MAX_OBSTACLES_2D = 16
 # * limits: 2 m/s² horizontal, 1.5 up, 1.0 down (NED), 1.0 m/s horizontal, 0.5 m/s vertical:
 #   gentle attitude changes and a vertical speed PX4's default land/takeoff speeds exceed;
 # * guard (C7) on, braking at the 2 m/s² the vehicle can do (GUARD_DEFAULTS brake at the sim
-#   quad's 5 m/s² limit; an envelope assuming more than the airframe gives triggers too late);
+#   quad's 5 m/s² limit; an envelope assuming more than the airframe gives triggers too late),
+#   after a lag of 0.2 s: what PX4 SITL's closed loop with the app fits from setpoint to
+#   velocity (0.16-0.2 s, docs/fake_px4.md "Response delay"; GUARD_DEFAULTS' 0.07 s is the sim
+#   quad's), so the envelope brakes as early as a real PX4 vehicle needs;
 # * look-ahead: the 3D preset (1 s, only while the tube is narrowed), no wall twins;
 # * target approach (C8) on, the funnel as tuned for the quad (FUNNEL_ORDER2).
 FIRST_FLIGHT = FlightStackParams(
@@ -161,7 +164,7 @@ FIRST_FLIGHT = FlightStackParams(
     limits=VehicleLimits(accel_max_xy_mps2=2.0, accel_max_up_mps2=1.5, accel_max_down_mps2=1.0,
                          speed_max_xy_mps=1.0, speed_max_z_mps=0.5),
     lookahead=LOOKAHEAD_3D,
-    guard=replace(GUARD_DEFAULTS, brake_accel_mps2=2.0),
+    guard=replace(GUARD_DEFAULTS, brake_accel_mps2=2.0, lag_s=0.2),
     target_approach=TARGET_APPROACH_DEFAULTS,
     max_obstacles=FLIGHT_MAX_OBSTACLES,
 )

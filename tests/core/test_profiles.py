@@ -64,6 +64,8 @@ def test_first_flight_is_slow_and_has_every_safety_layer() -> None:
         2.0, 1.5, 1.0)
     assert (lim.speed_max_xy_mps, lim.speed_max_z_mps) == (1.0, 0.5)
     assert p.guard is not None and p.guard.brake_accel_mps2 <= lim.accel_max_xy_mps2
+    # the guard's lag is a real PX4 vehicle's (SITL fit 0.16-0.2 s), not the sim quad's
+    assert p.guard.lag_s == 0.2 > profiles.GUARD_DEFAULTS.lag_s
     assert p.target_approach is not None and p.lookahead == profiles.LOOKAHEAD_3D
     assert p.lookahead is not None and not p.lookahead.wall_images
     # the old core.tube.VEHICLE_PARAMS values (now profiles.VEHICLE_TUBE) are its base
