@@ -87,7 +87,8 @@ TARGETS: tuple[Target, ...] = (
         (f"{_CMD}xǁCommandManagerǁ*", f"{_CMD}x__result__mutmut_*",
          f"{_CMD}xǁCommandConfigǁ*", f"{_CMD}xǁCommandRequestǁ*"),
         ("tests/link/test_commands.py", "tests/link/test_ack_target_filter.py",
-         "tests/link/test_protocol.py", "tests/link/test_commands_mutants.py"),
+         "tests/link/test_protocol.py", "tests/link/test_commands_mutants.py",
+         "tests/link/test_commands_mutants_2.py"),
     ),
     Target(
         "link_ack_filter", "stt_offboard/link/protocol.py",
@@ -102,7 +103,8 @@ TARGETS: tuple[Target, ...] = (
         (f"{_FAKE}_offboard_loss_fallback*", f"{_FAKE}_resolve_nav_mode*",
          f"{_FAKE}offboard_available*"),
         ("tests/fake_px4/test_offboard_loss_actions.py", "tests/fake_px4/test_autopilot.py",
-         "tests/fake_px4/test_faults.py", "tests/fake_px4/test_fake_failsafe_mutants.py"),
+         "tests/fake_px4/test_faults.py", "tests/fake_px4/test_fake_failsafe_mutants.py",
+         "tests/fake_px4/test_fake_failsafe_mutants_2.py"),
     ),
 )
 

@@ -87,4 +87,5 @@ ENTRY_KERNELS: dict[str, tuple[str, ...]] = {
     "stt_offboard.core.tube_kernel": ("tube_sample", "tube_rollouts"),  # not tube_step
     "stt_offboard.core.funnel_kernel": ("funnel_update",),
     "stt_offboard.core.guard": ("_guard_kernel",),
+    "stt_offboard.core.flight_stack": ("_nearest_kernel",),
 }

@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from stt_offboard.core._jit import HAVE_NUMBA, kernel, release_link_ir
 from stt_offboard.core.assumptions import check_mission_assumptions
 from stt_offboard.core.funnel import FunnelController, validate_funnel_params
 from stt_offboard.core.guard import CollisionGuard, validate_guard_params
@@ -50,6 +51,7 @@ from stt_offboard.core.types import (
     FunnelOutput,
     FunnelParams,
     GuardParams,
+    IntArray,
     MissionAssumptions,
     ObstacleSet,
     ReachAvoidTask,
@@ -120,6 +122,75 @@ def nearest_obstacles(obstacles: ObstacleSet, centre_m: FloatArray, t_s: float,
     return _nearest(obstacles, centre_m, t_s, k)[0]
 
 
+@kernel
+def _nearest_kernel(c: FloatArray, v: FloatArray, r: FloatArray, rr: FloatArray, dt: float,
+                    centre: FloatArray, k: int, idx: IntArray) -> float:
+    """Rows of the ``k`` smallest gaps ‖c + dt·v − centre‖ − max(r + dt·ṙ, 0) into ``idx``
+    (ascending; a non-finite gap counts as −inf; ties at the k-th gap go to the lower rows);
+    returns the smallest gap left out. One pass for the gaps and a partition: the numpy
+    version took ~10 array passes and an argpartition per tick (~60 µs of ~500 at 1,000
+    obstacles; tests/core/test_obstacle_cap.py keeps it as the oracle)."""
+    m, n = c.shape[0], c.shape[1]
+    gap = np.empty(m)
+    for i in range(m):
+        s = 0.0
+        for j in range(n):
+            cj = c[i, j] + dt * v[i, j] if dt != 0.0 else c[i, j]
+            d = cj - centre[j]
+            s += d * d
+        ri = r[i]
+        if dt != 0.0:
+            ri = ri + dt * rr[i]
+            if ri < 0.0:  # np.maximum(ri, 0.0): NaN stays NaN (a -inf gap below)
+                ri = 0.0
+        g = math.sqrt(s) - ri
+        gap[i] = g if math.isfinite(g) else -np.inf
+    part = np.partition(gap, k)  # [k]: the smallest left out; [:k] (unordered) the k smallest
+    kth = part[0]
+    for i in range(1, k):
+        if part[i] > kth:
+            kth = part[i]
+    ties = k
+    for i in range(m):
+        if gap[i] < kth:
+            ties -= 1
+    out = 0
+    for i in range(m):
+        g = gap[i]
+        if g < kth or (g == kth and ties > 0):
+            if g == kth:
+                ties -= 1
+            idx[out] = i
+            out += 1
+    return float(part[k])
+
+
+_nearest_entry: Callable[..., float] = _nearest_kernel
+_nearest_warm = False
+
+
+def _warm_up_nearest() -> None:
+    """Compile (or load from the disk cache) the cap's one specialisation, then lock it: its
+    arrays read-only float64 of any stride (what every ObstacleSet array fits), so no control
+    tick compiles; an array of another dtype raises TypeError and ``_nearest`` converts."""
+    global _nearest_warm
+    if _nearest_warm or not HAVE_NUMBA:
+        return
+
+    def loose(a: FloatArray) -> FloatArray:  # read-only and strided: the widest array type
+        wide = np.zeros((*a.shape[:-1], 2 * a.shape[-1]))[..., ::2]
+        wide[...] = a
+        wide.flags.writeable = False
+        return wide
+
+    c = loose(np.arange(6.0).reshape(2, 3))
+    _nearest_kernel(c, loose(np.zeros((2, 3))), loose(np.full(2, 0.1)), loose(np.zeros(2)),
+                    0.5, loose(np.zeros(3)), 1, np.empty(1, dtype=np.int64))
+    getattr(_nearest_kernel, "disable_compile")()  # noqa: B009 - numba Dispatcher, not typed
+    release_link_ir(_nearest_kernel)
+    _nearest_warm = True
+
+
 def _nearest(obstacles: ObstacleSet, centre_m: FloatArray, t_s: float,
              k: int) -> tuple[ObstacleSet, float]:
     """:func:`nearest_obstacles` and the smallest gap among the obstacles it left out (+inf
@@ -127,21 +198,22 @@ def _nearest(obstacles: ObstacleSet, centre_m: FloatArray, t_s: float,
     m = obstacles.ids.shape[0]
     if k <= 0 or m <= k:
         return obstacles, math.inf
-    c = obstacles.centres_m
-    r = obstacles.radii_m
-    dt = t_s - obstacles.t_s
-    if dt != 0.0:
-        c = c + dt * obstacles.velocities_mps
-        r = np.maximum(r + dt * obstacles.radius_rates_mps, 0.0)
-    diff = c - centre_m
-    gap = np.sqrt(np.einsum("ij,ij->i", diff, diff))
-    gap -= r
-    if not math.isfinite(float(gap.sum())):
-        gap[~np.isfinite(gap)] = -np.inf
-    part = np.argpartition(gap, k)  # [0, k): the k smallest; [k]: the smallest left out
-    dropped_min = float(gap[part[k]])
-    idx = part[:k]
-    idx.sort()
+    idx = np.empty(k, dtype=np.int64)
+    args = (obstacles.centres_m, obstacles.velocities_mps, obstacles.radii_m,
+            obstacles.radius_rates_mps, float(t_s - obstacles.t_s))
+    centre = np.asarray(centre_m, dtype=np.float64)
+    c, v, r, rr = args[:4]
+    # memory safety: the kernel indexes by c's shape and numba does not bounds-check
+    if (c.ndim != 2 or v.shape != c.shape or r.shape != (m,) or rr.shape != (m,)
+            or c.shape[0] != m or centre.shape != (c.shape[1],)):
+        raise ValueError(f"nearest_obstacles: obstacle arrays disagree: centres {c.shape}, "
+                         f"velocities {v.shape}, radii {r.shape}, rates {rr.shape}, "
+                         f"ids ({m},), centre {centre.shape}")
+    try:
+        dropped_min = _nearest_entry(*args, centre, int(k), idx)
+    except TypeError:  # arrays of other dtypes than the locked kernel takes (warm_up)
+        conv = [np.ascontiguousarray(a, dtype=np.float64) for a in args[:4]]
+        dropped_min = _nearest_entry(*conv, args[4], centre, int(k), idx)
     # ``take``: the same copies as fancy indexing, without its per-call overhead (every tick)
     sub = ObstacleSet(t_s=obstacles.t_s, ids=obstacles.ids.take(idx),
                       centres_m=obstacles.centres_m.take(idx, axis=0),
@@ -426,7 +498,8 @@ def _entry_dispatchers(wall_images: bool) -> list[Any]:
     from stt_offboard.core import wall_images as wall_images_mod
 
     out = [tube_kernel.tube_step, tube_kernel.tube_sample, tube_kernel.tube_rollouts,
-           funnel_kernel.funnel_update, getattr(guard, "_guard_kernel")]  # noqa: B009
+           funnel_kernel.funnel_update, getattr(guard, "_guard_kernel"),  # noqa: B009
+           _nearest_kernel]
     if wall_images:
         out.append(getattr(wall_images_mod, "_images_kernel"))  # noqa: B009
     return out
@@ -465,6 +538,7 @@ def warm_up(params: FlightStackParams | None = None, *,
         tube_mod.warm_up()
         funnel_mod.warm_up()
         guard_mod.warm_up()
+        _warm_up_nearest()
         if walls:
             wall_images_mod.warm_up()
         misses1, hits1 = _cache_counts(dispatchers)

@@ -159,3 +159,73 @@ def test_the_cap_is_validated_and_on_in_every_flight_profile() -> None:
     assert QUAD_3D.max_obstacles == 0 and QUAD_2D.max_obstacles == 0
     for name, p in PROFILES.items():
         assert p.max_obstacles > 0, name
+
+
+def _nearest_reference(obstacles: ObstacleSet, centre_m: np.ndarray, t_s: float,
+                       k: int) -> tuple[np.ndarray, float]:
+    """The oracle: flight_stack._nearest as numpy wrote it before the kernel (argpartition),
+    returning the kept rows and the smallest gap left out."""
+    c, r = obstacles.centres_m, obstacles.radii_m
+    dt = t_s - obstacles.t_s
+    if dt != 0.0:
+        c = c + dt * obstacles.velocities_mps
+        r = np.maximum(r + dt * obstacles.radius_rates_mps, 0.0)
+    diff = c - centre_m
+    gap = np.sqrt(np.einsum("ij,ij->i", diff, diff)) - r
+    gap[~np.isfinite(gap)] = -np.inf
+    part = np.argpartition(gap, k)
+    return np.sort(part[:k]), float(gap[part[k]])
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_the_selection_kernel_is_the_numpy_oracle(seed: int) -> None:
+    from stt_offboard.core.flight_stack import _nearest, _warm_up_nearest
+
+    _warm_up_nearest()  # the locked specialisation, as in flight
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(20, 1500))
+    k = int(rng.integers(1, n))
+    dim = int(rng.integers(2, 4))
+    obs = ObstacleSet(t_s=0.0, ids=rng.permutation(n).astype(np.int64),
+                      centres_m=rng.uniform(-30.0, 30.0, (n, dim)),
+                      velocities_mps=rng.uniform(-2.0, 2.0, (n, dim)),
+                      radii_m=rng.uniform(0.0, 1.0, n),
+                      radius_rates_mps=rng.uniform(-0.5, 0.5, n))
+    centre = rng.uniform(-5.0, 5.0, dim)
+    t_s = float(rng.choice([0.0, 0.013, 1.7]))  # radii shrink below 0 at 1.7 s: the clamp
+    sub, dropped = _nearest(obs, centre, t_s, k)
+    rows, want_dropped = _nearest_reference(obs, centre, t_s, k)
+    np.testing.assert_array_equal(sub.ids, obs.ids[rows])
+    np.testing.assert_array_equal(sub.centres_m, obs.centres_m[rows])
+    # the same gap to the last few ulps: numpy's einsum sums a 3-vector's squares as
+    # (x² + z²) + y², the kernel in order; the choice of rows is the same
+    assert dropped == pytest.approx(want_dropped, rel=1e-14, abs=1e-14)
+
+
+def test_ties_at_the_kth_gap_keep_the_lower_rows_and_non_finite_rows_first() -> None:
+    from stt_offboard.core.flight_stack import _nearest
+
+    n = 10
+    centres = np.zeros((n, 3))
+    centres[:, 0] = [5.0, 1.0, 3.0, 3.0, 3.0, 9.0, 3.0, 2.0, 7.0, 3.0]
+    obs = ObstacleSet(t_s=0.0, ids=np.arange(100, 100 + n, dtype=np.int64), centres_m=centres,
+                      velocities_mps=np.zeros((n, 3)), radii_m=np.zeros(n),
+                      radius_rates_mps=np.zeros(n))
+    sub, dropped = _nearest(obs, np.zeros(3), 0.0, 4)  # gaps 1, 2 then 3 (rows 2,3,4,6,9)
+    assert sub.ids.tolist() == [101, 102, 103, 107] and dropped == 3.0
+    bad = replace(obs, velocities_mps=obs.velocities_mps.copy())
+    bad.velocities_mps[5, 0] = np.inf  # extrapolated to inf: a non-finite gap ranks first
+    sub, dropped = _nearest(bad, np.zeros(3), 0.5, 2)
+    assert sub.ids.tolist() == [101, 105] and dropped == 2.0
+
+
+def test_mismatched_obstacle_arrays_are_refused_before_the_kernel() -> None:
+    from stt_offboard.core.flight_stack import _nearest
+
+    obs = _crowd(40, seed=3)
+    short = object.__new__(ObstacleSet)  # what validation would refuse, built around it
+    for name in ("t_s", "ids", "centres_m", "radii_m", "radius_rates_mps"):
+        object.__setattr__(short, name, getattr(obs, name))
+    object.__setattr__(short, "velocities_mps", obs.velocities_mps[:10])
+    with pytest.raises(ValueError, match="obstacle arrays disagree"):
+        _nearest(short, np.zeros(3), 0.1, 5)
