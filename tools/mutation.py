@@ -79,7 +79,8 @@ TARGETS: tuple[Target, ...] = (
         # the hypothesis property tests (test_supervisor_properties.py, ~30 s) are left out:
         # every surviving mutant would run them in full
         ("tests/supervisor/test_supervisor_flow.py", "tests/supervisor/test_supervisor_triggers.py",
-         "tests/supervisor/test_pose_frozen.py", "tests/supervisor/test_supervisor_mutants.py"),
+         "tests/supervisor/test_pose_frozen.py", "tests/supervisor/test_supervisor_mutants.py",
+         "tests/supervisor/test_supervisor_mutants_2.py"),
     ),
     Target(
         "link_commands", "stt_offboard/link/commands.py",
@@ -95,7 +96,8 @@ TARGETS: tuple[Target, ...] = (
         # where a received COMMAND_ACK / HEARTBEAT is matched and commands are written
         (f"{_PROTO}_on_command_ack*", f"{_PROTO}_write_commands*", f"{_PROTO}command_long*"),
         ("tests/link/test_commands.py", "tests/link/test_ack_target_filter.py",
-         "tests/link/test_protocol.py", "tests/link/test_commands_mutants.py"),
+         "tests/link/test_protocol.py", "tests/link/test_commands_mutants.py",
+         "tests/link/test_commands_mutants_2.py"),
     ),
     Target(
         "fake_px4_failsafe", "stt_offboard/fake_px4/autopilot.py",
@@ -121,6 +123,72 @@ EQUIVALENT: dict[str, str] = {
     f"{_SUP}_close__mutmut_80": "(heartbeat_t_s or 0.0) → 1.0 after the link-up check, as "
     "_check_disarmed_4",
     f"{_SUP}_escalate__mutmut_2": "an assertion weakened (and → or): it holds on every path",
+    # __init__ placeholders (each also declares the attribute's type): set again on entering
+    # the phase that reads them, before any read (docs/testing.md, "Equivalent mutants")
+    f"{_SUP}__init____mutmut_15": "_last_tel TelemetryState() → None: step() sets it first; "
+    "only _go / _finish read it, and on_command_result reaches those after steps",
+    f"{_SUP}__init____mutmut_16": "_waiting None → '': any non-tuple start differs from the "
+    "first failing tuple, its only comparison",
+    f"{_SUP}__init____mutmut_17": "_battery_warned False → None: read only as a truth value",
+    f"{_SUP}__init____mutmut_19": "_params_warned False → None: read only as a truth value",
+    f"{_SUP}__init____mutmut_22": "_arm_sent_t_s 0.0 → 1.0: set when arm is sent (PREFLIGHT → "
+    "ARMING), read only in ARMING and the FLYING triggers",
+    f"{_SUP}__init____mutmut_23": "_z_ground_m None → '': set at ARMING → TAKEOFF, read only "
+    "in TAKEOFF",
+    f"{_SUP}__init____mutmut_26": "_mode_at_arm None → '': set at ARMING → TAKEOFF, read only "
+    "in TAKEOFF",
+    f"{_SUP}__init____mutmut_27": "_takeoff_seen False → None: reset at ARMING → TAKEOFF, read "
+    "only in TAKEOFF",
+    f"{_SUP}__init____mutmut_28": "_takeoff_seen False → True: as _27",
+    f"{_SUP}__init____mutmut_29": "_stream_t_s 0.0 → None: set on entering OFFBOARD_ENTRY "
+    "(_enter_offboard_entry), read only there",
+    f"{_SUP}__init____mutmut_30": "_stream_t_s 0.0 → 1.0: as _29",
+    f"{_SUP}__init____mutmut_32": "_offboard_attempts 0 → None: reset on entering "
+    "OFFBOARD_ENTRY, read only there",
+    f"{_SUP}__init____mutmut_33": "_offboard_attempts 0 → 1: as _32",
+    f"{_SUP}__init____mutmut_34": "_offboard_failed False → None: as _32",
+    f"{_SUP}__init____mutmut_35": "_offboard_failed False → True: as _32",
+    f"{_SUP}__init____mutmut_36": "_scheduled_start_s 0.0 → None: set when OFFBOARD is "
+    "confirmed, before the first _late_by",
+    f"{_SUP}__init____mutmut_37": "_scheduled_start_s 0.0 → 1.0: as _36",
+    f"{_SUP}__init____mutmut_39": "_closing None → '': set on entering LANDING / FAILSAFE; "
+    "on_command_result tests the state before it",
+    f"{_SUP}_arming__mutmut_24": "_ekf_baseline = None at arming: _go sets it again on "
+    "entering OFFBOARD_ENTRY, and estimator_reset is checked in STREAMING states only",
+    f"{_SUP}_arming__mutmut_26": "_takeoff_seen False → None: read only as a truth value",
+    f"{_SUP}_takeoff__mutmut_4": "at_alt False → None: read only as a truth value",
+    f"{_SUP}_action_for__mutmut_3": "'disarmed' renamed: _trigger finishes a disarmed failsafe "
+    "before it would ask _action_for",
+    f"{_SUP}_action_for__mutmut_4": "as _3",
+    f"{_SUP}_after_last_leg__mutmut_16": "_Closing(action=None): it runs in FLYING handlers "
+    "only, after link_loss passed, so the link is up and _command_closing sets the action",
+    f"{_SUP}_offboard_entry__mutmut_15": "_after_last_leg(None) for a mission without legs: "
+    "Mission.legs has min_length=1 (and preflight refuses an empty one)",
+    f"{_SUP}_enter_failsafe__mutmut_27": "name == 'link_loss' or not link_up → and: every "
+    "caller passes link_up False for link_loss (_trigger) and True otherwise (a later "
+    "trigger or handler runs only with the link up; on_command_result passes True)",
+    f"{_SUP}_enter_failsafe__mutmut_29": "'link_loss' renamed there: as _27",
+    f"{_SUP}_enter_failsafe__mutmut_30": "as _29",
+    f"{_SUP}_trigger__mutmut_36": "name != 'link_loss' and _link_up → or: link_loss fired "
+    "means the link is down; any other fired trigger means it is up (pilot_takeover needs "
+    "it, the rest come after link_loss in TRIGGER_ORDER)",
+    f"{_SUP}_trigger__mutmut_38": "'link_loss' renamed there: as _36",
+    f"{_SUP}_trigger__mutmut_39": "as _38",
+    f"{_SUP}_go__mutmut_5": "EKF baseline reset on more transitions: in STREAMING a new reset "
+    "fires estimator_reset on the tick it shows, before a handler can make a transition, so "
+    "the baseline already equals the count",
+    f"{_SUP}_close__mutmut_56": "out = instead of += at the link-lost exit: the link-lost "
+    "notice is on the first down tick, where now − since = 0 ≤ link_lost_exit_s (≥ 0 in "
+    "every config; SupervisorConfig does not refuse a negative one)",
+    f"{_SUP}_close__mutmut_68": "link_down_noted False → None on link back: a truth value",
+    f"{_SUP}_close__mutmut_70": "link_down_since_s None → '' on link back: read only with the "
+    "link down, after the first down tick set it again",
+    f"{_SUP}_close__mutmut_163": "out = instead of += before escalating: out is empty there "
+    "(a link-back tick re-commands and returns; a pilot or a confirmation returns first)",
+    f"{_SUP}_command_closing__mutmut_4": "_Closing.attempts − 1: the field is never read",
+    f"{_SUP}_command_closing__mutmut_5": "_Closing.attempts + 2: as _4",
+    f"{_SUP}_command_closing__mutmut_7": "cast(None, action): typing.cast does nothing at run "
+    "time",
     f"{_PROTO}_write_commands__mutmut_7": "(0, 0) → (1, 0) when there is nothing to send: "
     "the loop that would use the target ids does not run",
     f"{_PROTO}_write_commands__mutmut_8": "(0, 0) → (0, 1), as _7",

@@ -12,8 +12,6 @@ position cannot run without one: RTL → Land → Descend at once, a mode fallba
 
 from __future__ import annotations
 
-import sys
-
 import pytest
 
 from stt_offboard.fake_px4.autopilot import FakePx4Config
@@ -32,7 +30,8 @@ T_SP_S = 2.5  # the last setpoint is sent here (on the tick grid)
 
 def _exact(make_harness, monkeypatch, faults: list[dict[str, object]] | None = None):
     """A lock-step harness whose every step, tick and deadline is a dyadic time."""
-    monkeypatch.setattr(sys.modules[make_harness.__module__], "DT_S", STEP_S)
+    # the harness module's step (its run() reads the global DT_S)
+    monkeypatch.setitem(make_harness.run.__globals__, "DT_S", STEP_S)
     cfg = FakePx4Config(commander_period_s=TICK_S, physics_max_dt_s=STEP_S,
                         failsafe_delay_s=DELAY_S, params={"COM_OF_LOSS_T": LOSS_S})
     h = make_harness(cfg, parse_scenario({"faults": faults or []}, "test.yaml"))

@@ -95,3 +95,26 @@ def test_the_round_trip_after_a_retransmission_counts_from_the_first_send() -> N
     assert m.poll(due - 1e-3) == ([], [])
     (s,), _ = m.poll(due)
     assert (s.op_id, s.confirmation) == (second, 0)
+
+
+INTERVAL = 511  # MAV_CMD_SET_MESSAGE_INTERVAL: a third command id
+
+
+@pytest.mark.parametrize("order", [(0, 1, 2), (1, 2, 0), (2, 0, 1)])
+def test_every_timeout_due_in_one_poll_is_reported(order: tuple[int, int, int]) -> None:
+    """Three ops time out in the same poll, one on each path (no ACK, IN_PROGRESS, no
+    HEARTBEAT confirmation): poll returns all three, whichever is listed first."""
+    m = cmd.CommandManager(cmd.CommandConfig(tries=1, timeout_s=3.5))
+    reqs = [cmd.CommandRequest(MSG, P7), cmd.CommandRequest(INTERVAL, P7), cmd.arm_request()]
+    ids = {i: m.submit(reqs[i], 0.0) for i in order}  # the table keeps this order
+    m.take_sends()
+    assert m.on_ack(_ack(ARM, MavResult.ACCEPTED, 0.5), 0.5) == []  # due 0.5 + 3.0
+    assert m.on_ack(_ack(INTERVAL, MavResult.IN_PROGRESS, 2.0), 2.0) == []  # due 2.0 + 1.5
+    assert m.poll(3.5 - 1e-3) == ([], [])  # MSG: no ACK, due 0.0 + 3.5
+    _, done = m.poll(3.5)
+    assert [r.op_id for r in done] == [ids[i] for i in order]
+    assert all(r.outcome is CommandOutcome.TIMEOUT for r in done)
+    details = {r.command: r.detail for r in done}
+    assert details[MSG] == "no COMMAND_ACK after 1 tries"
+    assert details[INTERVAL] == "IN_PROGRESS, no final ACK"
+    assert details[ARM].endswith("ACK ACCEPTED but HEARTBEAT never confirmed")

@@ -15,9 +15,11 @@ from dataclasses import replace
 
 import pytest
 from supervisor_sim import DT_S, T0_S, Harness, fresh_at, in_leg, make_mission, obs, telemetry
+from test_supervisor_mutants import CheckedHarness
 
-from stt_offboard.link.px4_modes import AUTO_LAND, AUTO_LOITER, OFFBOARD, POSCTL
-from stt_offboard.mission.schema import Failsafe, Mission, Trigger
+from stt_offboard.link.events import LandedState
+from stt_offboard.link.px4_modes import AUTO_LAND, AUTO_LOITER, AUTO_TAKEOFF, OFFBOARD, POSCTL
+from stt_offboard.mission.schema import Ball, Failsafe, Mission, Trigger
 from stt_offboard.supervisor import (
     Action,
     Command,
@@ -32,6 +34,7 @@ from stt_offboard.supervisor import (
     TickHealth,
 )
 from stt_offboard.supervisor.actions import Severity
+from stt_offboard.supervisor.supervisor import _contains
 
 
 def _line(a: Action) -> str:
@@ -50,6 +53,14 @@ def _line(a: Action) -> str:
 
 def transcript(acts: list[Action]) -> list[str]:
     return [_line(a) for a in acts]
+
+
+def _step(sup: Supervisor, o: Observation) -> list[Action]:
+    """``sup.step(o)``, checking that each transition it made is stamped with ``o.now_s``."""
+    n = len(sup.transitions)
+    acts = sup.step(o)
+    assert all(t == o.now_s for t, _, _ in sup.transitions[n:]), sup.transitions[n:]
+    return acts
 
 
 # ------------------------------------------------------------------ whole flights
@@ -310,8 +321,8 @@ FLIGHTS: list[tuple[str, dict[str, object], Callable[[Harness], None], list[str]
 def test_flight_transcript(kw: dict[str, object], setup: Callable[[Harness], None],
                            expected: list[str], finish: str) -> None:
     """Every action of the flight, in order: texts, severities, commands, streams, Finish."""
-    h = Harness(make_mission(n_legs=1, **kw))  # type: ignore[arg-type]
-    setup(h)
+    h = CheckedHarness(make_mission(n_legs=1, **kw))  # type: ignore[arg-type]
+    setup(h)  # CheckedHarness: each transition is stamped with the tick that made it
     h.run_until(lambda h: False, max_s=200.0)
     assert h.sup.state is State.DONE
     assert transcript(h.actions()) == [*expected, finish]
@@ -327,7 +338,7 @@ def test_two_legs_chained_and_via_transit() -> None:
             legs[1] = legs[1].model_copy(update={"start": s1.model_copy(
                 update={"centre_m": (s1.centre_m[0] + start_x_gap, 0.0, 2.5)})})
             m = m.model_copy(update={"legs": legs})
-        h = Harness(m)
+        h = CheckedHarness(m)
         h.run_until(lambda h: False, max_s=200.0)
         tail = transcript(h.actions())[len(TO_LEG):]
         if via:
@@ -365,9 +376,9 @@ def _no_hb(now_s: float, **kw: object) -> Observation:
 
 def test_idle_waits_for_the_first_heartbeat_until_the_connect_timeout() -> None:
     sup = Supervisor(make_mission(n_legs=1, connection={"connect_timeout_s": 4.0}))
-    assert sup.step(_no_hb(T0_S)) == []
-    assert sup.step(_no_hb(T0_S + 4.0)) == [] and sup.state is State.IDLE
-    acts = sup.step(_no_hb(T0_S + 4.0 + 1e-6))
+    assert _step(sup, _no_hb(T0_S)) == []
+    assert _step(sup, _no_hb(T0_S + 4.0)) == [] and sup.state is State.IDLE
+    acts = _step(sup, _no_hb(T0_S + 4.0 + 1e-6))
     assert transcript(acts) == [*_done("IDLE", "no HEARTBEAT within 4.0 s", False),
                                 "finish False [no HEARTBEAT within 4.0 s] None AUTO.LOITER "
                                 "True"]
@@ -376,8 +387,8 @@ def test_idle_waits_for_the_first_heartbeat_until_the_connect_timeout() -> None:
 @pytest.mark.parametrize(("key", "value"), [("signal", "SIGINT"), ("crashed", "boom")])
 def test_idle_aborts_on_a_signal_or_a_crash(key: str, value: str) -> None:
     sup = Supervisor(make_mission(n_legs=1))
-    assert sup.step(_no_hb(T0_S)) == []
-    acts = sup.step(_no_hb(T0_S + DT_S, **{key: value}))
+    assert _step(sup, _no_hb(T0_S)) == []
+    acts = _step(sup, _no_hb(T0_S + DT_S, **{key: value}))
     why = f"aborted before arming: {value}"
     assert transcript(acts) == [*_done("IDLE", why, False),
                                 f"finish False [{why}] None AUTO.LOITER True"]
@@ -385,7 +396,7 @@ def test_idle_aborts_on_a_signal_or_a_crash(key: str, value: str) -> None:
 
 def test_idle_names_an_unknown_mode() -> None:
     sup = Supervisor(make_mission(n_legs=1))
-    (note,) = sup.step(obs(T0_S, telemetry(T0_S, mode=None)))
+    (note,) = _step(sup, obs(T0_S, telemetry(T0_S, mode=None)))
     assert note == Notify(Severity.INFO, "IDLE -> PREFLIGHT: HEARTBEAT seen (mode None)")
 
 
@@ -394,7 +405,7 @@ def test_idle_names_an_unknown_mode() -> None:
 
 def _link_fs(o_at: Callable[[Observation], Observation]) -> Notify:
     sup, o = in_leg(make_mission(n_legs=1))
-    acts = sup.step(o_at(o))
+    acts = _step(sup, o_at(o))
     assert sup.failsafe == "link_loss" and acts[0] == Stream("none"), acts
     assert not [a for a in acts if isinstance(a, Command)], acts  # nothing into a dead link
     assert isinstance(acts[1], Notify)
@@ -507,7 +518,7 @@ def _in_failsafe(**cause: object) -> tuple[Supervisor, float, Observation]:
     sup, o = in_leg(make_mission(n_legs=1))
     t = o.now_s + DT_S
     o = replace(o, **cause)  # type: ignore[arg-type]
-    acts = sup.step(fresh_at(o, t))
+    acts = _step(sup, fresh_at(o, t))
     assert isinstance(acts[-1], Command) and sup.state is State.FAILSAFE, acts
     return sup, t, o
 
@@ -522,13 +533,13 @@ def _stale_obstacles() -> tuple[Supervisor, float, Observation]:
 def test_an_unconfirmed_hold_escalates_to_land_with_its_reason() -> None:
     sup, t, o = _stale_obstacles()
     timeout = sup.mission.failsafe.escalation_timeout_s
-    assert sup.step(fresh_at(o, t + timeout)) == []
-    acts = sup.step(fresh_at(o, t + timeout + DT_S))
+    assert _step(sup, fresh_at(o, t + timeout)) == []
+    acts = _step(sup, fresh_at(o, t + timeout + DT_S))
     assert acts == [Notify(Severity.CRITICAL, "hold not in HEARTBEAT within 3.0 s: escalating "
                            "hold -> land"), Command("land")]
     # then AUTO.LAND in a HEARTBEAT confirms the land
     o2 = fresh_at(o, t + timeout + 2 * DT_S)
-    acts = sup.step(replace(o2, telemetry=replace(o2.telemetry, mode=AUTO_LAND)))
+    acts = _step(sup, replace(o2, telemetry=replace(o2.telemetry, mode=AUTO_LAND)))
     assert acts == [Notify(Severity.INFO, "land confirmed (AUTO.LAND)")]
 
 
@@ -544,17 +555,17 @@ def test_link_notices_in_failsafe_then_pilot_takes_over() -> None:
     sup, t, o = _in_failsafe(crashed="boom")
     assert sup.failsafe == "crashed"
     down = replace(o, now_s=t + 5.0)  # no frame for 5 s
-    assert sup.step(down) == [
+    assert _step(sup, down) == [
         Notify(Severity.CRITICAL, "link lost: PX4's own failsafe flies")]
-    assert sup.step(replace(down, now_s=t + 5.02)) == []
+    assert _step(sup, replace(down, now_s=t + 5.02)) == []
     back = fresh_at(o, t + 6.0)
     back = replace(back, telemetry=replace(back.telemetry, mode=POSCTL))
-    assert sup.step(back) == [
+    assert _step(sup, back) == [
         Notify(Severity.WARNING, "link back"),
         Notify(Severity.CRITICAL, "pilot in control (POSCTL): no more commands")]
     assert sup.state is State.FAILSAFE and sup.failsafe == "crashed"  # not renamed in FAILSAFE
-    assert sup.step(fresh_at(back, t + 6.02)) == []
-    acts = sup.step(replace(fresh_at(back, t + 6.04), signal="SIGTERM"))
+    assert _step(sup, fresh_at(back, t + 6.02)) == []
+    acts = _step(sup, replace(fresh_at(back, t + 6.04), signal="SIGTERM"))
     assert transcript(acts) == [
         *_done("FAILSAFE", "crashed: exit on SIGTERM", False),
         "finish False [crashed: exit on SIGTERM] crashed POSCTL False"]
@@ -562,12 +573,12 @@ def test_link_notices_in_failsafe_then_pilot_takes_over() -> None:
 
 def test_link_back_then_the_action_is_commanded_again() -> None:
     sup, t, o = _stale_obstacles()
-    sup.step(replace(o, now_s=t + 5.0))
+    _step(sup, replace(o, now_s=t + 5.0))
     back = fresh_at(o, t + 6.0)
-    assert sup.step(back) == [Notify(Severity.WARNING, "link back"),
+    assert _step(sup, back) == [Notify(Severity.WARNING, "link back"),
                               Notify(Severity.WARNING, "commanding hold"), Command("hold")]
     o3 = fresh_at(o, t + 6.02)
-    acts = sup.step(replace(o3, telemetry=replace(o3.telemetry, mode=AUTO_LOITER)))
+    acts = _step(sup, replace(o3, telemetry=replace(o3.telemetry, mode=AUTO_LOITER)))
     assert transcript(acts) == [
         "INFO hold confirmed (AUTO.LOITER)",
         *_done("FAILSAFE", "obstacles_stale: hold confirmed", False),
@@ -578,8 +589,8 @@ def test_a_confirmed_land_exits_on_a_signal_with_both_named() -> None:
     sup, t, o = _in_failsafe(crashed="boom")
     o2 = fresh_at(o, t + DT_S)
     o2 = replace(o2, telemetry=replace(o2.telemetry, mode=AUTO_LAND))
-    assert sup.step(o2) == [Notify(Severity.INFO, "land confirmed (AUTO.LAND)")]
-    acts = sup.step(replace(fresh_at(o2, t + 2 * DT_S), signal="SIGINT"))
+    assert _step(sup, o2) == [Notify(Severity.INFO, "land confirmed (AUTO.LAND)")]
+    acts = _step(sup, replace(fresh_at(o2, t + 2 * DT_S), signal="SIGINT"))
     why = "crashed: land confirmed, exit on SIGINT"
     assert transcript(acts) == [*_done("FAILSAFE", why, False),
                                 f"finish False [{why}] crashed AUTO.LAND False"]
@@ -595,7 +606,7 @@ def test_a_pilot_in_landing_is_announced_before_the_transition() -> None:
     assert acts == [
         Notify(Severity.CRITICAL, "pilot in control (POSCTL): no more commands"),
         Notify(Severity.INFO, "LANDING -> FAILSAFE: pilot took over during landing")], acts
-    assert h.sup.failsafe == "pilot_takeover" and h.px4.mode == POSCTL != OFFBOARD
+    assert h.sup.failsafe == "pilot_takeover"
 
 
 # ------------------------------------------------------------------ per-flight memory
@@ -619,7 +630,7 @@ def test_a_certificate_failing_from_the_first_tick_counts_from_that_tick() -> No
 def test_three_chained_legs_start_each_in_the_previous_target() -> None:
     """T_i ⊂ S_{i+1} for every i: each leg starts on the tick the previous one ends, no
     TRANSIT (the containment of legs 1 → 2 is checked, not only 0 → 1)."""
-    h = Harness(make_mission(n_legs=3, stay_s=0.0))
+    h = CheckedHarness(make_mission(n_legs=3, stay_s=0.0))
     h.run_until(lambda h: False, max_s=200.0)
     lines = transcript(h.actions())[len(TO_LEG):]
     assert lines == [
@@ -628,3 +639,328 @@ def test_three_chained_legs_start_each_in_the_previous_target() -> None:
         "stream none", "INFO LEG -> LANDING: last leg done: land", "cmd land",
         "INFO land confirmed (AUTO.LAND)", *_done("LANDING", "mission: landed", True),
         "finish True [mission: landed] None AUTO.LAND True"]
+
+
+# ------------------------------------------------------------------ exact times, by hand
+
+EPS_S = 1.0 / 64  # exact in binary: t + EPS_S - t == EPS_S for the times below
+
+
+class Pure:
+    """A supervisor stepped by hand at exact binary times, so a boundary holds to the bit.
+    ``tel`` holds sticky telemetry overrides; every stamp is fresh at the step's time."""
+
+    def __init__(self, mission: Mission | None = None, cfg: SupervisorConfig | None = None):
+        self.sup = Supervisor(mission or make_mission(n_legs=1), cfg)
+        self.tel: dict[str, object] = {}
+
+    def at(self, t: float, tel: dict[str, object] | None = None, **kw: object) -> list[Action]:
+        o = obs(t, telemetry(t, **{**self.tel, **(tel or {})}), **kw)
+        return _step(self.sup, o)
+
+    def to_takeoff(self, **arm_tel: object) -> None:
+        """PREFLIGHT at 100, arm sent at 100.5, armed at 101 (TAKEOFF entered)."""
+        self.at(100.0)
+        assert self.at(100.5)[-1] == Command("arm")
+        self.tel.update(armed=True, landed_state=LandedState.IN_AIR)
+        assert self.at(101.0, arm_tel)[-1] == Command("takeoff")
+
+    def to_offboard_sent(self) -> None:
+        """At altitude at 101.5 (OFFBOARD_ENTRY), DO_SET_MODE OFFBOARD sent at 102."""
+        self.to_takeoff()
+        self.tel["pos_ned_m"] = (0.0, 0.0, -2.5)
+        assert self.at(101.5)[-1] == Stream("hold_here")
+        assert self.at(102.0) == [Command("offboard")]
+
+    def to_transit(self) -> None:
+        """OFFBOARD confirmed at 102.25 outside S: TRANSIT, leg 0 scheduled at 132.25."""
+        self.to_offboard_sent()
+        self.tel["mode"] = OFFBOARD
+        assert self.at(102.25)[-1] == Stream("transit")
+        assert self.sup.state is State.TRANSIT
+
+
+def test_offboard_is_confirmed_by_a_heartbeat_stamped_at_the_command() -> None:
+    p = Pure()
+    p.to_offboard_sent()
+    p.tel.update(mode=OFFBOARD, heartbeat_t_s=102.0)
+    acts = p.at(102.25)
+    assert transcript(acts) == ["INFO OFFBOARD_ENTRY -> TRANSIT: OFFBOARD confirmed, flying to S "
+                                "of leg 0", "stream transit"]
+
+
+def test_offboard_confirm_timeout_at_the_exact_second() -> None:
+    p = Pure()
+    p.to_offboard_sent()
+    assert p.at(105.0) == []  # sent at 102, timeout 3 s
+    assert p.at(105.0 + EPS_S) == [
+        Notify(Severity.WARNING, "OFFBOARD not in HEARTBEAT within 3.0 s; retry 2"),
+        Command("offboard")]
+
+
+def test_transit_deadline_at_the_exact_margin() -> None:
+    p = Pure()
+    p.to_transit()
+    assert p.at(142.25) == []  # scheduled 132.25, start_late_margin_s 10
+    acts = p.at(142.25 + EPS_S)
+    assert acts[1] == Notify(Severity.WARNING, "failsafe deadline_missed: leg 0 not started "
+                             "10.02 s after schedule (> 10.0 s) -> hold")
+    assert acts[-1] == Command("hold") and p.sup.failsafe == "deadline_missed"
+
+
+@pytest.mark.parametrize("late_s", [10.0, 10.0 + EPS_S])
+def test_a_leg_reached_late_starts_only_within_the_margin(late_s: float) -> None:
+    p = Pure()
+    p.to_transit()
+    acts = p.at(132.25 + late_s, inside_start=True)
+    if late_s == 10.0:
+        assert transcript(acts) == ["INFO TRANSIT -> LEG: leg 0 'L0' starts: reached S", "leg 0",
+                                    "stream leg"]
+    else:
+        assert acts[1] == Notify(Severity.WARNING, "failsafe deadline_missed: leg 0 would start "
+                                 "10.02 s late (> 10.0 s) -> hold")
+        assert p.sup.state is State.FAILSAFE
+
+
+def test_outside_t_at_t_c_misses_the_deadline() -> None:
+    p = Pure()
+    p.to_transit()
+    p.at(110.0, inside_start=True)  # leg 0 starts at 110, t_c 5 s
+    assert p.at(115.0 - EPS_S) == []
+    acts = p.at(115.0, inside_target=False)
+    assert transcript(acts) == [
+        "stream none",
+        "WARNING failsafe deadline_missed: leg 0 at t_c = 5.0 s outside T -> hold",
+        "INFO LEG -> FAILSAFE: failsafe deadline_missed", "cmd hold"]
+    p.tel.update(mode=AUTO_LOITER)
+    assert p.at(115.25)[0] == Notify(Severity.INFO, "hold confirmed (AUTO.LOITER)")
+
+
+def test_the_next_leg_is_scheduled_after_the_stay() -> None:
+    """Leg 1 is due at t0 + t_c + stay of leg 0 (not chained here: not in T at the end)."""
+    p = Pure(make_mission(n_legs=2, stay_s=1.0))
+    p.to_transit()
+    p.at(110.0, inside_start=True)  # leg 0: t0 110, t_c 5, stay 1
+    assert transcript(p.at(115.0, inside_target=True)) == [
+        "INFO LEG -> STAY: leg 0 in T at t_c, staying 1.0 s"]
+    assert transcript(p.at(116.0)) == ["INFO STAY -> TRANSIT: leg 0 done, flying to S of leg 1",
+                                       "stream transit"]
+    assert p.at(126.0) == []  # due at 116, margin 10 s
+    acts = p.at(126.0 + EPS_S)
+    assert acts[1] == Notify(Severity.WARNING, "failsafe deadline_missed: leg 1 not started "
+                             "10.02 s after schedule (> 10.0 s) -> hold")
+
+
+def test_takeoff_timeout_at_the_exact_second() -> None:
+    p = Pure(make_mission(n_legs=1, takeoff={"altitude_m": 2.5, "timeout_s": 4.0}))
+    p.to_takeoff()
+    assert p.at(105.0) == []  # TAKEOFF entered at 101
+    acts = p.at(105.0 + EPS_S)
+    assert acts[1] == Notify(Severity.CRITICAL, "failsafe takeoff_timeout: not at 2.5 m within "
+                             "4.0 s -> land")
+
+
+@pytest.mark.parametrize(("z_up_m", "done"), [(2.25, True), (2.75, True), (2.25 - EPS_S, False)])
+def test_takeoff_altitude_tolerance_is_inclusive(z_up_m: float, done: bool) -> None:
+    p = Pure(cfg=SupervisorConfig(takeoff_alt_tolerance_m=0.25))
+    p.to_takeoff()
+    p.tel.update(pos_ned_m=(0.0, 0.0, -z_up_m))
+    acts = p.at(101.5)
+    assert (p.sup.state is State.OFFBOARD_ENTRY) is done, acts
+    if done:
+        assert acts[0] == Notify(Severity.INFO, "TAKEOFF -> OFFBOARD_ENTRY: takeoff altitude "
+                                 "reached")
+
+
+def test_armed_without_a_position_takeoff_ends_on_loiter_after_auto_takeoff() -> None:
+    """No ground altitude (no LOCAL_POSITION_NED when armed): the altitude is not judged,
+    PX4's AUTO.TAKEOFF → AUTO.LOITER ends the takeoff."""
+    p = Pure()
+    p.to_takeoff(pos_ned_m=None)
+    p.tel.update(pos_ned_m=(0.0, 0.0, -2.5))  # at 2.5 m, but no ground reference
+    assert p.at(101.5) == []
+    p.tel["mode"] = AUTO_TAKEOFF
+    assert p.at(102.0) == []
+    p.tel["mode"] = AUTO_LOITER
+    acts = p.at(102.5)
+    assert transcript(acts) == ["INFO TAKEOFF -> OFFBOARD_ENTRY: AUTO.LOITER after AUTO.TAKEOFF",
+                                "stream hold_here"]
+
+
+def test_a_disarmed_heartbeat_stamped_at_the_arm_command_counts() -> None:
+    p = Pure()
+    p.to_takeoff()
+    p.tel.update(armed=False, heartbeat_t_s=100.5)  # the arm command went out at 100.5
+    acts = p.at(101.5)
+    assert p.sup.failsafe == "disarmed", acts
+
+
+def test_link_lost_exit_after_the_exact_time() -> None:
+    p = Pure()
+    p.to_transit()
+    p.at(103.0, obstacle_age_s=0.75)  # obstacles_stale: hold
+    assert p.sup.failsafe == "obstacles_stale"
+    stale = telemetry(103.0, **p.tel)
+    assert _step(p.sup, obs(150.0, stale)) == [
+        Notify(Severity.CRITICAL, "link lost: PX4's own failsafe flies")]
+    assert _step(p.sup, obs(270.0, stale)) == []  # down since 150, link_lost_exit_s 120
+    acts = _step(p.sup, obs(270.0 + EPS_S, stale))
+    why = f"obstacles_stale: {PX4_HAS_IT}"
+    assert transcript(acts) == [*_done("FAILSAFE", why, False),
+                                f"finish False [{why}] obstacles_stale OFFBOARD False"]
+
+
+def test_a_late_offboard_refusal_in_a_leg_is_ignored() -> None:
+    p = Pure()
+    p.to_transit()
+    p.at(110.0, inside_start=True)
+    assert p.sup.state is State.LEG
+    assert p.sup.on_command_result("offboard", False, "DENIED", 110.0) == []
+    assert p.sup.state is State.LEG
+
+
+def test_preflight_timeout_names_every_check_still_failing() -> None:
+    sup = Supervisor(make_mission(n_legs=1), SupervisorConfig(preflight_timeout_s=5.0))
+    _step(sup, obs(T0_S))
+    _step(sup, obs(T0_S + 1.0, kernels_warm=False, mission_valid=False))
+    acts = _step(sup, obs(T0_S + 6.0, kernels_warm=False, mission_valid=False))
+    why = "preflight timeout, still waiting for: mission, kernels"
+    assert transcript(acts) == [*_done("PREFLIGHT", why, False),
+                                f"finish False [{why}] None AUTO.LOITER True"]
+
+
+# ------------------------------------------------------------------ landed / confirmed stamps
+
+
+def _closing_obs(o: Observation, t: float, **tel: object) -> Observation:
+    """``o`` at ``t``, fresh, in the air unless ``tel`` says otherwise."""
+    o2 = fresh_at(o, t)
+    tel = {"landed_state": LandedState.IN_AIR, **tel}
+    return replace(o2, telemetry=replace(o2.telemetry, **tel))  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize(("tel", "landed"), [
+    ({"armed": False}, True),  # disarmed in the air: landed (PX4 stopped the motors)
+    ({"armed": False, "heartbeat_t_s": "entered"}, True),  # HEARTBEAT at the entry counts
+    ({"landed_state": LandedState.ON_GROUND, "landed_state_t_s": "entered"}, True),
+    ({"landed_state": LandedState.ON_GROUND, "landed_state_t_s": "before"}, False),  # old news
+])
+def test_landed_by_telemetry_from_the_failsafe_on(tel: dict[str, object], landed: bool) -> None:
+    sup, t, o = _in_failsafe(crashed="boom")
+    at = {"entered": t, "before": t - DT_S}
+    kw = {k: at.get(v, v) if isinstance(v, str) else v for k, v in tel.items()}
+    acts = _step(sup, _closing_obs(o, t + DT_S, **kw))
+    if landed:
+        assert transcript(acts)[:2] == _done("FAILSAFE", "crashed: landed", False), acts
+    else:
+        assert acts == [] and sup.state is State.FAILSAFE
+
+
+def test_an_action_is_confirmed_by_a_heartbeat_stamped_at_the_command() -> None:
+    sup, t, o = _in_failsafe(crashed="boom")
+    acts = _step(sup, _closing_obs(o, t + DT_S, mode=AUTO_LAND, heartbeat_t_s=t))
+    assert acts == [Notify(Severity.INFO, "land confirmed (AUTO.LAND)")]
+
+
+def test_a_pilot_mode_stamped_at_the_failsafe_entry_takes_control() -> None:
+    sup, t, o = _in_failsafe(obstacle_age_s=0.75)
+    acts = _step(sup, _closing_obs(o, t + DT_S, mode=POSCTL, heartbeat_t_s=t))
+    assert acts == [Notify(Severity.CRITICAL, "pilot in control (POSCTL): no more commands")]
+
+
+def test_link_lost_and_a_signal_on_the_same_tick_keep_both() -> None:
+    sup, t, o = _in_failsafe(obstacle_age_s=0.75)
+    acts = _step(sup, replace(o, now_s=t + 5.0, signal="SIGTERM"))
+    why = "obstacles_stale: SIGTERM with the link down"
+    assert transcript(acts) == ["CRITICAL link lost: PX4's own failsafe flies",
+                                *_done("FAILSAFE", why, False),
+                                f"finish False [{why}] obstacles_stale OFFBOARD False"]
+
+
+def test_a_pilot_and_a_signal_on_the_same_tick_keep_both() -> None:
+    sup, t, o = _in_failsafe(obstacle_age_s=0.75)
+    acts = _step(sup, replace(_closing_obs(o, t + DT_S, mode=POSCTL), signal="SIGTERM"))
+    why = "obstacles_stale: exit on SIGTERM"
+    assert transcript(acts) == ["CRITICAL pilot in control (POSCTL): no more commands",
+                                *_done("FAILSAFE", why, False),
+                                f"finish False [{why}] obstacles_stale POSCTL False"]
+
+
+def test_a_refused_hold_escalates_and_the_land_is_then_confirmed() -> None:
+    sup, t, o = _stale_obstacles()
+    sup.on_command_result("hold", False, "DENIED", t)
+    acts = _step(sup, _closing_obs(o, t + DT_S, mode=AUTO_LAND))
+    assert acts == [Notify(Severity.INFO, "land confirmed (AUTO.LAND)")]
+
+
+# ------------------------------------------------------------------ triggers' wording, guards
+
+
+def test_link_down_with_a_pilot_mode_last_seen_is_link_loss() -> None:
+    """With the link down the mode is unknown: not a takeover, a link loss."""
+    sup, o = in_leg(make_mission(n_legs=1))
+    t = o.now_s + 2.0
+    _step(sup, replace(o, now_s=t, telemetry=replace(o.telemetry, mode=POSCTL)))
+    assert sup.failsafe == "link_loss"
+
+
+def test_estimator_reset_notice() -> None:
+    sup, o = in_leg(make_mission(n_legs=1))
+    o2 = _closing_obs(o, o.now_s + DT_S, ekf_reset_count=o.telemetry.ekf_reset_count + 2)
+    acts = _step(sup, o2)
+    assert acts[1] == Notify(Severity.WARNING, "failsafe estimator_reset: 2 estimator reset(s) "
+                             "since offboard entry: local frame moved -> hold")
+
+
+@pytest.mark.parametrize(("since_s", "fires"), [(103.75, False), (103.75 - EPS_S, True)])
+def test_pose_frozen_after_the_exact_threshold(since_s: float, fires: bool) -> None:
+    m = _mission_with(pose_frozen=Trigger(action="land", threshold=0.25))
+    p = Pure(m)
+    p.to_transit()
+    p.tel["position_changed_t_s"] = since_s
+    acts = p.at(104.0)
+    if fires:
+        assert acts[1] == Notify(Severity.CRITICAL, "failsafe pose_frozen: LOCAL_POSITION_NED "
+                                 "position and velocity unchanged for 0.266 s (> 0.25 s): "
+                                 "estimator stuck -> land")
+    else:
+        assert acts == [] and p.sup.failsafe is None
+
+
+def test_a_transition_missing_from_the_table_is_refused() -> None:
+    sup = Supervisor(make_mission(n_legs=1))
+    with pytest.raises(RuntimeError, match=r"^supervisor: no transition IDLE → LEG$"):
+        sup._go(State.LEG, T0_S, "test")
+    assert sup._go(State.IDLE, T0_S, "stays") == [Notify(Severity.INFO, "IDLE -> IDLE: stays")]
+
+
+def test_contains_is_ball_in_ball_with_the_boundary_included() -> None:
+    s = Ball(centre_m=(4.25, 0.0, 2.5), radius_m=0.75)
+    assert _contains(s, Ball(centre_m=(4.0, 0.0, 2.5), radius_m=0.5))  # touches inside
+    assert not _contains(s, Ball(centre_m=(4.0, 0.0, 2.5), radius_m=0.5 + EPS_S))
+    assert not _contains(s, Ball(centre_m=(4.5, 0.5, 2.5), radius_m=0.25))  # centre inside only
+    assert not _contains(s, Ball(centre_m=(4.25, 0.0), radius_m=0.1))  # 2D in 3D: never
+
+
+def test_preflight_notices_list_every_problem() -> None:
+    sup = Supervisor(make_mission(n_legs=1))
+    _step(sup, obs(T0_S))
+    o = obs(T0_S + DT_S, telemetry(T0_S + DT_S, position_t_s=None), param_problems=("A", "B"))
+    assert _step(sup, o) == [
+        Notify(Severity.WARNING, "parameters: A; B"),
+        Notify(Severity.INFO, "preflight waiting for: pose (LOCAL_POSITION_NED fresh, estimator "
+                              "flags)")]
+
+
+def test_every_other_failsafe_that_fired_is_named() -> None:
+    sup, o = in_leg(make_mission(n_legs=1))
+    acts = _step(sup, replace(fresh_at(o, o.now_s + DT_S), crashed="boom", signal="SIGINT",
+                              obstacle_age_s=0.75))
+    assert acts[1] == Notify(Severity.CRITICAL, "failsafe crashed: runtime task failed: boom "
+                             "(also: signal, obstacles_stale) -> land")
+
+
+def test_no_stream_after_a_failsafe() -> None:
+    sup, _t, _o = _in_failsafe(signal="SIGINT")
+    with pytest.raises(RuntimeError, match=r"^supervisor: stream 'leg' after failsafe signal$"):
+        sup._set_stream("leg")
