@@ -118,7 +118,8 @@ def nearest_obstacles(obstacles: ObstacleSet, centre_m: FloatArray, t_s: float,
     ``t_s`` at constant velocity, as the tube does) to the centre ``centre_m`` (T18); the set
     itself when it has at most ``k`` (or ``k`` ≤ 0). Rows keep their order in the set (the
     tube's per-obstacle side memory is keyed by id, not position). Non-finite rows rank first,
-    so the tube still sees and reports them. Deterministic; O(m) (``argpartition``)."""
+    so the tube still sees and reports them. Deterministic (ties at the k-th gap go to the
+    lower rows); O(m) (``_nearest_kernel``: a partition)."""
     return _nearest(obstacles, centre_m, t_s, k)[0]
 
 
