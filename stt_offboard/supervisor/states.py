@@ -8,7 +8,8 @@ prints it with the conditions.
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, fields
 
 from stt_offboard.link.state import TelemetryState
 
@@ -89,6 +90,9 @@ class Observation:
     crashed: str | None = None  # a runtime task failed: its error
 
 
+_MAY_BE_ZERO = frozenset({"stream_before_offboard_s", "preflight_battery_margin_pct"})
+
+
 @dataclass(frozen=True, slots=True)
 class SupervisorConfig:
     """Everything the mission file does not say. Times in s; all limits strict unless noted."""
@@ -125,3 +129,12 @@ class SupervisorConfig:
                 raise ValueError(f"SupervisorConfig.{name}: {value!r} is not hold, land or rtl")
         if self.offboard_retries < 0:
             raise ValueError(f"SupervisorConfig.offboard_retries: {self.offboard_retries} < 0")
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, float):
+                continue
+            # a timeout, age or tolerance of 0 or less (or NaN) would fire at once or never
+            zero_ok = f.name in _MAY_BE_ZERO
+            if not (math.isfinite(value) and (value >= 0.0 if zero_ok else value > 0.0)):
+                raise ValueError(f"SupervisorConfig.{f.name}: {value!r} must be finite and "
+                                 f"{'>= 0' if zero_ok else '> 0'}")
