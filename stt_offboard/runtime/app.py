@@ -91,7 +91,7 @@ TICK_COLUMNS: tuple[str, ...] = (
     "vel_n_mps", "vel_e_mps", "vel_d_mps", "centre_n_m", "centre_e_m", "centre_d_m",
     "radius_m", "clearance_m", "certificate_ok", "tube_exit_m", "e1", "e2_max",
     "accel_n_mps2", "accel_e_mps2", "accel_d_mps2", "guard_active", "obstacles",
-    "period_ms", "pose_age_ms", "link_age_ms", "tick_us",
+    "period_ms", "pose_age_ms", "link_age_ms", "tick_us", "pose_boot_ms",
     "obs0_n_m", "obs0_e_m", "obs0_d_m", "obs0_r_m", "obs1_n_m", "obs1_e_m", "obs1_d_m",
     "obs1_r_m", "obs2_n_m", "obs2_e_m", "obs2_d_m", "obs2_r_m",
 )
@@ -671,7 +671,10 @@ class App:
         """The tick's row, built straight in ``TICK_COLUMNS`` order (no per-tick dict)."""
         nan = math.nan
         link_age = nan if s.heartbeat_t_s is None else (now - s.heartbeat_t_s) * 1e3
-        loop = (run.stats.last_period_ms, pose_age * 1e3, link_age, tick_us)
+        # PX4's own stamp of the pose used (time_boot_ms), beside our receive clock: the
+        # autopilot's clock rate against ours (SITL behind real time, sitl/README.md)
+        boot_ms = float(s.position_time_boot_ms) if s.pos_ned_m is not None else nan
+        loop = (run.stats.last_period_ms, pose_age * 1e3, link_age, tick_us, boot_ms)
         state = STATE_CODES[run.supervisor.state]
         stream = STREAM_CODES[run.stream]
         if ct is None:

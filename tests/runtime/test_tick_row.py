@@ -37,6 +37,7 @@ def _dict_row(run: Any, now: float, s: TelemetryState, pos: np.ndarray, vel: np.
         "period_ms": run.stats.last_period_ms, "pose_age_ms": pose_age * 1e3,
         "link_age_ms": nan if s.heartbeat_t_s is None else (now - s.heartbeat_t_s) * 1e3,
         "tick_us": tick_us,
+        "pose_boot_ms": nan if s.pos_ned_m is None else float(s.position_time_boot_ms),
     }
     if ct is not None:
         st = ct.stack
@@ -85,8 +86,10 @@ def test_positional_row_is_the_dict_row_byte_for_byte(mission: str, tmp_path: Pa
     ticks = 0
     for k, n_obs in enumerate([0, 0, 1, 2, 5, 40, 0, 3]):
         now = 10.0 + 0.02 * k
-        s = TelemetryState(heartbeat_t_s=None if k == 0 else now - 0.3)
         pos = start + rng.normal(0.0, 0.05, 3)
+        s = TelemetryState(heartbeat_t_s=None if k == 0 else now - 0.3,
+                           pos_ned_m=None if k in (0, 3) else tuple(pos.tolist()),
+                           position_time_boot_ms=123_456 + 20 * k)
         vel = rng.normal(0.0, 0.2, 3)
         ct = None
         if k % 4:
@@ -106,6 +109,9 @@ def test_positional_row_is_the_dict_row_byte_for_byte(mission: str, tmp_path: Pa
     got = (tmp_path / "new" / TICKS_FILE).read_bytes()
     assert ticks >= 4 and got.count(b"\n") == 9
     assert got == (tmp_path / "old" / TICKS_FILE).read_bytes()
+    boot = [line.split(b",")[app_mod.TICK_COLUMNS.index("pose_boot_ms")]
+            for line in got.splitlines()[1:]]
+    assert boot[0] == b"" and boot[3] == b"" and boot[1] == b"123476.000000"
 
 
 def test_tick_values_checks_its_length(tmp_path: Path) -> None:
