@@ -91,7 +91,8 @@ TICK_COLUMNS: tuple[str, ...] = (
     "vel_n_mps", "vel_e_mps", "vel_d_mps", "centre_n_m", "centre_e_m", "centre_d_m",
     "radius_m", "clearance_m", "certificate_ok", "tube_exit_m", "e1", "e2_max",
     "accel_n_mps2", "accel_e_mps2", "accel_d_mps2", "guard_active", "obstacles",
-    "period_ms", "pose_age_ms", "link_age_ms", "tick_us", "pose_boot_ms",
+    "period_ms", "pose_age_ms", "link_age_ms", "tick_us", "pose_boot_ms", "yaw_rad",
+    "estimator_flags",
     "obs0_n_m", "obs0_e_m", "obs0_d_m", "obs0_r_m", "obs1_n_m", "obs1_e_m", "obs1_d_m",
     "obs1_r_m", "obs2_n_m", "obs2_e_m", "obs2_d_m", "obs2_r_m",
 )
@@ -674,7 +675,9 @@ class App:
         # PX4's own stamp of the pose used (time_boot_ms), beside our receive clock: the
         # autopilot's clock rate against ours (SITL behind real time, sitl/README.md)
         boot_ms = float(s.position_time_boot_ms) if s.pos_ned_m is not None else nan
-        loop = (run.stats.last_period_ms, pose_age * 1e3, link_age, tick_us, boot_ms)
+        yaw = nan if s.yaw_rad is None else s.yaw_rad
+        loop = (run.stats.last_period_ms, pose_age * 1e3, link_age, tick_us, boot_ms, yaw,
+                float(int(s.estimator_flags)))
         state = STATE_CODES[run.supervisor.state]
         stream = STREAM_CODES[run.stream]
         if ct is None:

@@ -14,6 +14,7 @@ import pytest
 
 from stt_offboard.core.types import ObstacleSet
 from stt_offboard.flightlog.writer import TICKS_FILE, FlightLogWriter
+from stt_offboard.link.events import EstimatorFlags
 from stt_offboard.link.state import TelemetryState
 from stt_offboard.mission.loader import load_mission
 from stt_offboard.runtime import app as app_mod
@@ -38,6 +39,8 @@ def _dict_row(run: Any, now: float, s: TelemetryState, pos: np.ndarray, vel: np.
         "link_age_ms": nan if s.heartbeat_t_s is None else (now - s.heartbeat_t_s) * 1e3,
         "tick_us": tick_us,
         "pose_boot_ms": nan if s.pos_ned_m is None else float(s.position_time_boot_ms),
+        "yaw_rad": nan if s.yaw_rad is None else s.yaw_rad,
+        "estimator_flags": float(int(s.estimator_flags)),
     }
     if ct is not None:
         st = ct.stack
@@ -89,7 +92,9 @@ def test_positional_row_is_the_dict_row_byte_for_byte(mission: str, tmp_path: Pa
         pos = start + rng.normal(0.0, 0.05, 3)
         s = TelemetryState(heartbeat_t_s=None if k == 0 else now - 0.3,
                            pos_ned_m=None if k in (0, 3) else tuple(pos.tolist()),
-                           position_time_boot_ms=123_456 + 20 * k)
+                           position_time_boot_ms=123_456 + 20 * k,
+                           yaw_rad=None if k == 2 else 0.25 * k - 1.0,
+                           estimator_flags=EstimatorFlags(0x3F if k else 0))
         vel = rng.normal(0.0, 0.2, 3)
         ct = None
         if k % 4:
@@ -112,6 +117,10 @@ def test_positional_row_is_the_dict_row_byte_for_byte(mission: str, tmp_path: Pa
     boot = [line.split(b",")[app_mod.TICK_COLUMNS.index("pose_boot_ms")]
             for line in got.splitlines()[1:]]
     assert boot[0] == b"" and boot[3] == b"" and boot[1] == b"123476.000000"
+    rows = [line.split(b",") for line in got.splitlines()[1:]]
+    yaw = [r[app_mod.TICK_COLUMNS.index("yaw_rad")] for r in rows]
+    flags = [r[app_mod.TICK_COLUMNS.index("estimator_flags")] for r in rows]
+    assert yaw[2] == b"" and yaw[1] == b"-0.750000" and flags[:2] == [b"0.000000", b"63.000000"]
 
 
 def test_tick_values_checks_its_length(tmp_path: Path) -> None:
