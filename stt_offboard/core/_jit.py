@@ -19,6 +19,9 @@ from collections.abc import Callable
 from types import ModuleType
 from typing import Any, TypeVar, cast
 
+import numpy as np
+from numpy.typing import NDArray
+
 F = TypeVar("F", bound=Callable[..., Any])
 
 _numba: ModuleType | None
@@ -57,6 +60,17 @@ def kernel(func: F) -> F:
     return cast(F, jitted)
 
 
+def widest_array(a: NDArray[np.float64]) -> NDArray[np.float64]:
+    """A read-only, strided float64 copy of ``a``: the widest array type numba dispatches to.
+    A warm-up that compiles one specialisation on these and then locks the dispatcher
+    (``disable_compile``) gets one that writable, read-only, contiguous and strided arrays
+    all fit, so no control tick compiles."""
+    wide = np.zeros((*a.shape[:-1], 2 * a.shape[-1]))[..., ::2]
+    wide[...] = a
+    wide.flags.writeable = False
+    return wide
+
+
 def release_link_ir(dispatcher: Any) -> int:
     """Free the LLVM IR numba keeps beside each compiled specialisation of an entry kernel;
     returns how many modules were freed (0 without numba, or where numba lacks them).
@@ -66,7 +80,7 @@ def release_link_ir(dispatcher: Any) -> int:
     compiled later can link and inline it. The machine code that runs is separate and stays.
     For the tube's entry points the IR is ~8-16 MB each, ~10 % of the ``fly`` process's memory
     (the RSS target, docs/benchmark.md). Only an entry kernel may give it up: one that no
-    other kernel calls (``ENTRY_KERNELS``, checked in tests/core/test_jit.py), locked with
+    other kernel calls (``ENTRY_KERNELS``, checked in tests/core/test_jit_release.py), locked with
     ``disable_compile`` first so that it never compiles again. Call right after each entry's
     load: the next load then reuses the memory, which lowers the peak, not only the total."""
     if _numba is None:

@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from stt_offboard.core._jit import HAVE_NUMBA, kernel, release_link_ir
+from stt_offboard.core._jit import HAVE_NUMBA, kernel, release_link_ir, widest_array
 from stt_offboard.core.assumptions import check_mission_assumptions
 from stt_offboard.core.funnel import FunnelController, validate_funnel_params
 from stt_offboard.core.guard import CollisionGuard, validate_guard_params
@@ -166,7 +166,6 @@ def _nearest_kernel(c: FloatArray, v: FloatArray, r: FloatArray, rr: FloatArray,
     return float(part[k])
 
 
-_nearest_entry: Callable[..., float] = _nearest_kernel
 _nearest_warm = False
 
 
@@ -177,16 +176,9 @@ def _warm_up_nearest() -> None:
     global _nearest_warm
     if _nearest_warm or not HAVE_NUMBA:
         return
-
-    def loose(a: FloatArray) -> FloatArray:  # read-only and strided: the widest array type
-        wide = np.zeros((*a.shape[:-1], 2 * a.shape[-1]))[..., ::2]
-        wide[...] = a
-        wide.flags.writeable = False
-        return wide
-
-    c = loose(np.arange(6.0).reshape(2, 3))
-    _nearest_kernel(c, loose(np.zeros((2, 3))), loose(np.full(2, 0.1)), loose(np.zeros(2)),
-                    0.5, loose(np.zeros(3)), 1, np.empty(1, dtype=np.int64))
+    w = widest_array
+    _nearest_kernel(w(np.arange(6.0).reshape(2, 3)), w(np.zeros((2, 3))), w(np.full(2, 0.1)),
+                    w(np.zeros(2)), 0.5, w(np.zeros(3)), 1, np.empty(1, dtype=np.int64))
     getattr(_nearest_kernel, "disable_compile")()  # noqa: B009 - numba Dispatcher, not typed
     release_link_ir(_nearest_kernel)
     _nearest_warm = True
@@ -199,22 +191,22 @@ def _nearest(obstacles: ObstacleSet, centre_m: FloatArray, t_s: float,
     m = obstacles.ids.shape[0]
     if k <= 0 or m <= k:
         return obstacles, math.inf
-    idx = np.empty(k, dtype=np.int64)
-    args = (obstacles.centres_m, obstacles.velocities_mps, obstacles.radii_m,
-            obstacles.radius_rates_mps, float(t_s - obstacles.t_s))
+    c, v = obstacles.centres_m, obstacles.velocities_mps
+    r, rr = obstacles.radii_m, obstacles.radius_rates_mps
     centre = np.asarray(centre_m, dtype=np.float64)
-    c, v, r, rr = args[:4]
     # memory safety: the kernel indexes by c's shape and numba does not bounds-check
     if (c.ndim != 2 or v.shape != c.shape or r.shape != (m,) or rr.shape != (m,)
             or c.shape[0] != m or centre.shape != (c.shape[1],)):
         raise ValueError(f"nearest_obstacles: obstacle arrays disagree: centres {c.shape}, "
                          f"velocities {v.shape}, radii {r.shape}, rates {rr.shape}, "
                          f"ids ({m},), centre {centre.shape}")
+    idx = np.empty(k, dtype=np.int64)
+    dt = float(t_s - obstacles.t_s)
     try:
-        dropped_min = _nearest_entry(*args, centre, int(k), idx)
+        dropped_min = _nearest_kernel(c, v, r, rr, dt, centre, int(k), idx)
     except TypeError:  # arrays of other dtypes than the locked kernel takes (warm_up)
-        conv = [np.ascontiguousarray(a, dtype=np.float64) for a in args[:4]]
-        dropped_min = _nearest_entry(*conv, args[4], centre, int(k), idx)
+        c, v, r, rr = (np.ascontiguousarray(a, dtype=np.float64) for a in (c, v, r, rr))
+        dropped_min = _nearest_kernel(c, v, r, rr, dt, centre, int(k), idx)
     # ``take``: the same copies as fancy indexing, without its per-call overhead (every tick)
     sub = ObstacleSet(t_s=obstacles.t_s, ids=obstacles.ids.take(idx),
                       centres_m=obstacles.centres_m.take(idx, axis=0),

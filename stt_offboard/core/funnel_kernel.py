@@ -36,7 +36,7 @@ from math import copysign, exp, frexp, isfinite, isinf, isnan, ldexp, log, sqrt
 
 import numpy as np
 
-from stt_offboard.core._jit import HAVE_NUMBA, kernel, release_link_ir
+from stt_offboard.core._jit import HAVE_NUMBA, kernel, release_link_ir, widest_array
 from stt_offboard.core.types import FloatArray
 
 # --- layout of ``buf`` ----------------------------------------------------------------------
@@ -337,11 +337,7 @@ def warm_up() -> None:
     global _warm, _entry
     if _warm or not HAVE_NUMBA:
         return
-    vecs = []
-    for _ in range(4):
-        a = np.zeros(6)[::2]
-        a.flags.writeable = False
-        vecs.append(a)
+    vecs = [widest_array(np.zeros(3)) for _ in range(4)]
     buf = np.zeros(BUF_SIZE)
     buf[DIM] = 3.0
     funnel_update(0.0, vecs[0], vecs[1], vecs[2], vecs[3], 1.0, buf, np.empty(3))

@@ -46,7 +46,7 @@ from typing import Literal
 
 import numpy as np
 
-from stt_offboard.core._jit import HAVE_NUMBA, kernel, release_link_ir
+from stt_offboard.core._jit import HAVE_NUMBA, kernel, release_link_ir, widest_array
 from stt_offboard.core.types import (
     FloatArray,
     GuardOutput,
@@ -451,16 +451,11 @@ def warm_up() -> None:
         return
     _warm = True
 
-    def loose(a: FloatArray) -> FloatArray:  # read-only and strided: the widest array type
-        wide = np.zeros((*a.shape[:-1], 2 * a.shape[-1]))[..., ::2]
-        wide[...] = a
-        wide.flags.writeable = False
-        return wide
-
+    w = widest_array
     c = _constants(GuardParams(), VehicleLimits(), 3, 2, 0.0,
                    Workspace(lo_m=(0.0,) * 3, hi_m=(9.0,) * 3))
-    _guard_kernel(loose(np.zeros(3)), loose(np.full(3, 0.5)), loose(np.ones(3)),
-                  loose(np.ones((1, 3))), loose(np.zeros((1, 3))), loose(np.full(1, 0.3)),
-                  loose(np.zeros(1)), loose(c), np.empty(3))
+    _guard_kernel(w(np.zeros(3)), w(np.full(3, 0.5)), w(np.ones(3)),
+                  w(np.ones((1, 3))), w(np.zeros((1, 3))), w(np.full(1, 0.3)),
+                  w(np.zeros(1)), w(c), np.empty(3))
     getattr(_guard_kernel, "disable_compile")()  # noqa: B009 - numba Dispatcher, not typed
     release_link_ir(_guard_kernel)

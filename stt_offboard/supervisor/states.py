@@ -130,9 +130,9 @@ class SupervisorConfig:
         if self.offboard_retries < 0:
             raise ValueError(f"SupervisorConfig.offboard_retries: {self.offboard_retries} < 0")
         for f in fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, bool) or not isinstance(value, float):
+            if f.type != "float":  # (annotations are strings here: __future__ annotations)
                 continue
+            value = getattr(self, f.name)
             # a timeout, age or tolerance of 0 or less (or NaN) would fire at once or never
             zero_ok = f.name in _MAY_BE_ZERO
             if not (math.isfinite(value) and (value >= 0.0 if zero_ok else value > 0.0)):
