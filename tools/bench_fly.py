@@ -274,7 +274,7 @@ def _figures(result: dict[str, Any], samples: list[Sample], t_spawn: float,
         if log.events_of("start") else np.nan,
         "app_summary": {k: result.get(k) for k in (
             "loop_hz", "jitter_p99_ms", "tick_us_mean", "tick_us_p99", "pose_age_p99_ms",
-            "overruns", "setpoints_sent", "rx_ignored", "obstacles_rejected")},
+            "overruns", "setpoints_sent", "rx_ignored", "obstacles_rejected", "rx_reads")},
         "log": result["log"],
     }
 

@@ -112,14 +112,13 @@ async def _time_udp(datagrams: list[bytes], burst: int) -> tuple[float, int]:
                 tx.sendto(d, (host, port))
             want = min(len(datagrams), i + burst)
             t0 = time.process_time()
-            while got < want:
-                first = await asyncio.wait_for(rx.recv(), 2.0)
-                batch = [first]
-                while len(batch) < RX_BATCH and (more := rx.recv_nowait()) is not None:
-                    batch.append(more)
-                got += len(batch)
-                session.receive_datagrams(batch, float(got))
-                _drain(session, table)
+            while got < want:  # as App._rx_task: a wait, then the queue in RX_BATCH slices
+                await asyncio.wait_for(rx.wait_data(), 2.0)
+                while (taken := rx.take_datagrams(RX_BATCH)) is not None:
+                    t_s, batch = taken
+                    got += len(batch)
+                    session.receive_datagrams(batch, t_s)
+                    _drain(session, table)
             cpu += time.process_time() - t0
     except TimeoutError:
         pass  # datagrams the kernel dropped: counted by the shortfall below

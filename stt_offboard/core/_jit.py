@@ -102,4 +102,5 @@ ENTRY_KERNELS: dict[str, tuple[str, ...]] = {
     "stt_offboard.core.funnel_kernel": ("funnel_update",),
     "stt_offboard.core.guard": ("_guard_kernel",),
     "stt_offboard.core.flight_stack": ("_nearest_kernel",),
+    "stt_offboard.link.codec": ("_batch_kernel",),  # the receive path's batch classifier
 }

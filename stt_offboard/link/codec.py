@@ -38,16 +38,22 @@ exactly one of ``rx_message_bytes``, ``rx_bad_bytes`` or ``rx_filtered_bytes``.
 
 from __future__ import annotations
 
+import re
 import types
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from operator import itemgetter
 from typing import Any, NamedTuple
 
+import numpy as np
+
+from stt_offboard.core._jit import HAVE_NUMBA, kernel, release_link_ir
 from stt_offboard.link.dialect import load_dialect
 from stt_offboard.link.events import BadData, BadDataKind
 from stt_offboard.link.signing import SigningConfig, signing_timestamp
 
-__all__ = ["CodecCounters", "FastFrame", "MavlinkCodec", "Message"]
+__all__ = ["BATCH_MIN_DATAGRAMS", "CodecCounters", "FastBatch", "FastFrame", "MavlinkCodec",
+           "Message"]
 
 # A decoded pymavlink message (``MAVLink_message`` subclass of the generated dialect, or
 # ``MAVLink_unknown`` for ids outside it). pymavlink is untyped, hence Any.
@@ -65,6 +71,77 @@ except ImportError:  # pragma: no cover - fastcrc is a pymavlink extra
 
 
 _CRC_EXTRA_BYTES = tuple(bytes((i,)) for i in range(256))  # no allocation per frame
+_HEADER_PAD = bytes(10)  # after a batch's bytes: a header read of a short datagram stays inside
+
+
+def _mcrf4xx_table() -> np.ndarray:
+    """CRC-16/MCRF4XX (X.25, reflected polynomial 0x8408) by byte: MAVLink's frame CRC."""
+    table = np.zeros(256, np.int64)
+    for i in range(256):
+        c = i
+        for _ in range(8):
+            c = (c >> 1) ^ 0x8408 if c & 1 else c >> 1
+        table[i] = c
+    return table
+
+
+_CRC_TABLE = _mcrf4xx_table()
+_CLS_ONE_BY_ONE, _CLS_FAST, _CLS_FILTERED = 0, 1, 2
+
+
+@kernel
+def _batch_kernel(raw: np.ndarray, starts: np.ndarray, lens: np.ndarray, fast_id: int,
+                  full: int, crc_extra: int, table: np.ndarray, wanted_lut: np.ndarray,
+                  wanted_high: bool, cls: np.ndarray, hdr: np.ndarray) -> None:
+    """Classify each datagram of a batch (``raw``: their bytes back to back, 10 bytes of pad
+    after the last; ``starts``/``lens``): ``_CLS_FAST`` one clean unsigned MAVLink 2 frame of
+    ``fast_id``, untrimmed (``full`` bytes), CRC good (with ``crc_extra``); ``_CLS_FILTERED``
+    one such frame of an id not wanted (``wanted_lut`` by id below 2**16; ids above are
+    unwanted unless ``wanted_high``); else ``_CLS_ONE_BY_ONE`` (the parser's business). The
+    same tests as ``_prefilter``'s one-frame case. ``hdr``: sequence, system, component
+    bytes of each (meaningful for the first two classes only)."""
+    for i in range(starts.shape[0]):
+        s = starts[i]
+        n = lens[i]
+        cls[i] = 0
+        hdr[i, 0] = raw[s + 4]
+        hdr[i, 1] = raw[s + 5]
+        hdr[i, 2] = raw[s + 6]
+        if n < 12 or raw[s] != 0xFD or raw[s + 2] != 0 or np.int64(raw[s + 1]) + 12 != n:
+            continue
+        mid = np.int64(raw[s + 7]) | (np.int64(raw[s + 8]) << 8) | (np.int64(raw[s + 9]) << 16)
+        if mid == fast_id:
+            if n == full:
+                crc = np.int64(0xFFFF)
+                for j in range(s + 1, s + n - 2):
+                    crc = (crc >> 8) ^ table[(crc ^ raw[j]) & 0xFF]
+                crc = (crc >> 8) ^ table[(crc ^ crc_extra) & 0xFF]
+                if crc == (np.int64(raw[s + n - 2]) | (np.int64(raw[s + n - 1]) << 8)):
+                    cls[i] = 1
+        elif mid >= 65536:
+            if not wanted_high:
+                cls[i] = 2
+        elif not wanted_lut[mid]:
+            cls[i] = 2
+
+
+_batch_kernel_warm = False
+
+
+def warm_up_batch_kernel() -> None:
+    """Compile (or load from the disk cache) the batch classifier's one specialisation with the
+    arrays ``_receive_batch`` passes, then lock it and free its IR (``_jit.release_link_ir``),
+    so that no receive in flight compiles. The runtime calls this before arming."""
+    global _batch_kernel_warm
+    if _batch_kernel_warm or not HAVE_NUMBA:
+        return
+    raw = np.frombuffer(bytes(22), np.uint8)
+    cls, hdr = np.zeros(1, np.int8), np.zeros((1, 3), np.uint8)
+    _batch_kernel(raw, np.zeros(1, np.int64), np.full(1, 12, np.int64), 1, 12, 0, _CRC_TABLE,
+                  np.zeros(1 << 16, np.bool_), False, cls, hdr)
+    getattr(_batch_kernel, "disable_compile")()  # noqa: B009 - numba Dispatcher, not typed
+    release_link_ir(_batch_kernel)
+    _batch_kernel_warm = True
 
 
 def _x25(data: bytes, crc_extra: int) -> int:
@@ -89,6 +166,41 @@ class FastFrame(NamedTuple):
     values: tuple[Any, ...]
 
 
+class FastBatch(NamedTuple):
+    """Consecutive datagrams of one fast-path id decoded in one numpy pass
+    (``MavlinkCodec.receive_datagrams``): the frames' sender ids and sequence numbers, and
+    their payloads (untrimmed) as the rows of one byte matrix; ``fields`` reads it as a
+    structured array of the message's fields (by name, wire order)."""
+
+    msg_id: int
+    src_system: np.ndarray  # (k,) uint8
+    src_component: np.ndarray  # (k,) uint8
+    seq: np.ndarray  # (k,) uint8
+    payload: np.ndarray  # (k, payload size) uint8, C order
+    dtype: np.dtype[Any]  # the payload's structured dtype
+
+    @property
+    def fields(self) -> np.ndarray:
+        return self.payload.view(self.dtype).reshape(len(self.payload))
+
+
+# Fewer datagrams than this in one call go one by one (receive_datagram): numpy's fixed cost
+# per call (~25 us for the batch's dozen array operations) is a few datagrams' worth.
+BATCH_MIN_DATAGRAMS = 8
+
+_STRUCT_TO_NUMPY = {"Q": "<u8", "q": "<i8", "I": "<u4", "i": "<i4", "H": "<u2", "h": "<i2",
+                    "B": "u1", "b": "i1", "f": "<f4", "d": "<f8"}
+
+
+def _payload_dtype(unpacker: Any, names: Sequence[str]) -> np.dtype[Any]:
+    """The numpy structured dtype of a payload ``struct`` format (little-endian, packed)."""
+    codes = re.findall(r"[A-Za-z]", str(unpacker.format))
+    dt = np.dtype([(n, _STRUCT_TO_NUMPY[c]) for n, c in zip(names, codes, strict=True)])
+    if dt.itemsize != unpacker.size:
+        raise ValueError(f"payload dtype {dt} does not match struct {unpacker.format}")
+    return dt
+
+
 @dataclass(frozen=True, slots=True)
 class _FastType:
     unpacker: Any  # struct.Struct of the payload, wire order
@@ -96,6 +208,7 @@ class _FastType:
     order: tuple[int, ...]  # fieldnames index -> wire index
     identity: bool
     pick: Any = None  # operator.itemgetter(*order): wire tuple -> fieldnames order, one call
+    dtype: Any = None  # numpy structured dtype of the whole (untrimmed) payload, wire order
 
 
 @dataclass(slots=True)
@@ -171,6 +284,12 @@ class MavlinkCodec:
         self._scratch = self.dialect.MAVLink(None, src_system, src_component)
         # Message ids to decode from datagrams; None: all (see the module docstring).
         self.wanted_msg_ids: frozenset[int] | None = None
+        # receive_datagrams takes this many or more in one numpy pass (tests set it out of
+        # reach to get the one-by-one path as the oracle)
+        self.batch_min_datagrams = BATCH_MIN_DATAGRAMS
+        self._wanted_key: frozenset[int] | None = None  # wanted_msg_ids as an array, cached
+        self._wanted_lut = np.zeros(1 << 16, np.bool_)
+        self._wanted_high = False
         self._fast: dict[int, _FastType] = {}
         if signing is not None:
             s = self.mav.signing
@@ -213,6 +332,110 @@ class MavlinkCodec:
         self._flush(out)
         return out
 
+
+    def receive_datagrams(self, datagrams: Sequence[bytes]
+                          ) -> list[Message | FastFrame | FastBatch | BadData]:
+        """``receive_datagram`` of each, in order, except that (with the pre-filter on, no
+        signing, one fast id, and at least ``BATCH_MIN_DATAGRAMS`` datagrams) the datagrams
+        that are one clean unsigned MAVLink 2 frame each are taken in one numpy pass: a run
+        of them gives its fast-id frames as one ``FastBatch`` (CRC checked per frame) and
+        counts its unwanted ones as filtered; everything else goes one by one as before.
+        Same items, counters and sequence accounting as one by one (equivalence-tested)."""
+        fast = self._fast if self.signing is None else {}
+        wanted = self.wanted_msg_ids
+        n = len(datagrams)
+        if (n < self.batch_min_datagrams or len(fast) != 1 or wanted is None
+                or self.mav.buf_len()):
+            out: list[Message | FastFrame | FastBatch | BadData] = []
+            for d in datagrams:
+                out.extend(self.receive_datagram(d))
+            return out
+        return self._receive_batch(datagrams, fast, wanted)
+
+    def _receive_batch(self, datagrams: Sequence[bytes], fast: dict[int, _FastType],
+                       wanted: frozenset[int]
+                       ) -> list[Message | FastFrame | FastBatch | BadData]:
+        ((fast_id, ft),) = fast.items()
+        size = ft.unpacker.size
+        full = size + 12
+        n = len(datagrams)
+        lens = np.fromiter(map(len, datagrams), np.int64, n)
+        raw = np.frombuffer(b"".join([*datagrams, _HEADER_PAD]), np.uint8)
+        starts = np.zeros(n, np.int64)
+        np.cumsum(lens[:-1], out=starts[1:])
+        if self._wanted_key is not wanted:
+            self._wanted_key = wanted
+            self._wanted_lut = np.zeros(1 << 16, np.bool_)  # ids < 2**16: all of common.xml
+            self._wanted_lut[[i for i in wanted if i < 1 << 16]] = True
+            self._wanted_high = any(i >= 1 << 16 for i in wanted)
+        cls = np.empty(n, np.int8)
+        hdr = np.empty((n, 3), np.uint8)  # seq, sys, comp
+        _batch_kernel(raw, starts, lens, fast_id, full, ft.crc_extra, _CRC_TABLE,
+                      self._wanted_lut, self._wanted_high, cls, hdr)
+        is_fast = cls == _CLS_FAST
+        vector = cls != _CLS_ONE_BY_ONE
+        out: list[Message | FastFrame | FastBatch | BadData] = []
+        c = self.counters
+        if bool(vector.all()):
+            bounds = [(0, n)]
+        else:
+            flags = vector.tolist()
+            bounds = []
+            i = 0
+            while i < n:
+                if not flags[i]:
+                    bounds.append((i, -1))
+                    i += 1
+                    continue
+                j = i + 1
+                while j < n and flags[j]:
+                    j += 1
+                bounds.append((i, j))
+                i = j
+        offs = np.arange(10, 10 + size)
+        for i, j in bounds:
+            if j < 0:
+                out.extend(self.receive_datagram(datagrams[i]))
+                continue
+            h = hdr[i:j]
+            sel = is_fast[i:j]
+            k = int(np.count_nonzero(sel))
+            run_bytes = int(starts[j - 1] + lens[j - 1] - starts[i])
+            c.rx_bytes += run_bytes
+            self._track_seq_run(h[:, 1], h[:, 2], h[:, 0])
+            if k < j - i:
+                c.rx_filtered += j - i - k
+                c.rx_filtered_bytes += run_bytes - k * full
+            if k:
+                c.rx_messages += k
+                c.rx_message_bytes += k * full
+                if k < j - i:
+                    h = h[sel]
+                    rows = raw[starts[i:j][sel][:, None] + offs]
+                else:
+                    rows = raw[starts[i:j][:, None] + offs]
+                out.append(FastBatch(fast_id, h[:, 1], h[:, 2], h[:, 0], rows, ft.dtype))
+        return out
+
+    def _track_seq_run(self, sys_ids: np.ndarray, comp_ids: np.ndarray, seqs: np.ndarray
+                       ) -> None:
+        """``_track_seq_ids`` over a run of frames in order. Per source, a run that continues
+        the newest number one by one with nothing counted missing (the common case) only
+        moves the newest; anything else goes frame by frame."""
+        src = sys_ids.astype(np.int64) << 8 | comp_ids
+        lo = int(src.min())
+        groups = [(lo, seqs)] if lo == int(src.max()) else [
+            (code, seqs[src == code]) for code in np.unique(src).tolist()]
+        for code, mine in groups:
+            key = (code >> 8, code & 0xFF)
+            last = self._last_seq.get(key)
+            if (last is not None and not self._seq_missing.get(key)
+                    and int(mine[0]) == (last + 1) & 0xFF
+                    and bool(np.all((np.diff(mine) & 0xFF) == 1))):
+                self._last_seq[key] = int(mine[-1])
+                continue
+            for q in mine.tolist():
+                self._track_seq_ids(key[0], key[1], q)
 
     def _prefilter(self, data: bytes, wanted: frozenset[int], out: list[Message | BadData]) -> None:
         """Parse ``data`` into ``out``: whole through the robust parser unless it tiles exactly
@@ -329,7 +552,8 @@ class MavlinkCodec:
                 raise ValueError(f"message id {msg_id} cannot use the codec's fast path")
             order = tuple(int(i) for i in cls.orders)
             fast[msg_id] = _FastType(cls.unpacker, int(cls.crc_extra), order,
-                                     order == tuple(range(len(order))), itemgetter(*order))
+                                     order == tuple(range(len(order))), itemgetter(*order),
+                                     _payload_dtype(cls.unpacker, cls.ordered_fieldnames))
         self._fast = fast
 
     def _parse(self, data: bytes, out: list[Message | BadData]) -> None:

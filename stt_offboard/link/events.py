@@ -9,7 +9,11 @@ y east, z down; metres, m/s, radians).
 from __future__ import annotations
 
 import enum
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
+from typing import Any, overload
+
+import numpy as np
 
 from stt_offboard.link.px4_modes import Px4Mode
 
@@ -32,6 +36,7 @@ __all__ = [
     "LocalPosition",
     "MavResult",
     "ObstacleBall",
+    "ObstacleBlock",
     "ObstacleReport",
     "Odometry",
     "ParamResult",
@@ -312,19 +317,109 @@ class ObstacleBall:
     position_std_m: float = float("nan")
 
 
+# Columns of ObstacleBlock.state: centre (3), velocity (3), radius, radius rate.
+BLOCK_COLUMNS = ("n_m", "e_m", "d_m", "vn_mps", "ve_mps", "vd_mps", "radius_m",
+                 "radius_rate_mps")
+
+
+class ObstacleBlock(Sequence[ObstacleBall]):
+    """Balls as read-only columns: what the receive path decodes a burst of STT_OBSTACLE
+    datagrams into (one numpy pass for 1,000 obstacles instead of 1,000 objects), and what
+    ``ObstacleTable.apply`` writes into its rows. It is a sequence of ``ObstacleBall`` too
+    (built on access), equal to the tuple of the same balls, so a report reads the same
+    whichever path decoded it.
+
+    ``ids`` (k,) int64; ``state`` (k, 8) float64, columns ``BLOCK_COLUMNS`` (local NED, m and
+    m/s); ``position_std_m`` (k,) float64.
+    """
+
+    __slots__ = ("ids", "position_std_m", "state")
+    ids: np.ndarray
+    state: np.ndarray
+    position_std_m: np.ndarray
+
+    def __init__(self, ids: np.ndarray, state: np.ndarray, position_std_m: np.ndarray) -> None:
+        ids = np.ascontiguousarray(ids, dtype=np.int64)
+        state = np.ascontiguousarray(state, dtype=np.float64)
+        std = np.ascontiguousarray(position_std_m, dtype=np.float64)
+        k = ids.shape[0]
+        if ids.shape != (k,) or state.shape != (k, 8) or std.shape != (k,):
+            raise ValueError(f"ObstacleBlock: ids {ids.shape}, state {state.shape} and "
+                             f"position_std_m {std.shape} must be (k,), (k, 8), (k,)")
+        for a in (ids, state, std):
+            a.flags.writeable = False
+        object.__setattr__(self, "ids", ids)
+        object.__setattr__(self, "state", state)
+        object.__setattr__(self, "position_std_m", std)
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        raise AttributeError(f"ObstacleBlock is read-only (cannot set {name})")
+
+    @classmethod
+    def from_balls(cls, balls: Sequence[ObstacleBall]) -> ObstacleBlock:
+        if isinstance(balls, ObstacleBlock):
+            return balls
+        k = len(balls)
+        state = np.empty((k, 8), dtype=np.float64)
+        for i, b in enumerate(balls):
+            c, v = b.centre_ned_m, b.velocity_ned_mps
+            state[i] = (c[0], c[1], c[2], v[0], v[1], v[2], b.radius_m, b.radius_rate_mps)
+        return cls(np.fromiter((b.obstacle_id for b in balls), np.int64, k), state,
+                   np.fromiter((b.position_std_m for b in balls), np.float64, k))
+
+    @classmethod
+    def concat(cls, blocks: Sequence[ObstacleBlock]) -> ObstacleBlock:
+        if len(blocks) == 1:
+            return blocks[0]
+        return cls(np.concatenate([b.ids for b in blocks]),
+                   np.concatenate([b.state for b in blocks]),
+                   np.concatenate([b.position_std_m for b in blocks]))
+
+    def __len__(self) -> int:
+        return int(self.ids.shape[0])
+
+    @overload
+    def __getitem__(self, i: int) -> ObstacleBall: ...
+    @overload
+    def __getitem__(self, i: slice) -> ObstacleBlock: ...
+    def __getitem__(self, i: int | slice) -> ObstacleBall | ObstacleBlock:
+        if isinstance(i, slice):
+            return ObstacleBlock(self.ids[i], self.state[i], self.position_std_m[i])
+        r = self.state[i].tolist()
+        return ObstacleBall(int(self.ids[i]), (r[0], r[1], r[2]), (r[3], r[4], r[5]), r[6], r[7],
+                            float(self.position_std_m[i]))
+
+    def __iter__(self) -> Iterator[ObstacleBall]:
+        for i in range(len(self)):
+            yield self[i]
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Sequence) or len(other) != len(self):
+            return False
+        return all(a == b for a, b in zip(self, other, strict=True))
+
+    def __hash__(self) -> int:
+        return hash(tuple(self))
+
+    def __repr__(self) -> str:
+        return f"ObstacleBlock({len(self)} balls, ids {self.ids.tolist()[:8]}...)"
+
+
 @dataclass(frozen=True, slots=True)
 class ObstacleReport:
     """Obstacles from one message, converted to balls in local NED.
 
     ``source`` is the message name. ``removed_ids`` lists ids the sender retired
     (STT_OBSTACLE with action REMOVE). OBSTACLE_DISTANCE yields one ball per valid sector and
-    replaces every ball of the previous scan (ids are sector indices).
+    replaces every ball of the previous scan (ids are sector indices). ``balls`` is a tuple,
+    or an ``ObstacleBlock`` where the receive path decoded a burst in one pass (the same
+    balls either way).
     """
 
     t_s: float
     source: str
     sender_time_us: int
-    balls: tuple[ObstacleBall, ...]
+    balls: Sequence[ObstacleBall]
     removed_ids: tuple[int, ...] = ()
 
 

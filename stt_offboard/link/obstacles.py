@@ -23,8 +23,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
-from stt_offboard.link.events import ObstacleBall
+import numpy as np
+
+from stt_offboard.link.events import ObstacleBall, ObstacleBlock
 
 __all__ = [
     "MAV_FRAME_BODY_FRD",
@@ -39,6 +42,7 @@ __all__ = [
     "from_obstacle_distance",
     "from_obstacle_distance_3d",
     "from_stt_obstacle",
+    "stt_obstacle_columns",
 ]
 
 MAV_FRAME_GLOBAL = 0
@@ -126,6 +130,45 @@ def from_stt_obstacle(
         if max(abs(v) for v in (*vel, radius_rate_mps)) > MAX_SPEED_MPS:
             raise ObstacleRejected(f"{what}: speed above {MAX_SPEED_MPS} m/s")
     return _ball(obstacle_id, pos, vel, radius_m, radius_rate_mps, position_std_m)
+
+
+_BLOCK_FIELDS = ("x", "y", "z", "vx", "vy", "vz", "radius", "radius_rate")
+# |value| bounds of those columns (the radius also >= 0)
+_BLOCK_LIMITS = np.array([MAX_ABS_POSITION_M] * 3 + [MAX_SPEED_MPS] * 3
+                         + [MAX_RADIUS_M, MAX_SPEED_MPS])
+
+
+def _columns(payload: np.ndarray, dtype: np.dtype[Any], names: tuple[str, ...]) -> np.ndarray:
+    """Float32 fields ``names`` of every row of a payload byte matrix as one (k, len(names))
+    float64 array: a strided view and one widening copy when they lie side by side on the wire,
+    field by field otherwise."""
+    offs = [dtype.fields[n][1] for n in names]  # type: ignore[index]
+    k = len(payload)
+    if all(dtype.fields[n][0] == np.dtype("<f4") for n in names) and offs == list(  # type: ignore[index]
+            range(offs[0], offs[0] + 4 * len(names), 4)):
+        return payload[:, offs[0] : offs[0] + 4 * len(names)].view("<f4").astype(np.float64)
+    f = payload.view(dtype).reshape(k)
+    out = np.empty((k, len(names)))
+    for j, n in enumerate(names):
+        out[:, j] = f[n]
+    return out
+
+
+def stt_obstacle_columns(payload: np.ndarray, dtype: np.dtype[Any]
+                         ) -> tuple[np.ndarray, ObstacleBlock]:
+    """A run of STT_OBSTACLE payloads (the codec's ``FastBatch``) decoded at once: which are
+    updates that ``from_stt_obstacle`` turns into a ball without a reason to reject them, and
+    all of them as an ``ObstacleBlock`` under their own ids (float32 fields widened exactly).
+
+    Accepted: frame LOCAL_NED, action not REMOVE, and the bounds of ``from_stt_obstacle``'s
+    fast check, which also fail NaN and ±inf (every comparison with NaN is false). The others
+    go through ``from_stt_obstacle`` one by one, so a rejection still names its reason.
+    Equivalence with it is tested on random and edge values."""
+    f = payload.view(dtype).reshape(len(payload))
+    state = _columns(payload, dtype, _BLOCK_FIELDS)
+    ok: np.ndarray = ((np.abs(state) <= _BLOCK_LIMITS).all(axis=1) & (state[:, 6] >= 0.0)
+                      & (f["frame"] == MAV_FRAME_LOCAL_NED) & (f["action"] != 2))
+    return ok, ObstacleBlock(f["obstacle_id"], state, f["position_std"])
 
 
 # ObstacleBall built through its slot descriptors (as core.types.make_tube_sample builds

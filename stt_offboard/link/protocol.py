@@ -32,13 +32,15 @@ import collections
 import itertools
 import math
 import operator
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+import numpy as np
+
 from stt_offboard.link import commands as cmd
 from stt_offboard.link import obstacles as obs
-from stt_offboard.link.codec import FastFrame, MavlinkCodec, Message
+from stt_offboard.link.codec import FastBatch, FastFrame, MavlinkCodec, Message
 from stt_offboard.link.events import (
     Attitude,
     BadData,
@@ -56,6 +58,7 @@ from stt_offboard.link.events import (
     LocalPosition,
     MavResult,
     ObstacleBall,
+    ObstacleBlock,
     ObstacleReport,
     Odometry,
     ParamResult,
@@ -247,8 +250,8 @@ class MavlinkSession:
         }
         # Consecutive fast-path STT_OBSTACLE updates of one receive call, emitted as one
         # ObstacleReport before the next other event (so the event order is kept).
-        self._pending_balls: list[ObstacleBall] = []
-        self._obstacle_owner: dict[int, tuple[int, int]] = {}  # obstacle id -> first source
+        self._pending: list[ObstacleBall | ObstacleBlock] = []
+        self._obstacle_owner: dict[int, int] = {}  # obstacle id -> first source (sys << 8 | comp)
         self._obstacle_alias: dict[tuple[int, int, int], int] = {}  # (sys, comp, id) -> id
         self._pending_t_s = 0.0
         self._pending_sender_us = 0
@@ -265,6 +268,9 @@ class MavlinkSession:
                 names = d.mavlink_map[self._stt_id].fieldnames
                 self._stt_ix = tuple(names.index(n) for n in _STT_FIELDS)
                 self._stt_pick = operator.itemgetter(*self._stt_ix)
+        self._allowed_codes = None if cfg.obstacle_sources is None else np.array(
+            sorted(s << 8 | c for s, c in cfg.obstacle_sources), np.int64)
+        self._stt_batch_pick: Any = None  # FastBatch row (wire order) -> _STT_FIELDS order
 
     # ================================================================ h11-style surface
     @property
@@ -286,16 +292,27 @@ class MavlinkSession:
     def receive_datagrams(self, datagrams: Iterable[bytes], now_s: float) -> None:
         """Feed several whole datagrams received by ``now_s``, in order (what a receive task
         drained in one wake-up): ``receive_data(d, now_s, datagram=True)`` for each, except that
-        consecutive STT_OBSTACLE updates across them become one ``ObstacleReport``."""
+        consecutive STT_OBSTACLE updates across them become one ``ObstacleReport`` (whose
+        balls are an ``ObstacleBlock`` where the codec decoded a run of them at once)."""
         _check_time(now_s)
-        for data in datagrams:
-            self._receive(data, now_s, True)
+        if not isinstance(datagrams, Sequence):
+            datagrams = list(datagrams)
+        if len(datagrams) < self.codec.batch_min_datagrams:
+            for data in datagrams:
+                self._receive(data, now_s, True)
+        else:
+            self._dispatch_items(self.codec.receive_datagrams(datagrams), now_s)
         self._flush_obstacles()
 
     def _receive(self, data: bytes, now_s: float, datagram: bool) -> None:
-        items = self.codec.receive_datagram(data) if datagram else self.codec.receive(data)
+        self._dispatch_items(
+            self.codec.receive_datagram(data) if datagram else self.codec.receive(data), now_s)
+
+    def _dispatch_items(self, items: Iterable[Any], now_s: float) -> None:
         for item in items:
-            if isinstance(item, FastFrame):
+            if isinstance(item, FastBatch):
+                self._dispatch_fast_batch(item, now_s)
+            elif isinstance(item, FastFrame):
                 self._dispatch_fast(item, now_s)
             elif isinstance(item, BadData):
                 self._emit(BadData(item.kind, item.reason, item.data, now_s))
@@ -442,7 +459,7 @@ class MavlinkSession:
 
     # ================================================================ dispatch
     def _emit(self, ev: Event) -> None:
-        if self._pending_balls:
+        if self._pending:
             self._flush_obstacles()
         self._tracker.apply(ev)
         if len(self._events) >= self.config.max_queued_events:
@@ -662,8 +679,9 @@ class MavlinkSession:
     def _obstacle_key(self, src: tuple[int, int], oid: int) -> int | None:
         """The table id of source ``src``'s obstacle ``oid`` (None: too many aliases). Two
         perception sources both numbering from 0 must not overwrite each other's balls."""
-        owner = self._obstacle_owner.setdefault(oid, src)
-        if owner == src:
+        code = src[0] << 8 | src[1]
+        owner = self._obstacle_owner.setdefault(oid, code)
+        if owner == code:
             return oid
         key = (src[0], src[1], oid)
         alias = self._obstacle_alias.get(key)
@@ -711,7 +729,11 @@ class MavlinkSession:
     def _dispatch_fast(self, f: FastFrame, now_s: float) -> None:
         """``_dispatch`` + ``_on_stt_obstacle`` for a fast-path STT_OBSTACLE (the only fast id),
         same rules and checks; an update joins the pending batch instead of its own report."""
-        src = (f.src_system, f.src_component)
+        self._stt_one((f.src_system, f.src_component), now_s, *self._stt_pick(f.values))
+
+    def _stt_one(self, src: tuple[int, int], now_s: float, t_us: int, x: float, y: float,
+                 z: float, vx: float, vy: float, vz: float, r: float, rr: float, std: float,
+                 oid: int, frame: int, action: int) -> None:
         if src == (self.config.src_system, self.config.src_component):
             self.stats.rx_echo += 1
             return
@@ -719,7 +741,6 @@ class MavlinkSession:
         if allowed is not None and src not in allowed:
             self.stats.rx_ignored += 1
             return
-        t_us, x, y, z, vx, vy, vz, r, rr, std, oid, frame, action = self._stt_pick(f.values)
         try:
             ball = obs.from_stt_obstacle(oid, frame, action, (x, y, z), (vx, vy, vz), r, rr, std)
         except obs.ObstacleRejected as exc:
@@ -731,17 +752,64 @@ class MavlinkSession:
         if action == self.codec.dialect.STT_OBSTACLE_ACTION_REMOVE:
             self._emit(ObstacleReport(now_s, "STT_OBSTACLE", t_us, (), (ball.obstacle_id,)))
             return
-        if self._pending_balls and self._pending_t_s != now_s:
+        self._pend(ball, now_s, t_us)
+
+    def _pend(self, balls: ObstacleBall | ObstacleBlock, now_s: float, t_us: int) -> None:
+        if self._pending and self._pending_t_s != now_s:
             self._flush_obstacles()
-        self._pending_balls.append(ball)
+        self._pending.append(balls)
         self._pending_t_s = now_s
         self._pending_sender_us = t_us
 
-    def _flush_obstacles(self) -> None:
-        if not self._pending_balls:
+    def _dispatch_fast_batch(self, fb: FastBatch, now_s: float) -> None:
+        """``_dispatch_fast`` of each frame of a FastBatch, in order: each run of updates that
+        pass every check (not our echo, an allowed source, accepted by
+        ``obs.stt_obstacle_columns``, an id its source already owns) joins the pending report
+        as one ``ObstacleBlock``; any other frame goes through ``_stt_one`` (which counts,
+        names the rejection, claims or aliases the id, or reports the REMOVE)."""
+        code = fb.src_system.astype(np.int64) << 8 | fb.src_component
+        plain, block = obs.stt_obstacle_columns(fb.payload, fb.dtype)
+        plain &= code != (self.config.src_system << 8 | self.config.src_component)
+        if self._allowed_codes is not None:
+            plain &= np.isin(code, self._allowed_codes)
+        k = len(block)
+        owner = self._obstacle_owner.get
+        plain &= np.fromiter(map(operator.eq, map(owner, block.ids.tolist()), code.tolist()),
+                             np.bool_, k)
+        t_us = fb.fields["time_usec"]
+        if bool(plain.all()):
+            self._pend(block, now_s, int(t_us[-1]))
             return
-        balls = tuple(self._pending_balls)
-        self._pending_balls.clear()
+        if self._stt_batch_pick is None:
+            names = fb.dtype.names
+            assert names is not None  # a structured dtype
+            self._stt_batch_pick = operator.itemgetter(*(names.index(n) for n in _STT_FIELDS))
+        pick, f = self._stt_batch_pick, fb.fields
+        flags = plain.tolist()
+        i = 0
+        while i < k:
+            if not flags[i]:
+                self._stt_one((int(fb.src_system[i]), int(fb.src_component[i])), now_s,
+                              *pick(f[i].item()))
+                i += 1
+                continue
+            j = i + 1
+            while j < k and flags[j]:
+                j += 1
+            self._pend(block[i:j], now_s, int(t_us[j - 1]))
+            i = j
+
+    def _flush_obstacles(self) -> None:
+        if not self._pending:
+            return
+        parts = self._pending
+        self._pending = []
+        balls: Sequence[ObstacleBall]
+        if all(isinstance(p, ObstacleBall) for p in parts):
+            balls = tuple(parts)  # type: ignore[arg-type]
+        else:
+            balls = ObstacleBlock.concat([p if isinstance(p, ObstacleBlock)
+                                          else ObstacleBlock.from_balls((p,)) for p in parts])
         self._emit(ObstacleReport(self._pending_t_s, "STT_OBSTACLE", self._pending_sender_us,
                                   balls))
 

@@ -27,6 +27,7 @@ from stt_offboard.link.events import (
     LinkLost,
     LinkRegained,
     LocalPosition,
+    ObstacleBlock,
     ObstacleReport,
     Odometry,
     SysStatus,
@@ -257,22 +258,35 @@ class ObstacleTable:
             self._keep(self._src[: self._n] != code)
         for oid in report.removed_ids:
             self._remove(oid)
-        t = report.t_s
-        f, rows = self._f, self._row
-        for b in report.balls:
-            oid = b.obstacle_id
-            row = rows.get(oid)
-            if row is None:
-                if self._n == f.shape[0]:
-                    self._grow()
-                    f = self._f
-                row = rows[oid] = self._n
-                self._n += 1
-                self._ids[row] = oid
-                self._order = None
-            c, v = b.centre_ned_m, b.velocity_ned_mps
-            f[row] = (t, c[0], c[1], c[2], v[0], v[1], v[2], b.radius_m, b.radius_rate_mps)
-            self._src[row] = code
+        if not report.balls:
+            return
+        block = ObstacleBlock.from_balls(report.balls)
+        ids = block.ids.tolist()
+        rows_of = self._row
+        rows: list[int | None] = list(map(rows_of.get, ids))
+        if None in rows:  # new ids get the next free rows, in report order
+            for j, row in enumerate(rows):
+                if row is None:
+                    oid = ids[j]
+                    row = rows_of.get(oid)  # the same new id earlier in this report
+                    if row is None:
+                        if self._n == self._f.shape[0]:
+                            self._grow()
+                        row = rows_of[oid] = self._n
+                        self._n += 1
+                        self._ids[row] = oid
+                        self._order = None
+                    rows[j] = row
+        idx = np.array(rows, dtype=np.intp)
+        state = block.state
+        if len(set(rows)) < len(rows):  # an id twice in one report: its later ball stands
+            last = {row: j for j, row in enumerate(rows)}
+            keep = np.array(sorted(last.values()), dtype=np.intp)
+            idx, state = idx[keep], state[keep]
+        f = self._f
+        f[idx, _T] = report.t_s
+        f[idx, 1:] = state
+        self._src[idx] = code
 
     def __len__(self) -> int:
         return self._n

@@ -29,6 +29,8 @@ import asyncio
 import collections
 import contextlib
 import ipaddress
+import itertools
+import math
 import os
 import re
 import socket
@@ -189,31 +191,38 @@ class Transport(Protocol):
 
 
 class _RxQueue:
-    """Bounded drop-oldest queue of byte chunks with an awaitable get."""
+    """Bounded drop-oldest queue of byte chunks with an awaitable get. Each chunk keeps the
+    event-loop time it was read at (``take``: the receive time of a batch)."""
 
     def __init__(self, maxlen: int, stats: TransportStats) -> None:
         if maxlen < 1:
             raise ValueError(f"rx queue size must be >= 1, got {maxlen}")
         self._items: collections.deque[bytes] = collections.deque()
+        self._times: collections.deque[float] = collections.deque()  # read time per chunk
         self._maxlen = maxlen
         self._stats = stats
         self._waiter: asyncio.Future[None] | None = None
         self.closed = False
 
-    def put(self, data: bytes) -> None:
-        self.put_many([data])
+    def put(self, data: bytes, t_s: float | None = None) -> None:
+        self.put_many([data], t_s)
 
-    def put_many(self, chunks: list[bytes]) -> None:
-        """Append the chunks in order, the oldest dropped (counted) beyond ``maxlen``, with
-        one wake-up (a socket read's whole batch; ``put`` is a batch of one)."""
+    def put_many(self, chunks: list[bytes], t_s: float | None = None) -> None:
+        """Append the chunks read at loop time ``t_s`` (None: now) in order, the oldest
+        dropped (counted) beyond ``maxlen``, with one wake-up (a socket read's whole batch;
+        ``put`` is a batch of one)."""
         if self.closed or not chunks:
             return
-        items = self._items
+        if t_s is None:
+            t_s = asyncio.get_running_loop().time()
+        items, times = self._items, self._times
         items.extend(chunks)
+        times.extend(itertools.repeat(t_s, len(chunks)))
         over = len(items) - self._maxlen
         if over > 0:  # drop the oldest
             for _ in range(over):
                 items.popleft()
+                times.popleft()
             self._stats.rx_dropped += over
         self._stats.rx_chunks += len(chunks)
         self._stats.rx_bytes += sum(map(len, chunks))
@@ -227,7 +236,8 @@ class _RxQueue:
         if self._waiter is not None and not self._waiter.done():
             self._waiter.set_result(None)
 
-    async def get(self) -> bytes:
+    async def wait(self) -> None:
+        """Until a chunk is queued (TransportClosed once closed and drained)."""
         while not self._items:
             if self.closed:
                 raise TransportClosed("transport closed")
@@ -236,10 +246,38 @@ class _RxQueue:
                 await self._waiter
             finally:
                 self._waiter = None
+
+    async def get(self) -> bytes:
+        await self.wait()
+        self._times.popleft()
         return self._items.popleft()
 
     def get_nowait(self) -> bytes | None:
-        return self._items.popleft() if self._items else None
+        if not self._items:
+            return None
+        self._times.popleft()
+        return self._items.popleft()
+
+    def oldest_t_s(self) -> float | None:
+        """Read time of the oldest queued chunk (None: empty)."""
+        return self._times[0] if self._times else None
+
+    def take(self, max_chunks: int) -> tuple[float, list[bytes]]:
+        """Up to ``max_chunks`` of the oldest chunks and the read time of the first of them
+        (the queue must not be empty): all of them arrived by the newest read time, and none
+        before the returned one."""
+        items, times = self._items, self._times
+        t0 = times[0]
+        n = min(max_chunks, len(items))
+        if n == len(items):
+            out = list(items)
+            items.clear()
+            times.clear()
+            return t0, out
+        out = [items.popleft() for _ in range(n)]
+        for _ in range(n):
+            times.popleft()
+        return t0, out
 
 
 class _UdpProtocol(asyncio.DatagramProtocol):
@@ -263,10 +301,20 @@ class UdpTransport:
 
     datagram = True
 
-    def __init__(self, address: LinkAddress, rx_queue: int = UDP_RX_QUEUE) -> None:
+    def __init__(self, address: LinkAddress, rx_queue: int = UDP_RX_QUEUE, *,
+                 read_interval_s: float = 0.0) -> None:
         if address.scheme not in ("udpin", "udpout"):
             raise AddressError(f"UdpTransport needs udpin/udpout, got {address}")
+        if not (math.isfinite(read_interval_s) and read_interval_s >= 0):
+            raise ValueError(f"read_interval_s must be finite and >= 0, got {read_interval_s!r}")
         self.address = address
+        # Paced reading (see _on_readable): after a read, the socket is not read again for
+        # this long unless read_now() is called; 0: on every readable wake-up.
+        self.read_interval_s = read_interval_s
+        self._reader_on = False
+        self._rearm_handle: asyncio.TimerHandle | None = None
+        self._t_empty = -math.inf  # loop time the socket was last read empty
+        self._last_stamp = -math.inf
         self.stats = TransportStats()
         self._rx = _RxQueue(rx_queue, self.stats)
         self._transport: asyncio.DatagramTransport | None = None  # fallback path only
@@ -308,8 +356,10 @@ class UdpTransport:
         except OSError as exc:
             sock.close()
             raise OSError(exc.errno, f"cannot open {a}: {exc.strerror or exc}") from exc
+        self._t_empty = loop.time()
         try:
             loop.add_reader(sock.fileno(), self._on_readable)
+            self._reader_on = True
         except NotImplementedError:  # proactor loop: asyncio's one-datagram-per-read transport
             transport, _ = await loop.create_datagram_endpoint(lambda: _UdpProtocol(self),
                                                                sock=sock)
@@ -325,19 +375,55 @@ class UdpTransport:
         return (str(sockname[0]), int(sockname[1]))
 
     def _on_readable(self) -> None:
-        """Read up to UDP_READ_BATCH datagrams (what is queued in the kernel, usually) and queue
-        them with one wake-up. At 15,000 datagrams/s (tools/bench_rx.py) the per-datagram
-        Python around the syscall is what costs: one loop, peers counted per run of one
-        address, the queue fed once per read."""
+        """The reader's wake-up: read what is queued in the kernel (``_read``). With
+        ``read_interval_s`` > 0 the reader then stays off for that long, so a stream of
+        15,000 datagrams/s is read in a few hundred gulps a second instead of a wake-up per
+        few datagrams (the per-wake-up Python is what costs); the kernel holds what arrives
+        meanwhile (``SO_RCVBUF``)."""
+        if self._sock is None:
+            return
+        self._read(prompt=True)
+        if self.read_interval_s > 0 and self._reader_on and self._loop is not None:
+            self._loop.remove_reader(self._sock.fileno())
+            self._reader_on = False
+            self._rearm_handle = self._loop.call_later(self.read_interval_s, self._rearm)
+
+    def _rearm(self) -> None:
+        """End of a pause: read what waited, then listen again."""
+        self._rearm_handle = None
+        if self._closed or self._sock is None or self._loop is None:
+            return
+        self._read(prompt=False)
+        self._loop.add_reader(self._sock.fileno(), self._on_readable)
+        self._reader_on = True
+
+    def read_now(self) -> None:
+        """Read what the socket holds now, paused or not (the control tick calls this just
+        before it reads the vehicle's state, so the newest pose is used)."""
+        if self._sock is not None and not self._closed and self._transport is None:
+            self._read(prompt=False)
+
+    def _read(self, prompt: bool) -> None:
+        """Read up to UDP_READ_BATCH datagrams (what is queued in the kernel, usually) and
+        queue them with one wake-up. At 15,000 datagrams/s (tools/bench_rx.py) the
+        per-datagram Python around the syscall is what costs: one loop, peers counted per run
+        of one address, the queue fed once per read.
+
+        Stamp (the receive time the session gets): on a ``prompt`` read (the reader's own
+        wake-up: they arrived since the loop last polled) the read time, as every read was
+        before pacing; otherwise the time the socket was last read empty, a lower bound of
+        their arrival, so the ages computed from it are upper bounds. Stamps never decrease."""
         sock = self._sock
         if sock is None:
             return
+        t = self._loop.time() if self._loop is not None else 0.0
         self.stats.rx_wakeups += 1
         recvfrom = sock.recvfrom
         got: list[bytes] = []
         runs: list[tuple[Any, int]] = []  # (sender, datagrams in a row from it)
         run_addr: Any = None
         run = 0
+        drained = False
         try:
             for _ in range(UDP_READ_BATCH):
                 data, addr = recvfrom(_UDP_MAX_DATAGRAM)
@@ -348,14 +434,20 @@ class UdpTransport:
                     run_addr, run = addr, 0
                 run += 1
         except (BlockingIOError, InterruptedError):
-            pass
+            drained = True
         except OSError as exc:  # ICMP port unreachable from an earlier send, etc.
             self._on_error(exc)
         if run:
             runs.append((run_addr, run))
-        self._deliver(got, runs)
+        stamp = max(t if prompt else self._t_empty, self._last_stamp)
+        if drained:
+            self._t_empty = t
+        if got:
+            self._last_stamp = stamp
+        self._deliver(got, runs, stamp)
 
-    def _deliver(self, chunks: list[bytes], runs: list[tuple[Any, int]]) -> None:
+    def _deliver(self, chunks: list[bytes], runs: list[tuple[Any, int]],
+                 t_s: float | None = None) -> None:
         """Queue received datagrams: counted per sender, and a ``udpin`` replies to the last
         one (both read paths come here)."""
         peers = self.stats.peers
@@ -363,7 +455,7 @@ class UdpTransport:
             peers[addr] = peers.get(addr, 0) + n
         if runs and self.address.scheme == "udpin":
             self.peer = runs[-1][0]
-        self._rx.put_many(chunks)
+        self._rx.put_many(chunks, t_s)
 
     def _on_error(self, exc: Exception) -> None:
         self.stats.tx_errors += 1
@@ -399,6 +491,19 @@ class UdpTransport:
     def recv_nowait(self) -> bytes | None:
         return self._rx.get_nowait()
 
+    async def wait_data(self) -> None:
+        """Until a datagram is queued (not taking it: ``take_datagrams``)."""
+        await self._rx.wait()
+
+    def oldest_t_s(self) -> float | None:
+        """Loop time at which the oldest queued datagram was read (None: nothing queued)."""
+        return self._rx.oldest_t_s()
+
+    def take_datagrams(self, max_n: int) -> tuple[float, list[bytes]] | None:
+        """Up to ``max_n`` queued datagrams, oldest first, with the loop time the first of
+        them was read at (each arrived then or later); None when nothing is queued."""
+        return self._rx.take(max_n) if self._rx.oldest_t_s() is not None else None
+
     def kernel_drops(self) -> int | None:
         """Datagrams the kernel dropped on this socket (receive buffer full); None if unknown.
 
@@ -425,12 +530,16 @@ class UdpTransport:
         if self._closed:
             return
         self._closed = True
+        if self._rearm_handle is not None:
+            self._rearm_handle.cancel()
+            self._rearm_handle = None
         if self._transport is not None:
             self._transport.close()
         elif self._sock is not None:
-            if self._loop is not None and not self._loop.is_closed():
+            if self._loop is not None and not self._loop.is_closed() and self._reader_on:
                 with contextlib.suppress(Exception):
                     self._loop.remove_reader(self._sock.fileno())
+                self._reader_on = False
             self._sock.close()
         self._rx.close()
 
@@ -594,15 +703,17 @@ class SerialTransport:
 
 
 async def open_transport(
-    address: str | LinkAddress, *, rx_queue: int | None = None
+    address: str | LinkAddress, *, rx_queue: int | None = None, udp_read_interval_s: float = 0.0
 ) -> UdpTransport | TcpTransport | SerialTransport:
     """Parse ``address`` (if a string) and open the matching transport.
 
     ``rx_queue``: receive queue length in chunks (default ``UDP_RX_QUEUE`` datagrams for UDP,
-    ``DEFAULT_RX_QUEUE`` reads for TCP and serial)."""
+    ``DEFAULT_RX_QUEUE`` reads for TCP and serial). ``udp_read_interval_s``: UDP's paced
+    reading (``UdpTransport.read_interval_s``)."""
     a = parse_address(address) if isinstance(address, str) else address
     if a.scheme in ("udpin", "udpout"):
-        return await UdpTransport(a, UDP_RX_QUEUE if rx_queue is None else rx_queue).open()
+        return await UdpTransport(a, UDP_RX_QUEUE if rx_queue is None else rx_queue,
+                                  read_interval_s=udp_read_interval_s).open()
     rx_queue = DEFAULT_RX_QUEUE if rx_queue is None else rx_queue
     if a.scheme == "tcp":
         return await TcpTransport(a, rx_queue).open()

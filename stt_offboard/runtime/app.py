@@ -45,6 +45,7 @@ import numpy as np
 from stt_offboard.core.types import ObstacleSet
 from stt_offboard.flightlog.writer import FlightLogWriter
 from stt_offboard.link import px4_modes
+from stt_offboard.link.codec import warm_up_batch_kernel
 from stt_offboard.link.events import (
     CommandAckEvent,
     CommandResult,
@@ -107,6 +108,12 @@ _NO_NEAREST_COLS = (math.nan,) * (len(TICK_COLUMNS) - TICK_COLUMNS.index("obs0_n
 # Datagrams per session call in the receive task (~1 ms of decoding under the benchmark's
 # STT_OBSTACLE load), the most a burst can delay a control tick by.
 RX_BATCH = 100
+# UDP links are read at most this often by the receive task (UdpTransport.read_interval_s),
+# and once more by every control tick just before it reads the state: at 15,000 datagrams/s a
+# read per wake-up was a few datagrams each, and the Python per wake-up and per small batch was
+# most of the app's CPU (docs/benchmark.md). Events, commands' results and obstacle reports
+# wait at most this long; the pose a tick uses never waits (the tick reads it).
+UDP_READ_INTERVAL_S = 0.004
 
 
 @dataclass(frozen=True, slots=True)
@@ -154,6 +161,7 @@ class _Run:
     last_mode: str = ""
     send: Callable[[bytes], None] = lambda b: None
     link: Any = None  # the autopilot link's transport (its drop counters go to the summary)
+    obs_link: Any = None  # the separate obstacle link's transport, if any
     transit_done: bool = False
     kernels_warm: bool = False
     status_text: str = ""
@@ -220,7 +228,7 @@ class App:
         logw.event(loop.time(), "start", mission=m.mission.name, connect=address,
                    speed=getattr(loop, "speed_name", "realtime"))
         self._warm_up(run)
-        link = await open_transport(address)
+        link = await open_transport(address, udp_read_interval_s=UDP_READ_INTERVAL_S)
         run.send = link.send
         run.link = link
         obs_link: Any = None
@@ -228,13 +236,15 @@ class App:
         if obs_conn is not None:
             try:
                 obs_link = await open_transport(self.options.obstacle_connect
-                                                or obs_conn.address)
+                                                or obs_conn.address,
+                                                udp_read_interval_s=UDP_READ_INTERVAL_S)
             except BaseException:
                 link.close()
                 raise
             run.obs_session = MavlinkSession(_session_config(
                 m, _signing_at(m.obstacle_signing, wall_s or 0.0), obstacle_link=True))
             run.obs_send = obs_link.send
+            run.obs_link = obs_link
             logw.event(loop.time(), "obstacle_link", connect=self.options.obstacle_connect
                        or obs_conn.address, signed=m.obstacle_signing is not None)
         self._install_signals(run)
@@ -275,67 +285,84 @@ class App:
             print("stt-offboard: preparing flight kernels (compiled on the first run, then "
                   "loaded from numba's cache)...", file=sys.stderr, flush=True)
         report = warm_up(run.mission.profile, clock=time.perf_counter)
+        t_link = time.perf_counter()
+        warm_up_batch_kernel()  # the receive path's batch classifier (link/codec.py)
+        link_s = time.perf_counter() - t_link
         run.kernels_warm = True
         # Everything allocated so far (modules, kernels, the mission) lives for the whole run:
         # move it out of the collector's generations so a full collection in flight does not
         # walk it (a tick-time tail otherwise).
         gc.collect()
         gc.freeze()
+        seconds = None if report.seconds is None else report.seconds + link_s
         run.logw.event(asyncio.get_running_loop().time(), "kernels", compiled=report.compiled,
-                       loaded=report.loaded, seconds=report.seconds)
+                       loaded=report.loaded, seconds=seconds)
         if not quiet:
             how = (f"compiled {report.compiled}" if report.compiled else
                    f"loaded {report.loaded} from the cache")
-            print(f"stt-offboard: kernels ready ({how}, {report.seconds or 0.0:.1f} s)",
+            print(f"stt-offboard: kernels ready ({how}, {seconds or 0.0:.1f} s)",
                   file=sys.stderr, flush=True)
 
     # ================================================================ tasks
     async def _rx_task(self, run: _Run, link: Any, session: MavlinkSession | None = None
                        ) -> None:
-        """Drain everything queued per wake-up: datagrams in batches of ``RX_BATCH`` (one
-        session call each, stamped with the time the batch was taken), yielding to the loop
-        between batches so a 1,000-datagram obstacle burst cannot hold a control tick back by
-        more than one batch (docs/benchmark.md, "Companion app runtime"). ``session``: the
-        obstacle link's (only its obstacle reports are used); default the autopilot's."""
+        """Feed the link's input to its session. Datagrams: everything queued per wake-up,
+        in batches of ``RX_BATCH`` (one session call each, stamped by the transport with the
+        batch's receive time), yielding to the loop between batches so a 1,000-datagram
+        obstacle burst cannot hold a control tick back by more than one batch
+        (docs/benchmark.md, "Companion app runtime"). ``session``: the obstacle link's (only
+        its obstacle reports are used); default the autopilot's."""
         loop = asyncio.get_running_loop()
-        obstacle_link = session is not None
-        session = session or run.session
-        datagram = getattr(link, "datagram", False)
-        recv_nowait = getattr(link, "recv_nowait", None) if datagram else None
-        def batch_from(first: bytes | None) -> list[bytes]:
-            batch = [] if first is None else [first]
-            assert recv_nowait is not None
-            while len(batch) < RX_BATCH and (more := recv_nowait()) is not None:
-                batch.append(more)
-            return batch
-
-        def dispatch(now: float) -> None:
-            out = session.data_to_send()
-            if out:
-                link.send(out)
-            for ev in session.events():
-                if obstacle_link:
-                    if isinstance(ev, ObstacleReport):
-                        self._on_obstacles(run, ev)
-                else:
-                    self._on_event(run, ev, now)
-
-        while True:
-            chunk = await link.recv()
-            now = loop.time()
-            if recv_nowait is None:  # a byte stream (TCP, serial)
-                session.receive_data(chunk, now, datagram=datagram)
-                dispatch(now)
-                continue
-            batch = batch_from(chunk)
+        take = getattr(link, "take_datagrams", None) if getattr(link, "datagram", False) \
+            else None
+        if take is None:  # a byte stream (TCP, serial)
+            own = session or run.session
             while True:
-                session.receive_datagrams(batch, now)
-                dispatch(now)
-                if len(batch) < RX_BATCH:
-                    break
-                await asyncio.sleep(0)  # more queued: yield (a due tick runs first)
+                chunk = await link.recv()
                 now = loop.time()
-                batch = batch_from(None)
+                own.receive_data(chunk, now, datagram=getattr(link, "datagram", False))
+                self._dispatch_rx(run, link, own, session is not None, now)
+        while True:
+            await link.wait_data()
+            more = self._take_rx(run, link, session)
+            while more:
+                await asyncio.sleep(0)  # more queued: yield (a due tick runs first)
+                more = self._take_rx(run, link, session)
+
+    def _take_rx(self, run: _Run, link: Any, session: MavlinkSession | None) -> bool:
+        """One batch of queued datagrams through the session and its events; True when more
+        are queued. ``session``: as ``_rx_task``."""
+        got = link.take_datagrams(RX_BATCH)
+        if got is None:
+            return False
+        t_s, batch = got
+        own = session or run.session
+        own.receive_datagrams(batch, t_s)
+        self._dispatch_rx(run, link, own, session is not None, t_s)
+        return link.oldest_t_s() is not None
+
+    def _drain_rx(self, run: _Run) -> None:
+        """Before a tick reads the state: read every datagram link now and take everything
+        it holds (so the pose and obstacles the tick uses are the newest received)."""
+        for link, session in ((run.link, None), (run.obs_link, run.obs_session)):
+            read_now = getattr(link, "read_now", None)
+            if read_now is None:
+                continue
+            read_now()
+            while self._take_rx(run, link, session):
+                pass
+
+    def _dispatch_rx(self, run: _Run, link: Any, session: MavlinkSession, obstacle_link: bool,
+                     now: float) -> None:
+        out = session.data_to_send()
+        if out:
+            link.send(out)
+        for ev in session.events():
+            if obstacle_link:
+                if isinstance(ev, ObstacleReport):
+                    self._on_obstacles(run, ev)
+            else:
+                self._on_event(run, ev, now)
 
     def _on_event(self, run: _Run, ev: Any, now: float) -> None:
         logw = run.logw
@@ -429,6 +456,7 @@ class App:
                 k += missed
                 run.stats.overrun(missed)
             k += 1
+            self._drain_rx(run)
             if not params_started and run.session.vehicle_known:
                 self._start_params(run, now)
                 params_started = True
@@ -731,6 +759,7 @@ class App:
             "rx_ignored": run.session.stats.rx_ignored,
             "obstacles_rejected": run.session.stats.obstacles_rejected,
             "drops": _drops(run.session, run.link),
+            "rx_reads": _rx_reads(run.link),
             "log": str(run.logw.path),
         }
         o = run.obs_session
@@ -806,6 +835,15 @@ class App:
             for ev in run.session.events():
                 if isinstance(ev, Heartbeat | CommandResult):
                     run.logw.event(loop.time(), type(ev).__name__)
+
+
+def _rx_reads(link: Any) -> dict[str, int] | None:
+    """The autopilot link's socket reads: datagrams / wake-ups is how much each event-loop
+    wake-up had to work with (the receive path's per-wake-up cost is paid that often)."""
+    stats = getattr(link, "stats", None)
+    if stats is None or not hasattr(stats, "rx_wakeups"):
+        return None
+    return {"wakeups": int(stats.rx_wakeups), "chunks": int(stats.rx_chunks)}
 
 
 def _drops(session: MavlinkSession, link: Any) -> dict[str, int | None]:

@@ -39,7 +39,8 @@ def kernel_calls_to_entries(source: str) -> list[tuple[str, str]]:
 
 
 def test_no_kernel_calls_an_entry_kernel() -> None:
-    calls = {p.name: kernel_calls_to_entries(p.read_text()) for p in sorted(CORE.glob("*.py"))}
+    files = [*sorted(CORE.glob("*.py")), CORE.parent / "link" / "codec.py"]
+    calls = {p.name: kernel_calls_to_entries(p.read_text()) for p in files}
     assert {k: v for k, v in calls.items() if v} == {}
 
 
@@ -66,8 +67,10 @@ def test_the_check_sees_a_kernel_that_calls_an_entry() -> None:
 @pytest.mark.skipif(not HAVE_NUMBA, reason="numba is not installed: no IR to release")
 def test_warm_up_frees_the_link_ir_of_every_entry() -> None:
     from stt_offboard.core.flight_stack import warm_up
+    from stt_offboard.link.codec import warm_up_batch_kernel
 
     warm_up()
+    warm_up_batch_kernel()  # the app warms both (App._warm_up)
     for module, names in ENTRY_KERNELS.items():
         mod = importlib.import_module(module)
         for name in names:

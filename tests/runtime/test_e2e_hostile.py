@@ -78,6 +78,9 @@ class Ledger:
         return data
 
     def attach(self, session: Any) -> None:
+        # a fate per datagram needs the one-by-one path; the batched path gives the same
+        # events and counters (tests/link/test_batch_receive.py)
+        session.codec.batch_min_datagrams = 10**9
         orig = session._receive
 
         def receive(data: bytes, now_s: float, datagram: bool) -> None:

@@ -38,5 +38,5 @@ def test_zero_only_where_it_means_something(name: str) -> None:
 
 def test_an_int_in_a_float_field_is_checked_too() -> None:
     assert SupervisorConfig(preflight_timeout_s=5).preflight_timeout_s == 5
-    with pytest.raises(ValueError, match="SupervisorConfig.heartbeat_loss_s: -1 "):
+    with pytest.raises(ValueError, match=r"SupervisorConfig\.heartbeat_loss_s: -1 "):
         SupervisorConfig(heartbeat_loss_s=-1)
