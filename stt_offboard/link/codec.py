@@ -92,14 +92,15 @@ _CLS_ONE_BY_ONE, _CLS_FAST, _CLS_FILTERED = 0, 1, 2
 @kernel
 def _batch_kernel(raw: np.ndarray, starts: np.ndarray, lens: np.ndarray, fast_id: int,
                   full: int, crc_extra: int, table: np.ndarray, wanted_lut: np.ndarray,
-                  wanted_high: bool, cls: np.ndarray, hdr: np.ndarray) -> None:
+                  wanted_high: bool, cls: np.ndarray, hdr: np.ndarray, cont: np.ndarray) -> None:
     """Classify each datagram of a batch (``raw``: their bytes back to back, 10 bytes of pad
     after the last; ``starts``/``lens``): ``_CLS_FAST`` one clean unsigned MAVLink 2 frame of
     ``fast_id``, untrimmed (``full`` bytes), CRC good (with ``crc_extra``); ``_CLS_FILTERED``
     one such frame of an id not wanted (``wanted_lut`` by id below 2**16; ids above are
     unwanted unless ``wanted_high``); else ``_CLS_ONE_BY_ONE`` (the parser's business). The
     same tests as ``_prefilter``'s one-frame case. ``hdr``: sequence, system, component
-    bytes of each (meaningful for the first two classes only)."""
+    bytes of each (meaningful for the first two classes only). ``cont[i]`` 1: datagram i and
+    the one before are both of those classes, from one sender, i's sequence number next."""
     for i in range(starts.shape[0]):
         s = starts[i]
         n = lens[i]
@@ -123,6 +124,11 @@ def _batch_kernel(raw: np.ndarray, starts: np.ndarray, lens: np.ndarray, fast_id
                 cls[i] = 2
         elif not wanted_lut[mid]:
             cls[i] = 2
+    cont[0] = 0
+    for i in range(1, starts.shape[0]):
+        cont[i] = (cls[i] != 0 and cls[i - 1] != 0 and hdr[i, 1] == hdr[i - 1, 1]
+                   and hdr[i, 2] == hdr[i - 1, 2]
+                   and np.int64(hdr[i, 0]) == (np.int64(hdr[i - 1, 0]) + 1) & 0xFF)
 
 
 _batch_kernel_warm = False
@@ -136,9 +142,9 @@ def warm_up_batch_kernel() -> None:
     if _batch_kernel_warm or not HAVE_NUMBA:
         return
     raw = np.frombuffer(bytes(22), np.uint8)
-    cls, hdr = np.zeros(1, np.int8), np.zeros((1, 3), np.uint8)
+    cls, hdr, cont = np.zeros(1, np.int8), np.zeros((1, 3), np.uint8), np.zeros(1, np.int8)
     _batch_kernel(raw, np.zeros(1, np.int64), np.full(1, 12, np.int64), 1, 12, 0, _CRC_TABLE,
-                  np.zeros(1 << 16, np.bool_), False, cls, hdr)
+                  np.zeros(1 << 16, np.bool_), False, cls, hdr, cont)
     getattr(_batch_kernel, "disable_compile")()  # noqa: B009 - numba Dispatcher, not typed
     release_link_ir(_batch_kernel)
     _batch_kernel_warm = True
@@ -370,8 +376,9 @@ class MavlinkCodec:
             self._wanted_high = any(i >= 1 << 16 for i in wanted)
         cls = np.empty(n, np.int8)
         hdr = np.empty((n, 3), np.uint8)  # seq, sys, comp
+        cont = np.empty(n, np.int8)
         _batch_kernel(raw, starts, lens, fast_id, full, ft.crc_extra, _CRC_TABLE,
-                      self._wanted_lut, self._wanted_high, cls, hdr)
+                      self._wanted_lut, self._wanted_high, cls, hdr, cont)
         is_fast = cls == _CLS_FAST
         vector = cls != _CLS_ONE_BY_ONE
         out: list[Message | FastFrame | FastBatch | BadData] = []
@@ -402,7 +409,7 @@ class MavlinkCodec:
             k = int(np.count_nonzero(sel))
             run_bytes = int(starts[j - 1] + lens[j - 1] - starts[i])
             c.rx_bytes += run_bytes
-            self._track_seq_run(h[:, 1], h[:, 2], h[:, 0])
+            self._track_seq_run(h, bool(cont[i + 1 : j].all()))
             if k < j - i:
                 c.rx_filtered += j - i - k
                 c.rx_filtered_bytes += run_bytes - k * full
@@ -417,25 +424,20 @@ class MavlinkCodec:
                 out.append(FastBatch(fast_id, h[:, 1], h[:, 2], h[:, 0], rows, ft.dtype))
         return out
 
-    def _track_seq_run(self, sys_ids: np.ndarray, comp_ids: np.ndarray, seqs: np.ndarray
-                       ) -> None:
-        """``_track_seq_ids`` over a run of frames in order. Per source, a run that continues
-        the newest number one by one with nothing counted missing (the common case) only
-        moves the newest; anything else goes frame by frame."""
-        src = sys_ids.astype(np.int64) << 8 | comp_ids
-        lo = int(src.min())
-        groups = [(lo, seqs)] if lo == int(src.max()) else [
-            (code, seqs[src == code]) for code in np.unique(src).tolist()]
-        for code, mine in groups:
-            key = (code >> 8, code & 0xFF)
+    def _track_seq_run(self, h: np.ndarray, consecutive: bool) -> None:
+        """``_track_seq_ids`` over a run of frames in order (``h``: their sequence, system and
+        component bytes). A run from one sender whose numbers follow one another
+        (``consecutive``, from the batch kernel) and continue its newest with nothing counted
+        missing (the common case) only moves the newest; anything else goes frame by frame."""
+        if consecutive:
+            key = (int(h[0, 1]), int(h[0, 2]))
             last = self._last_seq.get(key)
             if (last is not None and not self._seq_missing.get(key)
-                    and int(mine[0]) == (last + 1) & 0xFF
-                    and bool(np.all((np.diff(mine) & 0xFF) == 1))):
-                self._last_seq[key] = int(mine[-1])
-                continue
-            for q in mine.tolist():
-                self._track_seq_ids(key[0], key[1], q)
+                    and int(h[0, 0]) == (last + 1) & 0xFF):
+                self._last_seq[key] = int(h[-1, 0])
+                return
+        for q, sys_id, comp_id in h.tolist():
+            self._track_seq_ids(sys_id, comp_id, q)
 
     def _prefilter(self, data: bytes, wanted: frozenset[int], out: list[Message | BadData]) -> None:
         """Parse ``data`` into ``out``: whole through the robust parser unless it tiles exactly

@@ -21,6 +21,7 @@ Ids are namespaced so the sources cannot collide: STT id, 100000 + id (3D), 2000
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -138,15 +139,26 @@ _BLOCK_LIMITS = np.array([MAX_ABS_POSITION_M] * 3 + [MAX_SPEED_MPS] * 3
                          + [MAX_RADIUS_M, MAX_SPEED_MPS])
 
 
+@functools.lru_cache(maxsize=8)
+def _side_by_side(dtype: np.dtype[Any], names: tuple[str, ...]) -> int | None:
+    """The byte offset of ``names`` when they are float32 fields one after another in
+    ``dtype`` (STT_OBSTACLE's state, on the wire), else None."""
+    fields: Any = dtype.fields or {}
+    offs = [fields[n][1] for n in names]
+    if all(fields[n][0] == np.dtype("<f4") for n in names) and offs == list(
+            range(offs[0], offs[0] + 4 * len(names), 4)):
+        return int(offs[0])
+    return None
+
+
 def _columns(payload: np.ndarray, dtype: np.dtype[Any], names: tuple[str, ...]) -> np.ndarray:
     """Float32 fields ``names`` of every row of a payload byte matrix as one (k, len(names))
     float64 array: a strided view and one widening copy when they lie side by side on the wire,
     field by field otherwise."""
-    offs = [dtype.fields[n][1] for n in names]  # type: ignore[index]
+    first = _side_by_side(dtype, names)
+    if first is not None:
+        return payload[:, first : first + 4 * len(names)].view("<f4").astype(np.float64)
     k = len(payload)
-    if all(dtype.fields[n][0] == np.dtype("<f4") for n in names) and offs == list(  # type: ignore[index]
-            range(offs[0], offs[0] + 4 * len(names), 4)):
-        return payload[:, offs[0] : offs[0] + 4 * len(names)].view("<f4").astype(np.float64)
     f = payload.view(dtype).reshape(k)
     out = np.empty((k, len(names)))
     for j, n in enumerate(names):

@@ -37,6 +37,8 @@ import socket
 from dataclasses import dataclass, field
 from typing import Any, Literal, Protocol
 
+from stt_offboard.link.recvmmsg import MultiReceiver
+
 __all__ = [
     "AddressError",
     "LinkAddress",
@@ -170,7 +172,8 @@ class TransportStats:
     tx_bytes: int = 0
     tx_errors: int = 0  # OS errors on send (e.g. ICMP port unreachable)
     tx_no_peer: int = 0  # udpin: nothing to reply to yet
-    rx_wakeups: int = 0  # readable callbacks (UDP): rx_chunks / rx_wakeups = datagrams per read
+    rx_wakeups: int = 0  # socket reads (UDP): rx_chunks / rx_wakeups = datagrams per read
+    rx_truncated: int = 0  # UDP datagrams longer than recvmmsg's slot, dropped (recvmmsg.py)
     rcvbuf_bytes: int = 0  # the socket's SO_RCVBUF as granted by the kernel (UDP)
     last_error: str = ""
     peers: dict[Any, int] = field(default_factory=dict)  # udp sender -> datagrams
@@ -314,6 +317,7 @@ class UdpTransport:
         self._reader_on = False
         self._rearm_handle: asyncio.TimerHandle | None = None
         self._t_empty = -math.inf  # loop time the socket was last read empty
+        self._multi: MultiReceiver | None = None  # recvmmsg reader (Linux, IPv4)
         self._last_stamp = -math.inf
         self.stats = TransportStats()
         self._rx = _RxQueue(rx_queue, self.stats)
@@ -357,6 +361,7 @@ class UdpTransport:
             sock.close()
             raise OSError(exc.errno, f"cannot open {a}: {exc.strerror or exc}") from exc
         self._t_empty = loop.time()
+        self._multi = MultiReceiver.create(sock)
         try:
             loop.add_reader(sock.fileno(), self._on_readable)
             self._reader_on = True
@@ -389,11 +394,14 @@ class UdpTransport:
             self._rearm_handle = self._loop.call_later(self.read_interval_s, self._rearm)
 
     def _rearm(self) -> None:
-        """End of a pause: read what waited, then listen again."""
+        """End of a pause: read what waited; if anything had, pause again (a steady stream is
+        read once per interval), else listen again (the next datagram is read on arrival)."""
         self._rearm_handle = None
         if self._closed or self._sock is None or self._loop is None:
             return
-        self._read(prompt=False)
+        if self._read(prompt=False):
+            self._rearm_handle = self._loop.call_later(self.read_interval_s, self._rearm)
+            return
         self._loop.add_reader(self._sock.fileno(), self._on_readable)
         self._reader_on = True
 
@@ -403,7 +411,7 @@ class UdpTransport:
         if self._sock is not None and not self._closed and self._transport is None:
             self._read(prompt=False)
 
-    def _read(self, prompt: bool) -> None:
+    def _read(self, prompt: bool) -> int:
         """Read up to UDP_READ_BATCH datagrams (what is queued in the kernel, usually) and
         queue them with one wake-up. At 15,000 datagrams/s (tools/bench_rx.py) the
         per-datagram Python around the syscall is what costs: one loop, peers counted per run
@@ -412,39 +420,49 @@ class UdpTransport:
         Stamp (the receive time the session gets): on a ``prompt`` read (the reader's own
         wake-up: they arrived since the loop last polled) the read time, as every read was
         before pacing; otherwise the time the socket was last read empty, a lower bound of
-        their arrival, so the ages computed from it are upper bounds. Stamps never decrease."""
+        their arrival, so the ages computed from it are upper bounds. Stamps never decrease.
+        Returns how many datagrams it read."""
         sock = self._sock
         if sock is None:
-            return
+            return 0
         t = self._loop.time() if self._loop is not None else 0.0
         self.stats.rx_wakeups += 1
-        recvfrom = sock.recvfrom
         got: list[bytes] = []
         runs: list[tuple[Any, int]] = []  # (sender, datagrams in a row from it)
-        run_addr: Any = None
-        run = 0
         drained = False
-        try:
-            for _ in range(UDP_READ_BATCH):
-                data, addr = recvfrom(_UDP_MAX_DATAGRAM)
-                got.append(data)
-                if addr != run_addr:
-                    if run:
-                        runs.append((run_addr, run))
-                    run_addr, run = addr, 0
-                run += 1
-        except (BlockingIOError, InterruptedError):
-            drained = True
-        except OSError as exc:  # ICMP port unreachable from an earlier send, etc.
-            self._on_error(exc)
-        if run:
-            runs.append((run_addr, run))
+        multi = self._multi
+        if multi is not None:  # recvmmsg: many per system call (link/recvmmsg.py)
+            try:
+                got, runs, drained = multi.receive(UDP_READ_BATCH)
+            except OSError as exc:
+                self._on_error(exc)
+            self.stats.rx_truncated = multi.truncated
+        else:
+            recvfrom = sock.recvfrom
+            run_addr: Any = None
+            run = 0
+            try:
+                for _ in range(UDP_READ_BATCH):
+                    data, addr = recvfrom(_UDP_MAX_DATAGRAM)
+                    got.append(data)
+                    if addr != run_addr:
+                        if run:
+                            runs.append((run_addr, run))
+                        run_addr, run = addr, 0
+                    run += 1
+            except (BlockingIOError, InterruptedError):
+                drained = True
+            except OSError as exc:  # ICMP port unreachable from an earlier send, etc.
+                self._on_error(exc)
+            if run:
+                runs.append((run_addr, run))
         stamp = max(t if prompt else self._t_empty, self._last_stamp)
         if drained:
             self._t_empty = t
         if got:
             self._last_stamp = stamp
         self._deliver(got, runs, stamp)
+        return len(got)
 
     def _deliver(self, chunks: list[bytes], runs: list[tuple[Any, int]],
                  t_s: float | None = None) -> None:
@@ -540,6 +558,7 @@ class UdpTransport:
                 with contextlib.suppress(Exception):
                     self._loop.remove_reader(self._sock.fileno())
                 self._reader_on = False
+            self._multi = None
             self._sock.close()
         self._rx.close()
 

@@ -105,9 +105,9 @@ _NO_TICK_COLS = (math.nan,) * (TICK_COLUMNS.index("period_ms") - TICK_COLUMNS.in
 _NO_NEAREST_COLS = (math.nan,) * (len(TICK_COLUMNS) - TICK_COLUMNS.index("obs0_n_m"))
 
 
-# Datagrams per session call in the receive task (~1 ms of decoding under the benchmark's
-# STT_OBSTACLE load), the most a burst can delay a control tick by.
-RX_BATCH = 100
+# Datagrams per session call in the receive task (well under 1 ms of decoding on the batch
+# path, docs/link.md), the most a burst can delay a control tick by.
+RX_BATCH = 256
 # UDP links are read at most this often by the receive task (UdpTransport.read_interval_s),
 # and once more by every control tick just before it reads the state: at 15,000 datagrams/s a
 # read per wake-up was a few datagrams each, and the Python per wake-up and per small batch was
@@ -857,6 +857,7 @@ def _drops(session: MavlinkSession, link: Any) -> dict[str, int | None]:
     kernel = getattr(link, "kernel_drops", None)
     out: dict[str, int | None] = {
         "transport_queue": getattr(stats, "rx_dropped", 0),
+        "transport_truncated": getattr(stats, "rx_truncated", 0),
         "codec_bad": c.rx_bad, "codec_filtered": c.rx_filtered,
         "rejected_signature": c.rx_rejected_signature,
         "rejected_unsigned": c.rx_rejected_unsigned,

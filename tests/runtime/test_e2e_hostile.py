@@ -206,7 +206,8 @@ def _logged_drops(flight: Any, ledger: Ledger) -> dict[str, Any]:
     drops = flight.log.summary["drops"]
     assert drops == flight.result["drops"]
     assert drops["total"] == ledger.total_drops
-    assert drops["transport_queue"] == 0 and drops["kernel"] in (0, None)
+    assert drops["transport_queue"] == drops["transport_truncated"] == 0
+    assert drops["kernel"] in (0, None)
     assert not ledger.pending, "hostile datagrams that never reached the session"
     return drops
 
