@@ -480,8 +480,7 @@ class App:
         ctick: ControlTick | None = None
         sent = False
         if run.stream != "none" and s.pos_ned_m is not None and np.isfinite(pos).all():
-            ctick = run.controller.step(now, pos, vel, mav_obs)
-            run.last_tick = ctick
+            ctick = run.controller.step(now, pos, vel, mav_obs, measure=False)
         obs = self._observation(run, now, s, ctick, pose_age, table_age)
         self._supervise(run, now, lambda: run.supervisor.step(obs))
         # Exactly one setpoint per tick, from this loop, while the supervisor streams.
@@ -491,6 +490,8 @@ class App:
                 run.send(run.session.encode_setpoint(accel_setpoint(now, tuple(accel))))
                 sent = True
         tick_us = (time.perf_counter() - c0) * 1e6
+        if ctick is not None:  # after the setpoint left: the clearance is for log and summary
+            ctick = run.last_tick = run.controller.measure(ctick, pos)
         run.stats.tick(now, tick_us, pose_age, sent)
         self._account(run, ctick)
         self._log_row(run, now, s, pos, vel, ctick, pose_age, tick_us)

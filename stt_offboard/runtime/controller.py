@@ -20,8 +20,9 @@ Pure: time is an argument; no asyncio, sockets or clocks.
 
 from __future__ import annotations
 
+
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
@@ -227,7 +228,10 @@ class MissionController:
 
     # ------------------------------------------------------------------ the tick
     def step(self, now_s: float, pos_ned_m: FloatArray, vel_ned_mps: FloatArray,
-             mavlink_obstacles_ned: ObstacleSet) -> ControlTick:
+             mavlink_obstacles_ned: ObstacleSet, *, measure: bool = True) -> ControlTick:
+        """The setpoint for ``now_s`` and what the supervisor needs. ``measure=False`` leaves
+        ``clearance_m`` NaN and ``nearest`` empty: the app sends the setpoint first and then
+        calls ``measure`` (the clearance is for the log and the summary, not the command)."""
         if self.task is None:
             raise RuntimeError("MissionController.step while no task is flown (kind 'none')")
         pos = np.asarray(pos_ned_m, dtype=np.float64)
@@ -243,14 +247,6 @@ class MissionController:
         infeasible = ""
         if tick.assumptions is not None and not tick.assumptions.ok:
             infeasible = "; ".join(tick.assumptions.messages) or "assumptions failed"
-        clearance = math.inf
-        nearest = np.full((3, 4), np.nan)
-        if obs.count:
-            near_obs, near_gaps, near_idx = _nearest_to(obs, pos[:d], self.stack.last_selection)
-            clearance = float(near_gaps.min()) - self.vehicle_radius_m
-            for row, j in enumerate(near_idx):
-                nearest[row, :d] = near_obs.centres_m[j]
-                nearest[row, 3] = near_obs.radii_m[j]
         sample = tick.sample
         tube_exit = max(0.0, _norm(pos[:d] - sample.centre_m) - sample.radius_m)
         fence = self.mission.geofence_ned
@@ -260,10 +256,27 @@ class MissionController:
             hi = np.asarray(fence.hi_m)
             p = pos[: lo.shape[0]]
             outside = float(max(0.0, np.max(lo - p), np.max(p - hi)))
-        return ControlTick(accel_ned_mps2=accel, mission_t_s=t, kind=self.kind,
-                           leg_index=self.leg_index, stack=tick, obstacles=obs,
-                           clearance_m=clearance, nearest=nearest, tube_exit_m=tube_exit,
-                           outside_geofence_m=outside, infeasible=infeasible)
+        ct = ControlTick(accel_ned_mps2=accel, mission_t_s=t, kind=self.kind,
+                         leg_index=self.leg_index, stack=tick, obstacles=obs,
+                         clearance_m=math.nan, nearest=np.full((3, 4), np.nan),
+                         tube_exit_m=tube_exit, outside_geofence_m=outside,
+                         infeasible=infeasible)
+        return self.measure(ct, pos) if measure else ct
+
+    def measure(self, tick: ControlTick, pos_ned_m: FloatArray) -> ControlTick:
+        """``tick`` with ``clearance_m`` (vehicle to the nearest surface of what the tube saw,
+        inf without obstacles) and the 3 nearest obstacles filled in, for ``pos_ned_m``."""
+        obs, d = tick.obstacles, self.dim
+        pos = np.asarray(pos_ned_m, dtype=np.float64)
+        clearance = math.inf
+        nearest = np.full((3, 4), np.nan)
+        if obs.count:
+            near_obs, near_gaps, near_idx = _nearest_to(obs, pos[:d], self.stack.last_selection)
+            clearance = float(near_gaps.min()) - self.vehicle_radius_m
+            for row, j in enumerate(near_idx):
+                nearest[row, :d] = near_obs.centres_m[j]
+                nearest[row, 3] = near_obs.radii_m[j]
+        return replace(tick, clearance_m=clearance, nearest=nearest)
 
     def inside_ball(self, pos_ned_m: FloatArray, which: Literal["start", "target"],
                     leg_index: int) -> bool:
