@@ -20,7 +20,6 @@ Pure: time is an argument; no asyncio, sockets or clocks.
 
 from __future__ import annotations
 
-
 import math
 from dataclasses import dataclass, replace
 from typing import Literal
