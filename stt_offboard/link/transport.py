@@ -58,6 +58,7 @@ DEFAULT_RX_QUEUE = 1024  # chunks; ~3 s of PX4's onboard telemetry at ~350 msg/s
 UDP_RX_QUEUE = 8192  # datagrams: a 1,000-obstacle burst plus 0.5 s of 5,000 msg/s filler
 UDP_RCVBUF_BYTES = 4 << 20  # asked for; Linux caps it at net.core.rmem_max (and doubles it)
 UDP_READ_BATCH = 256  # datagrams read per readable wake-up before yielding to the loop
+READ_NOW_MAX = 8 * UDP_READ_BATCH  # read_now reads until the socket is empty, at most this
 _UDP_MAX_DATAGRAM = 65536
 _SERIAL_READ_MAX = 4096
 _STANDARD_BAUDS = frozenset(
@@ -407,9 +408,13 @@ class UdpTransport:
 
     def read_now(self) -> None:
         """Read what the socket holds now, paused or not (the control tick calls this just
-        before it reads the vehicle's state, so the newest pose is used)."""
-        if self._sock is not None and not self._closed and self._transport is None:
-            self._read(prompt=False)
+        before it reads the vehicle's state, so the newest pose is used): until it is empty,
+        up to READ_NOW_MAX datagrams (then the queue's drop-oldest rule has the rest)."""
+        if self._sock is None or self._closed or self._transport is not None:
+            return
+        for _ in range(READ_NOW_MAX // UDP_READ_BATCH):
+            if self._read(prompt=False) < UDP_READ_BATCH:
+                return
 
     def _read(self, prompt: bool) -> int:
         """Read up to UDP_READ_BATCH datagrams (what is queued in the kernel, usually) and

@@ -20,6 +20,12 @@ from stt_offboard.link.transport import (
 )
 
 
+def _use(read_call: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The UDP tests run with both ways of reading the socket (link/recvmmsg.py)."""
+    if read_call == "recvfrom":
+        monkeypatch.setenv("STT_OFFBOARD_NO_RECVMMSG", "1")
+
+
 @pytest.mark.parametrize(
     ("text", "expected"),
     [
@@ -65,7 +71,11 @@ def test_parse_errors_name_the_address(text: str, match: str) -> None:
     assert repr(text) in str(info.value)
 
 
-def test_udpin_udpout_pair_exchange_datagrams() -> None:
+@pytest.mark.parametrize("read_call", ["recvmmsg", "recvfrom"])
+def test_udpin_udpout_pair_exchange_datagrams(
+        read_call: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    _use(read_call, monkeypatch)
+
     async def main() -> None:
         server = await UdpTransport(parse_address("udpin:127.0.0.1:0")).open()
         port = server.local_address[1]
@@ -96,7 +106,11 @@ def test_udpin_udpout_pair_exchange_datagrams() -> None:
     asyncio.run(main())
 
 
-def test_rx_queue_drops_oldest_when_consumer_stalls() -> None:
+@pytest.mark.parametrize("read_call", ["recvmmsg", "recvfrom"])
+def test_rx_queue_drops_oldest_when_consumer_stalls(
+        read_call: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    _use(read_call, monkeypatch)
+
     async def main() -> None:
         server = await UdpTransport(parse_address("udpin:127.0.0.1:0"), rx_queue=4).open()
         client = await open_transport(f"udpout:127.0.0.1:{server.local_address[1]}")
@@ -116,7 +130,11 @@ def test_rx_queue_drops_oldest_when_consumer_stalls() -> None:
     asyncio.run(main())
 
 
-def test_udpin_counts_datagrams_per_sender_and_replies_to_the_last() -> None:
+@pytest.mark.parametrize("read_call", ["recvmmsg", "recvfrom"])
+def test_udpin_counts_datagrams_per_sender_and_replies_to_the_last(
+        read_call: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    _use(read_call, monkeypatch)
+
     """Two senders interleaved in one socket read: per-address counts, order kept, and a udpin
     reply goes to whoever sent last (the read batches datagrams and counts runs per address)."""
     async def main() -> None:
@@ -212,7 +230,11 @@ def test_serial_over_a_pty() -> None:
     asyncio.run(main())
 
 
-def test_session_over_real_udp_discovers_and_commands() -> None:
+@pytest.mark.parametrize("read_call", ["recvmmsg", "recvfrom"])
+def test_session_over_real_udp_discovers_and_commands(
+        read_call: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    _use(read_call, monkeypatch)
+
     """MavlinkSession on udpin, a vehicle codec on udpout, 127.0.0.1: discovery, a command
     round trip with PX4's double ACK, and the heartbeat confirmation."""
     from link_fakes import FakeVehicle

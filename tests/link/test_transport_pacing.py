@@ -18,6 +18,13 @@ from stt_offboard.runtime.clock import run
 PACE_S = 0.004
 
 
+@pytest.fixture(autouse=True, params=["recvmmsg", "recvfrom"])
+def _read_call(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every test with both ways of reading the socket (link/recvmmsg.py)."""
+    if request.param == "recvfrom":
+        monkeypatch.setenv("STT_OFFBOARD_NO_RECVMMSG", "1")
+
+
 async def _pair(pace_s: float) -> tuple[UdpTransport, socket.socket, tuple[str, int]]:
     rx = await UdpTransport(parse_address("udpin:127.0.0.1:0"), read_interval_s=pace_s).open()
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -108,3 +115,33 @@ def test_the_interval_is_checked() -> None:
     for bad in (-0.001, float("nan"), float("inf")):
         with pytest.raises(ValueError, match="read_interval_s"):
             UdpTransport(parse_address("udpin:127.0.0.1:0"), read_interval_s=bad)
+
+
+def test_read_now_reads_until_the_socket_is_empty() -> None:
+    """More than one read's worth waiting: read_now takes all of it, so the stamps after it
+    start from this moment (the tick's time), not from an older empty socket."""
+    async def main() -> None:
+        loop = asyncio.get_running_loop()
+        rx, tx, to = await _pair(PACE_S)
+        try:
+            tx.sendto(b"first", to)
+            await rx.wait_data()  # a prompt read: the reader pauses
+            rx.take_datagrams(10)
+            for i in range(600):
+                tx.sendto(i.to_bytes(2, "big"), to)
+            await asyncio.sleep(0.001)
+            rx.read_now()
+            t_tick = loop.time()
+            got: list[bytes] = []
+            while (taken := rx.take_datagrams(1000)) is not None:
+                got += taken[1]
+            assert got == [i.to_bytes(2, "big") for i in range(600)]
+            tx.sendto(b"later", to)
+            rx.read_now()
+            t_later, later = rx.take_datagrams(10) or (None, [])
+            assert later == [b"later"] and t_later == t_tick  # the socket was empty then
+        finally:
+            tx.close()
+            rx.close()
+
+    run(main(), "fast")
