@@ -258,35 +258,42 @@ class ObstacleTable:
             self._keep(self._src[: self._n] != code)
         for oid in report.removed_ids:
             self._remove(oid)
-        if not report.balls:
+        balls = report.balls
+        t = report.t_s
+        if not isinstance(balls, ObstacleBlock):  # a few balls (one per message, a scan)
+            for b in balls:
+                row = self._row_of(b.obstacle_id)
+                c, v = b.centre_ned_m, b.velocity_ned_mps
+                self._f[row] = (t, c[0], c[1], c[2], v[0], v[1], v[2], b.radius_m,
+                                b.radius_rate_mps)
+                self._src[row] = code
             return
-        block = ObstacleBlock.from_balls(report.balls)
-        ids = block.ids.tolist()
-        rows_of = self._row
-        rows: list[int | None] = list(map(rows_of.get, ids))
-        if None in rows:  # new ids get the next free rows, in report order
-            for j, row in enumerate(rows):
-                if row is None:
-                    oid = ids[j]
-                    row = rows_of.get(oid)  # the same new id earlier in this report
-                    if row is None:
-                        if self._n == self._f.shape[0]:
-                            self._grow()
-                        row = rows_of[oid] = self._n
-                        self._n += 1
-                        self._ids[row] = oid
-                        self._order = None
-                    rows[j] = row
+        ids = balls.ids.tolist()
+        got = list(map(self._row.get, ids))
+        rows = got if None not in got else [  # new ids get the next free rows, in order
+            self._row_of(oid) if row is None else row for oid, row in zip(ids, got, strict=True)]
         idx = np.array(rows, dtype=np.intp)
-        state = block.state
+        state = balls.state
         if len(set(rows)) < len(rows):  # an id twice in one report: its later ball stands
             last = {row: j for j, row in enumerate(rows)}
             keep = np.array(sorted(last.values()), dtype=np.intp)
             idx, state = idx[keep], state[keep]
         f = self._f
-        f[idx, _T] = report.t_s
+        f[idx, _T] = t
         f[idx, 1:] = state
         self._src[idx] = code
+
+    def _row_of(self, oid: int) -> int:
+        """The row of ``oid``, a new one at the end (grown if full) if it has none yet."""
+        row = self._row.get(oid)
+        if row is None:
+            if self._n == self._f.shape[0]:
+                self._grow()
+            row = self._row[oid] = self._n
+            self._n += 1
+            self._ids[row] = oid
+            self._order = None
+        return row
 
     def __len__(self) -> int:
         return self._n
