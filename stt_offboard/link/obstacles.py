@@ -140,30 +140,23 @@ _BLOCK_LIMITS = np.array([MAX_ABS_POSITION_M] * 3 + [MAX_SPEED_MPS] * 3
 
 
 @functools.lru_cache(maxsize=8)
-def _side_by_side(dtype: np.dtype[Any], names: tuple[str, ...]) -> int | None:
-    """The byte offset of ``names`` when they are float32 fields one after another in
-    ``dtype`` (STT_OBSTACLE's state, on the wire), else None."""
+def _side_by_side(dtype: np.dtype[Any], names: tuple[str, ...]) -> int:
+    """The byte offset of ``names`` in ``dtype``, which must hold them as float32 fields one
+    after another (STT_OBSTACLE's state on the wire, dialect/stt.xml: anything else is a
+    dialect this decoder was not written for)."""
     fields: Any = dtype.fields or {}
     offs = [fields[n][1] for n in names]
-    if all(fields[n][0] == np.dtype("<f4") for n in names) and offs == list(
-            range(offs[0], offs[0] + 4 * len(names), 4)):
-        return int(offs[0])
-    return None
+    if not (all(fields[n][0] == np.dtype("<f4") for n in names)
+            and offs == list(range(offs[0], offs[0] + 4 * len(names), 4))):
+        raise ValueError(f"STT_OBSTACLE fields {names} are not float32 side by side in {dtype}")
+    return int(offs[0])
 
 
 def _columns(payload: np.ndarray, dtype: np.dtype[Any], names: tuple[str, ...]) -> np.ndarray:
     """Float32 fields ``names`` of every row of a payload byte matrix as one (k, len(names))
-    float64 array: a strided view and one widening copy when they lie side by side on the wire,
-    field by field otherwise."""
+    float64 array: a strided view and one widening copy."""
     first = _side_by_side(dtype, names)
-    if first is not None:
-        return payload[:, first : first + 4 * len(names)].view("<f4").astype(np.float64)
-    k = len(payload)
-    f = payload.view(dtype).reshape(k)
-    out = np.empty((k, len(names)))
-    for j, n in enumerate(names):
-        out[:, j] = f[n]
-    return out
+    return payload[:, first : first + 4 * len(names)].view("<f4").astype(np.float64)
 
 
 def stt_obstacle_columns(payload: np.ndarray, dtype: np.dtype[Any]

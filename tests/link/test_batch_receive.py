@@ -237,3 +237,12 @@ def test_table_keeps_the_later_ball_of_an_id_reported_twice() -> None:
     snap = t.snapshot(0.0, 1.0)
     assert snap.ids.tolist() == [5, 6, 7]
     assert snap.centres_m[:, 0].tolist() == [3.0, 2.0, 4.0]
+
+
+def test_the_decoder_refuses_a_layout_it_was_not_written_for() -> None:
+    f = _fields([(0, *range(9), 0, 1, 1)])
+    names = list(f.dtype.names or ())
+    names[1], names[2] = names[2], names[1]  # y before x on the wire
+    swapped = np.dtype({"names": names, "formats": [f.dtype.fields[n][0] for n in names]})
+    with pytest.raises(ValueError, match="not float32 side by side"):
+        obs.stt_obstacle_columns(_payload(f), swapped)
