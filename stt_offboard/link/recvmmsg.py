@@ -153,9 +153,7 @@ class MultiReceiver:
                 self.truncated += int(trunc.sum())
                 idx = np.flatnonzero(~trunc).tolist()
             got += [data[i * SLOT_BYTES : i * SLOT_BYTES + lens[i]].tobytes() for i in idx]
-            if not len(idx):
-                pass
-            elif bool((senders[1:] == senders[0]).all()):  # one sender: the usual case
+            if len(idx) and bool((senders[1:] == senders[0]).all()):  # one sender: usual
                 last_name = self._count(runs, last_name, senders[0].tobytes(), len(idx))
             else:
                 for i in idx:

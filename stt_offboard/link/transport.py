@@ -195,14 +195,14 @@ class Transport(Protocol):
 
 
 class _RxQueue:
-    """Bounded drop-oldest queue of byte chunks with an awaitable get. Each chunk keeps the
-    event-loop time it was read at (``take``: the receive time of a batch)."""
+    """Bounded drop-oldest queue of byte chunks with an awaitable get. Each chunk keeps its
+    receive stamp (event-loop time; ``UdpTransport._read`` says which), ``take`` a batch's."""
 
     def __init__(self, maxlen: int, stats: TransportStats) -> None:
         if maxlen < 1:
             raise ValueError(f"rx queue size must be >= 1, got {maxlen}")
         self._items: collections.deque[bytes] = collections.deque()
-        self._times: collections.deque[float] = collections.deque()  # read time per chunk
+        self._times: collections.deque[float] = collections.deque()  # stamp per chunk
         self._maxlen = maxlen
         self._stats = stats
         self._waiter: asyncio.Future[None] | None = None
@@ -212,7 +212,7 @@ class _RxQueue:
         self.put_many([data], t_s)
 
     def put_many(self, chunks: list[bytes], t_s: float | None = None) -> None:
-        """Append the chunks read at loop time ``t_s`` (None: now) in order, the oldest
+        """Append the chunks stamped ``t_s`` (loop time; None: now) in order, the oldest
         dropped (counted) beyond ``maxlen``, with one wake-up (a socket read's whole batch;
         ``put`` is a batch of one)."""
         if self.closed or not chunks:
@@ -263,13 +263,12 @@ class _RxQueue:
         return self._items.popleft()
 
     def oldest_t_s(self) -> float | None:
-        """Read time of the oldest queued chunk (None: empty)."""
+        """Stamp of the oldest queued chunk (None: empty)."""
         return self._times[0] if self._times else None
 
     def take(self, max_chunks: int) -> tuple[float, list[bytes]]:
-        """Up to ``max_chunks`` of the oldest chunks and the read time of the first of them
-        (the queue must not be empty): all of them arrived by the newest read time, and none
-        before the returned one."""
+        """Up to ``max_chunks`` of the oldest chunks and the stamp of the first of them (the
+        queue must not be empty; stamps never decrease, so it is the smallest)."""
         items, times = self._items, self._times
         t0 = times[0]
         n = min(max_chunks, len(items))
@@ -519,12 +518,12 @@ class UdpTransport:
         await self._rx.wait()
 
     def oldest_t_s(self) -> float | None:
-        """Loop time at which the oldest queued datagram was read (None: nothing queued)."""
+        """Receive stamp of the oldest queued datagram (None: nothing queued)."""
         return self._rx.oldest_t_s()
 
     def take_datagrams(self, max_n: int) -> tuple[float, list[bytes]] | None:
-        """Up to ``max_n`` queued datagrams, oldest first, with the loop time the first of
-        them was read at (each arrived then or later); None when nothing is queued."""
+        """Up to ``max_n`` queued datagrams, oldest first, with the first one's receive stamp
+        (``_read``: each arrived no earlier on a paced read); None when nothing is queued."""
         return self._rx.take(max_n) if self._rx.oldest_t_s() is not None else None
 
     def kernel_drops(self) -> int | None:
